@@ -1,0 +1,94 @@
+//! The command surface, shared by the Rust binary and the Python console script (which calls
+//! `run` through the native module after registering its USD and Alembic readers).
+
+mod info;
+mod synth;
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::error::{Error, Result};
+use crate::formats::ReadOptions;
+
+#[derive(Parser, Debug)]
+#[command(name = "skelcache", version, about = "Point-cached mesh animation to an editable UsdSkel rig with learned detail, and back")]
+pub struct Cli {
+    /// No progress bars or chatter on stderr.
+    #[arg(long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Describe a point cache: format, frames, vertices, faces, frame rate, bounds (glTF: clips, joints).
+    Info(info::InfoArgs),
+    /// Write the built-in benchmark character (point cache plus ground truth) to a folder.
+    Synth(synth::SynthArgs),
+}
+
+/// How an input point cache is read; shared by every subcommand that takes one.
+#[derive(Args, Debug, Clone, Default)]
+pub struct InputArgs {
+    /// Point cache: OBJ sequence (folder or glob), .pc2, .mdd, .gltf/.glb, .abc, .usd/.usda/.usdc/.usdz.
+    pub input: PathBuf,
+    /// Mesh file giving the faces of a PC2 or MDD cache.
+    #[arg(long)]
+    pub topology: Option<PathBuf>,
+    /// Sampling rate for glTF animations (default: the clip's own key rate, else 30).
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// glTF animation clip, by name (default: the first).
+    #[arg(long)]
+    pub clip: Option<String>,
+    /// USD Mesh prim to read (default: the animated mesh, found automatically).
+    #[arg(long)]
+    pub prim: Option<String>,
+}
+
+impl InputArgs {
+    pub fn read_options(&self) -> ReadOptions {
+        ReadOptions { topology: self.topology.clone(), fps: self.fps, clip: self.clip.clone(), prim: self.prim.clone() }
+    }
+}
+
+/// Runs the command line and returns the process exit code. Errors are printed on stderr as one
+/// clear line; nothing panics through here.
+pub fn run<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { 2 } else { 0 };
+        }
+    };
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("skelcache: error: {e}");
+            1
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<i32> {
+    crate::progress::set_quiet(cli.quiet);
+    match cli.command {
+        Command::Info(args) => info::run(&args),
+        Command::Synth(args) => synth::run(&args, cli.quiet),
+    }
+}
+
+/// Prints a value as pretty JSON on stdout.
+pub(crate) fn print_json<T: serde::Serialize>(value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| Error::usage(format!("cannot encode JSON: {e}")))?;
+    println!("{text}");
+    Ok(())
+}

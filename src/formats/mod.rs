@@ -1,0 +1,125 @@
+//! Format adapters at the edges: every reader produces a checked `MeshAnimation`, every writer
+//! takes one. The format is chosen by the path (extension, or a folder / glob for OBJ sequences).
+//! Formats read outside Rust (USD and Alembic, through the Python package) plug in as external readers.
+
+pub mod atomic;
+pub mod gltf;
+pub mod mdd;
+pub mod obj;
+pub mod pc2;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use crate::error::{Error, Result};
+use crate::model::MeshAnimation;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Format {
+    ObjSequence,
+    Pc2,
+    Mdd,
+    Gltf,
+    Alembic,
+    Usd,
+}
+
+impl Format {
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::ObjSequence => "obj-sequence",
+            Format::Pc2 => "pc2",
+            Format::Mdd => "mdd",
+            Format::Gltf => "gltf",
+            Format::Alembic => "alembic",
+            Format::Usd => "usd",
+        }
+    }
+
+    /// The format of `path`: by extension, and a folder or a glob pattern is an OBJ sequence.
+    pub fn of_path(path: &Path) -> Result<Format> {
+        let text = path.to_string_lossy();
+        if path.is_dir() || text.contains('*') || text.contains('?') {
+            return Ok(Format::ObjSequence);
+        }
+        let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+        match ext.as_str() {
+            "obj" => Ok(Format::ObjSequence),
+            "pc2" => Ok(Format::Pc2),
+            "mdd" => Ok(Format::Mdd),
+            "gltf" | "glb" => Ok(Format::Gltf),
+            "abc" => Ok(Format::Alembic),
+            "usd" | "usda" | "usdc" | "usdz" => Ok(Format::Usd),
+            _ => Err(Error::usage(format!(
+                "{}: unknown point-cache format (expected .obj sequence folder or glob, .pc2, .mdd, .gltf, .glb, .abc, .usd, .usda, .usdc, .usdz)",
+                path.display()
+            ))),
+        }
+    }
+}
+
+/// What a reader may need beyond the path.
+#[derive(Debug, Clone, Default)]
+pub struct ReadOptions {
+    /// Mesh file giving the faces of a PC2 or MDD cache (which store points only).
+    pub topology: Option<PathBuf>,
+    /// Sampling rate for formats that evaluate an animation (glTF), overriding the file's own.
+    pub fps: Option<f64>,
+    /// Animation clip to evaluate (glTF), by name; the first clip when absent.
+    pub clip: Option<String>,
+    /// Mesh prim to read (USD), found automatically when absent.
+    pub prim: Option<String>,
+}
+
+/// A reader implemented outside Rust (the Python package registers USD and Alembic).
+pub type ExternalReader = Arc<dyn Fn(&Path, &ReadOptions) -> Result<MeshAnimation> + Send + Sync>;
+
+fn external_readers() -> &'static Mutex<HashMap<Format, ExternalReader>> {
+    static READERS: OnceLock<Mutex<HashMap<Format, ExternalReader>>> = OnceLock::new();
+    READERS.get_or_init(|| Mutex::new(HashMap::new()))
+}
+
+pub fn register_external_reader(format: Format, reader: ExternalReader) {
+    external_readers().lock().expect("reader registry poisoned").insert(format, reader);
+}
+
+/// Reads any supported point cache into a checked `MeshAnimation`.
+pub fn read(path: &Path, options: &ReadOptions) -> Result<MeshAnimation> {
+    let format = Format::of_path(path)?;
+    let anim = match format {
+        Format::ObjSequence => obj::read_sequence(path)?,
+        Format::Pc2 => pc2::read(path, options.topology.as_deref())?,
+        Format::Mdd => mdd::read(path, options.topology.as_deref())?,
+        Format::Gltf => gltf::read(path, options)?.animation,
+        Format::Alembic | Format::Usd => {
+            let reader = external_readers().lock().expect("reader registry poisoned").get(&format).cloned();
+            match reader {
+                Some(reader) => reader(path, options)?,
+                None => {
+                    return Err(Error::usage(format!(
+                        "{}: {} files are read through pxr / alembic3d in the Python package; run `python -m skelcache` (or the `skelcache` console script from the project's .venv)",
+                        path.display(),
+                        format.name()
+                    )))
+                }
+            }
+        }
+    };
+    anim.check()?;
+    Ok(anim)
+}
+
+/// Writes a point cache in the format of `path`, atomically.
+pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
+    match Format::of_path(path)? {
+        Format::ObjSequence => obj::write_sequence(anim, path),
+        Format::Pc2 => pc2::write(anim, path),
+        Format::Mdd => mdd::write(anim, path),
+        other => Err(Error::usage(format!(
+            "{}: writing {} point caches is not supported by this build",
+            path.display(),
+            other.name()
+        ))),
+    }
+}

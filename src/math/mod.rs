@@ -1,0 +1,4 @@
+//! The math in the middle: knows the data model, nothing of files or the command line.
+
+pub mod metrics;
+pub mod skinning;

@@ -1,0 +1,154 @@
+//! `MeshAnimation`: a point cache. Topology once, positions per frame, timing and units when known.
+
+use crate::error::{Error, Result};
+use crate::model::Topology;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum UpAxis {
+    Y,
+    Z,
+}
+
+/// A named run of vertices inside the concatenated animation (one mesh of a multi-mesh character,
+/// one glTF primitive, one USD prim), so writers can split the points back into their sources.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshPiece {
+    pub name: String,
+    pub first_vertex: usize,
+    pub vertex_count: usize,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshAnimation {
+    /// Faces as given; `None` for formats without topology (PC2, MDD) read without `--topology`.
+    pub topology: Option<Topology>,
+    /// Positions of every frame, frame after frame: `positions[f * vertex_count + v]`.
+    pub positions: Vec<[f32; 3]>,
+    pub vertex_count: usize,
+    /// Frames per second of the samples.
+    pub fps: f64,
+    /// Time of the first sample, in frames (time codes at `fps`).
+    pub start_frame: f64,
+    pub up_axis: Option<UpAxis>,
+    pub meters_per_unit: Option<f64>,
+    /// The animation's name (file stem, clip name, prim name).
+    pub name: String,
+    /// The meshes that were concatenated into this one; empty when there was a single mesh.
+    pub pieces: Vec<MeshPiece>,
+}
+
+impl MeshAnimation {
+    /// An animation from frames that each hold `vertex_count` positions; checks every invariant.
+    pub fn new(
+        name: impl Into<String>,
+        topology: Option<Topology>,
+        frames: Vec<Vec<[f32; 3]>>,
+        fps: f64,
+        start_frame: f64,
+    ) -> Result<Self> {
+        let name = name.into();
+        let vertex_count = frames.first().map_or(0, |f| f.len());
+        for (f, frame) in frames.iter().enumerate() {
+            if frame.len() != vertex_count {
+                return Err(Error::invalid(
+                    &name,
+                    format!("frame {f} has {} vertices but frame 0 has {vertex_count}", frame.len()),
+                ));
+            }
+        }
+        let anim = MeshAnimation {
+            topology,
+            positions: frames.into_iter().flatten().collect(),
+            vertex_count,
+            fps,
+            start_frame,
+            up_axis: None,
+            meters_per_unit: None,
+            name,
+            pieces: Vec::new(),
+        };
+        anim.check()?;
+        Ok(anim)
+    }
+
+    pub fn frame_count(&self) -> usize {
+        if self.vertex_count == 0 {
+            0
+        } else {
+            self.positions.len() / self.vertex_count
+        }
+    }
+
+    pub fn frame(&self, f: usize) -> &[[f32; 3]] {
+        &self.positions[f * self.vertex_count..(f + 1) * self.vertex_count]
+    }
+
+    pub fn frame_mut(&mut self, f: usize) -> &mut [[f32; 3]] {
+        let v = self.vertex_count;
+        &mut self.positions[f * v..(f + 1) * v]
+    }
+
+    pub fn frames(&self) -> impl ExactSizeIterator<Item = &[[f32; 3]]> {
+        self.positions.chunks_exact(self.vertex_count.max(1))
+    }
+
+    /// Axis-aligned bounds of one frame: (min, max).
+    pub fn frame_bounds(&self, f: usize) -> ([f32; 3], [f32; 3]) {
+        bounds(self.frame(f))
+    }
+
+    /// Axis-aligned bounds over all frames.
+    pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
+        bounds(&self.positions)
+    }
+
+    /// Diagonal of frame 0's bounding box: the scale every error figure is relative to.
+    pub fn diagonal(&self) -> f64 {
+        let (lo, hi) = self.frame_bounds(0);
+        (0..3).map(|k| ((hi[k] - lo[k]) as f64).powi(2)).sum::<f64>().sqrt()
+    }
+
+    /// The input checks every reader runs: at least two frames, a vertex on every frame, no NaN
+    /// or infinity (reported by frame and vertex), and a topology that fits the vertex count.
+    pub fn check(&self) -> Result<()> {
+        if self.vertex_count == 0 {
+            return Err(Error::invalid(&self.name, "the animation has no vertices"));
+        }
+        if self.positions.len() % self.vertex_count != 0 {
+            return Err(Error::invalid(&self.name, "positions are not a whole number of frames"));
+        }
+        let frames = self.frame_count();
+        if frames < 2 {
+            return Err(Error::invalid(
+                &self.name,
+                format!("the animation has {frames} frame(s); at least 2 are needed"),
+            ));
+        }
+        if let Some(i) = self.positions.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+            let (f, v) = (i / self.vertex_count, i % self.vertex_count);
+            return Err(Error::invalid(
+                &self.name,
+                format!("frame {f}, vertex {v} has a non-finite position {:?}", self.positions[i]),
+            ));
+        }
+        if !(self.fps.is_finite() && self.fps > 0.0) {
+            return Err(Error::invalid(&self.name, format!("frame rate {} is not a positive number", self.fps)));
+        }
+        if let Some(topology) = &self.topology {
+            topology.check(self.vertex_count, &self.name)?;
+        }
+        Ok(())
+    }
+}
+
+fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in points {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (lo, hi)
+}

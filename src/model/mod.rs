@@ -1,0 +1,9 @@
+//! The data model: one in-memory type per stage of the flow. Knows nothing of files.
+
+pub mod mesh_animation;
+pub mod rig;
+pub mod topology;
+
+pub use mesh_animation::{MeshAnimation, MeshPiece, UpAxis};
+pub use rig::{Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
+pub use topology::Topology;
