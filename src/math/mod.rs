@@ -1,4 +1,5 @@
 //! The math in the middle: knows the data model, nothing of files or the command line.
 
+pub mod keyframes;
 pub mod metrics;
 pub mod skinning;
