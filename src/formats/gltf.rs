@@ -681,6 +681,7 @@ fn read_primitives(path: &Path, document: &gltf::Document, graph: &SceneGraph, b
                         format!("vertex {} has a negative or non-finite skin weight {}", i / k, weights[i]),
                     ));
                 }
+                normalize_weights(&mut weights, k);
                 (skin, k, joints, weights)
             } else {
                 (None, 0, Vec::new(), Vec::new())
@@ -728,6 +729,21 @@ fn read_primitives(path: &Path, document: &gltf::Document, graph: &SceneGraph, b
         }
     }
     Ok(out)
+}
+
+/// Scales each vertex's `k` weights to sum to one, as viewers do (the spec requires it, yet files such
+/// as CesiumMan ship sums from 0.18 to 1); a vertex with no weight at all goes to its first joint.
+fn normalize_weights(weights: &mut [f32], k: usize) {
+    for w in weights.chunks_exact_mut(k) {
+        let sum: f64 = w.iter().map(|&x| x as f64).sum();
+        if sum > 0.0 {
+            if (sum - 1.0).abs() > 1e-6 {
+                w.iter_mut().for_each(|x| *x = (*x as f64 / sum) as f32);
+            }
+        } else {
+            w[0] = 1.0;
+        }
+    }
 }
 
 struct SkinData {
