@@ -397,3 +397,70 @@ fn bad_inputs_are_clear_errors() {
     names.sort();
     assert_eq!(names, ["brain", "chunk.glb", "cut.glb", "image.glb", "nomesh", "notes.gltf", "other.gltf", "short", "stub.glb"]);
 }
+
+#[test]
+fn second_influence_set_is_used() {
+    // Joint "b" (only in JOINTS_1, weight 1/4) rises by 4 over one second; joint "a" stays.
+    let mut b = Builder::default();
+    let pos = b.f32s(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0], "VEC3", 3);
+    let j0 = b.u16s(&[0; 12], "VEC4", 4);
+    let w0 = b.f32s(&[0.75, 0.0, 0.0, 0.0, 0.75, 0.0, 0.0, 0.0, 0.75, 0.0, 0.0, 0.0], "VEC4", 4);
+    let j1 = b.u16s(&[1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0], "VEC4", 4);
+    let w1 = b.f32s(&[0.25, 0.0, 0.0, 0.0, 0.25, 0.0, 0.0, 0.0, 0.25, 0.0, 0.0, 0.0], "VEC4", 4);
+    let t = b.f32s(&[0.0, 1.0], "SCALAR", 1);
+    let rise = b.f32s(&[0.0, 0.0, 0.0, 0.0, 4.0, 0.0], "VEC3", 3);
+    let doc = json!({
+        "asset": {"version": "2.0"},
+        "scenes": [{"nodes": [0, 1, 2]}],
+        "nodes": [{"name": "a"}, {"name": "b"}, {"mesh": 0, "skin": 0}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": pos, "JOINTS_0": j0, "WEIGHTS_0": w0, "JOINTS_1": j1, "WEIGHTS_1": w1}}]}],
+        "skins": [{"joints": [0, 1]}],
+        "animations": [{"channels": [{"sampler": 0, "target": {"node": 1, "path": "translation"}}],
+                        "samplers": [{"input": t, "output": rise}]}],
+        "accessors": b.accessors,
+        "bufferViews": b.views,
+        "buffers": [{"uri": "eight.bin", "byteLength": b.bin.len()}]
+    });
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("eight.bin"), &b.bin).unwrap();
+    let path = dir.path().join("eight.gltf");
+    std::fs::write(&path, doc.to_string()).unwrap();
+    let r = read(&path, &ReadOptions { fps: Some(2.0), ..Default::default() }).unwrap();
+    // Unnamed clip, default LINEAR sampler, no inverse bind matrices (identities).
+    assert_eq!(r.clip, "animation_0");
+    assert_eq!(r.animation.frame_count(), 3);
+    for (f, rise) in [(0, 0.0f32), (1, 0.5), (2, 1.0)] {
+        for (v, p) in r.animation.frame(f).iter().enumerate() {
+            assert!((p[1] - rise).abs() < 1e-6, "frame {f} vertex {v}: {p:?}");
+        }
+    }
+    let rig = r.truth.as_ref().unwrap();
+    assert_eq!(rig.weights.influences, 8);
+    assert!(truth_error(&r, 0..3) < 1e-6);
+}
+
+#[test]
+fn absurd_sizes_and_corrupt_accessors_are_refused() {
+    // A rate that would need ~600 GB of positions: refused before allocating.
+    let m = message(read(&data_path("Fox.glb"), &ReadOptions { fps: Some(1e8), ..Default::default() }).unwrap_err());
+    assert!(m.contains("Survey") && m.contains("more than"), "{m}");
+
+    // A buffer view that claims more bytes than its buffer holds.
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_bend(dir.path(), true);
+    let mut doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    doc["bufferViews"][0]["byteLength"] = json!(1_000_000);
+    std::fs::write(&path, doc.to_string()).unwrap();
+    let m = message(read(&path, &ReadOptions::default()).unwrap_err());
+    assert!(m.contains("bend.gltf") && m.contains("buffer view 0") && m.contains("past the end"), "{m}");
+
+    // An accessor of the wrong component type for its role (skin weights as u32).
+    let path = write_bend(dir.path(), true);
+    let mut doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    doc["accessors"][2]["componentType"] = json!(5125);
+    doc["accessors"][2].as_object_mut().unwrap().remove("min");
+    doc["accessors"][2].as_object_mut().unwrap().remove("max");
+    std::fs::write(&path, doc.to_string()).unwrap();
+    let m = message(read(&path, &ReadOptions::default()).unwrap_err());
+    assert!(m.contains("skinned/skin/0 WEIGHTS_0") && m.contains("U32"), "{m}");
+}

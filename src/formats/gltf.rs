@@ -50,6 +50,9 @@ pub struct GltfRead {
 /// Frame rate used when the clip's keys lie on no regular grid (or there is only one key time).
 pub const FALLBACK_FPS: f64 = 30.0;
 
+/// Most positions (frames x vertices) an evaluation may produce: 3 GiB of f32, refused before allocating.
+pub const MAX_POSITIONS: usize = 1 << 28;
+
 /// Reads `path` and evaluates the clip `options.clip` (default: the first) at `options.fps`
 /// (default: the clip's own key rate, else `FALLBACK_FPS`).
 pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
@@ -97,7 +100,16 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
     };
     let (t0, t1) = tracks.time_range();
     // Whole frames from the first key up to the last; the small slack absorbs f32 key times.
-    let frame_count = ((t1 - t0) * fps + 1e-6).floor() as usize + 1;
+    let frames_f = ((t1 - t0) * fps + 1e-6).floor() + 1.0;
+    let vertex_count: usize = primitives.iter().map(|p| p.base.len()).sum();
+    if !(frames_f * vertex_count as f64 <= MAX_POSITIONS as f64) {
+        return Err(Error::usage(format!(
+            "{}: clip '{clip_name}' runs {:.3} s; at {fps} fps that is {frames_f} frames of {vertex_count} vertices, more than the {MAX_POSITIONS} positions this reader holds",
+            path.display(),
+            t1 - t0
+        )));
+    }
+    let frame_count = frames_f as usize;
     let times: Vec<f64> = (0..frame_count).map(|f| t0 + f as f64 / fps).collect();
 
     let poses: Vec<FramePose> = times.par_iter().map(|&t| pose_at(&document, &graph, &tracks, t)).collect();
@@ -636,10 +648,10 @@ fn read_primitives(path: &Path, document: &gltf::Document, graph: &SceneGraph, b
                     if acc.count() != v {
                         return Err(Error::format(path, None, format!("{name}: morph target {k} has {} positions for {v} vertices", acc.count())));
                     }
-                }
-                if target.positions().is_some() {
-                    let read = reader.read_morph_targets().nth(k).and_then(|(p, _, _)| p);
-                    let read = read.ok_or_else(|| missing(path, what(&format!("morph target {k}"))))?;
+                    // Only the position displacements: the target's normals and tangents are not read
+                    // (the crate's morph-target reader would also open those, unchecked).
+                    let read = gltf::accessor::Iter::<[f32; 3]>::new(acc, get)
+                        .ok_or_else(|| missing(path, what(&format!("morph target {k}"))))?;
                     for (d, p) in displacement.iter_mut().zip(read) {
                         *d = p.map(f64::from);
                     }
