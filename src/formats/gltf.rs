@@ -74,7 +74,7 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
     };
     let clip_name = clips[clip_index].name.clone();
     let animation = document.animations().nth(clip_index).ok_or_else(|| Error::invalid("glTF", "clip index out of range"))?;
-    let tracks = ClipTracks::read(path, &document, &animation, &buffers)?;
+    let tracks = ClipTracks::read(path, &animation, &buffers)?;
 
     let primitives = read_primitives(path, &document, &graph, &buffers)?;
     if primitives.is_empty() {
@@ -113,7 +113,9 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
     let times: Vec<f64> = (0..frame_count).map(|f| t0 + f as f64 / fps).collect();
 
     let poses: Vec<FramePose> = times.par_iter().map(|&t| pose_at(&document, &graph, &tracks, t)).collect();
-    let frames: Vec<Vec<[f32; 3]>> = poses.par_iter().map(|pose| deform(&primitives, &skins, pose)).collect();
+    // One flat allocation, filled frame by frame in parallel (BrainStem: 1310 x 34159 points).
+    let mut positions = vec![[0.0f32; 3]; frame_count * vertex_count];
+    positions.par_chunks_mut(vertex_count).zip(poses.par_iter()).for_each(|(out, pose)| deform(&primitives, &skins, pose, out));
 
     let mut topology = Topology::default();
     let mut pieces = Vec::with_capacity(primitives.len());
@@ -127,11 +129,19 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
         primitives.iter().enumerate().filter(|(_, p)| !p.targets.is_empty() && tracks.weights.contains_key(&p.node)).map(|(i, _)| i).collect();
 
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let mut anim = MeshAnimation::new(format!("{stem}_{clip_name}"), Some(topology), frames, fps, t0 * fps)?;
-    anim.pieces = pieces;
-    // glTF is Y-up and in meters by definition.
-    anim.up_axis = Some(UpAxis::Y);
-    anim.meters_per_unit = Some(1.0);
+    let anim = MeshAnimation {
+        topology: Some(topology),
+        positions,
+        vertex_count,
+        fps,
+        start_frame: t0 * fps,
+        // glTF is Y-up and in meters by definition.
+        up_axis: Some(UpAxis::Y),
+        meters_per_unit: Some(1.0),
+        name: format!("{stem}_{clip_name}"),
+        pieces,
+    };
+    anim.check()?;
 
     let truth = ground_truth(&document, &graph, &tracks, &primitives, &skins, &poses)?;
     Ok(GltfRead { animation: anim, clips, clip: clip_name, truth, morph_animated })
@@ -388,11 +398,10 @@ fn clip_name(animation: &gltf::Animation) -> String {
     }
 }
 
-fn read_times(path: &Path, document: &gltf::Document, buffers: &[Vec<u8>], channel: &gltf::animation::Channel) -> Result<Vec<f64>> {
+fn read_times(path: &Path, buffers: &[Vec<u8>], channel: &gltf::animation::Channel) -> Result<Vec<f64>> {
     let input = channel.sampler().input();
     let what = format!("clip '{}' channel {} input", clip_name(&channel.animation()), channel.index());
     expect_accessor(path, &input, Dimensions::Scalar, &[DataType::F32], &what)?;
-    let _ = document;
     let reader = channel.reader(|b| buffers.get(b.index()).map(|d| d.as_slice()));
     Ok(reader.read_inputs().ok_or_else(|| missing(path, what))?.map(|t| t as f64).collect())
 }
@@ -403,7 +412,7 @@ fn clip_list(path: &Path, document: &gltf::Document, buffers: &[Vec<u8>]) -> Res
     for animation in document.animations() {
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for channel in animation.channels() {
-            for t in read_times(path, document, buffers, &channel)? {
+            for t in read_times(path, buffers, &channel)? {
                 lo = lo.min(t);
                 hi = hi.max(t);
             }
@@ -423,14 +432,14 @@ struct ClipTracks {
 }
 
 impl ClipTracks {
-    fn read(path: &Path, document: &gltf::Document, animation: &gltf::Animation, buffers: &[Vec<u8>]) -> Result<ClipTracks> {
+    fn read(path: &Path, animation: &gltf::Animation, buffers: &[Vec<u8>]) -> Result<ClipTracks> {
         let mut tracks =
             ClipTracks { translation: HashMap::new(), rotation: HashMap::new(), scale: HashMap::new(), weights: HashMap::new() };
         let clip = clip_name(animation);
         for channel in animation.channels() {
             let what = format!("clip '{clip}' channel {}", channel.index());
             let node = channel.target().node();
-            let times = read_times(path, document, buffers, &channel)?;
+            let times = read_times(path, buffers, &channel)?;
             let interpolation = match channel.sampler().interpolation() {
                 gltf::animation::Interpolation::Step => Interpolation::Step,
                 gltf::animation::Interpolation::Linear => Interpolation::Linear,
@@ -456,11 +465,11 @@ impl ClipTracks {
                     let values: Vec<f64> = it.into_f32().map(f64::from).collect();
                     let per_key = if interpolation == Interpolation::CubicSpline { 3 } else { 1 };
                     let width = values.len() / (times.len() * per_key).max(1);
-                    let targets = node.mesh().map(|m| m.primitives().map(|p| p.morph_targets().len()).max().unwrap_or(0)).unwrap_or(0);
-                    if node.mesh().is_none() {
+                    let Some(mesh) = node.mesh() else {
                         // Weights on a node without a mesh animate nothing.
                         continue;
-                    }
+                    };
+                    let targets = mesh.primitives().map(|p| p.morph_targets().len()).max().unwrap_or(0);
                     if width != targets {
                         return Err(Error::format(
                             path,
@@ -789,14 +798,16 @@ fn read_skins(path: &Path, document: &gltf::Document, graph: &SceneGraph, buffer
     Ok(skins)
 }
 
-/// The mesh of every primitive at one pose, concatenated.
-fn deform(primitives: &[Primitive], skins: &[SkinData], pose: &FramePose) -> Vec<[f32; 3]> {
+/// The mesh of every primitive at one pose, concatenated into `out`.
+fn deform(primitives: &[Primitive], skins: &[SkinData], pose: &FramePose, out: &mut [[f32; 3]]) {
     let skin_matrices: Vec<Vec<Transform>> = skins
         .iter()
         .map(|s| s.joints.iter().zip(&s.inverse_bind).map(|(&j, ibm)| pose.world[j] * ibm).collect())
         .collect();
-    let mut out = Vec::new();
+    let mut first = 0usize;
     for p in primitives {
+        let out = &mut out[first..first + p.base.len()];
+        first += p.base.len();
         let positions = p.morphed(pose.weights.get(&p.node).unwrap_or(&p.default_weights));
         match p.skin {
             Some(s) => {
@@ -811,19 +822,18 @@ fn deform(primitives: &[Primitive], skins: &[SkinData], pose: &FramePose) -> Vec
                             sum += matrices[p.joints[i] as usize].transform_point(&x).coords * w;
                         }
                     }
-                    out.push([sum.x as f32, sum.y as f32, sum.z as f32]);
+                    out[v] = [sum.x as f32, sum.y as f32, sum.z as f32];
                 }
             }
             None => {
                 let m = pose.world[p.node];
-                out.extend(positions.iter().map(|x| {
+                for (o, x) in out.iter_mut().zip(&positions) {
                     let y = m.transform_point(&Point3::new(x[0], x[1], x[2]));
-                    [y.x as f32, y.y as f32, y.z as f32]
-                }));
+                    *o = [y.x as f32, y.y as f32, y.z as f32];
+                }
             }
         }
     }
-    out
 }
 
 // ---------------------------------------------------------------------------------------------
