@@ -83,6 +83,9 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
     let skins = read_skins(path, &document, &graph, &buffers)?;
     for p in &primitives {
         if let Some(s) = p.skin {
+            if let Some(j) = skins[s].outside_scene {
+                return Err(Error::format(path, None, format!("{}: skin {s} uses joint node {j}, which is not in the scene", p.name)));
+            }
             let joints = skins[s].joints.len();
             if let Some(i) = p.joints.iter().position(|&j| j as usize >= joints) {
                 return Err(Error::invalid(
@@ -770,6 +773,8 @@ fn normalize_weights(weights: &mut [f32], k: usize) {
 struct SkinData {
     joints: Vec<usize>,
     inverse_bind: Vec<Transform>,
+    /// A joint node the scene does not reach (it has no world transform): an error for a skin in use.
+    outside_scene: Option<usize>,
 }
 
 fn read_skins(path: &Path, document: &gltf::Document, graph: &SceneGraph, buffers: &[Vec<u8>]) -> Result<Vec<SkinData>> {
@@ -777,9 +782,7 @@ fn read_skins(path: &Path, document: &gltf::Document, graph: &SceneGraph, buffer
     for skin in document.skins() {
         let what = format!("skin {}", skin.index());
         let joints: Vec<usize> = skin.joints().map(|j| j.index()).collect();
-        if let Some(j) = joints.iter().find(|&&j| !graph.in_scene[j]) {
-            return Err(Error::format(path, None, format!("{what}: joint node {j} is not in the scene")));
-        }
+        let outside_scene = joints.iter().copied().find(|&j| !graph.in_scene[j]);
         let inverse_bind = match skin.inverse_bind_matrices() {
             Some(acc) => {
                 expect_accessor(path, &acc, Dimensions::Mat4, &[DataType::F32], &format!("{what} inverse bind matrices"))?;
@@ -793,7 +796,7 @@ fn read_skins(path: &Path, document: &gltf::Document, graph: &SceneGraph, buffer
             // Absent inverse bind matrices are identities (spec).
             None => vec![Transform::identity(); joints.len()],
         };
-        skins.push(SkinData { joints, inverse_bind });
+        skins.push(SkinData { joints, inverse_bind, outside_scene });
     }
     Ok(skins)
 }
