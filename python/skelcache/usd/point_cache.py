@@ -1,0 +1,125 @@
+"""Reading point caches from USD: any stage pxr opens, composed (sublayers, references, payloads,
+variants), the animated Mesh found automatically or named, sampled at the stage's time codes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UsdInputError
+
+
+def _open_stage(path: Path):
+    from pxr import Tf, Usd
+
+    if not path.exists():
+        raise UsdInputError(f"{path}: no such file")
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Tf.ErrorException as e:
+        raise UsdInputError(f"{path}: pxr cannot open this stage: {str(e).strip().splitlines()[-1]}") from None
+    if stage is None:
+        raise UsdInputError(f"{path}: pxr cannot open this stage")
+    return stage
+
+
+def _is_animated(mesh) -> bool:
+    return mesh.GetPointsAttr().GetNumTimeSamples() > 1
+
+
+def _meshes_under(prim):
+    from pxr import Usd, UsdGeom
+
+    return [UsdGeom.Mesh(p) for p in Usd.PrimRange(prim) if p.IsA(UsdGeom.Mesh)]
+
+
+def find_meshes(stage, path: Path, prim_path: str | None):
+    """The meshes that make the animation: the named prim (a Mesh, or every Mesh under it), else the
+    animated meshes when they belong to one top-level prim; an error lists the candidates otherwise."""
+    from pxr import Sdf, UsdGeom
+
+    if prim_path:
+        prim = stage.GetPrimAtPath(Sdf.Path(prim_path)) if Sdf.Path.IsValidPathString(prim_path) else None
+        if prim is None or not prim.IsValid():
+            raise UsdInputError(f"{path}: no prim at {prim_path}")
+        meshes = _meshes_under(prim)
+        if not meshes:
+            raise UsdInputError(f"{path}: {prim_path} is a {prim.GetTypeName() or 'typeless prim'} with no Mesh under it")
+        return meshes
+    animated = [m for m in _meshes_under(stage.GetPseudoRoot()) if _is_animated(m)]
+    if not animated:
+        raise UsdInputError(f"{path}: no Mesh has time-sampled points (at least 2 samples are needed)")
+    tops = {m.GetPath().GetPrefixes()[0] for m in animated}
+    if len(animated) > 1 and len(tops) > 1:
+        names = ", ".join(str(m.GetPath()) for m in animated)
+        raise UsdInputError(f"{path}: several animated meshes belong to different characters ({names}); choose one with --prim")
+    return animated
+
+
+def _sample_times(meshes) -> list[float]:
+    times: set[float] = set()
+    for mesh in meshes:
+        times.update(mesh.GetPointsAttr().GetTimeSamples())
+    return sorted(times)
+
+
+def read_point_cache(path: str | Path, prim: str | None = None, world: bool = False) -> dict:
+    """Reads the animated mesh(es) of a USD stage into the dict the native core takes.
+
+    Several meshes are concatenated (their prims recorded as pieces); a mesh with fewer samples is
+    evaluated at every sample time of the others (pxr interpolates). With `world`, points are
+    transformed by each mesh's local-to-world transform at each time."""
+    from pxr import Usd, UsdGeom
+
+    path = Path(path)
+    stage = _open_stage(path)
+    meshes = find_meshes(stage, path, prim)
+    times = _sample_times(meshes)
+    if len(times) < 2:
+        raise UsdInputError(f"{path}: the points have {len(times)} time sample(s); at least 2 are needed")
+    counts, indices, pieces, frames_per_mesh = [], [], [], []
+    first = 0
+    for mesh in meshes:
+        mesh_path = str(mesh.GetPath())
+        face_counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(times[0]) or [], dtype=np.int32)
+        face_indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(times[0]) or [], dtype=np.int32)
+        xform_cache = UsdGeom.XformCache()
+        frames = []
+        for f, t in enumerate(times):
+            points = mesh.GetPointsAttr().Get(t)
+            if points is None:
+                raise UsdInputError(f"{path}: {mesh_path} has no points at time {t}")
+            p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+            if frames and len(p) != len(frames[0]):
+                raise UsdInputError(f"{path}: {mesh_path} has {len(p)} points at time {t} (frame {f}) but {len(frames[0])} at time {times[0]}")
+            if world:
+                xform_cache.SetTime(Usd.TimeCode(t))
+                m = np.asarray(xform_cache.GetLocalToWorldTransform(mesh.GetPrim()), dtype=np.float64)
+                p = p @ m[:3, :3] + m[3, :3]
+            frames.append(p)
+        bad = np.flatnonzero(~np.isfinite(np.asarray(frames)).all(axis=(0, 2)))
+        if len(bad):
+            raise UsdInputError(f"{path}: {mesh_path} vertex {bad[0]} has a non-finite position")
+        vertex_count = len(frames[0])
+        if len(face_indices) and face_indices.max(initial=0) >= vertex_count:
+            raise UsdInputError(f"{path}: {mesh_path} faceVertexIndices refer to vertex {face_indices.max()} but the mesh has {vertex_count} points")
+        counts.append(face_counts)
+        indices.append(face_indices + first)
+        pieces.append((mesh_path, first, vertex_count))
+        frames_per_mesh.append(np.asarray(frames, dtype=np.float32))
+        first += vertex_count
+    positions = np.concatenate(frames_per_mesh, axis=1)
+    fps = stage.GetTimeCodesPerSecond()
+    return {
+        "positions": np.ascontiguousarray(positions, dtype=np.float32),
+        "face_vertex_counts": np.concatenate(counts).astype(np.int32),
+        "face_vertex_indices": np.concatenate(indices).astype(np.int32),
+        "fps": float(fps),
+        "start_frame": float(times[0]),
+        "name": path.stem if len(meshes) > 1 else meshes[0].GetPrim().GetName(),
+        "pieces": pieces if len(meshes) > 1 else [],
+        "up_axis": str(UsdGeom.GetStageUpAxis(stage)),
+        "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
+        "times": np.asarray(times, dtype=np.float64),
+    }

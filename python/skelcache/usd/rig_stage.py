@@ -1,0 +1,231 @@
+"""Writing the rig stage (DESIGN.md section 4): SkelRoot, Skeleton, SkelAnimation, the bound Mesh with
+its detail blend shapes, and the detail-model prim. Matrices come in the core's column-vector
+convention (translation in the last column) and are transposed into Gf's row-vector one."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UsdInputError
+from .plugin import DETAIL_MODEL_TYPE
+
+CHARACTER = "/Character"
+SKELETON = CHARACTER + "/Skeleton"
+ANIMATION = SKELETON + "/Anim"
+BODY = CHARACTER + "/Body"
+DETAIL_MODEL = CHARACTER + "/DetailModel"
+
+
+def joint_paths(joint_names, parents) -> list[str]:
+    """UsdSkel joint paths (the hierarchy spelled as paths) from names and parent indices; names are
+    made valid identifiers and unique among siblings."""
+    from pxr import Tf
+
+    paths: list[str] = []
+    taken: set[str] = set()
+    for j, (name, parent) in enumerate(zip(joint_names, parents)):
+        base = Tf.MakeValidIdentifier(str(name) or f"joint{j}")
+        prefix = paths[parent] + "/" if parent >= 0 else ""
+        candidate, k = prefix + base, 1
+        while candidate in taken:
+            candidate, k = f"{prefix}{base}_{k}", k + 1
+        taken.add(candidate)
+        paths.append(candidate)
+    return paths
+
+
+def local_transforms(world: np.ndarray, parents) -> np.ndarray:
+    """Parent-relative transforms (J,4,4) from world ones, column-vector convention."""
+    local = np.array(world, dtype=np.float64, copy=True)
+    for j, parent in enumerate(parents):
+        if parent >= 0:
+            local[..., j, :, :] = np.linalg.solve(world[..., parent, :, :], world[..., j, :, :])
+    return local
+
+
+def _gf_matrices(matrices: np.ndarray):
+    from pxr import Gf, Vt
+
+    return Vt.Matrix4dArray([Gf.Matrix4d(m.T.tolist()) for m in matrices])
+
+
+def _check_rig(rig: dict) -> None:
+    v = len(rig["rest_positions"])
+    j = len(rig["joint_names"])
+    if np.asarray(rig["joint_indices"]).shape != np.asarray(rig["joint_weights"]).shape:
+        raise UsdInputError("rig: joint_indices and joint_weights differ in shape")
+    if len(rig["joint_indices"]) != v:
+        raise UsdInputError(f"rig: {len(rig['joint_indices'])} weight rows for {v} points")
+    if np.asarray(rig["joint_world"]).shape[1:] != (j, 4, 4):
+        raise UsdInputError(f"rig: joint_world must be (frames, {j}, 4, 4)")
+
+
+def _temporary_beside(path: Path) -> Path:
+    return path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+
+
+def write_rig_stage(path: str | Path, rig: dict) -> Path:
+    """Writes `rig` (see python/skelcache/usd/__init__.py for the keys) as a UsdSkel stage at `path`,
+    usda or usdc by extension, through a temporary file renamed at the end."""
+    from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+    path = Path(path)
+    if path.suffix not in (".usd", ".usda", ".usdc"):
+        raise UsdInputError(f"{path}: a rig stage must be .usd, .usda or .usdc")
+    _check_rig(rig)
+    tmp = _temporary_beside(path)
+    try:
+        stage = Usd.Stage.CreateNew(str(tmp))
+        _author(stage, rig)
+        stage.GetRootLayer().Save()
+        del stage
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _author(stage, rig: dict) -> None:
+    from pxr import Gf, Sdf, UsdGeom, UsdSkel, Vt
+
+    fps = float(rig.get("fps", 30.0))
+    start = float(rig.get("start_frame", 0.0))
+    world = np.asarray(rig["joint_world"], dtype=np.float64)
+    frames = world.shape[0]
+    parents = [int(p) for p in rig["parents"]]
+    bind = np.asarray(rig["bind_transforms"], dtype=np.float64)
+    paths = joint_paths(rig["joint_names"], parents)
+    joints = Vt.TokenArray(paths)
+
+    stage.SetTimeCodesPerSecond(fps)
+    stage.SetFramesPerSecond(fps)
+    stage.SetStartTimeCode(start)
+    stage.SetEndTimeCode(start + frames - 1)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if str(rig.get("up_axis", "Y")).upper() == "Z" else UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, float(rig.get("meters_per_unit") or 1.0))
+
+    root = UsdSkel.Root.Define(stage, CHARACTER)
+    stage.SetDefaultPrim(root.GetPrim())
+
+    skeleton = UsdSkel.Skeleton.Define(stage, SKELETON)
+    skeleton.CreateJointsAttr(joints)
+    skeleton.CreateBindTransformsAttr(_gf_matrices(bind))
+    skeleton.CreateRestTransformsAttr(_gf_matrices(local_transforms(bind, parents)))
+
+    anim = UsdSkel.Animation.Define(stage, ANIMATION)
+    anim.CreateJointsAttr(joints)
+    translations = anim.CreateTranslationsAttr()
+    rotations = anim.CreateRotationsAttr()
+    scales = anim.CreateScalesAttr()
+    local = local_transforms(world, parents)
+    for f in range(frames):
+        t, r, s = UsdSkel.DecomposeTransforms(_gf_matrices(local[f]))
+        time = start + f
+        translations.Set(t, time)
+        rotations.Set(r, time)
+        scales.Set(s, time)
+    binding = UsdSkel.BindingAPI.Apply(skeleton.GetPrim())
+    binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+
+    rest = np.asarray(rig["rest_positions"], dtype=np.float64)
+    mesh = UsdGeom.Mesh.Define(stage, BODY)
+    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(rest.astype(np.float32)))
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.asarray(rig["face_vertex_counts"], dtype=np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(rig["face_vertex_indices"], dtype=np.int32)))
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*rest.min(axis=0)), Gf.Vec3f(*rest.max(axis=0))]))
+    mesh_binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+    mesh_binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
+    indices = np.asarray(rig["joint_indices"], dtype=np.int32)
+    weights = np.asarray(rig["joint_weights"], dtype=np.float32)
+    influences = indices.shape[1]
+    mesh_binding.CreateJointIndicesPrimvar(False, influences).Set(Vt.IntArray.FromNumpy(indices.reshape(-1)))
+    mesh_binding.CreateJointWeightsPrimvar(False, influences).Set(Vt.FloatArray.FromNumpy(weights.reshape(-1)))
+    mesh_binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+    if rig.get("skinning_method", "linear") == "dualQuaternion":
+        mesh_binding.CreateSkinningMethodAttr(UsdSkel.Tokens.dualQuaternion)
+
+    _author_blend_shapes(stage, rig, mesh_binding, anim, start)
+    if rig.get("detail_model") is not None:
+        _author_detail_model(stage, rig["detail_model"], skeleton, mesh, paths, start, frames)
+
+
+def _author_blend_shapes(stage, rig, mesh_binding, anim, start) -> None:
+    from pxr import Vt, UsdSkel
+
+    offsets = rig.get("blend_shape_offsets")
+    if offsets is None or len(offsets) == 0:
+        return
+    offsets = np.asarray(offsets, dtype=np.float32)
+    weights = np.asarray(rig["blend_shape_weights"], dtype=np.float32)
+    names = [f"Detail_{k}" for k in range(len(offsets))]
+    targets = []
+    for name, offset in zip(names, offsets):
+        shape = UsdSkel.BlendShape.Define(stage, f"{BODY}/{name}")
+        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(offset))
+        targets.append(shape.GetPath())
+    mesh_binding.CreateBlendShapesAttr(Vt.TokenArray(names))
+    mesh_binding.CreateBlendShapeTargetsRel().SetTargets(targets)
+    anim.CreateBlendShapesAttr(Vt.TokenArray(names))
+    attr = anim.CreateBlendShapeWeightsAttr()
+    for f, w in enumerate(weights):
+        attr.Set(Vt.FloatArray.FromNumpy(w), start + f)
+
+
+def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frames) -> None:
+    from pxr import Sdf, Vt, Gf
+
+    prim = stage.DefinePrim(DETAIL_MODEL, DETAIL_MODEL_TYPE)
+
+    def uniform(name, type_name, value):
+        prim.CreateAttribute(name, type_name, custom=False, variability=Sdf.VariabilityUniform).Set(value)
+
+    uniform("skelcache:modelType", Sdf.ValueTypeNames.Token, str(model.get("model_type", "none")))
+    uniform("skelcache:formatVersion", Sdf.ValueTypeNames.Int, 1)
+    uniform("skelcache:vertexCount", Sdf.ValueTypeNames.Int, int(model["vertex_count"]))
+    uniform("skelcache:joints", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(paths))
+    uniform("skelcache:basisSize", Sdf.ValueTypeNames.Int, int(model.get("basis_size", 0)))
+    uniform("skelcache:rotationFeature", Sdf.ValueTypeNames.Token, str(model.get("rotation_feature", "expMap")))
+    uniform("skelcache:history", Sdf.ValueTypeNames.Int, int(model.get("history", 1)))
+    uniform("skelcache:residualSpace", Sdf.ValueTypeNames.Token, str(model.get("residual_space", "rest")))
+    first, last = model.get("training_range", (start, start + frames - 1))
+    uniform("skelcache:trainingRange", Sdf.ValueTypeNames.Double2, Gf.Vec2d(float(first), float(last)))
+    uniform("skelcache:trainingRmsePct", Sdf.ValueTypeNames.Double, float(model.get("training_rmse_pct", 0.0)))
+    prim.CreateRelationship("skelcache:skeleton", custom=False).SetTargets([skeleton.GetPath()])
+    prim.CreateRelationship("skelcache:mesh", custom=False).SetTargets([mesh.GetPath()])
+    for name, value in sorted(model.get("params", {}).items()):
+        array = np.asarray(value, dtype=np.float64)
+        uniform(f"skelcache:param:{name}", Sdf.ValueTypeNames.DoubleArray, Vt.DoubleArray.FromNumpy(array.reshape(-1)))
+        uniform(f"skelcache:shape:{name}", Sdf.ValueTypeNames.IntArray, Vt.IntArray([int(n) for n in array.shape]))
+
+
+def read_detail_model(prim) -> dict:
+    """The detail-model prim's attributes as a dict, read by name so it works without the plugin."""
+    def get(name, default=None):
+        attr = prim.GetAttribute(name)
+        value = attr.Get() if attr and attr.HasAuthoredValue() else None
+        return default if value is None else value
+
+    params = {}
+    for attr in prim.GetAttributes():
+        name = attr.GetName()
+        if name.startswith("skelcache:param:"):
+            key = name[len("skelcache:param:"):]
+            shape = tuple(get(f"skelcache:shape:{key}", [len(attr.Get())]))
+            params[key] = np.asarray(attr.Get(), dtype=np.float64).reshape(shape)
+    return {
+        "model_type": str(get("skelcache:modelType", "none")),
+        "vertex_count": int(get("skelcache:vertexCount", 0)),
+        "joints": [str(j) for j in get("skelcache:joints", [])],
+        "basis_size": int(get("skelcache:basisSize", 0)),
+        "rotation_feature": str(get("skelcache:rotationFeature", "expMap")),
+        "history": int(get("skelcache:history", 1)),
+        "residual_space": str(get("skelcache:residualSpace", "rest")),
+        "training_range": tuple(get("skelcache:trainingRange", (0.0, 0.0))),
+        "training_rmse_pct": float(get("skelcache:trainingRmsePct", 0.0)),
+        "params": params,
+    }
