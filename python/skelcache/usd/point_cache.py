@@ -52,7 +52,7 @@ def find_meshes(stage, path: Path, prim_path: str | None):
         raise UsdInputError(f"{path}: no Mesh has time-sampled points (at least 2 samples are needed)")
     tops = {m.GetPath().GetPrefixes()[0] for m in animated}
     if len(animated) > 1 and len(tops) > 1:
-        names = ", ".join(str(m.GetPath()) for m in animated)
+        names = ", ".join(sorted(str(m.GetPath()) for m in animated))
         raise UsdInputError(f"{path}: several animated meshes belong to different characters ({names}); choose one with --prim")
     return animated
 
