@@ -1,0 +1,138 @@
+"""Reading a composed rig stage back (the rig layer plus any override layers an artist or a DCC
+wrote): joint motion as pxr's UsdSkel computes it, weights, the detail basis and the detail model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UsdInputError
+from .point_cache import _open_stage
+from .rig_stage import read_detail_model
+
+
+def _column_vector(matrices) -> np.ndarray:
+    """Gf row-vector matrices to the core's column-vector (J,4,4) float64."""
+    return np.ascontiguousarray(np.transpose(np.asarray(matrices, dtype=np.float64).reshape(-1, 4, 4), (0, 2, 1)))
+
+
+def _parents_of(joint_paths) -> list[int]:
+    index = {p: j for j, p in enumerate(joint_paths)}
+    parents = []
+    for j, p in enumerate(joint_paths):
+        parent = p.rsplit("/", 1)[0] if "/" in p else None
+        if parent is not None and parent not in index:
+            raise UsdInputError(f"joint {p}: its parent {parent} is not a joint of the Skeleton")
+        parents.append(index[parent] if parent is not None else -1)
+    return parents
+
+
+def frame_times(stage, frames: tuple[float, float] | None, sampled: list[float]) -> list[float]:
+    """Time codes to evaluate: every whole time code of --frames A:B, else of the root layer's range,
+    else (an override layer that authors no range) of the `sampled` animation's range."""
+    if frames is not None:
+        start, end = frames
+    elif stage.HasAuthoredTimeCodeRange():
+        start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    elif sampled:
+        start, end = min(sampled), max(sampled)
+    else:
+        raise UsdInputError(f"{stage.GetRootLayer().identifier}: neither a time code range nor animation samples; give --frames A:B")
+    if end < start:
+        raise UsdInputError(f"frame range {start}:{end} is empty")
+    return [start + k for k in range(int(np.floor(end - start + 1e-9)) + 1)]
+
+
+def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None) -> dict:
+    """The rig dict (keys as write_rig_stage takes them) of the first skinned Mesh of the stage,
+    joint motion evaluated per time code by UsdSkel, plus "times", "mesh_path", "skeleton_path"."""
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    path = Path(path)
+    stage = _open_stage(path)
+    cache = UsdSkel.Cache()
+    roots = [UsdSkel.Root(p) for p in Usd.PrimRange(stage.GetPseudoRoot()) if p.IsA(UsdSkel.Root)]
+    if not roots:
+        raise UsdInputError(f"{path}: no SkelRoot: this is not a rig stage (run skelcache convert first)")
+    root = roots[0]
+    cache.Populate(root, Usd.PrimDefaultPredicate)
+    bindings = [b for b in cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate) if b.GetSkinningTargets()]
+    if not bindings:
+        raise UsdInputError(f"{path}: {root.GetPath()} binds no skinned Mesh to a Skeleton")
+    binding = bindings[0]
+    skeleton = binding.GetSkeleton()
+    skel_query = cache.GetSkelQuery(skeleton)
+    if not skel_query:
+        raise UsdInputError(f"{path}: {skeleton.GetPath()} is not a valid Skeleton")
+    skinning = binding.GetSkinningTargets()[0]
+    mesh_prim = skinning.GetPrim()
+    mesh = UsdGeom.Mesh(mesh_prim)
+    joints = [str(j) for j in skel_query.GetJointOrder()]
+    parents = _parents_of(joints)
+    bind = skeleton.GetBindTransformsAttr().Get()
+    if bind is None or len(bind) != len(joints):
+        raise UsdInputError(f"{path}: {skeleton.GetPath()} needs one bindTransform per joint")
+    anim_query = skel_query.GetAnimQuery()
+    times = frame_times(stage, frames, list(anim_query.GetJointTransformTimeSamples()) if anim_query else [])
+    world = np.stack([_column_vector(skel_query.ComputeJointSkelTransforms(t)) for t in times])
+    indices, weights = skinning.ComputeVaryingJointInfluences(len(mesh.GetPointsAttr().Get()), Usd.TimeCode.Default())
+    influences = skinning.GetNumInfluencesPerComponent()
+    geom_bind = np.asarray(skinning.GetGeomBindTransform(), dtype=np.float64).T
+    rest = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64)
+    rest = rest @ geom_bind[:3, :3].T + geom_bind[:3, 3]
+    rig = {
+        "rest_positions": rest,
+        "face_vertex_counts": np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int32),
+        "face_vertex_indices": np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), dtype=np.int32),
+        "joint_names": [j.rsplit("/", 1)[-1] for j in joints],
+        "joint_paths": joints,
+        "parents": parents,
+        "bind_transforms": _column_vector(bind),
+        "joint_world": world,
+        "joint_indices": np.asarray(indices, dtype=np.int32).reshape(-1, influences),
+        "joint_weights": np.asarray(weights, dtype=np.float32).reshape(-1, influences),
+        "fps": float(stage.GetTimeCodesPerSecond()),
+        "start_frame": float(times[0]),
+        "times": np.asarray(times),
+        "up_axis": str(UsdGeom.GetStageUpAxis(stage)),
+        "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
+        "skinning_method": "dualQuaternion" if str(skinning.GetSkinningMethod()) == "dualQuaternion" else "linear",
+        "mesh_path": str(mesh_prim.GetPath()),
+        "skeleton_path": str(skeleton.GetPath()),
+    }
+    _read_blend_shapes(stage, rig, skinning, skel_query, times)
+    model_prim = next((p for p in Usd.PrimRange(root.GetPrim()) if p.GetTypeName() == "SkelcacheDetailModel"), None)
+    rig["detail_model"] = read_detail_model(model_prim) if model_prim is not None else None
+    return rig
+
+
+def _read_blend_shapes(stage, rig, skinning, skel_query, times) -> None:
+    from pxr import UsdSkel
+
+    binding = UsdSkel.BindingAPI(skinning.GetPrim())
+    names = [str(n) for n in binding.GetBlendShapesAttr().Get() or []]
+    targets = binding.GetBlendShapeTargetsRel().GetTargets() if names else []
+    if not names:
+        rig["blend_shape_offsets"], rig["blend_shape_weights"] = None, None
+        return
+    point_count = len(rig["rest_positions"])
+    offsets = np.zeros((len(names), point_count, 3), dtype=np.float32)
+    for k, target in enumerate(targets):
+        shape = UsdSkel.BlendShape(stage.GetPrimAtPath(target))
+        values = np.asarray(shape.GetOffsetsAttr().Get(), dtype=np.float32)
+        point_indices = shape.GetPointIndicesAttr().Get()
+        if point_indices:
+            offsets[k, np.asarray(point_indices)] = values
+        else:
+            offsets[k] = values
+    anim_query = skel_query.GetAnimQuery()
+    anim_names = [str(n) for n in anim_query.GetBlendShapeOrder()] if anim_query else []
+    weights = np.zeros((len(times), len(names)), dtype=np.float32)
+    for f, t in enumerate(times):
+        values = anim_query.ComputeBlendShapeWeights(t) if anim_query else []
+        by_name = dict(zip(anim_names, values))
+        weights[f] = [by_name.get(n, 0.0) for n in names]
+    rig["blend_shape_names"] = names
+    rig["blend_shape_offsets"] = offsets
+    rig["blend_shape_weights"] = weights
