@@ -72,3 +72,26 @@ where
     }
     result
 }
+
+/// Writes several files as one output: every file goes to a temporary first, and only when all are
+/// written are they renamed into place; a failure removes every temporary and touches no target.
+pub fn write_files_atomic(files: &[(PathBuf, Vec<u8>)]) -> Result<()> {
+    let mut temporaries = Vec::with_capacity(files.len());
+    let result = (|| {
+        for (target, bytes) in files {
+            let tmp = temporary_beside(target);
+            temporaries.push(tmp.clone());
+            fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+        }
+        for ((target, _), tmp) in files.iter().zip(&temporaries) {
+            fs::rename(tmp, target).map_err(|e| Error::io(target, e))?;
+        }
+        Ok(())
+    })();
+    if result.is_err() {
+        for tmp in &temporaries {
+            let _ = fs::remove_file(tmp);
+        }
+    }
+    result
+}

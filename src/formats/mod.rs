@@ -3,10 +3,12 @@
 //! Formats read outside Rust (USD and Alembic, through the Python package) plug in as external readers.
 
 pub mod atomic;
+pub mod glb_write;
 pub mod gltf;
 pub mod mdd;
 pub mod obj;
 pub mod pc2;
+pub mod vat;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -23,6 +25,8 @@ pub enum Format {
     Gltf,
     Alembic,
     Usd,
+    /// Vertex animation textures (write only).
+    Vat,
 }
 
 impl Format {
@@ -34,6 +38,7 @@ impl Format {
             Format::Gltf => "gltf",
             Format::Alembic => "alembic",
             Format::Usd => "usd",
+            Format::Vat => "exr-vat",
         }
     }
 
@@ -51,6 +56,7 @@ impl Format {
             "gltf" | "glb" => Ok(Format::Gltf),
             "abc" => Ok(Format::Alembic),
             "usd" | "usda" | "usdc" | "usdz" => Ok(Format::Usd),
+            "exr" => Ok(Format::Vat),
             _ => Err(Error::usage(format!(
                 "{}: unknown point-cache format (expected .obj sequence folder or glob, .pc2, .mdd, .gltf, .glb, .abc, .usd, .usda, .usdc, .usdz)",
                 path.display()
@@ -92,6 +98,9 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<MeshAnimation> {
         Format::Pc2 => pc2::read(path, options.topology.as_deref())?,
         Format::Mdd => mdd::read(path, options.topology.as_deref())?,
         Format::Gltf => gltf::read(path, options)?.animation,
+        Format::Vat => {
+            return Err(Error::usage(format!("{}: vertex animation textures are an output format only", path.display())))
+        }
         Format::Alembic | Format::Usd => {
             let reader = external_readers().lock().expect("reader registry poisoned").get(&format).cloned();
             match reader {
@@ -116,6 +125,8 @@ pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
         Format::ObjSequence => obj::write_sequence(anim, path),
         Format::Pc2 => pc2::write(anim, path),
         Format::Mdd => mdd::write(anim, path),
+        Format::Gltf if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb")) => glb_write::write_morph_animation(anim, path),
+        Format::Vat => vat::write(anim, path),
         other => Err(Error::usage(format!(
             "{}: writing {} point caches is not supported by this build",
             path.display(),

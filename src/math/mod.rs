@@ -1,4 +1,5 @@
 //! The math in the middle: knows the data model, nothing of files or the command line.
 
 pub mod metrics;
+pub mod normals;
 pub mod skinning;
