@@ -52,21 +52,20 @@ def test_detail_model_prim_is_typed_and_round_trips(tmp_path):
     from pxr import Tf, Usd
 
     rig = chain_rig(frames=5, blend_shapes=2)
-    params = {"weights": np.arange(12.0).reshape(3, 4), "scale": np.array([0.5, 2.0])}
-    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 2, "params": params}
+    payload = bytes(range(256)) * 3
+    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 2, "payload": payload}
     stage = Usd.Stage.Open(str(write_rig_stage(tmp_path / "rig.usda", rig)))
     prim = stage.GetPrimAtPath("/Character/DetailModel")
     assert prim.IsA(Tf.Type.FindByName("SkelcacheSchemaDetailModel"))
     model = read_detail_model(prim)
     assert model["model_type"] == "gp" and model["basis_size"] == 2
     assert model["joints"] == ["j0", "j0/j1", "j0/j1/j2"]
-    np.testing.assert_array_equal(model["params"]["weights"], params["weights"])
-    np.testing.assert_array_equal(model["params"]["scale"], params["scale"])
+    assert model["payload"] == payload
 
 
 def test_detail_model_reads_without_the_plugin(tmp_path):
     rig = chain_rig(frames=5)
-    rig["detail_model"] = {"model_type": "linear", "vertex_count": 96, "params": {"w": np.ones((2, 3))}}
+    rig["detail_model"] = {"model_type": "linear", "vertex_count": 96, "payload": b"SKDETAIL-test"}
     path = write_rig_stage(tmp_path / "rig.usda", rig)
     # A fresh interpreter with pxr alone, as another tool would open the stage: no plugin registered.
     code = (
@@ -75,8 +74,7 @@ def test_detail_model_reads_without_the_plugin(tmp_path):
         "stage = Usd.Stage.Open(%r)\nprim = stage.GetPrimAtPath('/Character/DetailModel')\n"
         "assert prim.GetTypeName() == 'SkelcacheDetailModel'\n"
         "assert prim.GetAttribute('skelcache:modelType').Get() == 'linear'\n"
-        "assert list(prim.GetAttribute('skelcache:shape:w').Get()) == [2, 3]\n"
-        "assert len(prim.GetAttribute('skelcache:param:w').Get()) == 6\n"
+        "assert bytes(prim.GetAttribute('skelcache:payload').Get()) == b'SKDETAIL-test'\n"
     )
     result = subprocess.run([sys.executable, "-c", code % str(path)], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr

@@ -12,7 +12,7 @@ from skelcache.usd.validate import validate_stage
 @pytest.fixture
 def clean_rig(tmp_path):
     rig = chain_rig(frames=5, joints=3, influences=2, blend_shapes=2)
-    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 2, "params": {"w": np.ones((2, 2))}}
+    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 2, "payload": b"SKDETAIL-test"}
     return write_rig_stage(tmp_path / "rig.usda", rig)
 
 

@@ -7,7 +7,7 @@ A rig dict (what the native core hands over) has the keys
   fps, start_frame, up_axis ("Y"/"Z"), meters_per_unit, skinning_method ("linear"/"dualQuaternion"),
   optionally blend_shape_offsets (B,V,3) and blend_shape_weights (F,B) for the detail basis, and
   detail_model (a dict: model_type, vertex_count, basis_size, rotation_feature, history,
-  residual_space, training_range, training_rmse_pct, params {name: array}).
+  residual_space, training_range, training_rmse_pct, payload: the model file's bytes).
 """
 
 from .errors import UsdInputError

@@ -197,10 +197,8 @@ def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frame
     uniform("skelcache:trainingRmsePct", Sdf.ValueTypeNames.Double, float(model.get("training_rmse_pct", 0.0)))
     prim.CreateRelationship("skelcache:skeleton", custom=False).SetTargets([skeleton.GetPath()])
     prim.CreateRelationship("skelcache:mesh", custom=False).SetTargets([mesh.GetPath()])
-    for name, value in sorted(model.get("params", {}).items()):
-        array = np.asarray(value, dtype=np.float64)
-        uniform(f"skelcache:param:{name}", Sdf.ValueTypeNames.DoubleArray, Vt.DoubleArray.FromNumpy(array.reshape(-1)))
-        uniform(f"skelcache:shape:{name}", Sdf.ValueTypeNames.IntArray, Vt.IntArray([int(n) for n in array.shape]))
+    payload = np.frombuffer(bytes(model.get("payload", b"")), dtype=np.uint8)
+    uniform("skelcache:payload", Sdf.ValueTypeNames.UCharArray, Vt.UCharArray.FromNumpy(payload))
 
 
 def read_detail_model(prim) -> dict:
@@ -210,13 +208,7 @@ def read_detail_model(prim) -> dict:
         value = attr.Get() if attr and attr.HasAuthoredValue() else None
         return default if value is None else value
 
-    params = {}
-    for attr in prim.GetAttributes():
-        name = attr.GetName()
-        if name.startswith("skelcache:param:"):
-            key = name[len("skelcache:param:"):]
-            shape = tuple(get(f"skelcache:shape:{key}", [len(attr.Get())]))
-            params[key] = np.asarray(attr.Get(), dtype=np.float64).reshape(shape)
+    payload = get("skelcache:payload", [])
     return {
         "model_type": str(get("skelcache:modelType", "none")),
         "vertex_count": int(get("skelcache:vertexCount", 0)),
@@ -227,5 +219,5 @@ def read_detail_model(prim) -> dict:
         "residual_space": str(get("skelcache:residualSpace", "rest")),
         "training_range": tuple(get("skelcache:trainingRange", (0.0, 0.0))),
         "training_rmse_pct": float(get("skelcache:trainingRmsePct", 0.0)),
-        "params": params,
+        "payload": np.asarray(payload, dtype=np.uint8).tobytes(),
     }

@@ -294,9 +294,8 @@ def _detail_model_problems(stage, prim) -> list:
         if joints != model["joints"]:
             problems.append(Problem(path, "detail-model-joints", f"the model's {len(model['joints'])} joints differ from {skel_prim.GetPath()}'s {len(joints)} joints",
                                     "re-run skelcache convert, or restore the Skeleton's joint list"))
-    for name, value in model["params"].items():
-        if not np.isfinite(value).all():
-            problems.append(Problem(path, "nan", f"parameter {name} holds NaN or infinity", "re-run skelcache convert"))
+    if not model["payload"]:
+        problems.append(Problem(path, "detail-model-payload", "skelcache:payload is empty: there is no trained model", "re-run skelcache convert"))
     return problems
 
 
