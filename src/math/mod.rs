@@ -2,4 +2,5 @@
 
 pub mod keyframes;
 pub mod metrics;
+pub mod normals;
 pub mod skinning;
