@@ -3,6 +3,7 @@
 //! Formats read outside Rust (USD and Alembic, through the Python package) plug in as external readers.
 
 pub mod atomic;
+mod binary;
 pub mod gltf;
 pub mod mdd;
 pub mod obj;
@@ -14,6 +15,9 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::error::{Error, Result};
 use crate::model::MeshAnimation;
+
+/// Frame rate assumed for formats that store none (OBJ sequences, PC2) when `--fps` is not given.
+pub const DEFAULT_FPS: f64 = 30.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Format {
@@ -88,9 +92,14 @@ pub fn register_external_reader(format: Format, reader: ExternalReader) {
 pub fn read(path: &Path, options: &ReadOptions) -> Result<MeshAnimation> {
     let format = Format::of_path(path)?;
     let anim = match format {
-        Format::ObjSequence => obj::read_sequence(path)?,
-        Format::Pc2 => pc2::read(path, options.topology.as_deref())?,
-        Format::Mdd => mdd::read(path, options.topology.as_deref())?,
+        Format::ObjSequence => {
+            let mut anim = obj::read_sequence(path)?;
+            anim.fps = options.fps.unwrap_or(DEFAULT_FPS);
+            anim
+        }
+        Format::Pc2 => pc2::read_at_rate(path, options.topology.as_deref(), options.fps.unwrap_or(DEFAULT_FPS))?,
+        // MDD stores its times; --fps only stands in when they are all equal.
+        Format::Mdd => mdd::read_full(path, options.topology.as_deref(), options.fps.unwrap_or(DEFAULT_FPS))?.animation,
         Format::Gltf => gltf::read(path, options)?.animation,
         Format::Alembic | Format::Usd => {
             let reader = external_readers().lock().expect("reader registry poisoned").get(&format).cloned();
@@ -106,8 +115,17 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<MeshAnimation> {
             }
         }
     };
-    anim.check()?;
+    check_read(&anim, path)?;
     Ok(anim)
+}
+
+/// Runs the input checks of `MeshAnimation::check` on what was read from `path`, naming the file
+/// in the message (the animation's own name is only its stem).
+pub(crate) fn check_read(anim: &MeshAnimation, path: &Path) -> Result<()> {
+    anim.check().map_err(|e| match e {
+        Error::Invalid { message, .. } => Error::invalid(path.display().to_string(), message),
+        other => other,
+    })
 }
 
 /// Writes a point cache in the format of `path`, atomically.
