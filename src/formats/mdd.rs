@@ -145,7 +145,7 @@ fn rate_of_times(path: &Path, times: &[f32], fallback_fps: f64) -> Result<(f64, 
     }
     let mut fps = 1.0 / step;
     let relative = 2.0 * rounding / span;
-    for candidate in [fps.round(), (fps * 1.001).round() / 1.001] {
+    for candidate in [fps.round(), (fps * 1.001).round() * 1000.0 / 1001.0] {
         if candidate > 0.0 && ((fps - candidate) / candidate).abs() <= relative {
             fps = candidate;
             break;

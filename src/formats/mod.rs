@@ -129,8 +129,10 @@ pub(crate) fn check_read(anim: &MeshAnimation, path: &Path) -> Result<()> {
 }
 
 /// Writes a point cache in the format of `path`, atomically.
+/// A path without an extension that does not exist yet names the folder of a new OBJ sequence.
 pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
-    match Format::of_path(path)? {
+    let format = if path.extension().is_none() && !path.exists() { Format::ObjSequence } else { Format::of_path(path)? };
+    match format {
         Format::ObjSequence => obj::write_sequence(anim, path),
         Format::Pc2 => pc2::write(anim, path),
         Format::Mdd => mdd::write(anim, path),
