@@ -28,7 +28,7 @@ fn awkward_frames(frames: usize, vertices: usize) -> Vec<Vec<[f32; 3]>> {
                     [
                         (a * 0.1).sin() / 3.0,
                         if v == 0 { -0.0 } else { 1.0e-7 * a + f32::MIN_POSITIVE },
-                        -123456.789 + a * 1.0e-3 + (v as f32).sqrt() * 7.77e4,
+                        -123456.79 + a * 1.0e-3 + (v as f32).sqrt() * 7.77e4,
                     ]
                 })
                 .collect()

@@ -69,7 +69,7 @@ pub fn read_full(path: &Path, topology: Option<&Path>, fallback_fps: f64) -> Res
     }
     let data = file - times_end;
     let stored = data / frame_bytes;
-    if data % frame_bytes != 0 {
+    if !data.is_multiple_of(frame_bytes) {
         let starts = times_end + stored * frame_bytes;
         return Err(Error::format(
             path,
