@@ -121,3 +121,16 @@ fn vat_failure_leaves_nothing_behind() {
     assert!(err.contains("missing-folder"), "{err}");
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 }
+
+#[test]
+fn glb_morph_animation_reads_back_through_the_gltf_reader() {
+    let dir = tempfile::tempdir().unwrap();
+    let anim = wavy_grid(12, 7);
+    let out = dir.path().join("bake.glb");
+    formats::write(&anim, &out).unwrap();
+    let back = formats::read(&out, &formats::ReadOptions::default()).unwrap();
+    assert_eq!((back.frame_count(), back.vertex_count), (7, anim.vertex_count));
+    assert!((back.fps - 24.0).abs() < 1e-9);
+    let report = skelcache::math::metrics::compare(&anim, &back, None);
+    assert!(report.max_pct < 1e-4, "{report:?}");
+}
