@@ -1,21 +1,53 @@
+//! `skelcache synth`: the built-in benchmark character, point cache and ground truth, in a folder.
+
 use std::path::PathBuf;
+use std::time::Instant;
 
 use clap::Args;
 
 use crate::error::Result;
+use crate::synth::{self, output, SynthOptions};
 
 #[derive(Args, Debug)]
 pub struct SynthArgs {
-    /// Folder to write the character into.
+    /// Folder to write the character into (replaced whole once the new one is complete).
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 400)]
-    pub frames: usize,
+    /// Number of frames at 30 fps (default 400, or 40 with --small).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Seed of the motion's variations; the same seed gives the same files.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// A few hundred vertices and 40 frames, for fixtures and fast tests.
+    #[arg(long)]
+    pub small: bool,
 }
 
 pub fn run(args: &SynthArgs, quiet: bool) -> Result<i32> {
-    let _ = (args, quiet);
-    todo!()
+    let options = SynthOptions {
+        frames: args.frames.unwrap_or(if args.small { 40 } else { 400 }),
+        seed: args.seed,
+        small: args.small,
+    };
+    let started = Instant::now();
+    let character = synth::generate(&options)?;
+    let generated = started.elapsed();
+    output::write_character(&character, &args.out)?;
+    if !quiet {
+        eprintln!(
+            "synth: {} vertices ({} skirt, {} jiggle), {} joints, {} frames at {} fps, seed {}: generated in {:.2} s, written to {} in {:.2} s",
+            character.animation.vertex_count,
+            character.regions.skirt.len(),
+            character.regions.jiggle.len(),
+            character.truth.skeleton.joint_count(),
+            character.animation.frame_count(),
+            character.animation.fps,
+            options.seed,
+            generated.as_secs_f64(),
+            args.out.display(),
+            (started.elapsed() - generated).as_secs_f64()
+        );
+    }
+    Ok(0)
 }

@@ -7,6 +7,7 @@ pub mod gltf;
 pub mod mdd;
 pub mod obj;
 pub mod pc2;
+pub mod rig_json;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
