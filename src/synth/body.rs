@@ -258,7 +258,7 @@ pub fn build(resolution: &Resolution) -> Body {
         length: 1.0,
         profile: &TORSO_PROFILE,
         chain: &[PELVIS, SPINE, CHEST, NECK, HEAD],
-        boundaries: &[torso_boundary(1.10, 0.06), torso_boundary(1.26, 0.06), torso_boundary(1.48, 0.03), torso_boundary(1.57, 0.03)],
+        boundaries: &[torso_boundary(1.10, 0.06), torso_boundary(1.26, 0.06), torso_boundary(1.48, 0.045), torso_boundary(1.57, 0.04)],
         blobs: &torso_blobs,
         rings: resolution.torso.0,
         segments: resolution.torso.1,
@@ -274,7 +274,7 @@ pub fn build(resolution: &Resolution) -> Body {
             length: top,
             profile: &LEG_PROFILE,
             chain: &[PELVIS, hip, knee, ankle],
-            boundaries: &[(0.02, 0.05), (top - bind_position(knee).y, 0.05), (top - bind_position(ankle).y, 0.03)],
+            boundaries: &[(0.02, 0.05), (top - bind_position(knee).y, 0.05), (top - bind_position(ankle).y, 0.05)],
             blobs: &[],
             rings: resolution.leg.0,
             segments: resolution.leg.1,
@@ -298,7 +298,7 @@ pub fn build(resolution: &Resolution) -> Body {
             length: 0.68,
             profile,
             chain: &[CHEST, shoulder, elbow, wrist],
-            boundaries: &[(0.05, 0.05), (along(elbow), 0.05), (along(wrist), 0.03)],
+            boundaries: &[(0.05, 0.05), (along(elbow), 0.05), (along(wrist), 0.05)],
             blobs: &[],
             rings: resolution.arm.0,
             segments: resolution.arm.1,
@@ -323,7 +323,7 @@ pub fn build(resolution: &Resolution) -> Body {
 /// motion beyond the pelvis is all cloth simulation, which is the residual the detail model learns.
 fn add_skirt(b: &mut Builder, (rings, segments): (usize, usize)) -> SkirtGrid {
     let first = b.rest.len();
-    let (top_y, hem_y, hem_radius, clearance) = (1.02, 0.50, 0.30, 0.015);
+    let (top_y, hem_y, hem_radius, clearance) = (1.02, 0.50, 0.21, 0.015);
     let (depth, half_width) = profile(&TORSO_PROFILE, top_y - TORSO_BOTTOM);
     for i in 0..rings {
         let t = i as f64 / (rings - 1) as f64;

@@ -16,10 +16,14 @@ pub struct ClothParams {
     pub damping_per_second: f64,
     pub shear_stiffness: f64,
     pub bend_stiffness: f64,
-    /// Seconds simulated in the first frame's pose before frame 0, so the skirt starts at rest.
+    /// Seconds simulated in the first frame's pose before frame 0, so the skirt starts at rest,
+    /// and the (heavy) damping used meanwhile.
     pub settle_seconds: f64,
+    pub settle_damping_per_second: f64,
     /// Gap kept between the cloth and a capsule.
     pub margin: f64,
+    /// Fraction of a touching particle's velocity that contact friction removes per substep.
+    pub friction: f64,
 }
 
 impl Default for ClothParams {
@@ -30,9 +34,11 @@ impl Default for ClothParams {
             gravity: 9.81,
             damping_per_second: 0.8,
             shear_stiffness: 0.5,
-            bend_stiffness: 0.2,
-            settle_seconds: 1.5,
+            bend_stiffness: 0.1,
+            settle_seconds: 4.0,
+            settle_damping_per_second: 3.0,
             margin: 0.005,
+            friction: 0.3,
         }
     }
 }
@@ -90,7 +96,9 @@ fn constraints(grid: &SkirtGrid, rest: &[Vector3<f64>], params: &ClothParams) ->
     out
 }
 
-fn collide(p: &mut Vector3<f64>, capsules: &[WorldCapsule], margin: f64) {
+/// Pushes `p` out of every capsule; tells whether it touched one.
+fn collide(p: &mut Vector3<f64>, capsules: &[WorldCapsule], margin: f64) -> bool {
+    let mut touched = false;
     for c in capsules {
         let q = closest_on_segment(p, &c.a, &c.b);
         let d = *p - q;
@@ -100,8 +108,10 @@ fn collide(p: &mut Vector3<f64>, capsules: &[WorldCapsule], margin: f64) {
             // A point on the axis itself has no outward direction; push it sideways.
             let dir = if dist > 1e-12 { d / dist } else { Vector3::x() };
             *p = q + dir * reach;
+            touched = true;
         }
     }
+    touched
 }
 
 /// Simulates the skirt over `frames` and returns its positions on every frame. `rest` (the skirt
@@ -120,7 +130,7 @@ pub fn simulate(
     let pinned = grid.segments;
     let constraints = constraints(grid, rest, params);
     let h = 1.0 / (fps * params.substeps as f64);
-    let keep = (1.0 - params.damping_per_second * h).clamp(0.0, 1.0);
+    let keep_for = |damping: f64| (1.0 - damping * h).clamp(0.0, 1.0);
     let gravity = Vector3::new(0.0, -params.gravity, 0.0);
 
     let Some(first) = frames.first() else { return Vec::new() };
@@ -131,7 +141,7 @@ pub fn simulate(
     let mut v = vec![Vector3::zeros(); n];
     let mut p = x.clone();
 
-    let mut step = |x: &mut Vec<Vector3<f64>>, v: &mut Vec<Vector3<f64>>, pins: &[Vector3<f64>], capsules: &[WorldCapsule]| {
+    let mut step = |x: &mut Vec<Vector3<f64>>, v: &mut Vec<Vector3<f64>>, pins: &[Vector3<f64>], capsules: &[WorldCapsule], keep: f64| {
         for i in pinned..n {
             v[i] = (v[i] + gravity * h) * keep;
             p[i] = x[i] + v[i] * h;
@@ -156,13 +166,16 @@ pub fn simulate(
                 collide(q, capsules, params.margin);
             }
         }
+        let mut touching = vec![false; n];
         // A second pass settles points caught between two capsules; collision has the last word.
-        for q in &mut p[pinned..] {
-            collide(q, capsules, params.margin);
-            collide(q, capsules, params.margin);
+        for (q, t) in p[pinned..].iter_mut().zip(&mut touching[pinned..]) {
+            *t = collide(q, capsules, params.margin) | collide(q, capsules, params.margin);
         }
         for i in 0..n {
             v[i] = (p[i] - x[i]) / h;
+            if touching[i] {
+                v[i] *= 1.0 - params.friction;
+            }
             x[i] = p[i];
         }
         for vi in &mut v[..pinned] {
@@ -172,7 +185,7 @@ pub fn simulate(
 
     let settle_steps = (params.settle_seconds * fps).round() as usize * params.substeps;
     for _ in 0..settle_steps {
-        step(&mut x, &mut v, &first.pins, &first.capsules);
+        step(&mut x, &mut v, &first.pins, &first.capsules, keep_for(params.settle_damping_per_second));
     }
     let mut out = Vec::with_capacity(frames.len());
     out.push(x.clone());
@@ -189,7 +202,7 @@ pub fn simulate(
                 .zip(&b.capsules)
                 .map(|(c0, c1)| WorldCapsule { a: c0.a.lerp(&c1.a, t), b: c0.b.lerp(&c1.b, t), radius: c1.radius })
                 .collect();
-            step(&mut x, &mut v, &pins, &capsules);
+            step(&mut x, &mut v, &pins, &capsules, keep_for(params.damping_per_second));
         }
         out.push(x.clone());
         on_frame();
