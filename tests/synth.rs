@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use nalgebra::{Matrix3, Point3, Vector3};
-use skelcache::formats::{self, rig_json, ReadOptions};
+use skelcache::formats::rig_json;
 use skelcache::math::skinning::skin_frame;
 use skelcache::model::{Rig, Transform};
 use skelcache::synth::{self, output, SynthCharacter, SynthOptions};
@@ -434,15 +434,26 @@ fn the_fixture_is_what_the_generator_makes() {
     assert_eq!(points, ch.truth.rest_positions);
     let topo = ch.animation.topology.as_ref().expect("topology");
     assert_eq!(faces, topo.faces().map(|f| f.to_vec()).collect::<Vec<_>>());
-    // The point caches are compared when the fixture holds them (they need the PC2 writer).
+    // The point caches, parsed here from the PC2 layout (DESIGN.md section 8).
     for (file, anim) in [(output::CACHE_FILE, &ch.animation), (output::SKINNING_FILE, &ch.skinning)] {
-        let path = dir.join(file);
-        if path.exists() {
-            let options = ReadOptions { topology: Some(dir.join(output::MESH_FILE)), ..Default::default() };
-            let read = formats::read(&path, &options).expect("fixture cache");
-            assert_eq!(read.positions, anim.positions, "{file}");
-        } else {
-            eprintln!("{} is not in the fixture yet", path.display());
+        let frames = read_pc2(&dir.join(file));
+        assert_eq!(frames.len(), anim.frame_count(), "{file}");
+        for (f, frame) in frames.iter().enumerate() {
+            assert_eq!(frame.as_slice(), anim.frame(f), "{file}, frame {f}");
         }
     }
+}
+
+/// A PC2 file: "POINTCACHE2\0", version, points, start frame, sample rate, samples, then the points.
+fn read_pc2(path: &Path) -> Vec<Vec<[f32; 3]>> {
+    let bytes = std::fs::read(path).expect("fixture cache");
+    assert_eq!(&bytes[..12], b"POINTCACHE2\0");
+    let int = |o: usize| i32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
+    let float = |o: usize| f32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
+    let (points, start, rate, samples) = (int(16) as usize, float(20), float(24), int(28) as usize);
+    assert_eq!((int(12), start), (1, 0.0), "version 1, starting at frame 0");
+    assert_eq!(bytes.len(), 32 + samples * points * 12);
+    // A sample rate is the spacing of samples in frames (1 = every frame).
+    assert_eq!(rate, 1.0);
+    (0..samples).map(|f| (0..points).map(|v| std::array::from_fn(|k| float(32 + ((f * points + v) * 3 + k) * 4))).collect()).collect()
 }
