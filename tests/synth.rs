@@ -90,6 +90,8 @@ fn sizes_and_skeleton_are_in_range() {
     assert!((200..1000).contains(&s.animation.vertex_count), "{} vertices in the small variant", s.animation.vertex_count);
     assert_eq!(s.animation.frame_count(), 40);
     assert!(synth::generate(&SynthOptions { frames: 1, seed: 1, small: true }).is_err());
+    let shortest = synth::generate(&SynthOptions { frames: 2, seed: 1, small: true }).expect("two frames");
+    assert_eq!((shortest.animation.frame_count(), shortest.truth.frame_count()), (2, 2));
 }
 
 #[test]

@@ -100,10 +100,14 @@ fn constraints(grid: &SkirtGrid, rest: &[Vector3<f64>], params: &ClothParams) ->
 fn collide(p: &mut Vector3<f64>, capsules: &[WorldCapsule], margin: f64) -> bool {
     let mut touched = false;
     for c in capsules {
+        // Most particles are nowhere near most capsules: a box test first.
+        let reach = c.radius + margin;
+        if (0..3).any(|k| p[k] < c.a[k].min(c.b[k]) - reach || p[k] > c.a[k].max(c.b[k]) + reach) {
+            continue;
+        }
         let q = closest_on_segment(p, &c.a, &c.b);
         let d = *p - q;
         let dist = d.norm();
-        let reach = c.radius + margin;
         if dist < reach {
             // A point on the axis itself has no outward direction; push it sideways.
             let dir = if dist > 1e-12 { d / dist } else { Vector3::x() };
