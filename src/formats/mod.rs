@@ -9,6 +9,7 @@ pub mod gltf;
 pub mod mdd;
 pub mod obj;
 pub mod pc2;
+pub mod rig_json;
 pub mod vat;
 
 use std::collections::HashMap;
