@@ -2,8 +2,10 @@
 
 pub mod mesh_animation;
 pub mod rig;
+pub mod rig_stage;
 pub mod topology;
 
 pub use mesh_animation::{MeshAnimation, MeshPiece, UpAxis};
 pub use rig::{Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
+pub use rig_stage::{DetailLayer, RigStage};
 pub use topology::Topology;

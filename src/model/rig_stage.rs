@@ -1,0 +1,94 @@
+//! `RigStage`: what a rig stage in USD holds, in the core's terms: the rig (with its joint motion
+//! over the stage's frames), the mesh topology, timing and units, and the detail layer (basis as
+//! blend shapes, their weights per frame, the trained detail model).
+
+use crate::model::{Rig, Topology, UpAxis};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetailLayer {
+    /// Rest-space blend-shape offsets, one `Vec` of V offsets per shape. Shape 0 is the mean detail
+    /// (weight 1 on every frame); the others are the basis components.
+    pub shape_offsets: Vec<Vec<[f32; 3]>>,
+    /// Blend-shape weights per frame, one `Vec` of `shape_offsets.len()` weights per frame.
+    pub shape_weights: Vec<Vec<f32>>,
+    /// The trained model as the exact bytes of a model file (detail::io), when there is one.
+    pub model_payload: Vec<u8>,
+    /// Descriptive attributes of the model (also inside the payload), for tools and validation.
+    pub model_kind: String,
+    pub rotation_feature: String,
+    pub history: usize,
+    pub residual_space: String,
+    pub training_range: (f64, f64),
+    pub training_rmse_pct: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RigStage {
+    pub rig: Rig,
+    pub topology: Topology,
+    pub fps: f64,
+    /// Time code of the rig's frame 0.
+    pub start_frame: f64,
+    pub up_axis: Option<UpAxis>,
+    pub meters_per_unit: Option<f64>,
+    pub name: String,
+    pub detail: Option<DetailLayer>,
+}
+
+impl RigStage {
+    pub fn frame_count(&self) -> usize {
+        self.rig.frame_count()
+    }
+}
+
+/// `name` as a USD identifier, exactly as pxr's TfMakeValidIdentifier spells it: bytes other than
+/// ASCII letters, digits and '_' become '_' (so a two-byte UTF-8 letter gives "__"), and a leading
+/// digit becomes '_'. Joint names go
+/// through it before training so that the names stored in the detail model match the stage's.
+pub fn usd_identifier(name: &str) -> String {
+    if name.is_empty() {
+        return "_".to_string();
+    }
+    name.bytes()
+        .enumerate()
+        .map(|(i, b)| if b.is_ascii_alphabetic() || b == b'_' || (i > 0 && b.is_ascii_digit()) { b as char } else { '_' })
+        .collect()
+}
+
+/// Joint names made USD identifiers and unique among their siblings (suffix _1, _2, ...), the names
+/// the rig stage's joint paths are made of.
+pub fn usd_joint_names(names: &[String], parents: &[Option<usize>]) -> Vec<String> {
+    let mut taken = std::collections::HashSet::new();
+    let mut out = Vec::with_capacity(names.len());
+    for (j, name) in names.iter().enumerate() {
+        let base = usd_identifier(name);
+        let mut candidate = base.clone();
+        let mut k = 1;
+        while !taken.insert((parents[j], candidate.clone())) {
+            candidate = format!("{base}_{k}");
+            k += 1;
+        }
+        out.push(candidate);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn identifiers_match_pxr() {
+        // Values printed by pxr.Tf.MakeValidIdentifier (usd-core 26.11).
+        for (name, pxr) in [("abc", "abc"), ("1abc", "_abc"), ("a-b c", "a_b_c"), ("mixamorig:Hips", "mixamorig_Hips"), ("é", "__"), ("", "_")] {
+            assert_eq!(usd_identifier(name), pxr, "{name:?}");
+        }
+    }
+
+    #[test]
+    fn sibling_names_are_made_unique() {
+        let names: Vec<String> = ["root", "a b", "a-b", "a_b"].iter().map(|s| s.to_string()).collect();
+        let parents = [None, Some(0), Some(0), Some(1)];
+        assert_eq!(usd_joint_names(&names, &parents), ["root", "a_b", "a_b_1", "a_b"]);
+    }
+}
