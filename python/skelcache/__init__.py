@@ -1,0 +1,152 @@
+"""skelcache: point-cached mesh animation to an editable UsdSkel rig with learned detail, and back.
+
+The Python API over the native module (``skelcache._native``, built from the Rust crate):
+
+    import skelcache
+    anim = skelcache.read("shot.pc2", topology="shot.obj")
+    anim["positions"]            # (frames, vertices, 3) float32
+    skelcache.write("copy.mdd", anim["positions"], fps=anim["fps"])
+
+Every error of skelcache (bad input, bad request) raises ``skelcache.SkelcacheError``, a
+``ValueError`` whose message names the file, frame, vertex or byte offset.
+
+Formats read here and not in Rust register themselves with the native module on import, so that
+``read`` and the ``skelcache`` console script see them too: Alembic (.abc) through alembic3d.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Optional, TypedDict
+
+import numpy as np
+import numpy.typing as npt
+
+from . import _native
+from ._native import SkelcacheError
+
+__all__ = [
+    "Animation",
+    "GltfAnimation",
+    "GltfClip",
+    "MeshPiece",
+    "SkelcacheError",
+    "SkinTruth",
+    "read",
+    "read_gltf",
+    "write",
+]
+
+__version__: str = _native.__version__
+
+PathLike = str | os.PathLike[str]
+
+
+class MeshPiece(TypedDict):
+    """A run of vertices that came from one source mesh (a glTF primitive, a USD prim)."""
+
+    name: str
+    first_vertex: int
+    vertex_count: int
+
+
+class Animation(TypedDict):
+    """A point cache: what ``read`` returns."""
+
+    positions: npt.NDArray[np.float32]  # (frames, vertices, 3)
+    face_vertex_counts: Optional[npt.NDArray[np.int32]]  # (faces,), None without topology
+    face_vertex_indices: Optional[npt.NDArray[np.int32]]  # (sum of counts,)
+    fps: float
+    start_frame: float  # time of the first sample, in frames
+    name: str
+    up_axis: Optional[str]  # "Y", "Z" or None when the file does not say
+    meters_per_unit: Optional[float]
+    pieces: list[MeshPiece]
+
+
+class GltfClip(TypedDict):
+    name: str
+    duration: float  # seconds from the first to the last key
+
+
+class SkinTruth(TypedDict):
+    """A glTF skin as ground truth. Transforms are 4x4, row-major as numpy indexes them, acting
+    on column vectors (p' = m @ p, translation in the last column), like glTF's matrices."""
+
+    joint_names: list[str]
+    parents: npt.NDArray[np.int64]  # (J,), -1 for roots; a parent comes before its children
+    bind_transforms: npt.NDArray[np.float64]  # (J, 4, 4) world bind pose (inverse of the inverse bind matrices)
+    rest_positions: npt.NDArray[np.float32]  # (V, 3) mesh in the bind pose
+    joint_indices: npt.NDArray[np.int32]  # (V, K)
+    weights: npt.NDArray[np.float32]  # (V, K)
+    joint_world: npt.NDArray[np.float64]  # (F, J, 4, 4) world joint transforms per frame
+    skinning_method: str
+
+
+class GltfAnimation(Animation):
+    clips: list[GltfClip]
+    clip: str  # the clip that was evaluated
+    truth: Optional[SkinTruth]  # None for an animation without a skin (morph targets only)
+
+
+def _register_readers() -> None:
+    """Hands the readers written in Python to the native module (idempotent)."""
+    from . import alembic
+
+    _native.register_reader("alembic", alembic.reader)
+
+
+_register_readers()
+
+
+def read(
+    path: PathLike,
+    *,
+    topology: Optional[PathLike] = None,
+    fps: Optional[float] = None,
+    clip: Optional[str] = None,
+    prim: Optional[str] = None,
+) -> Animation:
+    """Reads a point cache of any supported format, checked (same vertex count on every frame,
+    finite positions, at least 2 frames, faces that fit).
+
+    ``topology``: the mesh giving the faces of a PC2 or MDD cache. ``fps`` and ``clip``: the
+    sampling rate and the clip of a glTF animation. ``prim``: the mesh to read in a USD or
+    Alembic file (found automatically when absent).
+    """
+    return _native.read(
+        os.fspath(path),
+        topology=None if topology is None else os.fspath(topology),
+        fps=fps,
+        clip=clip,
+        prim=prim,
+    )
+
+
+def write(
+    path: PathLike,
+    positions: npt.ArrayLike,
+    face_vertex_counts: Optional[npt.ArrayLike] = None,
+    face_vertex_indices: Optional[npt.ArrayLike] = None,
+    *,
+    fps: float = 30.0,
+    start_frame: float = 0.0,
+) -> None:
+    """Writes a point cache (the format named by the extension; a folder for an OBJ sequence),
+    atomically: the file appears whole or not at all. ``positions`` is (frames, vertices, 3)."""
+    _native.write(
+        os.fspath(path),
+        positions,
+        face_vertex_counts,
+        face_vertex_indices,
+        fps=fps,
+        start_frame=start_frame,
+    )
+
+
+def read_gltf(path: PathLike, *, fps: Optional[float] = None, clip: Optional[str] = None) -> GltfAnimation:
+    """Evaluates a glTF 2.0 animation (.gltf, .glb) into a point cache, with the file's clips and,
+    for a skinned mesh, its skin as ground truth."""
+    return _native.read_gltf(os.fspath(path), fps=fps, clip=clip)
+
+

@@ -1,0 +1,209 @@
+"""Alembic (.abc, Ogawa) point caches, read through the official PyAlembic (the alembic3d wheel).
+
+What is read: one animated PolyMesh (the first one found depth-first whose points have more than
+one sample, or the one named by ``prim``), every sample of its points, its faces, and the frame
+rate and start frame from the points' time sampling.
+
+Winding: Alembic stores faces clockwise (Maya's convention seen from the front). skelcache
+reverses every face to counter-clockwise, the convention of OBJ, glTF and USD's default
+``rightHanded`` orientation, so the faces keep their outward normals in everything skelcache
+writes. Face ``[a, b, c, d]`` in the file becomes ``[d, c, b, a]``; the face order is unchanged.
+
+Alembic records no up axis or unit; both are left unknown (Alembic from Maya and Houdini is
+conventionally Y-up; Blender converts its Z-up to Y-up on export).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from ._native import SkelcacheError
+
+__all__ = ["read_alembic", "reader", "reverse_faces", "list_polymeshes"]
+
+# Ogawa archives start with these bytes; HDF5 Alembic (the pre-2013 backend) is not read by alembic3d.
+_OGAWA_MAGIC = b"Ogawa"
+_HDF5_MAGIC = b"\x89HDF"
+
+
+def _modules():
+    try:
+        from alembic3d import Abc, AbcGeom
+    except ImportError as e:  # an optional dependency: say how to get it
+        raise SkelcacheError(
+            f"reading Alembic needs the alembic3d package (pip install alembic3d): {e}"
+        ) from None
+    return Abc, AbcGeom
+
+
+def reverse_faces(face_vertex_counts: np.ndarray, face_vertex_indices: np.ndarray) -> np.ndarray:
+    """The face vertex indices with the vertex order of every face reversed (faces stay in order)."""
+    counts = np.asarray(face_vertex_counts, dtype=np.int64)
+    indices = np.asarray(face_vertex_indices)
+    if counts.size == 0:
+        return indices.copy()
+    starts = np.cumsum(counts) - counts
+    # Slot k of a face starting at s with n vertices takes the old slot s + n - 1 - k.
+    position_in_face = np.arange(indices.size) - np.repeat(starts, counts)
+    source = np.repeat(starts + counts - 1, counts) - position_in_face
+    return indices[source]
+
+
+def _open(path: str):
+    Abc, _ = _modules()
+    if not os.path.isfile(path):
+        raise SkelcacheError(f"{path}: no such file")
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(5)
+    except OSError as e:
+        raise SkelcacheError(f"{path}: {e.strerror or e}") from None
+    if magic.startswith(_HDF5_MAGIC[:4]):
+        raise SkelcacheError(f"{path}: an HDF5 Alembic archive; only Ogawa archives are read (re-export as Ogawa)")
+    if magic != _OGAWA_MAGIC:
+        raise SkelcacheError(f"{path}: not an Alembic (Ogawa) file: it does not start with 'Ogawa' (at byte 0)")
+    try:
+        archive = Abc.IArchive(path)
+        if not archive.valid():
+            raise RuntimeError("the archive is not valid")
+    except RuntimeError as e:
+        raise SkelcacheError(f"{path}: corrupt or truncated Alembic archive: {e}") from None
+    return archive
+
+
+def _polymeshes(archive) -> list[Any]:
+    """Every PolyMesh object of the archive, depth-first in file order."""
+    _, AbcGeom = _modules()
+    found = []
+    stack = [archive.getTop()]
+    while stack:
+        obj = stack.pop()
+        if AbcGeom.IPolyMesh.matches(obj.getMetaData()):
+            found.append(obj)
+        stack.extend(reversed(list(obj.children)))
+    return found
+
+
+def list_polymeshes(path: str | os.PathLike[str]) -> list[tuple[str, int]]:
+    """(full name, number of point samples) of every PolyMesh in the archive."""
+    path = os.fspath(path)
+    Abc, AbcGeom = _modules()
+    try:
+        out = []
+        for obj in _polymeshes(_open(path)):
+            schema = AbcGeom.IPolyMesh(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema()
+            out.append((obj.getFullName(), int(schema.getNumSamples())))
+        return out
+    except RuntimeError as e:
+        raise SkelcacheError(f"{path}: corrupt Alembic archive: {e}") from None
+
+
+def _frame_timing(path: str, time_sampling, samples: int) -> tuple[float, float]:
+    """(fps, start frame) of a time sampling whose samples are evenly spaced."""
+    kind = time_sampling.getTimeSamplingType()
+    if kind.isUniform():
+        step = float(kind.getTimePerCycle())
+    else:
+        times = np.array([time_sampling.getSampleTime(i) for i in range(samples)], dtype=np.float64)
+        steps = np.diff(times)
+        step = float(np.median(steps))
+        if step <= 0 or np.max(np.abs(steps - step)) > 1e-6 * max(step, 1e-12):
+            worst = int(np.argmax(np.abs(steps - step)))
+            raise SkelcacheError(
+                f"{path}: the point samples are not evenly spaced in time (sample {worst + 1} is "
+                f"{steps[worst]:.6g} s after sample {worst}, most are {step:.6g} s apart); a point cache needs a fixed rate"
+            )
+    if not (np.isfinite(step) and step > 0):
+        raise SkelcacheError(f"{path}: the time sampling has a step of {step} s; it must be positive")
+    fps = 1.0 / step
+    start = float(time_sampling.getSampleTime(0)) * fps
+    # Rates and frames are stored as seconds in doubles: 1/24 s reads back as 24.000000000000004 fps.
+    fps = float(round(fps)) if abs(fps - round(fps)) < 1e-6 else fps
+    start = float(round(start)) if abs(start - round(start)) < 1e-6 else start
+    return fps, start
+
+
+def read_alembic(path: str | os.PathLike[str], prim: str | None = None) -> dict[str, Any]:
+    """Reads the animated PolyMesh of an Ogawa .abc as the dict ``skelcache.read`` returns.
+
+    ``prim`` names the mesh by its full name ("/Bone/BoneShape") or by its own name ("BoneShape").
+    Faces come back counter-clockwise (see the module's notes).
+    """
+    path = os.fspath(path)
+    Abc, AbcGeom = _modules()
+    archive = _open(path)
+    try:
+        meshes = _polymeshes(archive)
+        if not meshes:
+            raise SkelcacheError(f"{path}: the archive has no PolyMesh")
+        schemas = [AbcGeom.IPolyMesh(m, Abc.WrapExistingFlag.kWrapExisting).getSchema() for m in meshes]
+        names = [m.getFullName() for m in meshes]
+        if prim is not None:
+            chosen = [i for i, m in enumerate(meshes) if prim in (m.getFullName(), m.getName())]
+            if not chosen:
+                raise SkelcacheError(f"{path}: no PolyMesh named {prim!r} (the archive has {', '.join(names)})")
+            index = chosen[0]
+        else:
+            animated = [i for i, s in enumerate(schemas) if s.getNumSamples() > 1]
+            if not animated:
+                raise SkelcacheError(
+                    f"{path}: no animated PolyMesh: {', '.join(names)} each have a single sample"
+                )
+            index = animated[0]
+        obj, schema = meshes[index], schemas[index]
+        samples = int(schema.getNumSamples())
+        if samples < 2:
+            raise SkelcacheError(f"{path}: {names[index]} has {samples} sample(s); at least 2 are needed")
+
+        first = schema.getValue(Abc.ISampleSelector(0))
+        vertices = len(first.getPositions())
+        counts = np.array(first.getFaceCounts(), dtype=np.int32)
+        indices_cw = np.array(first.getFaceIndices(), dtype=np.int32)
+        changing_faces = str(schema.getTopologyVariance()).endswith("kHeterogenousTopology")
+
+        positions = np.empty((samples, vertices, 3), dtype=np.float32)
+        for s in range(samples):
+            sample = first if s == 0 else schema.getValue(Abc.ISampleSelector(s))
+            points = np.asarray(sample.getPositions(), dtype=np.float32)
+            if points.shape != (vertices, 3):
+                raise SkelcacheError(
+                    f"{path}: {names[index]} sample {s} has {len(points)} points but sample 0 has {vertices}"
+                )
+            if changing_faces and s > 0:
+                if not (
+                    np.array_equal(np.asarray(sample.getFaceCounts()), counts)
+                    and np.array_equal(np.asarray(sample.getFaceIndices()), indices_cw)
+                ):
+                    raise SkelcacheError(
+                        f"{path}: {names[index]} changes its faces at sample {s}; a point cache needs one topology"
+                    )
+            positions[s] = points
+
+        fps, start_frame = _frame_timing(path, schema.getTimeSampling(), samples)
+    except RuntimeError as e:
+        raise SkelcacheError(f"{path}: corrupt or truncated Alembic archive: {e}") from None
+
+    if counts.size and (counts.min() < 3 or int(counts.sum()) != indices_cw.size):
+        raise SkelcacheError(
+            f"{path}: {names[index]} has inconsistent faces ({counts.size} faces, counts summing to "
+            f"{int(counts.sum())}, {indices_cw.size} indices)"
+        )
+    return {
+        "positions": positions,
+        "face_vertex_counts": counts,
+        "face_vertex_indices": reverse_faces(counts, indices_cw).astype(np.int32),
+        "fps": fps,
+        "start_frame": start_frame,
+        "name": obj.getName(),
+        "up_axis": None,
+        "meters_per_unit": None,
+        "pieces": [],
+    }
+
+
+def reader(path: str, options: dict[str, Any]) -> dict[str, Any]:
+    """The reader registered with the native module for format "alembic"."""
+    return read_alembic(path, prim=options.get("prim"))
