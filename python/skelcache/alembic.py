@@ -162,7 +162,7 @@ def read_alembic(path: str | os.PathLike[str], prim: str | None = None) -> dict[
         vertices = len(first.getPositions())
         counts = np.array(first.getFaceCounts(), dtype=np.int32)
         indices_cw = np.array(first.getFaceIndices(), dtype=np.int32)
-        changing_faces = str(schema.getTopologyVariance()).endswith("kHeterogenousTopology")
+        changing_faces = schema.getTopologyVariance() == AbcGeom.MeshTopologyVariance.kHeterogenousTopology
 
         positions = np.empty((samples, vertices, 3), dtype=np.float32)
         for s in range(samples):
