@@ -1,0 +1,43 @@
+"""One command surface: the console script and the Rust binary are the same clap command line."""
+
+from __future__ import annotations
+
+import pytest
+
+from conftest import BONE_ANIM, run, rust_binary
+
+
+@pytest.mark.parametrize("args", [["--help"], ["info", "--help"], ["synth", "--help"], ["--version"]])
+def test_console_script_and_binary_print_the_same_usage(skelcache_cli, args):
+    binary = run([str(rust_binary())], *args)
+    script = run(skelcache_cli, *args)
+    assert binary.returncode == script.returncode == 0
+    assert script.stdout == binary.stdout
+    assert "skelcache" in script.stdout
+
+
+def test_usage_errors_match_too(skelcache_cli):
+    binary = run([str(rust_binary())], "info", "--no-such-flag", "x.pc2")
+    script = run(skelcache_cli, "info", "--no-such-flag", "x.pc2")
+    assert binary.returncode == script.returncode == 2
+    assert script.stderr == binary.stderr
+    assert "--no-such-flag" in script.stderr
+
+
+def test_the_binary_alone_points_alembic_to_the_python_package():
+    result = run([str(rust_binary())], "info", str(BONE_ANIM))
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Bone_Anim.abc" in lines[0] and "Python package" in lines[0]
+
+
+def test_bad_cache_is_one_line_and_exit_1(skelcache_cli, tmp_path):
+    path = tmp_path / "shot.xyz"
+    path.write_text("?")
+    result = run(skelcache_cli, "info", str(path))
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == [
+        f"skelcache: error: {path}: unknown point-cache format (expected .obj sequence folder or glob, "
+        ".pc2, .mdd, .gltf, .glb, .abc, .usd, .usda, .usdc, .usdz)"
+    ]
+    assert "Traceback" not in result.stderr
