@@ -1,0 +1,54 @@
+# skelcache: one-command setup, the main job on the built-in character, every test, every bench.
+#
+#   make demo    set everything up from scratch, then run the main job on the built-in character
+#   make test    set everything up, then run every test (Rust and Python)
+#
+# Setup is a project-local Python environment (.venv, from PyPI: requirements-dev.txt), the Rust
+# binary (cargo build --release) and the Python package with its native module built into .venv
+# (maturin develop --release). It honours CARGO_TARGET_DIR.
+
+PYTHON ?= python3
+VENV := .venv
+VENV_ABS := $(abspath $(VENV))
+PY := $(VENV)/bin/python
+TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
+BIN := $(TARGET_DIR)/release/skelcache
+SKELCACHE := $(VENV)/bin/skelcache
+DEMO := out/demo
+
+.PHONY: setup venv build demo test bench clean-venv
+
+setup: venv build
+
+# The environment is rebuilt when the requirements change.
+venv: $(VENV)/.requirements-installed
+
+$(VENV)/.requirements-installed: requirements-dev.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements-dev.txt
+	touch $@
+
+build: venv
+	cargo build --release
+	VIRTUAL_ENV=$(VENV_ABS) $(VENV)/bin/maturin develop --release --quiet
+
+demo: setup
+	$(SKELCACHE) synth --out $(DEMO)
+	$(SKELCACHE) info $(DEMO)/character.pc2 --topology $(DEMO)/character.obj
+
+# pytest exits 5 when it collects no test: that is not a failure of the suite.
+test: setup
+	cargo test
+	$(PY) -m pytest tests/python -q; status=$$?; \
+	  if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; status=0; fi; \
+	  exit $$status
+
+# Every bench prints one row of figures per case; add each new bench (a cargo example) here.
+BENCHES := bench_io
+
+bench:
+	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done
+
+clean-venv:
+	rm -rf $(VENV)
