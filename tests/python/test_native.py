@@ -36,7 +36,8 @@ def test_point_cache_round_trip(tmp_path, ext):
     skelcache.write(path, positions, fps=25.0, start_frame=0.0)
     back = skelcache.read(path)
     np.testing.assert_array_equal(back["positions"], positions)
-    assert back["fps"] == pytest.approx(25.0)
+    if ext == "mdd":  # MDD stores each frame's time in seconds; PC2 stores no rate at all
+        assert back["fps"] == pytest.approx(25.0)
     assert back["face_vertex_counts"] is None
 
 
@@ -62,7 +63,7 @@ def test_pc2_bytes_follow_the_documented_layout(tmp_path):
     (samples,) = np.frombuffer(data[28:32], "<i4")
     assert (version, points, samples) == (1, 16, 3)
     assert start == 2.0
-    assert rate * 30.0 == pytest.approx(1.0) or rate == pytest.approx(30.0)
+    assert rate == 1.0  # PC2's "sample rate" is frames per sample, not frames per second
     np.testing.assert_array_equal(np.frombuffer(data[32:], "<f4").reshape(3, 16, 3), positions)
 
 
@@ -163,7 +164,8 @@ def test_read_gltf_skin_matches_the_file(tmp_path):
     path = DATA / "gltf" / "CesiumMan.gltf"
     gltf = GLTF2().load(str(path))
     skin = gltf.skins[0]
-    names = [gltf.nodes[j].name for j in skin.joints]
+    # The reader names an unnamed joint node after its index, as CesiumMan's all are.
+    names = [gltf.nodes[j].name or f"node_{j}" for j in skin.joints]
     accessor = gltf.accessors[skin.inverseBindMatrices]
     view = gltf.bufferViews[accessor.bufferView]
     blob = gltf.get_data_from_buffer_uri(gltf.buffers[view.buffer].uri)
@@ -184,10 +186,49 @@ def test_read_gltf_skin_matches_the_file(tmp_path):
         parent_node = child_to_parent.get(joint)
         parent = truth["parents"][order[k]]
         if parent_node in skin.joints:
-            assert parent >= 0 and truth["joint_names"][parent] == gltf.nodes[parent_node].name
+            assert parent >= 0 and truth["joint_names"][parent] == names[skin.joints.index(parent_node)]
         else:
             assert parent == -1
-    v, k = truth["weights"].shape
-    assert v == 3273 and truth["joint_indices"].shape == (v, k)
-    np.testing.assert_allclose(truth["weights"].sum(axis=1), 1.0, atol=1e-3)
+    # The weights as the file stores them (CesiumMan has one primitive; 210 of its vertices do not
+    # sum to 1 and are kept as given), their joints named through the file's skin.joints.
+    primitive = gltf.meshes[0].primitives[0]
+
+    def attribute(index, dtype, width):
+        acc = gltf.accessors[index]
+        view = gltf.bufferViews[acc.bufferView]
+        start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+        item = np.dtype(dtype).itemsize * width
+        stride = view.byteStride or item
+        rows = [np.frombuffer(blob[start + i * stride : start + i * stride + item], dtype) for i in range(acc.count)]
+        return np.stack(rows)
+
+    file_weights = attribute(primitive.attributes.WEIGHTS_0, "<f4", 4)
+    assert gltf.accessors[primitive.attributes.JOINTS_0].componentType == 5123  # unsigned short
+    file_joints = attribute(primitive.attributes.JOINTS_0, "<u2", 4)
+    assert truth["weights"].shape == truth["joint_indices"].shape == (3273, 4)
+    np.testing.assert_array_equal(truth["weights"], file_weights)
+    used = file_weights > 0
+    got_names = np.array(truth["joint_names"])[truth["joint_indices"]]
+    want_names = np.array(names)[file_joints]
+    assert (got_names[used] == want_names[used]).all()
     assert truth["joint_world"].shape == (read["positions"].shape[0], len(names), 4, 4)
+
+
+@pytest.mark.parametrize("name", ["CesiumMan.gltf", "Fox.glb"])
+def test_read_gltf_truth_arrays_skin_into_the_point_cache(name):
+    # Linear blend skinning written out in numpy with the documented conventions (row-major 4x4
+    # acting on column vectors): a transposed or column-major matrix would miss by the mesh's size.
+    read = skelcache.read_gltf(DATA / "gltf" / name)
+    truth = read["truth"]
+    frames = read["positions"].shape[0]
+    assert truth["joint_world"].shape[0] == frames >= 2
+    rest = np.c_[truth["rest_positions"].astype(np.float64), np.ones(len(truth["rest_positions"]))]
+    diagonal = np.linalg.norm(np.ptp(read["positions"][0], axis=0))
+    inverse_bind = np.linalg.inv(truth["bind_transforms"])
+    for f in (0, frames // 2, frames - 1):
+        skinning = truth["joint_world"][f] @ inverse_bind
+        moved = np.einsum("jab,vb->vja", skinning, rest)
+        chosen = moved[np.arange(len(rest))[:, None], truth["joint_indices"]]
+        expected = (truth["weights"][..., None].astype(np.float64) * chosen).sum(axis=1)[:, :3]
+        assert np.abs(expected - read["positions"][f]).max() < 1e-5 * diagonal
+    assert np.abs(read["positions"][frames // 2] - read["positions"][0]).max() > 1e-3 * diagonal
