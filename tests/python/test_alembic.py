@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -162,3 +163,21 @@ def test_a_copied_archive_reads_the_same(tmp_path, truth):
     copy = tmp_path / "copy.abc"
     shutil.copyfile(BONE_ANIM, copy)
     np.testing.assert_array_equal(skelcache.read(copy)["positions"], truth[0])
+
+
+def test_console_script_prim_and_corrupt_points(skelcache_cli, tmp_path):
+    result = run(skelcache_cli, "info", str(BONE_ANIM), "--prim", "/Bone/Nose")
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == [
+        f"skelcache: error: {BONE_ANIM}: no PolyMesh named '/Bone/Nose' (the archive has /Bone/BoneShape)"
+    ]
+    # Eight 0xff bytes inside the point data decode as NaN: reported by frame and vertex.
+    data = bytearray(BONE_ANIM.read_bytes())
+    data[2_000_000:2_000_008] = b"\xff" * 8
+    corrupt = tmp_path / "corrupt.abc"
+    corrupt.write_bytes(bytes(data))
+    result = run(skelcache_cli, "info", str(corrupt), "--json")
+    assert result.returncode == 1 and result.stdout == ""
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert re.search(r"corrupt\.abc: BoneShape: frame \d+, vertex \d+ has a non-finite position", lines[0]), lines[0]
