@@ -40,7 +40,7 @@ demo: setup
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
 test: setup
 	cargo test
-	$(PY) -m pytest tests/python -q; status=$$?; \
+	SKELCACHE_BIN=$(abspath $(BIN)) $(PY) -m pytest tests/python -q; status=$$?; \
 	  if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; status=0; fi; \
 	  exit $$status
 

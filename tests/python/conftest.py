@@ -29,7 +29,9 @@ def console_script() -> list[str]:
 
 
 def rust_binary() -> Path:
-    """The Rust `skelcache` binary built by `make setup` (release) or cargo build."""
+    """The Rust `skelcache` binary: $SKELCACHE_BIN (set by `make test`), else the newest build."""
+    if os.environ.get("SKELCACHE_BIN"):
+        return Path(os.environ["SKELCACHE_BIN"])
     targets = [Path(os.environ["CARGO_TARGET_DIR"])] if os.environ.get("CARGO_TARGET_DIR") else []
     targets.append(ROOT / "target")
     for target in targets:
