@@ -11,7 +11,8 @@ Every error of skelcache (bad input, bad request) raises ``skelcache.SkelcacheEr
 ``ValueError`` whose message names the file, frame, vertex or byte offset.
 
 Formats read here and not in Rust register themselves with the native module on import, so that
-``read`` and the ``skelcache`` console script see them too: Alembic (.abc) through alembic3d.
+``read`` and the ``skelcache`` console script see them too: Alembic (.abc) through alembic3d, USD
+(.usd, .usda, .usdc, .usdz) through pxr (skelcache.usd).
 """
 
 from __future__ import annotations
@@ -89,11 +90,24 @@ class GltfAnimation(Animation):
     truth: Optional[SkinTruth]  # None for an animation without a skin (morph targets only)
 
 
+def _read_usd(path: str, options: dict[str, Any]) -> dict[str, Any]:
+    """The reader registered for format "usd": the pxr reader of skelcache.usd, imported when
+    first needed (it registers the detail-model schema before any stage is opened)."""
+    try:
+        from .usd import read_point_cache
+    except ImportError as e:
+        if (e.name or "").startswith("pxr"):
+            raise SkelcacheError(f"{path}: reading USD needs usd-core (pip install usd-core): {e}") from None
+        raise SkelcacheError(f"{path}: this installation of skelcache has no USD reader ({e})") from None
+    return read_point_cache(path, prim=options.get("prim"))
+
+
 def _register_readers() -> None:
     """Hands the readers written in Python to the native module (idempotent)."""
     from . import alembic
 
     _native.register_reader("alembic", alembic.reader)
+    _native.register_reader("usd", _read_usd)
 
 
 _register_readers()
