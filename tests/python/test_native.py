@@ -189,8 +189,8 @@ def test_read_gltf_skin_matches_the_file(tmp_path):
             assert parent >= 0 and truth["joint_names"][parent] == names[skin.joints.index(parent_node)]
         else:
             assert parent == -1
-    # The weights as the file stores them (CesiumMan has one primitive; 210 of its vertices do not
-    # sum to 1 and are kept as given), their joints named through the file's skin.joints.
+    # The weights as the file stores them, normalised per vertex (CesiumMan has one primitive; 210
+    # of its vertices sum to as little as 0.57), their joints named through the file's skin.joints.
     primitive = gltf.meshes[0].primitives[0]
 
     def attribute(index, dtype, width):
@@ -206,7 +206,7 @@ def test_read_gltf_skin_matches_the_file(tmp_path):
     assert gltf.accessors[primitive.attributes.JOINTS_0].componentType == 5123  # unsigned short
     file_joints = attribute(primitive.attributes.JOINTS_0, "<u2", 4)
     assert truth["weights"].shape == truth["joint_indices"].shape == (3273, 4)
-    np.testing.assert_array_equal(truth["weights"], file_weights)
+    np.testing.assert_allclose(truth["weights"], file_weights / file_weights.sum(axis=1, keepdims=True), rtol=1e-6, atol=1e-7)
     used = file_weights > 0
     got_names = np.array(truth["joint_names"])[truth["joint_indices"]]
     want_names = np.array(names)[file_joints]
