@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from conftest import BONE_ANIM, run, rust_binary
@@ -41,3 +43,24 @@ def test_bad_cache_is_one_line_and_exit_1(skelcache_cli, tmp_path):
         ".pc2, .mdd, .gltf, .glb, .abc, .usd, .usda, .usdc, .usdz)"
     ]
     assert "Traceback" not in result.stderr
+
+
+def test_console_script_reads_usd_through_the_registered_reader(skelcache_cli, tmp_path):
+    pytest.importorskip("skelcache.usd")  # the pxr reader lives in skelcache.usd
+    from pxr import Gf, Usd, UsdGeom, Vt
+
+    path = tmp_path / "tri.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    mesh = UsdGeom.Mesh.Define(stage, "/Tri")
+    mesh.CreateFaceVertexCountsAttr([3])
+    mesh.CreateFaceVertexIndicesAttr([0, 1, 2])
+    for t in range(3):
+        points = [Gf.Vec3f(0, 0, 0.5 * t), Gf.Vec3f(1, 0, 0), Gf.Vec3f(0, 1, 0)]
+        mesh.CreatePointsAttr().Set(Vt.Vec3fArray(points), t)
+    stage.SetTimeCodesPerSecond(24)
+    stage.GetRootLayer().Save()
+    result = run(skelcache_cli, "info", str(path), "--json")
+    assert result.returncode == 0, result.stderr
+    info = json.loads(result.stdout)
+    assert (info["format"], info["frames"], info["vertices"], info["faces"], info["fps"]) == ("usd", 3, 3, 1, 24.0)
+    assert info["bbox"]["max"] == [1.0, 1.0, 1.0]
