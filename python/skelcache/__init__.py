@@ -103,11 +103,14 @@ def _read_usd(path: str, options: dict[str, Any]) -> dict[str, Any]:
 
 
 def _register_readers() -> None:
-    """Hands the readers written in Python to the native module (idempotent)."""
+    """Hands the readers written in Python, and the bridge to pxr and alembic3d, to the native
+    module (idempotent)."""
     from . import alembic
+    from .bridge import Bridge
 
     _native.register_reader("alembic", alembic.reader)
     _native.register_reader("usd", _read_usd)
+    _native.register_bridge(Bridge())
 
 
 _register_readers()

@@ -158,7 +158,14 @@ def read_alembic(path: str | os.PathLike[str], prim: str | None = None) -> dict[
         if samples < 2:
             raise SkelcacheError(f"{path}: {names[index]} has {samples} sample(s); at least 2 are needed")
 
-        first = schema.getValue(Abc.ISampleSelector(0))
+        sampling = schema.getTimeSampling()
+
+        def sample_at(s: int):
+            # Boost.Python resolves ISampleSelector(int) to the time overload (seconds), not the
+            # index one: select each sample by its own time instead.
+            return schema.getValue(Abc.ISampleSelector(sampling.getSampleTime(s), Abc.ISampleSelector.TimeIndexType.kNearIndex))
+
+        first = sample_at(0)
         vertices = len(first.getPositions())
         counts = np.array(first.getFaceCounts(), dtype=np.int32)
         indices_cw = np.array(first.getFaceIndices(), dtype=np.int32)
@@ -166,7 +173,7 @@ def read_alembic(path: str | os.PathLike[str], prim: str | None = None) -> dict[
 
         positions = np.empty((samples, vertices, 3), dtype=np.float32)
         for s in range(samples):
-            sample = first if s == 0 else schema.getValue(Abc.ISampleSelector(s))
+            sample = first if s == 0 else sample_at(s)
             points = np.asarray(sample.getPositions(), dtype=np.float32)
             if points.shape != (vertices, 3):
                 raise SkelcacheError(
@@ -207,3 +214,49 @@ def read_alembic(path: str | os.PathLike[str], prim: str | None = None) -> dict[
 def reader(path: str, options: dict[str, Any]) -> dict[str, Any]:
     """The reader registered with the native module for format "alembic"."""
     return read_alembic(path, prim=options.get("prim"))
+
+
+def _imath_array(kind, values: np.ndarray):
+    """An imath array holding `values` (imath arrays expose a writable numpy view)."""
+    array = kind(len(values))
+    np.asarray(array)[:] = values
+    return array
+
+
+def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> None:
+    """Writes a point cache (the dict ``read`` returns) as an Ogawa .abc holding one animated
+    PolyMesh, /<name>, sampled uniformly at the animation's rate from its start frame. Faces are
+    written clockwise, Alembic's convention (the reverse of what ``read_alembic`` returns), through a
+    temporary file renamed at the end."""
+    import imath
+    from alembic3d import AbcCoreAbstract
+
+    Abc, AbcGeom = _modules()
+    path = os.fspath(path)
+    positions = np.asarray(animation["positions"], dtype=np.float32)
+    if positions.ndim != 3 or positions.shape[2] != 3 or len(positions) == 0:
+        raise SkelcacheError(f"{path}: positions must have shape (frames, vertices, 3)")
+    fps = float(animation.get("fps") or 30.0)
+    start = float(animation.get("start_frame") or 0.0)
+    counts = animation.get("face_vertex_counts")
+    counts = np.zeros(0, np.int32) if counts is None else np.asarray(counts, dtype=np.int32)
+    indices = animation.get("face_vertex_indices")
+    indices = np.zeros(0, np.int32) if indices is None else reverse_faces(counts, np.asarray(indices, dtype=np.int32)).astype(np.int32)
+    name = str(animation.get("name") or "mesh") or "mesh"
+    folder, base = os.path.split(path)
+    tmp = os.path.join(folder, f".{base}.tmp-{os.getpid()}")
+    try:
+        archive = Abc.OArchive(tmp)
+        sampling = archive.addTimeSampling(AbcCoreAbstract.TimeSampling(1.0 / fps, start / fps))
+        mesh = AbcGeom.OPolyMesh(archive.getTop(), name, sampling)
+        schema = mesh.getSchema()
+        face_indices = _imath_array(imath.IntArray, indices)
+        face_counts = _imath_array(imath.IntArray, counts)
+        for frame in positions:
+            schema.set(AbcGeom.OPolyMeshSchemaSample(_imath_array(imath.V3fArray, frame), face_indices, face_counts))
+        del schema, mesh, archive  # the archive is finished when its last reference goes
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise

@@ -1,6 +1,8 @@
 //! MDD point caches (LightWave, also Blender's and Max's): big-endian,
 //!
-//!     int32 frames, int32 points, float32 times[frames] (seconds), then frames x points x 3 float32.
+//! ```text
+//! int32 frames, int32 points, float32 times[frames] (seconds), then frames x points x 3 float32.
+//! ```
 //!
 //! Blender's exporter writes one more frame than the header counts: the mesh's rest pose, before
 //! the first counted frame. The number of stored frames is therefore derived from the file size;

@@ -4,6 +4,7 @@
 
 pub mod atomic;
 mod binary;
+pub mod bridge;
 pub mod glb_write;
 pub mod gltf;
 pub mod mdd;
@@ -148,6 +149,7 @@ pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
         Format::Mdd => mdd::write(anim, path),
         Format::Gltf if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb")) => glb_write::write_morph_animation(anim, path),
         Format::Vat => vat::write(anim, path),
+        Format::Usd | Format::Alembic => bridge::get(&format!("writing {}", path.display()))?.write_point_cache(anim, path, None),
         other => Err(Error::usage(format!(
             "{}: writing {} point caches is not supported by this build",
             path.display(),

@@ -1,7 +1,9 @@
 //! PC2 point caches (3ds Max Point Cache 2, also Blender's and Houdini's): little-endian,
 //!
-//!     char[12] "POINTCACHE2\0", int32 version (1), int32 points, float32 start frame,
-//!     float32 sample rate, int32 samples, then samples x points x 3 float32.
+//! ```text
+//! char[12] "POINTCACHE2\0", int32 version (1), int32 points, float32 start frame,
+//! float32 sample rate, int32 samples, then samples x points x 3 float32.
+//! ```
 //!
 //! The "sample rate" is, as in 3ds Max and Blender, the step between samples in scene frames
 //! (1.0 = one sample per frame, 0.5 = two). PC2 therefore stores no frames per second: the scene

@@ -21,15 +21,22 @@ def direct_read(path):
     mesh = AbcGeom.IPolyMesh(bone.getChild("BoneShape"), Abc.WrapExistingFlag.kWrapExisting)
     schema = mesh.getSchema()
     frames = []
+    sampling = schema.getTimeSampling()
     for i in range(schema.getNumSamples()):
-        sample = schema.getValue(Abc.ISampleSelector(i))
+        # Boost.Python resolves ISampleSelector(int) to the *time* overload: select by sample time.
+        selector = Abc.ISampleSelector(sampling.getSampleTime(i), Abc.ISampleSelector.TimeIndexType.kNearIndex)
+        assert selector.getRequestedTime() == sampling.getSampleTime(i)
+        sample = schema.getValue(selector)
         frames.append(np.array([[p.x, p.y, p.z] for p in sample.getPositions()], dtype=np.float32))
     first = schema.getValue(Abc.ISampleSelector(0))
     counts = [int(n) for n in first.getFaceCounts()]
     indices = [int(i) for i in first.getFaceIndices()]
     step = schema.getTimeSampling().getTimeSamplingType().getTimePerCycle()
     start = schema.getTimeSampling().getSampleTime(0)
-    return np.stack(frames), counts, indices, step, start
+    frames = np.stack(frames)
+    # Bone_Anim moves on every frame: equal neighbours mean samples were selected wrongly.
+    assert (np.abs(np.diff(frames, axis=0)).max(axis=(1, 2)) > 0).all()
+    return frames, counts, indices, step, start
 
 
 @pytest.fixture(scope="module")

@@ -61,7 +61,7 @@ def test_several_meshes_under_one_character_are_one_animation(tmp_path):
     expected = _write_cache(tmp_path / "c.usda", {"Body": rng.normal(size=(5, 3)), "Shirt": rng.normal(size=(4, 3))})
     got = read_point_cache(tmp_path / "c.usda")
     np.testing.assert_allclose(got["positions"], np.concatenate([expected["Body"], expected["Shirt"]], axis=1), atol=1e-6)
-    assert [p[0] for p in got["pieces"]] == ["/Char/Body", "/Char/Shirt"]
+    assert [p["name"] for p in got["pieces"]] == ["/Char/Body", "/Char/Shirt"]
     # faces of the second mesh are shifted past the first's points
     assert got["face_vertex_indices"].max() == 8
 

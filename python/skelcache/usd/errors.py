@@ -1,5 +1,7 @@
 """The exception every USD path raises for bad input: one clear line naming the file or prim."""
 
+from .._native import SkelcacheError
 
-class UsdInputError(ValueError):
+
+class UsdInputError(SkelcacheError):
     pass

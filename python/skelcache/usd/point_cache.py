@@ -106,7 +106,7 @@ def read_point_cache(path: str | Path, prim: str | None = None, world: bool = Fa
             raise UsdInputError(f"{path}: {mesh_path} faceVertexIndices refer to vertex {face_indices.max()} but the mesh has {vertex_count} points")
         counts.append(face_counts)
         indices.append(face_indices + first)
-        pieces.append((mesh_path, first, vertex_count))
+        pieces.append({"name": mesh_path, "first_vertex": first, "vertex_count": vertex_count})
         frames_per_mesh.append(np.asarray(frames, dtype=np.float32))
         first += vertex_count
     positions = np.concatenate(frames_per_mesh, axis=1)

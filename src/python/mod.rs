@@ -6,6 +6,8 @@
 //! 4x4 transforms row-major as numpy indexes them (`m[i, j]` is row i, column j), acting on column
 //! vectors (`p' = m @ p`, translation in the last column), as in glTF and nalgebra.
 
+mod bridge;
+
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -361,6 +363,14 @@ fn register_reader(format_name: &str, reader: Bound<'_, PyAny>) -> PyResult<()> 
     Ok(())
 }
 
+/// Registers the object that reaches pxr and alembic3d for the core (python/skelcache/bridge.py):
+/// rig stages, USD / Alembic point-cache writing, validation.
+#[pyfunction]
+fn register_bridge(bridge: Bound<'_, PyAny>) -> PyResult<()> {
+    crate::formats::bridge::register(Arc::new(bridge::PyBridge(bridge.unbind())));
+    Ok(())
+}
+
 /// Runs the skelcache command line (`argv[0]` is the program name) and returns its exit code.
 #[pyfunction]
 fn run_cli(py: Python<'_>, argv: Vec<String>) -> i32 {
@@ -386,6 +396,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write, m)?)?;
     m.add_function(wrap_pyfunction!(read_gltf, m)?)?;
     m.add_function(wrap_pyfunction!(register_reader, m)?)?;
+    m.add_function(wrap_pyfunction!(register_bridge, m)?)?;
     m.add_function(wrap_pyfunction!(run_cli, m)?)?;
     Ok(())
 }

@@ -1,0 +1,104 @@
+"""Layers written over an existing rig stage: the predicted blend-shape weights of an edited motion
+(`skelcache resolve`), and the joint motion of a new performance (`skelcache fit-pose`). Each layer
+sublayers the stage it was computed from, so opening it shows the result composed over the rig."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UsdInputError
+from .point_cache import _open_stage
+from .rig_stage import local_transforms, _gf_matrices
+
+
+def _animation_path(stage, path: Path):
+    from pxr import Usd, UsdSkel
+
+    for prim in Usd.PrimRange(stage.GetPseudoRoot()):
+        if prim.IsA(UsdSkel.Skeleton):
+            rel = prim.GetRelationship("skel:animationSource")
+            if rel and rel.GetTargets():
+                return rel.GetTargets()[0]
+    raise UsdInputError(f"{path}: no Skeleton with a skel:animationSource: this is not a rig stage")
+
+
+def _new_layer_over(source: Path, out: Path):
+    """A new stage at a temporary beside `out`, sublayering `source` by a path relative to `out`."""
+    from pxr import Usd, UsdGeom
+
+    if out.suffix not in (".usd", ".usda", ".usdc"):
+        raise UsdInputError(f"{out}: a layer must be .usd, .usda or .usdc")
+    tmp = out.with_name(f".{out.stem}.tmp-{os.getpid()}{out.suffix}")
+    layer_stage = Usd.Stage.CreateNew(str(tmp))
+    relative = os.path.relpath(source.resolve(), out.resolve().parent)
+    layer_stage.GetRootLayer().subLayerPaths.append(relative)
+    composed = _open_stage(source)
+    layer_stage.SetTimeCodesPerSecond(composed.GetTimeCodesPerSecond())
+    layer_stage.SetFramesPerSecond(composed.GetFramesPerSecond())
+    UsdGeom.SetStageUpAxis(layer_stage, UsdGeom.GetStageUpAxis(composed))
+    UsdGeom.SetStageMetersPerUnit(layer_stage, UsdGeom.GetStageMetersPerUnit(composed))
+    if composed.GetDefaultPrim():
+        layer_stage.GetRootLayer().defaultPrim = composed.GetDefaultPrim().GetName()
+    return layer_stage, composed, tmp
+
+
+def _save(layer_stage, tmp: Path, out: Path) -> None:
+    layer_stage.GetRootLayer().Save()
+    os.replace(tmp, out)
+
+
+def write_shape_weights_layer(source: str | Path, out: str | Path, times: list[float], weights: np.ndarray) -> Path:
+    """An override layer over `source` holding only blendShapeWeights at `times` (F,) (F, B)."""
+    from pxr import Sdf, Vt
+
+    source, out = Path(source), Path(out)
+    layer_stage, composed, tmp = _new_layer_over(source, out)
+    try:
+        anim_path = _animation_path(composed, source)
+        layer_stage.SetStartTimeCode(float(times[0]))
+        layer_stage.SetEndTimeCode(float(times[-1]))
+        attr = layer_stage.OverridePrim(anim_path).CreateAttribute("blendShapeWeights", Sdf.ValueTypeNames.FloatArray)
+        for t, w in zip(times, np.asarray(weights, dtype=np.float32)):
+            attr.Set(Vt.FloatArray.FromNumpy(w), float(t))
+        _save(layer_stage, tmp, out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return out
+
+
+def write_animation_layer(source: str | Path, out: str | Path, rig: dict) -> Path:
+    """A layer over `source` whose SkelAnimation holds `rig`'s joint motion (and blend-shape
+    weights) over its frames, replacing the source's samples."""
+    from pxr import Sdf, UsdSkel, Vt
+
+    source, out = Path(source), Path(out)
+    layer_stage, composed, tmp = _new_layer_over(source, out)
+    try:
+        anim_path = _animation_path(composed, source)
+        world = np.asarray(rig["joint_world"], dtype=np.float64)
+        start = float(rig.get("start_frame", 0.0))
+        layer_stage.SetStartTimeCode(start)
+        layer_stage.SetEndTimeCode(start + len(world) - 1)
+        over = layer_stage.OverridePrim(anim_path)
+        translations = over.CreateAttribute("translations", Sdf.ValueTypeNames.Float3Array)
+        rotations = over.CreateAttribute("rotations", Sdf.ValueTypeNames.QuatfArray)
+        scales = over.CreateAttribute("scales", Sdf.ValueTypeNames.Half3Array)
+        local = local_transforms(world, [int(p) for p in rig["parents"]])
+        for f in range(len(world)):
+            t, r, s = UsdSkel.DecomposeTransforms(_gf_matrices(local[f]))
+            translations.Set(t, start + f)
+            rotations.Set(r, start + f)
+            scales.Set(s, start + f)
+        if rig.get("blend_shape_weights") is not None:
+            attr = over.CreateAttribute("blendShapeWeights", Sdf.ValueTypeNames.FloatArray)
+            for f, w in enumerate(np.asarray(rig["blend_shape_weights"], dtype=np.float32)):
+                attr.Set(Vt.FloatArray.FromNumpy(w), start + f)
+        _save(layer_stage, tmp, out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return out

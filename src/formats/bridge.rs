@@ -1,0 +1,52 @@
+//! USD and Alembic go through the Python package: pxr (usd-core) composes layers the way every USD
+//! tool does, and alembic3d is the reference Alembic library. The package registers a `Bridge` when
+//! it loads; without one (the bare Rust binary), every path that needs it says so.
+//! Point caches are read through `formats::register_external_reader`; everything else is here.
+
+use std::path::Path;
+use std::sync::{Arc, Mutex, OnceLock};
+
+use crate::error::{Error, Result};
+use crate::model::{MeshAnimation, RigStage};
+
+pub trait Bridge: Send + Sync {
+    /// Writes a rig stage (usda / usdc by extension).
+    fn write_rig_stage(&self, stage: &RigStage, path: &Path) -> Result<()>;
+    /// Reads a composed rig stage, its joint motion evaluated by UsdSkel on every whole time code
+    /// of `frames` (first, last), or of the stage's range.
+    fn read_rig_stage(&self, path: &Path, frames: Option<(f64, f64)>) -> Result<RigStage>;
+    /// Writes a point cache that Rust does not write itself (USD, Alembic), with an optional
+    /// per-frame confidence.
+    fn write_point_cache(&self, anim: &MeshAnimation, path: &Path, confidence: Option<&[f64]>) -> Result<()>;
+    /// Writes an override layer over `rig` holding only the blend-shape weights at `times`.
+    fn write_shape_weights_layer(&self, rig: &Path, out: &Path, times: &[f64], weights: &[Vec<f32>]) -> Result<()>;
+    /// Writes a layer that sublayers `rig` and holds `stage`'s joint motion and shape weights as the
+    /// rig's SkelAnimation over `stage`'s frames.
+    fn write_animation_layer(&self, rig: &Path, out: &Path, stage: &RigStage) -> Result<()>;
+    /// Validates a stage, prints the report (JSON or text), returns the exit code (0, 1, 2).
+    fn validate(&self, path: &Path, json: bool) -> Result<i32>;
+}
+
+fn slot() -> &'static Mutex<Option<Arc<dyn Bridge>>> {
+    static BRIDGE: OnceLock<Mutex<Option<Arc<dyn Bridge>>>> = OnceLock::new();
+    BRIDGE.get_or_init(|| Mutex::new(None))
+}
+
+pub fn register(bridge: Arc<dyn Bridge>) {
+    *slot().lock().expect("bridge registry poisoned") = Some(bridge);
+}
+
+/// The registered bridge, or an error saying that `what` needs the Python package.
+pub fn get(what: &str) -> Result<Arc<dyn Bridge>> {
+    slot().lock().expect("bridge registry poisoned").clone().ok_or_else(|| {
+        Error::usage(format!(
+            "{what} needs USD / Alembic through the Python package (pxr, alembic3d): run the `skelcache` console script of the project's .venv (make setup), not the bare Rust binary"
+        ))
+    })
+}
+
+/// True when a path is written through the bridge rather than by a Rust writer.
+pub fn writes(path: &Path) -> bool {
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    matches!(ext.as_str(), "usd" | "usda" | "usdc" | "abc")
+}

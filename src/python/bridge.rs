@@ -1,0 +1,231 @@
+//! The `Bridge` the Python package registers (python/skelcache/bridge.py): rig stages and point
+//! caches that go through pxr and alembic3d, seen from Rust. This file only converts `RigStage`
+//! to and from the rig dict of python/skelcache/usd/__init__.py.
+
+use std::path::Path;
+
+use numpy::ndarray::{Array2, Array3, Array4};
+use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+
+use super::{animation_dict, contiguous, exception_message, topology_from, transforms_array};
+use crate::error::{Error, Result};
+use crate::formats::bridge::Bridge;
+use crate::model::{DetailLayer, MeshAnimation, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
+
+pub(super) struct PyBridge(pub Py<PyAny>);
+
+fn call<'py>(py: Python<'py>, bridge: &Py<PyAny>, method: &str, path: &Path, args: impl pyo3::call::PyCallArgs<'py>) -> Result<Bound<'py, PyAny>> {
+    bridge.bind(py).call_method1(method, args).map_err(|e| Error::format(path, None, exception_message(py, &e, path)))
+}
+
+fn shaped<T: numpy::Element>(py: Python<'_>, shape: &[usize], data: Vec<T>) -> PyResult<Bound<'_, PyAny>> {
+    let err = |e: numpy::ndarray::ShapeError| pyo3::exceptions::PyValueError::new_err(e.to_string());
+    Ok(match *shape {
+        [a, b] => Array2::from_shape_vec((a, b), data).map_err(err)?.into_pyarray(py).into_any(),
+        [a, b, c] => Array3::from_shape_vec((a, b, c), data).map_err(err)?.into_pyarray(py).into_any(),
+        [a, b, c, d] => Array4::from_shape_vec((a, b, c, d), data).map_err(err)?.into_pyarray(py).into_any(),
+        _ => data.into_pyarray(py).into_any(),
+    })
+}
+
+fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py, PyDict>> {
+    let rig = &stage.rig;
+    let (j, v, k) = (rig.skeleton.joint_count(), rig.rest_positions.len(), rig.weights.influences);
+    let d = PyDict::new(py);
+    d.set_item("rest_positions", shaped(py, &[v, 3], rig.rest_positions.iter().flatten().copied().collect::<Vec<f32>>())?)?;
+    d.set_item("face_vertex_counts", stage.topology.face_vertex_counts.iter().map(|&n| n as i32).collect::<Vec<i32>>().into_pyarray(py))?;
+    d.set_item("face_vertex_indices", stage.topology.face_vertex_indices.iter().map(|&n| n as i32).collect::<Vec<i32>>().into_pyarray(py))?;
+    d.set_item("joint_names", rig.skeleton.joint_names.clone())?;
+    d.set_item("parents", rig.skeleton.parents.iter().map(|p| p.map_or(-1, |p| p as i64)).collect::<Vec<i64>>())?;
+    d.set_item("bind_transforms", shaped(py, &[j, 4, 4], transforms_array(&rig.skeleton.bind_transforms))?)?;
+    d.set_item("joint_world", shaped(py, &[rig.frame_count(), j, 4, 4], transforms_array(&rig.joint_world))?)?;
+    d.set_item("joint_indices", shaped(py, &[v, k], rig.weights.joint_indices.iter().map(|&i| i as i32).collect::<Vec<i32>>())?)?;
+    d.set_item("joint_weights", shaped(py, &[v, k], rig.weights.weights.clone())?)?;
+    d.set_item("fps", stage.fps)?;
+    d.set_item("start_frame", stage.start_frame)?;
+    d.set_item("up_axis", match stage.up_axis { Some(UpAxis::Z) => "Z", _ => "Y" })?;
+    d.set_item("meters_per_unit", stage.meters_per_unit)?;
+    d.set_item("skinning_method", match rig.method { SkinningMethod::DualQuaternion => "dualQuaternion", SkinningMethod::Linear => "linear" })?;
+    d.set_item("name", &stage.name)?;
+    if let Some(detail) = &stage.detail {
+        let shapes = detail.shape_offsets.len();
+        d.set_item("blend_shape_offsets", shaped(py, &[shapes, v, 3], detail.shape_offsets.iter().flatten().flatten().copied().collect::<Vec<f32>>())?)?;
+        d.set_item("blend_shape_weights", shaped(py, &[detail.shape_weights.len(), shapes], detail.shape_weights.iter().flatten().copied().collect::<Vec<f32>>())?)?;
+        if !detail.model_payload.is_empty() {
+            let m = PyDict::new(py);
+            m.set_item("model_type", &detail.model_kind)?;
+            m.set_item("vertex_count", v)?;
+            m.set_item("basis_size", shapes)?;
+            m.set_item("rotation_feature", &detail.rotation_feature)?;
+            m.set_item("history", detail.history)?;
+            m.set_item("residual_space", &detail.residual_space)?;
+            m.set_item("training_range", detail.training_range)?;
+            m.set_item("training_rmse_pct", detail.training_rmse_pct)?;
+            m.set_item("payload", PyBytes::new(py, &detail.model_payload))?;
+            d.set_item("detail_model", m)?;
+        }
+    }
+    Ok(d)
+}
+
+/// A numpy array (any dtype numpy converts) as flat f64 values with its shape.
+fn f64_array(obj: &Bound<'_, PyAny>, what: &str, context: &Path) -> Result<(Vec<f64>, Vec<usize>)> {
+    let bad = |msg: String| Error::format(context, None, format!("{what}: {msg}"));
+    let array = contiguous(obj, "float64").map_err(|e| bad(format!("not a number array: {e}")))?;
+    let array = array.downcast::<PyArrayDyn<f64>>().map_err(|e| bad(format!("not a number array: {e}")))?;
+    let shape = array.shape().to_vec();
+    let readonly = array.readonly();
+    let flat = readonly.as_slice().map_err(|e| bad(format!("not contiguous: {e}")))?.to_vec();
+    Ok((flat, shape))
+}
+
+fn expect_shape(shape: &[usize], expected: &[Option<usize>], what: &str, context: &Path) -> Result<()> {
+    let ok = shape.len() == expected.len() && shape.iter().zip(expected).all(|(s, e)| e.is_none_or(|e| *s == e));
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::format(context, None, format!("{what} has shape {shape:?}, expected {expected:?} (None = any)")))
+    }
+}
+
+fn transforms(flat: &[f64]) -> Vec<Transform> {
+    flat.chunks_exact(16).map(|m| Transform::from_row_slice(m)).collect()
+}
+
+fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage> {
+    let bad = |msg: String| Error::format(path, None, msg);
+    let dict = value.downcast::<PyDict>().map_err(|_| bad("the bridge did not return a dict".into()))?;
+    let item = |key: &str| -> Result<Bound<'_, PyAny>> {
+        dict.get_item(key).ok().flatten().filter(|v| !v.is_none()).ok_or_else(|| bad(format!("the rig has no {key:?}")))
+    };
+    let optional = |key: &str| dict.get_item(key).ok().flatten().filter(|v| !v.is_none());
+    let (rest, rest_shape) = f64_array(&item("rest_positions")?, "rest_positions", path)?;
+    expect_shape(&rest_shape, &[None, Some(3)], "rest_positions", path)?;
+    let v = rest_shape[0];
+    let names: Vec<String> = item("joint_names")?.extract().map_err(|_| bad("joint_names is not a list of strings".into()))?;
+    let j = names.len();
+    let parents_raw: Vec<i64> = item("parents")?.extract().map_err(|_| bad("parents is not a list of integers".into()))?;
+    let parents = parents_raw.iter().map(|&p| if p < 0 { None } else { Some(p as usize) }).collect();
+    let (bind, bind_shape) = f64_array(&item("bind_transforms")?, "bind_transforms", path)?;
+    expect_shape(&bind_shape, &[Some(j), Some(4), Some(4)], "bind_transforms", path)?;
+    let (world, world_shape) = f64_array(&item("joint_world")?, "joint_world", path)?;
+    expect_shape(&world_shape, &[None, Some(j), Some(4), Some(4)], "joint_world", path)?;
+    let (indices, indices_shape) = f64_array(&item("joint_indices")?, "joint_indices", path)?;
+    expect_shape(&indices_shape, &[Some(v), None], "joint_indices", path)?;
+    let (weights, weights_shape) = f64_array(&item("joint_weights")?, "joint_weights", path)?;
+    expect_shape(&weights_shape, &indices_shape.iter().map(|&s| Some(s)).collect::<Vec<_>>(), "joint_weights", path)?;
+    let skeleton = Skeleton { joint_names: names, parents, bind_transforms: transforms(&bind) };
+    skeleton.check().map_err(|e| bad(e.to_string()))?;
+    let method = match optional("skinning_method").and_then(|m| m.extract::<String>().ok()).as_deref() {
+        Some("dualQuaternion") => SkinningMethod::DualQuaternion,
+        _ => SkinningMethod::Linear,
+    };
+    let rig = Rig {
+        skeleton,
+        weights: SkinWeights {
+            influences: indices_shape[1],
+            joint_indices: indices.iter().map(|&i| i as u32).collect(),
+            weights: weights.iter().map(|&w| w as f32).collect(),
+        },
+        rest_positions: rest.chunks_exact(3).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect(),
+        joint_world: transforms(&world),
+        method,
+    };
+    let topology = topology_from(optional("face_vertex_counts").as_ref(), optional("face_vertex_indices").as_ref(), &path.display().to_string())?
+        .unwrap_or_default();
+    let number = |key: &str| optional(key).and_then(|x| x.extract::<f64>().ok());
+    let detail = match optional("blend_shape_offsets") {
+        None => None,
+        Some(offsets) => {
+            let (offsets, shape) = f64_array(&offsets, "blend_shape_offsets", path)?;
+            expect_shape(&shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
+            let (weights, wshape) = f64_array(&item("blend_shape_weights")?, "blend_shape_weights", path)?;
+            expect_shape(&wshape, &[Some(world_shape[0]), Some(shape[0])], "blend_shape_weights", path)?;
+            let model = optional("detail_model");
+            let text = |key: &str, default: &str| -> String {
+                model.as_ref().and_then(|m| m.get_item(key).ok()).and_then(|x| x.extract::<String>().ok()).unwrap_or_else(|| default.to_string())
+            };
+            let payload: Vec<u8> = model.as_ref().and_then(|m| m.get_item("payload").ok()).and_then(|p| p.extract::<Vec<u8>>().ok()).unwrap_or_default();
+            let history = model.as_ref().and_then(|m| m.get_item("history").ok()).and_then(|x| x.extract::<usize>().ok()).unwrap_or(1);
+            let range = model.as_ref().and_then(|m| m.get_item("training_range").ok()).and_then(|x| x.extract::<(f64, f64)>().ok()).unwrap_or((0.0, 0.0));
+            let rmse = model.as_ref().and_then(|m| m.get_item("training_rmse_pct").ok()).and_then(|x| x.extract::<f64>().ok()).unwrap_or(0.0);
+            Some(DetailLayer {
+                shape_offsets: offsets.chunks_exact(v * 3).map(|s| s.chunks_exact(3).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect()).collect(),
+                shape_weights: weights.chunks_exact(shape[0].max(1)).map(|w| w.iter().map(|&x| x as f32).collect()).collect(),
+                model_payload: payload,
+                model_kind: text("model_type", "none"),
+                rotation_feature: text("rotation_feature", "expMap"),
+                history,
+                residual_space: text("residual_space", "rest"),
+                training_range: range,
+                training_rmse_pct: rmse,
+            })
+        }
+    };
+    Ok(RigStage {
+        rig,
+        topology,
+        fps: number("fps").unwrap_or(30.0),
+        start_frame: number("start_frame").unwrap_or(0.0),
+        up_axis: match optional("up_axis").and_then(|a| a.extract::<String>().ok()).as_deref() {
+            Some("Z") | Some("z") => Some(UpAxis::Z),
+            Some(_) => Some(UpAxis::Y),
+            None => None,
+        },
+        meters_per_unit: number("meters_per_unit"),
+        name: optional("name").and_then(|n| n.extract::<String>().ok()).unwrap_or_else(|| "Character".into()),
+        detail,
+    })
+}
+
+fn to_py(py: Python<'_>, path: &Path, e: PyErr) -> Error {
+    Error::format(path, None, exception_message(py, &e, path))
+}
+
+impl Bridge for PyBridge {
+    fn write_rig_stage(&self, stage: &RigStage, path: &Path) -> Result<()> {
+        Python::attach(|py| {
+            let d = rig_stage_dict(py, stage).map_err(|e| to_py(py, path, e))?;
+            call(py, &self.0, "write_rig_stage", path, (path.display().to_string(), d)).map(|_| ())
+        })
+    }
+
+    fn read_rig_stage(&self, path: &Path, frames: Option<(f64, f64)>) -> Result<RigStage> {
+        Python::attach(|py| {
+            let value = call(py, &self.0, "read_rig_stage", path, (path.display().to_string(), frames))?;
+            rig_stage_from_dict(&value, path)
+        })
+    }
+
+    fn write_point_cache(&self, anim: &MeshAnimation, path: &Path, confidence: Option<&[f64]>) -> Result<()> {
+        Python::attach(|py| {
+            let d = animation_dict(py, anim).map_err(|e| to_py(py, path, e))?;
+            let confidence = confidence.map(|c| c.to_vec());
+            call(py, &self.0, "write_point_cache", path, (path.display().to_string(), d, confidence)).map(|_| ())
+        })
+    }
+
+    fn write_shape_weights_layer(&self, rig: &Path, out: &Path, times: &[f64], weights: &[Vec<f32>]) -> Result<()> {
+        Python::attach(|py| {
+            let shapes = weights.first().map_or(0, |w| w.len());
+            let w = shaped(py, &[weights.len(), shapes], weights.iter().flatten().copied().collect::<Vec<f32>>()).map_err(|e| to_py(py, out, e))?;
+            call(py, &self.0, "write_shape_weights_layer", out, (rig.display().to_string(), out.display().to_string(), times.to_vec(), w)).map(|_| ())
+        })
+    }
+
+    fn write_animation_layer(&self, rig: &Path, out: &Path, stage: &RigStage) -> Result<()> {
+        Python::attach(|py| {
+            let d = rig_stage_dict(py, stage).map_err(|e| to_py(py, out, e))?;
+            call(py, &self.0, "write_animation_layer", out, (rig.display().to_string(), out.display().to_string(), d)).map(|_| ())
+        })
+    }
+
+    fn validate(&self, path: &Path, json: bool) -> Result<i32> {
+        Python::attach(|py| {
+            let code = call(py, &self.0, "validate", path, (path.display().to_string(), json))?;
+            code.extract::<i32>().map_err(|_| Error::usage("the validator did not return an exit code"))
+        })
+    }
+}
