@@ -10,6 +10,7 @@ pub mod formats;
 pub mod math;
 pub mod model;
 pub mod progress;
+pub mod rig;
 pub mod synth;
 
 #[cfg(feature = "python")]

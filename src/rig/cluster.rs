@@ -1,0 +1,280 @@
+//! Motion segmentation: vertices grouped into near-rigid clusters, each following one rigid motion
+//! per frame. Starts from one cluster and splits the worst-fitting one (seeded at its worst vertex,
+//! after Le and Deng's SSDR initialisation) until the bone count or the target error is reached;
+//! after each split a few reassignment passes let boundaries settle.
+
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+use crate::rig::rigid::{RigidFitSums, RigidMotion};
+use crate::rig::{point, Samples};
+
+#[derive(Debug, Clone)]
+pub struct ClusterOptions {
+    /// Number of clusters wanted (the maximum when a target error is given).
+    pub max_clusters: usize,
+    /// Stop splitting once the RMS vertex error (in scene units) is at or below this.
+    pub target_rms: Option<f64>,
+    /// Reassignment passes after each split.
+    pub passes: usize,
+}
+
+#[derive(Debug, Clone)]
+pub struct Segmentation {
+    /// Cluster of each vertex, 0..cluster_count.
+    pub labels: Vec<usize>,
+    pub cluster_count: usize,
+    /// Rigid motion of each cluster per frame of the samples: entry `f * cluster_count + c`.
+    pub motions: Vec<RigidMotion>,
+    /// RMS vertex error of the hard assignment, scene units.
+    pub rms: f64,
+}
+
+/// Rigid motion of every cluster in every frame of `samples`, fitted to the cluster's members.
+/// A cluster with fewer than three members keeps the motion of `fallback` (when given) or identity.
+pub fn fit_cluster_motions(
+    samples: &Samples,
+    labels: &[usize],
+    cluster_count: usize,
+    fallback: Option<&[RigidMotion]>,
+) -> Vec<RigidMotion> {
+    let mut members = vec![0usize; cluster_count];
+    for &l in labels {
+        members[l] += 1;
+    }
+    samples
+        .frames
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(f, frame)| {
+            let mut sums = vec![RigidFitSums::new(); cluster_count];
+            for (v, &l) in labels.iter().enumerate() {
+                sums[l].add(&samples.rest[v], &point(&frame[v]), 1.0);
+            }
+            let members = &members;
+            sums.into_iter().enumerate().map(move |(c, s)| {
+                let keep = fallback.map_or(RigidMotion::identity(), |m| m[f * cluster_count + c]);
+                if members[c] >= 3 {
+                    s.solve().unwrap_or(keep)
+                } else {
+                    keep
+                }
+            })
+        })
+        .collect()
+}
+
+/// Squared error of vertex `v` under the motions of cluster `c`, summed over the frames.
+#[inline]
+fn vertex_error(samples: &Samples, motions: &[RigidMotion], count: usize, v: usize, c: usize) -> f64 {
+    let x = &samples.rest[v];
+    samples
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(f, frame)| (motions[f * count + c].apply(x) - point(&frame[v])).norm_squared())
+        .sum()
+}
+
+/// Segments the vertices of `samples` into near-rigid clusters. `neighbours` (mesh edges) limits
+/// where a boundary can move in one pass; vertices without neighbours may join any cluster.
+pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOptions) -> Segmentation {
+    let n = samples.vertex_count();
+    let frames = samples.frames.len().max(1);
+    let mut labels = vec![0usize; n];
+    let mut count = 1usize;
+    let mut motions = fit_cluster_motions(samples, &labels, count, None);
+    let mut errors: Vec<f64> = (0..n).into_par_iter().map(|v| vertex_error(samples, &motions, count, v, 0)).collect();
+    let mut unsplittable = vec![false; 1];
+    let total = |errors: &[f64]| errors.iter().sum::<f64>();
+    let rms_of = |sum: f64| (sum / (n * frames) as f64).sqrt();
+    // Splitting stops when the worst cluster's error is a negligible fraction of the motion's
+    // scale: a static or rigid animation needs no more bones.
+    let scale: f64 = {
+        let (lo, hi) = bounds(&samples.rest);
+        (hi - lo).norm_squared().max(f64::MIN_POSITIVE)
+    };
+    let negligible = 1e-14 * scale * (n * frames) as f64;
+    let mut attempts = 0;
+    while count < options.max_clusters && attempts < 4 * options.max_clusters {
+        attempts += 1;
+        if let Some(target) = options.target_rms {
+            if rms_of(total(&errors)) <= target {
+                break;
+            }
+        }
+        let mut cluster_error = vec![0.0; count];
+        for v in 0..n {
+            cluster_error[labels[v]] += errors[v];
+        }
+        let Some(worst) = (0..count)
+            .filter(|&c| !unsplittable[c])
+            .max_by(|&a, &b| cluster_error[a].total_cmp(&cluster_error[b]).then(b.cmp(&a)))
+        else {
+            break;
+        };
+        if cluster_error[worst] <= negligible {
+            break;
+        }
+        match split(samples, &labels, &errors, count, &motions, worst) {
+            Some(new_labels) => {
+                labels = new_labels;
+                count += 1;
+                unsplittable.push(false);
+                unsplittable.iter_mut().for_each(|u| *u = false);
+                motions = fit_cluster_motions(samples, &labels, count, None);
+                for _ in 0..options.passes {
+                    let moved = reassign(samples, neighbours, &mut labels, count, &motions);
+                    let (l, c) = compact(&labels, count);
+                    if c != count {
+                        labels = l;
+                        count = c;
+                        unsplittable.truncate(count);
+                        motions = fit_cluster_motions(samples, &labels, count, None);
+                    } else {
+                        motions = fit_cluster_motions(samples, &labels, count, Some(&motions));
+                    }
+                    if moved == 0 {
+                        break;
+                    }
+                }
+                errors = (0..n).into_par_iter().map(|v| vertex_error(samples, &motions, count, v, labels[v])).collect();
+            }
+            None => unsplittable[worst] = true,
+        }
+    }
+    let rms = rms_of(total(&errors));
+    Segmentation { labels, cluster_count: count, motions, rms }
+}
+
+/// Splits cluster `c`: a new cluster grows from the worst-fitting member's rest-space neighbourhood,
+/// then two-way Lloyd passes share the members between the old and the new motion. None when the
+/// cluster is too small or the split does not hold (one side ends with fewer than three vertices).
+fn split(
+    samples: &Samples,
+    labels: &[usize],
+    errors: &[f64],
+    count: usize,
+    motions: &[RigidMotion],
+    c: usize,
+) -> Option<Vec<usize>> {
+    let members: Vec<usize> = (0..labels.len()).filter(|&v| labels[v] == c).collect();
+    if members.len() < 6 {
+        return None;
+    }
+    let seed = *members.iter().max_by(|&&a, &&b| errors[a].total_cmp(&errors[b]).then(b.cmp(&a)))?;
+    let mut by_distance: Vec<(f64, usize)> =
+        members.iter().map(|&v| ((samples.rest[v] - samples.rest[seed]).norm_squared(), v)).collect();
+    by_distance.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let grow = (members.len() / 4).max(3);
+    let mut side: Vec<bool> = vec![false; members.len()]; // true: the new cluster
+    let index_of = |v: usize| members.binary_search(&v).unwrap_or(0);
+    for &(_, v) in &by_distance[..grow] {
+        side[index_of(v)] = true;
+    }
+    let frames = samples.frames.len();
+    let old: Vec<RigidMotion> = (0..frames).map(|f| motions[f * count + c]).collect();
+    let mut pair = [old.clone(), old];
+    for _ in 0..6 {
+        for (s, motions) in pair.iter_mut().enumerate() {
+            let fitted: Vec<RigidMotion> = samples
+                .frames
+                .par_iter()
+                .enumerate()
+                .map(|(f, frame)| {
+                    let mut sums = RigidFitSums::new();
+                    for (i, &v) in members.iter().enumerate() {
+                        if side[i] == (s == 1) {
+                            sums.add(&samples.rest[v], &point(&frame[v]), 1.0);
+                        }
+                    }
+                    sums.solve().unwrap_or(motions[f])
+                })
+                .collect();
+            *motions = fitted;
+        }
+        let new_side: Vec<bool> = members
+            .par_iter()
+            .map(|&v| vertex_error(samples, &pair[1], 1, v, 0) < vertex_error(samples, &pair[0], 1, v, 0))
+            .collect();
+        let changed = new_side != side;
+        side = new_side;
+        let grown = side.iter().filter(|&&s| s).count();
+        if grown < 3 || members.len() - grown < 3 {
+            return None;
+        }
+        if !changed {
+            break;
+        }
+    }
+    let mut labels = labels.to_vec();
+    for (i, &v) in members.iter().enumerate() {
+        if side[i] {
+            labels[v] = count;
+        }
+    }
+    Some(labels)
+}
+
+/// One reassignment pass: each vertex moves to the cluster, among its own and its neighbours'
+/// (any cluster when it has no neighbours), whose motion reproduces its trajectory best.
+/// Returns how many vertices moved.
+fn reassign(samples: &Samples, neighbours: &[Vec<u32>], labels: &mut [usize], count: usize, motions: &[RigidMotion]) -> usize {
+    let current = labels.to_vec();
+    let best: Vec<usize> = (0..labels.len())
+        .into_par_iter()
+        .map(|v| {
+            let own = current[v];
+            let mut best = (vertex_error(samples, motions, count, v, own), own);
+            let mut consider = |c: usize| {
+                if c != own {
+                    let e = vertex_error(samples, motions, count, v, c);
+                    if e < best.0 * (1.0 - 1e-9) {
+                        best = (e, c);
+                    }
+                }
+            };
+            if neighbours[v].is_empty() {
+                (0..count).for_each(&mut consider);
+            } else {
+                let mut seen: Vec<usize> = neighbours[v].iter().map(|&n| current[n as usize]).collect();
+                seen.sort_unstable();
+                seen.dedup();
+                seen.into_iter().for_each(consider);
+            }
+            best.1
+        })
+        .collect();
+    let moved = best.iter().zip(labels.iter()).filter(|(a, b)| a != b).count();
+    labels.copy_from_slice(&best);
+    moved
+}
+
+/// Renumbers labels so that empty clusters disappear; returns the labels and the new count.
+fn compact(labels: &[usize], count: usize) -> (Vec<usize>, usize) {
+    let mut used = vec![false; count];
+    labels.iter().for_each(|&l| used[l] = true);
+    let mut map = vec![0usize; count];
+    let mut next = 0;
+    for c in 0..count {
+        if used[c] {
+            map[c] = next;
+            next += 1;
+        }
+    }
+    (labels.iter().map(|&l| map[l]).collect(), next)
+}
+
+pub(crate) fn bounds(points: &[Vector3<f64>]) -> (Vector3<f64>, Vector3<f64>) {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for p in points {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    if points.is_empty() {
+        (Vector3::zeros(), Vector3::zeros())
+    } else {
+        (lo, hi)
+    }
+}

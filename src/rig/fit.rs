@@ -1,0 +1,445 @@
+//! Rig extraction, end to end: auto (bones, hierarchy, weights and motion from the motion itself),
+//! given skeleton (weights and motion), given skeleton and weights (motion only), and the pose
+//! solve for new frames with a rig held fixed.
+
+use nalgebra::{Matrix3x4, Matrix4, Vector3};
+
+use crate::error::{Error, Result};
+use crate::model::{MeshAnimation, Rig, Skeleton, SkinWeights, SkinningMethod, Transform};
+use crate::rig::cluster::{self, ClusterOptions};
+use crate::rig::hierarchy;
+use crate::rig::mesh_graph::vertex_neighbours;
+use crate::rig::pose::{PivotSkeleton, PoseSolver};
+use crate::rig::rigid::RigidMotion;
+use crate::rig::weights::{self, WeightOptions};
+use crate::rig::{point, Samples};
+
+#[derive(Debug, Clone)]
+pub struct FitOptions {
+    /// Bones to find in auto mode (the maximum when `target_rmse_pct` is set).
+    pub bones: usize,
+    /// Stop adding bones once the segmentation's RMS error is this percentage of the diagonal.
+    pub target_rmse_pct: Option<f64>,
+    /// Most influences per vertex.
+    pub influences: usize,
+    /// Alternations of weights and skeleton-constrained motion.
+    pub iterations: usize,
+    /// Picks the vertex samples that link separate pieces; the fit is deterministic for a seed.
+    pub seed: u64,
+    pub method: SkinningMethod,
+    /// See `WeightOptions::smoothness`.
+    pub smoothness: f64,
+    /// Most frames the segmentation looks at (evenly spaced); the later stages use every frame.
+    pub segmentation_frames: usize,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            bones: 20,
+            target_rmse_pct: None,
+            influences: 4,
+            iterations: 3,
+            seed: 1,
+            method: SkinningMethod::Linear,
+            smoothness: 1e-6,
+            segmentation_frames: 48,
+        }
+    }
+}
+
+/// Where the skeleton comes from.
+#[derive(Debug, Clone, Copy)]
+pub enum SkeletonSource<'a> {
+    /// Found from the motion.
+    Auto,
+    /// Joints and hierarchy given (rest pose = its bind transforms); weights and motion solved.
+    /// `rest` is the mesh in that bind pose when known; otherwise the first fitted frame is used.
+    Skeleton { skeleton: &'a Skeleton, rest: Option<&'a [[f32; 3]]> },
+    /// Skeleton and weights given; only the motion is solved.
+    SkeletonAndWeights { skeleton: &'a Skeleton, weights: &'a SkinWeights, rest: Option<&'a [[f32; 3]]> },
+}
+
+#[derive(Debug, Clone)]
+pub struct RigFit {
+    /// The rig; its joint motion covers `frames`, in order.
+    pub rig: Rig,
+    pub frames: Vec<usize>,
+    /// Things the caller should know (a static animation, joints without vertices...).
+    pub warnings: Vec<String>,
+}
+
+/// Fits a rig to the frames `frames` of `anim` (every frame when None).
+pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOptions, source: SkeletonSource) -> Result<RigFit> {
+    anim.check()?;
+    let frames: Vec<usize> = frames.map_or_else(|| (0..anim.frame_count()).collect(), |f| f.to_vec());
+    check_frames(anim, &frames)?;
+    if options.influences == 0 {
+        return Err(Error::usage("influences must be at least 1"));
+    }
+    let diagonal = anim.diagonal();
+    if !(diagonal > 0.0) {
+        return Err(Error::invalid(&anim.name, "degenerate mesh: frame 0's bounding box has zero size (every vertex at one point)"));
+    }
+    let mut warnings = Vec::new();
+    let rest_given = match source {
+        SkeletonSource::Auto => None,
+        SkeletonSource::Skeleton { rest, .. } | SkeletonSource::SkeletonAndWeights { rest, .. } => rest,
+    };
+    let rest: Vec<Vector3<f64>> = match rest_given {
+        Some(rest) if rest.len() == anim.vertex_count => rest.iter().map(point).collect(),
+        Some(rest) => {
+            return Err(Error::invalid(
+                &anim.name,
+                format!("the skeleton's rest mesh has {} vertices but the animation has {}", rest.len(), anim.vertex_count),
+            ))
+        }
+        None => anim.frame(frames[0]).iter().map(point).collect(),
+    };
+    let samples = Samples { rest, frames: frames.iter().map(|&f| anim.frame(f)).collect() };
+    let neighbours = vertex_neighbours(anim.topology.as_ref(), anim.vertex_count);
+    let moving = max_displacement(&samples) > 1e-7 * diagonal;
+    if !moving {
+        warnings.push(format!("{}: the animation does not move over the fitted frames; the rig has a single bone", anim.name));
+    }
+    let weight_options =
+        WeightOptions { influences: options.influences, max_candidates: (2 * options.influences).max(6), smoothness: options.smoothness };
+
+    let (skeleton, weights, motions) = match source {
+        SkeletonSource::Auto => {
+            let bones = if moving { options.bones.max(1) } else { 1 };
+            let (pivots, labels, free) = auto_skeleton(&samples, anim, &neighbours, bones, options, diagonal);
+            if pivots.parents.len() < bones {
+                warnings.push(format!(
+                    "{}: the motion supports only {} near-rigid bones of the {} asked for",
+                    anim.name,
+                    pivots.parents.len(),
+                    bones
+                ));
+            }
+            let (w, m) = alternate(&samples, &neighbours, &pivots, &labels, &free, options, &weight_options);
+            let skeleton = Skeleton {
+                joint_names: (0..pivots.parents.len()).map(|j| format!("bone_{j}")).collect(),
+                parents: pivots.parents.clone(),
+                bind_transforms: pivots.pivots.iter().map(Matrix4::new_translation).collect(),
+            };
+            (skeleton, w, m)
+        }
+        SkeletonSource::Skeleton { skeleton, .. } => {
+            skeleton.check()?;
+            let pivots = pivot_skeleton(skeleton);
+            let labels = nearest_bone_labels(&samples.rest, &pivots);
+            report_unused(&labels, skeleton, &mut warnings);
+            let free = init_motions(&samples, &labels, &pivots.parents);
+            let (w, m) = alternate(&samples, &neighbours, &pivots, &labels, &free, options, &weight_options);
+            (skeleton.clone(), w, m)
+        }
+        SkeletonSource::SkeletonAndWeights { skeleton, weights, .. } => {
+            skeleton.check()?;
+            check_weights(weights, skeleton, anim)?;
+            let pivots = pivot_skeleton(skeleton);
+            let labels = weights::dominant_bone(weights);
+            let free = init_motions(&samples, &labels, &pivots.parents);
+            let solver = PoseSolver::new(&samples.rest, weights, &pivots);
+            let (m, _) = solver.solve_frames(&samples.frames, &free);
+            (skeleton.clone(), weights.clone(), m)
+        }
+    };
+    let joint_world = world_from_skinning(&motions, &skeleton.bind_transforms);
+    let rig = Rig {
+        skeleton,
+        weights,
+        rest_positions: samples.rest.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(),
+        joint_world,
+        method: options.method,
+    };
+    Ok(RigFit { rig, frames, warnings })
+}
+
+/// Pose solve for new frames with the rig held fixed (joint motion only): the world transform of
+/// every joint for each of `frames` of `anim`, entry `i * joint_count + j`.
+pub fn solve_motion(rig: &Rig, anim: &MeshAnimation, frames: &[usize]) -> Result<Vec<Transform>> {
+    check_frames(anim, frames)?;
+    if rig.rest_positions.len() != anim.vertex_count || rig.weights.vertex_count() != anim.vertex_count {
+        return Err(Error::invalid(
+            &anim.name,
+            format!(
+                "the rig skins {} vertices but the animation has {}",
+                rig.rest_positions.len(),
+                anim.vertex_count
+            ),
+        ));
+    }
+    rig.skeleton.check()?;
+    check_weights(&rig.weights, &rig.skeleton, anim)?;
+    let rest: Vec<Vector3<f64>> = rig.rest_positions.iter().map(point).collect();
+    let samples = Samples { rest, frames: frames.iter().map(|&f| anim.frame(f)).collect() };
+    let pivots = pivot_skeleton(&rig.skeleton);
+    let labels = weights::dominant_bone(&rig.weights);
+    let init = init_motions(&samples, &labels, &pivots.parents);
+    let solver = PoseSolver::new(&samples.rest, &rig.weights, &pivots);
+    let (motions, _) = solver.solve_frames(&samples.frames, &init);
+    Ok(world_from_skinning(&motions, &rig.skeleton.bind_transforms))
+}
+
+fn check_frames(anim: &MeshAnimation, frames: &[usize]) -> Result<()> {
+    if frames.is_empty() {
+        return Err(Error::usage(format!("{}: no frames to fit", anim.name)));
+    }
+    if let Some(&f) = frames.iter().find(|&&f| f >= anim.frame_count()) {
+        return Err(Error::usage(format!("{}: frame {f} asked for, but the animation has {} frames", anim.name, anim.frame_count())));
+    }
+    Ok(())
+}
+
+fn check_weights(weights: &SkinWeights, skeleton: &Skeleton, anim: &MeshAnimation) -> Result<()> {
+    if weights.vertex_count() != anim.vertex_count || weights.joint_indices.len() != weights.weights.len() {
+        return Err(Error::invalid(
+            &anim.name,
+            format!("the skin weights cover {} vertices but the animation has {}", weights.vertex_count(), anim.vertex_count),
+        ));
+    }
+    for v in 0..weights.vertex_count() {
+        for (j, w) in weights.of_vertex(v) {
+            if w != 0.0 && j >= skeleton.joint_count() {
+                return Err(Error::invalid(
+                    &anim.name,
+                    format!("vertex {v} is weighted to joint {j}, but the skeleton has {} joints", skeleton.joint_count()),
+                ));
+            }
+            if !w.is_finite() || w < 0.0 {
+                return Err(Error::invalid(&anim.name, format!("vertex {v} has skin weight {w} (must be finite, non-negative)")));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Largest distance any vertex moves away from its rest position over the samples.
+fn max_displacement(samples: &Samples) -> f64 {
+    samples
+        .frames
+        .iter()
+        .flat_map(|fr| fr.iter().zip(&samples.rest).map(|(p, r)| (point(p) - r).norm()))
+        .fold(0.0, f64::max)
+}
+
+/// Auto mode's skeleton: segmentation into near-rigid clusters, a tree over their adjacency, joints
+/// where parent and child pivot. Returns the pivot skeleton (bones renumbered parents first), each
+/// vertex's bone, and the free rigid motion of every bone per sample frame.
+fn auto_skeleton(
+    samples: &Samples,
+    anim: &MeshAnimation,
+    neighbours: &[Vec<u32>],
+    bones: usize,
+    options: &FitOptions,
+    diagonal: f64,
+) -> (PivotSkeleton, Vec<usize>, Vec<Matrix3x4<f64>>) {
+    let total = samples.frames.len();
+    let wanted = options.segmentation_frames.max(2).min(total);
+    let subset: Vec<usize> = (0..wanted).map(|i| if wanted == 1 { 0 } else { i * (total - 1) / (wanted - 1) }).collect();
+    let sub = Samples { rest: samples.rest.clone(), frames: subset.iter().map(|&i| samples.frames[i]).collect() };
+    let cluster_options = ClusterOptions {
+        max_clusters: bones,
+        target_rms: options.target_rmse_pct.map(|p| p * diagonal / 100.0),
+        passes: 2,
+    };
+    let seg = cluster::segment(&sub, neighbours, &cluster_options);
+    let count = seg.cluster_count;
+    let motions = cluster::fit_cluster_motions(samples, &seg.labels, count, None);
+
+    let edges = anim.topology.as_ref().map(|t| t.edges()).unwrap_or_default();
+    let adjacency = hierarchy::bone_adjacency(&seg.labels, count, &edges, &samples.rest, options.seed);
+    let tree = hierarchy::maximum_spanning_tree(&adjacency);
+    let mut size = vec![0usize; count];
+    seg.labels.iter().for_each(|&l| size[l] += 1);
+    let roots = hierarchy::tree_roots(&tree, &size);
+    let (order, parents) = hierarchy::order_from_roots(&tree, &roots);
+    let mut new_index = vec![0usize; count];
+    for (n, &old) in order.iter().enumerate() {
+        new_index[old] = n;
+    }
+    let labels: Vec<usize> = seg.labels.iter().map(|&l| new_index[l]).collect();
+    let frames = samples.frames.len();
+    let free: Vec<RigidMotion> = (0..frames).flat_map(|f| order.iter().map(move |&old| (f, old))).map(|(f, old)| motions[f * count + old]).collect();
+
+    let mut pivots = vec![Vector3::zeros(); count];
+    let mut centroid = vec![Vector3::zeros(); count];
+    let mut members = vec![0usize; count];
+    for (v, &l) in labels.iter().enumerate() {
+        centroid[l] += samples.rest[v];
+        members[l] += 1;
+    }
+    for j in 0..count {
+        centroid[j] /= members[j].max(1) as f64;
+    }
+    // Boundary middles: the mean of edge midpoints between a child and its parent.
+    let mut boundary = vec![(Vector3::zeros(), 0usize); count];
+    for &[a, b] in &edges {
+        let (la, lb) = (labels[a as usize], labels[b as usize]);
+        let mid = (samples.rest[a as usize] + samples.rest[b as usize]) * 0.5;
+        for (child, other) in [(la, lb), (lb, la)] {
+            if parents[child] == Some(other) {
+                boundary[child].0 += mid;
+                boundary[child].1 += 1;
+            }
+        }
+    }
+    for j in 0..count {
+        match parents[j] {
+            None => pivots[j] = centroid[j],
+            Some(p) => {
+                let fallback = if boundary[j].1 > 0 {
+                    boundary[j].0 / boundary[j].1 as f64
+                } else {
+                    closest_midpoint(samples, &labels, p, j)
+                };
+                pivots[j] = hierarchy::joint_pivot((0..frames).map(|f| (free[f * count + p], free[f * count + j])), fallback, 1.0);
+            }
+        }
+    }
+    (PivotSkeleton { parents, pivots }, labels, free.iter().map(|m| m.to_affine()).collect())
+}
+
+/// Midpoint of the closest pair of rest vertices of bones `a` and `b` (sampled): the joint guess for
+/// pieces that share no edge.
+fn closest_midpoint(samples: &Samples, labels: &[usize], a: usize, b: usize) -> Vector3<f64> {
+    let pick = |bone: usize| -> Vec<Vector3<f64>> {
+        let m: Vec<Vector3<f64>> = labels.iter().enumerate().filter(|(_, &l)| l == bone).map(|(v, _)| samples.rest[v]).collect();
+        let stride = (m.len() / 256).max(1);
+        m.into_iter().step_by(stride).collect()
+    };
+    let (pa, pb) = (pick(a), pick(b));
+    let mut best = (f64::INFINITY, Vector3::zeros());
+    for p in &pa {
+        for q in &pb {
+            let d = (p - q).norm_squared();
+            if d < best.0 {
+                best = (d, (p + q) * 0.5);
+            }
+        }
+    }
+    best.1
+}
+
+/// Alternates sparse weights and skeleton-constrained motion, starting from hard `labels` and free
+/// per-bone motions; keeps the best of the alternations.
+fn alternate(
+    samples: &Samples,
+    neighbours: &[Vec<u32>],
+    pivots: &PivotSkeleton,
+    labels: &[usize],
+    free: &[Matrix3x4<f64>],
+    options: &FitOptions,
+    weight_options: &WeightOptions,
+) -> (SkinWeights, Vec<Matrix3x4<f64>>) {
+    let bones = pivots.parents.len();
+    let own: Vec<Vec<u32>> = labels.iter().map(|&l| vec![l as u32]).collect();
+    let hard = weights::pack(&labels.iter().map(|&l| vec![(l as u32, 1.0f32)]).collect::<Vec<_>>(), weight_options.influences);
+    let mut motions = free.to_vec();
+    let mut previous = hard;
+    let mut dominant_own = own;
+    let mut best: Option<(f64, SkinWeights, Vec<Matrix3x4<f64>>)> = None;
+    for _ in 0..options.iterations.max(1) {
+        let candidates = weights::candidate_bones(&dominant_own, neighbours, &pivots.parents, 2);
+        let w = weights::solve_weights(samples, &motions, bones, &candidates, neighbours, Some(&previous), weight_options);
+        let solver = PoseSolver::new(&samples.rest, &w, pivots);
+        let (m, energy) = solver.solve_frames(&samples.frames, &motions);
+        let better = best.as_ref().is_none_or(|b| energy < b.0);
+        dominant_own = weights::bones_of(&w);
+        motions = m.clone();
+        previous = w.clone();
+        if better {
+            best = Some((energy, w, m));
+        } else {
+            break;
+        }
+    }
+    let (_, w, m) = best.expect("at least one alternation runs");
+    (w, m)
+}
+
+/// The pivot skeleton of a given skeleton: its parents and the translations of its bind transforms.
+fn pivot_skeleton(skeleton: &Skeleton) -> PivotSkeleton {
+    PivotSkeleton {
+        parents: skeleton.parents.clone(),
+        pivots: skeleton.bind_transforms.iter().map(|t| Vector3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)])).collect(),
+    }
+}
+
+/// Each vertex's nearest bone in the rest pose: distance to the segments from a joint to its
+/// children (to the joint itself for a leaf).
+fn nearest_bone_labels(rest: &[Vector3<f64>], skeleton: &PivotSkeleton) -> Vec<usize> {
+    let n = skeleton.parents.len();
+    let mut segments: Vec<(usize, Vector3<f64>, Vector3<f64>)> = Vec::new();
+    let mut has_child = vec![false; n];
+    for j in 0..n {
+        if let Some(p) = skeleton.parents[j] {
+            has_child[p] = true;
+            segments.push((p, skeleton.pivots[p], skeleton.pivots[j]));
+        }
+    }
+    for j in 0..n {
+        if !has_child[j] {
+            segments.push((j, skeleton.pivots[j], skeleton.pivots[j]));
+        }
+    }
+    use rayon::prelude::*;
+    rest.par_iter()
+        .map(|x| {
+            let mut best = (f64::INFINITY, 0usize);
+            for &(j, a, b) in &segments {
+                let ab = b - a;
+                let t = if ab.norm_squared() > 0.0 { ((x - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
+                let d = (x - (a + ab * t)).norm_squared();
+                if d < best.0 {
+                    best = (d, j);
+                }
+            }
+            best.1
+        })
+        .collect()
+}
+
+/// Free rigid motion of each bone per frame from the vertices labelled with it; a bone with too few
+/// vertices follows its parent (identity for a root).
+fn init_motions(samples: &Samples, labels: &[usize], parents: &[Option<usize>]) -> Vec<Matrix3x4<f64>> {
+    let bones = parents.len();
+    let motions = cluster::fit_cluster_motions(samples, labels, bones, None);
+    let mut members = vec![0usize; bones];
+    labels.iter().for_each(|&l| members[l] += 1);
+    let mut out: Vec<Matrix3x4<f64>> = motions.iter().map(|m| m.to_affine()).collect();
+    for f in 0..samples.frames.len() {
+        for j in 0..bones {
+            if members[j] < 3 {
+                if let Some(p) = parents[j] {
+                    out[f * bones + j] = out[f * bones + p];
+                }
+            }
+        }
+    }
+    out
+}
+
+fn report_unused(labels: &[usize], skeleton: &Skeleton, warnings: &mut Vec<String>) {
+    let mut used = vec![false; skeleton.joint_count()];
+    labels.iter().for_each(|&l| used[l] = true);
+    let unused = used.iter().filter(|u| !**u).count();
+    if unused > 0 {
+        warnings.push(format!("{unused} of {} joints have no nearby vertices and follow their parents", skeleton.joint_count()));
+    }
+}
+
+/// World transforms (skinning matrix * bind) from skinning matrices, per frame per joint.
+fn world_from_skinning(motions: &[Matrix3x4<f64>], bind: &[Transform]) -> Vec<Transform> {
+    let j = bind.len().max(1);
+    motions
+        .iter()
+        .enumerate()
+        .map(|(i, a)| {
+            let mut m = Matrix4::identity();
+            m.fixed_view_mut::<3, 4>(0, 0).copy_from(a);
+            m * bind[i % j]
+        })
+        .collect()
+}

@@ -1,0 +1,296 @@
+//! Skeleton-constrained motion per frame. Each bone j has a pivot c_j (its bind translation) and a
+//! world rotation S_j; a root also has a free pivot position q_j, every other bone's pivot is carried
+//! by its parent: q_j = q_p + S_p (c_j - c_p). Its skinning matrix is A_j = [S_j | q_j - S_j c_j], so
+//! bone lengths |q_j - q_p| = |c_j - c_p| hold in every frame. A skeleton whose bones are all roots
+//! is the free-bone (Dem Bones style) model.
+//!
+//! For linear blend skinning the vertex error of a frame is a quadratic in the 3 x 4B matrix A:
+//! E = tr(A G A^T) - 2 tr(A H^T) + sum |y|^2, with G = sum_v z_v z_v^T (z_v stacks w_vj [x_v; 1])
+//! the same for every frame, and A is linear in r = (entries of every S_j, every root's q). So
+//! E = r^T Q r - 2 b_f^T r + c_f with Q built once per rig: a frame's Gauss-Newton / LM step costs
+//! O(B^2), independent of the vertex count. Only H (hence b_f) touches the vertices.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x4, Rotation3, Vector3, Vector4};
+use rayon::prelude::*;
+
+use crate::model::SkinWeights;
+use crate::rig::rigid::nearest_rotation;
+use crate::rig::point;
+
+/// Joint structure the motion is constrained to: parents (before children) and rest pivots.
+#[derive(Debug, Clone)]
+pub struct PivotSkeleton {
+    pub parents: Vec<Option<usize>>,
+    pub pivots: Vec<Vector3<f64>>,
+}
+
+impl PivotSkeleton {
+    /// Free bones: every bone a root, so each has its own rotation and translation.
+    pub fn free(bone_count: usize) -> Self {
+        PivotSkeleton { parents: vec![None; bone_count], pivots: vec![Vector3::zeros(); bone_count] }
+    }
+}
+
+/// Solves per-frame bone motion for fixed weights and rest positions.
+pub struct PoseSolver {
+    bones: usize,
+    skeleton: PivotSkeleton,
+    /// Index of each root's q in r (roots only).
+    root_slot: Vec<Option<usize>>,
+    params: usize,
+    /// vec(A) = l * r; rows ordered (coordinate a, bone j, column) = a * 4B + 4j + col.
+    l: DMatrix<f64>,
+    /// Q = L^T (I_3 (x) G) L.
+    q: DMatrix<f64>,
+    rest: Vec<Vector4<f64>>,
+    weights: SkinWeights,
+    pub max_iterations: usize,
+}
+
+impl PoseSolver {
+    pub fn new(rest: &[Vector3<f64>], weights: &SkinWeights, skeleton: &PivotSkeleton) -> Self {
+        let b = skeleton.parents.len();
+        let mut root_slot = vec![None; b];
+        let mut params = 9 * b;
+        for j in 0..b {
+            if skeleton.parents[j].is_none() {
+                root_slot[j] = Some(params);
+                params += 3;
+            }
+        }
+        // G = sum_v z_v z_v^T, accumulated blockwise over the vertex's influences.
+        let n4 = 4 * b;
+        let rest4: Vec<Vector4<f64>> = rest.iter().map(|x| Vector4::new(x.x, x.y, x.z, 1.0)).collect();
+        let g = (0..rest.len())
+            .into_par_iter()
+            .fold(
+                || DMatrix::<f64>::zeros(n4, n4),
+                |mut g, v| {
+                    let xh = rest4[v];
+                    let outer = xh * xh.transpose();
+                    let infl: Vec<(usize, f32)> = weights.of_vertex(v).filter(|p| p.1 != 0.0 && p.0 < b).collect();
+                    for &(i, wi) in &infl {
+                        for &(k, wk) in &infl {
+                            let mut block = g.view_mut((4 * i, 4 * k), (4, 4));
+                            block += outer * (wi as f64 * wk as f64);
+                        }
+                    }
+                    g
+                },
+            )
+            .reduce(|| DMatrix::<f64>::zeros(n4, n4), |a, b| a + b);
+        // L: rotation entries copy through; translation column tau_j = q_j - S_j c_j with q_j
+        // expanded along the chain to the root.
+        let mut l = DMatrix::<f64>::zeros(3 * n4, params);
+        let mut q_rows: Vec<[DVector<f64>; 3]> = Vec::with_capacity(b);
+        for j in 0..b {
+            let c = skeleton.pivots[j];
+            let mut qj = [DVector::zeros(params), DVector::zeros(params), DVector::zeros(params)];
+            match skeleton.parents[j] {
+                None => {
+                    let s = root_slot[j].unwrap_or(0);
+                    for a in 0..3 {
+                        qj[a][s + a] = 1.0;
+                    }
+                }
+                Some(p) => {
+                    let d = c - skeleton.pivots[p];
+                    for a in 0..3 {
+                        qj[a] = q_rows[p][a].clone();
+                        for bb in 0..3 {
+                            qj[a][9 * p + 3 * a + bb] += d[bb];
+                        }
+                    }
+                }
+            }
+            for a in 0..3 {
+                for bb in 0..3 {
+                    l[(a * n4 + 4 * j + bb, 9 * j + 3 * a + bb)] = 1.0;
+                }
+                let row = a * n4 + 4 * j + 3;
+                for k in 0..params {
+                    l[(row, k)] = qj[a][k];
+                }
+                for bb in 0..3 {
+                    l[(row, 9 * j + 3 * a + bb)] -= c[bb];
+                }
+            }
+            q_rows.push(qj);
+        }
+        let mut q = DMatrix::<f64>::zeros(params, params);
+        for a in 0..3 {
+            let la = l.rows(a * n4, n4);
+            let gl = &g * la;
+            q += la.transpose() * gl;
+        }
+        PoseSolver {
+            bones: b,
+            skeleton: skeleton.clone(),
+            root_slot,
+            params,
+            l,
+            q,
+            rest: rest4,
+            weights: weights.clone(),
+            max_iterations: 30,
+        }
+    }
+
+    pub fn bone_count(&self) -> usize {
+        self.bones
+    }
+
+    /// r from per-bone skinning matrices: rotations projected onto SO(3), root pivots carried.
+    fn params_from(&self, init: &[Matrix3x4<f64>]) -> DVector<f64> {
+        let mut r = DVector::zeros(self.params);
+        for j in 0..self.bones {
+            let s = nearest_rotation(&init[j].fixed_view::<3, 3>(0, 0).into_owned());
+            for a in 0..3 {
+                for bb in 0..3 {
+                    r[9 * j + 3 * a + bb] = s[(a, bb)];
+                }
+            }
+            if let Some(slot) = self.root_slot[j] {
+                let c = self.skeleton.pivots[j];
+                let q = init[j] * Vector4::new(c.x, c.y, c.z, 1.0);
+                for a in 0..3 {
+                    r[slot + a] = q[a];
+                }
+            }
+        }
+        r
+    }
+
+    fn affine_from(&self, r: &DVector<f64>) -> Vec<Matrix3x4<f64>> {
+        let a = &self.l * r;
+        let n4 = 4 * self.bones;
+        (0..self.bones)
+            .map(|j| Matrix3x4::from_fn(|row, col| a[row * n4 + 4 * j + col]))
+            .collect()
+    }
+
+    fn rotation(r: &DVector<f64>, j: usize) -> Matrix3<f64> {
+        Matrix3::from_fn(|a, bb| r[9 * j + 3 * a + bb])
+    }
+
+    /// b_f = L^T vec(H) with H = sum_v y_v z_v^T, and sum |y|^2.
+    fn frame_terms(&self, frame: &[[f32; 3]]) -> (DVector<f64>, f64) {
+        let n4 = 4 * self.bones;
+        let mut h = DVector::<f64>::zeros(3 * n4);
+        let mut yy = 0.0;
+        for (v, y) in frame.iter().enumerate() {
+            let y = point(y);
+            yy += y.norm_squared();
+            let xh = self.rest[v];
+            for (j, w) in self.weights.of_vertex(v) {
+                if w == 0.0 || j >= self.bones {
+                    continue;
+                }
+                for a in 0..3 {
+                    let base = a * n4 + 4 * j;
+                    let s = w as f64 * y[a];
+                    for col in 0..4 {
+                        h[base + col] += s * xh[col];
+                    }
+                }
+            }
+        }
+        (self.l.tr_mul(&h), yy)
+    }
+
+    /// Sum of squared vertex errors of the frame whose terms are (b, yy) at parameters r.
+    fn energy(&self, r: &DVector<f64>, b: &DVector<f64>, yy: f64) -> f64 {
+        (r.dot(&(&self.q * r)) - 2.0 * b.dot(r) + yy).max(0.0)
+    }
+
+    /// Skinning matrices (world * bind^-1) of one frame, starting from `init`, by Levenberg-Marquardt
+    /// on the rotations (left-multiplied increments) and root positions. Returns them and the frame's
+    /// sum of squared vertex errors.
+    pub fn solve_frame(&self, frame: &[[f32; 3]], init: &[Matrix3x4<f64>]) -> (Vec<Matrix3x4<f64>>, f64) {
+        let (b, yy) = self.frame_terms(frame);
+        let mut r = self.params_from(init);
+        let mut energy = self.energy(&r, &b, yy);
+        let roots: Vec<(usize, usize)> = (0..self.bones).filter_map(|j| self.root_slot[j].map(|s| (j, s))).collect();
+        let nt = 3 * self.bones + 3 * roots.len();
+        let mut lambda = 1e-4;
+        let skew = |c: usize| {
+            let mut e = Vector3::zeros();
+            e[c] = 1.0;
+            e.cross_matrix()
+        };
+        for _ in 0..self.max_iterations {
+            // J: dr/dtheta, block diagonal (9 x 3 per rotation, identity for root positions).
+            let mut jac = DMatrix::<f64>::zeros(self.params, nt);
+            for j in 0..self.bones {
+                let s = Self::rotation(&r, j);
+                for c in 0..3 {
+                    let d = skew(c) * s;
+                    for a in 0..3 {
+                        for bb in 0..3 {
+                            jac[(9 * j + 3 * a + bb, 3 * j + c)] = d[(a, bb)];
+                        }
+                    }
+                }
+            }
+            for (i, &(_, slot)) in roots.iter().enumerate() {
+                for a in 0..3 {
+                    jac[(slot + a, 3 * self.bones + 3 * i + a)] = 1.0;
+                }
+            }
+            let residual = &self.q * &r - &b;
+            let grad = jac.tr_mul(&residual);
+            let qj = &self.q * &jac;
+            let hess = jac.tr_mul(&qj);
+            let mean_diag = (hess.trace() / nt as f64).max(f64::MIN_POSITIVE);
+            let mut improved = false;
+            for _ in 0..8 {
+                let mut damped = hess.clone();
+                for i in 0..nt {
+                    damped[(i, i)] += lambda * (hess[(i, i)] + 1e-6 * mean_diag);
+                }
+                let Some(step) = damped.cholesky().map(|c| c.solve(&(-&grad))) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let mut trial = r.clone();
+                for j in 0..self.bones {
+                    let w = Vector3::new(step[3 * j], step[3 * j + 1], step[3 * j + 2]);
+                    let s = Rotation3::new(w).into_inner() * Self::rotation(&r, j);
+                    for a in 0..3 {
+                        for bb in 0..3 {
+                            trial[9 * j + 3 * a + bb] = s[(a, bb)];
+                        }
+                    }
+                }
+                for (i, &(_, slot)) in roots.iter().enumerate() {
+                    for a in 0..3 {
+                        trial[slot + a] += step[3 * self.bones + 3 * i + a];
+                    }
+                }
+                let e = self.energy(&trial, &b, yy);
+                if e <= energy {
+                    let gain = energy - e;
+                    r = trial;
+                    energy = e;
+                    lambda = (lambda / 3.0).max(1e-9);
+                    improved = gain > 1e-12 * (yy + 1.0);
+                    break;
+                }
+                lambda *= 4.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        (self.affine_from(&r), energy)
+    }
+
+    /// `solve_frame` on every frame in parallel; `init` holds `bone_count` matrices per frame.
+    pub fn solve_frames(&self, frames: &[&[[f32; 3]]], init: &[Matrix3x4<f64>]) -> (Vec<Matrix3x4<f64>>, f64) {
+        let b = self.bones;
+        let solved: Vec<(Vec<Matrix3x4<f64>>, f64)> =
+            frames.par_iter().enumerate().map(|(f, frame)| self.solve_frame(frame, &init[f * b..(f + 1) * b])).collect();
+        let energy = solved.iter().map(|s| s.1).sum();
+        (solved.into_iter().flat_map(|s| s.0).collect(), energy)
+    }
+}

@@ -1,0 +1,249 @@
+//! Skin weights: per vertex, non-negative, summing to one, at most K influences, least squares over
+//! all frames against given bone motions, pulled towards the average of the vertex's mesh neighbours.
+//! Each vertex solves a small quadratic program over its candidate bones by an active set.
+
+use nalgebra::{DMatrix, DVector, Matrix3x4, Vector3, Vector4};
+use rayon::prelude::*;
+
+use crate::model::SkinWeights;
+use crate::rig::{point, Samples};
+
+#[derive(Debug, Clone)]
+pub struct WeightOptions {
+    /// Most bones influencing one vertex.
+    pub influences: usize,
+    /// Most candidate bones considered per vertex (the best single-bone fits are kept).
+    pub max_candidates: usize,
+    /// Pull towards the neighbours' average weights: a weight difference of 1 costs as much as a
+    /// per-frame error of sqrt(smoothness) times the rest diagonal.
+    pub smoothness: f64,
+}
+
+impl Default for WeightOptions {
+    fn default() -> Self {
+        WeightOptions { influences: 4, max_candidates: 8, smoothness: 1e-6 }
+    }
+}
+
+/// Candidate bones of each vertex: its own bone(s), the bones of vertices up to `rings` edges away,
+/// and the tree neighbours (parent, children) of its own bone.
+pub fn candidate_bones(
+    own: &[Vec<u32>],
+    neighbours: &[Vec<u32>],
+    parents: &[Option<usize>],
+    rings: usize,
+) -> Vec<Vec<u32>> {
+    let mut children = vec![Vec::new(); parents.len()];
+    for (j, p) in parents.iter().enumerate() {
+        if let Some(p) = p {
+            children[*p].push(j as u32);
+        }
+    }
+    (0..own.len())
+        .into_par_iter()
+        .map(|v| {
+            let mut set: Vec<u32> = own[v].clone();
+            let mut frontier = vec![v as u32];
+            let mut visited = vec![v as u32];
+            for _ in 0..rings {
+                let mut next = Vec::new();
+                for &u in &frontier {
+                    for &n in &neighbours[u as usize] {
+                        if !visited.contains(&n) {
+                            visited.push(n);
+                            next.push(n);
+                            set.extend_from_slice(&own[n as usize]);
+                        }
+                    }
+                }
+                frontier = next;
+            }
+            for &b in &own[v] {
+                if let Some(p) = parents.get(b as usize).copied().flatten() {
+                    set.push(p as u32);
+                }
+                if let Some(ch) = children.get(b as usize) {
+                    set.extend_from_slice(ch);
+                }
+            }
+            set.sort_unstable();
+            set.dedup();
+            set
+        })
+        .collect()
+}
+
+/// Solves the weights of every vertex against `motions` (skinning matrices world * bind^-1 of each
+/// bone per frame, entry `f * bone_count + j`), over the `candidates` of each vertex.
+/// `previous` (when given) supplies the neighbour average the smoothness term pulls towards.
+pub fn solve_weights(
+    samples: &Samples,
+    motions: &[Matrix3x4<f64>],
+    bone_count: usize,
+    candidates: &[Vec<u32>],
+    neighbours: &[Vec<u32>],
+    previous: Option<&SkinWeights>,
+    options: &WeightOptions,
+) -> SkinWeights {
+    let k = options.influences.max(1);
+    let frames = samples.frames.len();
+    let (lo, hi) = crate::rig::cluster::bounds(&samples.rest);
+    let diag2 = (hi - lo).norm_squared().max(f64::MIN_POSITIVE);
+    let lambda = options.smoothness * diag2 * frames as f64;
+    let ridge = 1e-12 * diag2 * frames as f64;
+    let dense_previous = |v: usize, out: &mut Vec<f64>, cands: &[u32]| {
+        out.iter_mut().for_each(|x| *x = 0.0);
+        let Some(prev) = previous else { return false };
+        if neighbours[v].is_empty() {
+            return false;
+        }
+        for &n in &neighbours[v] {
+            for (j, w) in prev.of_vertex(n as usize) {
+                if let Ok(i) = cands.binary_search(&(j as u32)) {
+                    out[i] += w as f64 / neighbours[v].len() as f64;
+                }
+            }
+        }
+        true
+    };
+    let per_vertex: Vec<Vec<(u32, f32)>> = (0..samples.vertex_count())
+        .into_par_iter()
+        .map(|v| {
+            let mut cands: Vec<u32> = candidates[v].iter().copied().filter(|&j| (j as usize) < bone_count).collect();
+            if cands.is_empty() {
+                cands.push(0);
+            }
+            let x = samples.rest[v];
+            let xh = Vector4::new(x.x, x.y, x.z, 1.0);
+            // Positions of the vertex under each candidate, every frame: p[f][i].
+            let c = cands.len();
+            let mut moved: Vec<Vector3<f64>> = Vec::with_capacity(frames * c);
+            for f in 0..frames {
+                for &j in &cands {
+                    moved.push(motions[f * bone_count + j as usize] * xh);
+                }
+            }
+            let ys: Vec<Vector3<f64>> = samples.frames.iter().map(|fr| point(&fr[v])).collect();
+            // Keep the candidates whose single-bone fit is best when there are too many.
+            if c > options.max_candidates.max(k) {
+                let mut fit: Vec<(f64, usize)> = (0..c)
+                    .map(|i| ((0..frames).map(|f| (moved[f * c + i] - ys[f]).norm_squared()).sum::<f64>(), i))
+                    .collect();
+                fit.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                let mut keep: Vec<usize> = fit[..options.max_candidates.max(k)].iter().map(|p| p.1).collect();
+                keep.sort_unstable();
+                let mut kept = Vec::with_capacity(frames * keep.len());
+                for f in 0..frames {
+                    for &i in &keep {
+                        kept.push(moved[f * c + i]);
+                    }
+                }
+                cands = keep.iter().map(|&i| cands[i]).collect();
+                moved = kept;
+            }
+            let c = cands.len();
+            let mut a = DMatrix::<f64>::zeros(c, c);
+            let mut b = DVector::<f64>::zeros(c);
+            for f in 0..frames {
+                let row = &moved[f * c..(f + 1) * c];
+                for i in 0..c {
+                    b[i] += row[i].dot(&ys[f]);
+                    for l in i..c {
+                        a[(i, l)] += row[i].dot(&row[l]);
+                    }
+                }
+            }
+            for i in 0..c {
+                for l in 0..i {
+                    a[(i, l)] = a[(l, i)];
+                }
+                a[(i, i)] += ridge;
+            }
+            let mut prior = vec![0.0; c];
+            if lambda > 0.0 && dense_previous(v, &mut prior, &cands) {
+                for i in 0..c {
+                    a[(i, i)] += lambda;
+                    b[i] += lambda * prior[i];
+                }
+            }
+            let w = simplex_least_squares(&a, &b, k);
+            let mut out: Vec<(u32, f32)> = w.into_iter().filter(|p| p.1 > 0.0).map(|(i, w)| (cands[i], w as f32)).collect();
+            out.sort_by(|p, q| q.1.total_cmp(&p.1).then(p.0.cmp(&q.0)));
+            out
+        })
+        .collect();
+    pack(&per_vertex, k)
+}
+
+/// Weights `w` minimising w^T a w - 2 b^T w subject to w >= 0, sum w = 1 and at most `k` non-zeros:
+/// equality-constrained solves on a shrinking active set, dropping the most negative weight, then
+/// the smallest while more than `k` remain. Returns (index, weight) pairs of the active set.
+pub fn simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Vec<(usize, f64)> {
+    let mut active: Vec<usize> = (0..a.nrows()).collect();
+    loop {
+        let n = active.len();
+        if n == 1 {
+            return vec![(active[0], 1.0)];
+        }
+        let mut kkt = DMatrix::<f64>::zeros(n + 1, n + 1);
+        let mut rhs = DVector::<f64>::zeros(n + 1);
+        for (i, &p) in active.iter().enumerate() {
+            for (l, &q) in active.iter().enumerate() {
+                kkt[(i, l)] = a[(p, q)];
+            }
+            kkt[(i, n)] = 1.0;
+            kkt[(n, i)] = 1.0;
+            rhs[i] = b[p];
+        }
+        rhs[n] = 1.0;
+        let solution = kkt.lu().solve(&rhs);
+        let Some(w) = solution.filter(|w| w.iter().all(|x| x.is_finite())) else {
+            // Singular system: keep the best single bone.
+            let best = active
+                .iter()
+                .copied()
+                .min_by(|&p, &q| (a[(p, p)] - 2.0 * b[p]).total_cmp(&(a[(q, q)] - 2.0 * b[q])))
+                .unwrap_or(0);
+            return vec![(best, 1.0)];
+        };
+        let (worst, worst_w) = (0..n).map(|i| (i, w[i])).min_by(|p, q| p.1.total_cmp(&q.1)).unwrap_or((0, 0.0));
+        if worst_w < 0.0 || n > k {
+            active.remove(worst);
+            continue;
+        }
+        return active.iter().enumerate().map(|(i, &p)| (p, w[i])).collect();
+    }
+}
+
+/// Dense `influences` slots per vertex, heaviest first, renormalised to sum to one in f32.
+pub fn pack(per_vertex: &[Vec<(u32, f32)>], influences: usize) -> SkinWeights {
+    let mut joint_indices = vec![0u32; per_vertex.len() * influences];
+    let mut weights = vec![0f32; per_vertex.len() * influences];
+    for (v, pairs) in per_vertex.iter().enumerate() {
+        let sum: f32 = pairs.iter().take(influences).map(|p| p.1).sum();
+        for (s, &(j, w)) in pairs.iter().take(influences).enumerate() {
+            joint_indices[v * influences + s] = j;
+            weights[v * influences + s] = if sum > 0.0 { w / sum } else { 0.0 };
+        }
+        if sum <= 0.0 {
+            // A vertex must be skinned by something: its first candidate at full weight.
+            joint_indices[v * influences] = pairs.first().map_or(0, |p| p.0);
+            weights[v * influences] = 1.0;
+        }
+    }
+    SkinWeights { influences, joint_indices, weights }
+}
+
+/// The bones with non-zero weight on each vertex.
+pub fn bones_of(weights: &SkinWeights) -> Vec<Vec<u32>> {
+    (0..weights.vertex_count())
+        .map(|v| weights.of_vertex(v).filter(|p| p.1 > 0.0).map(|p| p.0 as u32).collect())
+        .collect()
+}
+
+/// The heaviest bone of each vertex.
+pub fn dominant_bone(weights: &SkinWeights) -> Vec<usize> {
+    (0..weights.vertex_count())
+        .map(|v| weights.of_vertex(v).max_by(|p, q| p.1.total_cmp(&q.1).then(q.0.cmp(&p.0))).map_or(0, |p| p.0))
+        .collect()
+}

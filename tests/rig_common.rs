@@ -1,0 +1,120 @@
+//! Known rigs to test against: a chain of cylinders skinned by linear blend skinning with smooth
+//! weights near each joint, and separate rigid boxes (a multi-piece mesh).
+
+#![allow(dead_code)]
+
+use nalgebra::{Matrix4, Rotation3, Translation3, Vector3};
+use skelcache::math::skinning::linear_blend;
+use skelcache::model::{MeshAnimation, Rig, Skeleton, SkinWeights, SkinningMethod, Topology, Transform};
+
+/// A tube along +x made of `segments` bones of length `length`, radius `radius`, `rings_per_segment`
+/// rings of `around` vertices each; joint j sits at x = j * length. Weights blend linearly over the
+/// last fifth of each segment into the next bone.
+pub fn chain_rig(segments: usize, frames: usize, rings_per_segment: usize, around: usize) -> (MeshAnimation, Rig) {
+    let length = 1.0f64;
+    let radius = 0.25f64;
+    let rings = segments * rings_per_segment + 1;
+    let mut rest = Vec::new();
+    let mut joint_indices = Vec::new();
+    let mut weights = Vec::new();
+    for r in 0..rings {
+        let x = r as f64 * length / rings_per_segment as f64;
+        for a in 0..around {
+            let t = a as f64 / around as f64 * std::f64::consts::TAU;
+            rest.push([x as f32, (radius * t.cos()) as f32, (radius * t.sin()) as f32]);
+            let seg = ((x / length).floor() as usize).min(segments - 1);
+            let local = x / length - seg as f64;
+            // Blend into the next bone over the last fifth of the segment.
+            let (j0, j1, w1) = if seg + 1 < segments && local > 0.8 { (seg, seg + 1, (local - 0.8) / 0.4) } else { (seg, seg, 0.0) };
+            let w1 = w1.clamp(0.0, 0.5);
+            joint_indices.extend_from_slice(&[j0 as u32, j1 as u32]);
+            weights.extend_from_slice(&[(1.0 - w1) as f32, w1 as f32]);
+        }
+    }
+    let mut quads = Vec::new();
+    for r in 0..rings - 1 {
+        for a in 0..around {
+            let b = (a + 1) % around;
+            let (i0, i1, i2, i3) = (r * around + a, r * around + b, (r + 1) * around + b, (r + 1) * around + a);
+            quads.extend_from_slice(&[i0 as u32, i1 as u32, i2 as u32, i3 as u32]);
+        }
+    }
+    let topology = Topology { face_vertex_counts: vec![4; quads.len() / 4], face_vertex_indices: quads };
+    let bind: Vec<Transform> = (0..segments).map(|j| Matrix4::new_translation(&Vector3::new(j as f64 * length, 0.0, 0.0))).collect();
+    let parents: Vec<Option<usize>> = (0..segments).map(|j| if j == 0 { None } else { Some(j - 1) }).collect();
+    let skeleton = Skeleton { joint_names: (0..segments).map(|j| format!("j{j}")).collect(), parents, bind_transforms: bind.clone() };
+    let skin = SkinWeights { influences: 2, joint_indices, weights };
+    let mut joint_world = Vec::new();
+    for f in 0..frames {
+        let t = f as f64 / frames as f64 * std::f64::consts::TAU;
+        let mut world: Vec<Transform> = Vec::new();
+        for j in 0..segments {
+            let local = if j == 0 {
+                Translation3::new(0.3 * t.sin(), 0.2 * (2.0 * t).cos(), 0.1 * t).to_homogeneous()
+                    * Rotation3::from_euler_angles(0.2 * t.sin(), 0.3 * t.cos(), 0.25 * (t * 0.5).sin()).to_homogeneous()
+            } else {
+                let phase = j as f64 * 1.3;
+                Translation3::new(length, 0.0, 0.0).to_homogeneous()
+                    * Rotation3::from_euler_angles(0.4 * (t + phase).sin(), 0.5 * (1.5 * t + phase).sin(), 0.6 * (t * 2.0 + phase).cos())
+                        .to_homogeneous()
+            };
+            let w = match j {
+                0 => local,
+                _ => world[j - 1] * local,
+            };
+            world.push(w);
+        }
+        joint_world.extend(world);
+    }
+    let rig = Rig { skeleton, weights: skin, rest_positions: rest, joint_world, method: SkinningMethod::Linear };
+    let anim = bake(&rig, Some(topology), "chain");
+    (anim, rig)
+}
+
+/// The point cache of a rig: linear blend skinning of every frame.
+pub fn bake(rig: &Rig, topology: Option<Topology>, name: &str) -> MeshAnimation {
+    let frames: Vec<Vec<[f32; 3]>> =
+        (0..rig.frame_count()).map(|f| linear_blend(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f))).collect();
+    MeshAnimation::new(name, topology, frames, 30.0, 0.0).expect("a valid baked cache")
+}
+
+/// `pieces` separate cubes (8 vertices, 6 quads each, no shared edges) in a row, each moving rigidly
+/// on its own; the last `still` of them never move.
+pub fn rigid_pieces(pieces: usize, still: usize, frames: usize) -> (MeshAnimation, Vec<usize>) {
+    let mut rest = Vec::new();
+    let mut faces = Vec::new();
+    let mut piece_of = Vec::new();
+    let cube_faces = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]];
+    for p in 0..pieces {
+        let base = rest.len() as u32;
+        for c in 0..8 {
+            let (x, y, z) = ((c & 1) as f64, ((c >> 1) & 1) as f64, ((c >> 2) & 1) as f64);
+            rest.push(Vector3::new(p as f64 * 2.0 + x * 0.8, y * 0.6, z * 0.4));
+            piece_of.push(p);
+        }
+        for f in cube_faces {
+            faces.extend(f.iter().map(|&i| base + i as u32));
+        }
+    }
+    let topology = Topology { face_vertex_counts: vec![4; faces.len() / 4], face_vertex_indices: faces };
+    let frames: Vec<Vec<[f32; 3]>> = (0..frames)
+        .map(|f| {
+            let t = f as f64 * 0.1;
+            rest.iter()
+                .zip(&piece_of)
+                .map(|(x, &p)| {
+                    let y = if p >= pieces - still {
+                        *x
+                    } else {
+                        let k = p as f64 + 1.0;
+                        let r = Rotation3::from_euler_angles(0.5 * (t * k).sin(), 0.4 * (t + k).cos(), 0.3 * t * k);
+                        let centre = Vector3::new(p as f64 * 2.0 + 0.4, 0.3, 0.2);
+                        r * (x - centre) + centre + Vector3::new(0.0, 0.5 * (t + k).sin(), 0.2 * t)
+                    };
+                    [y.x as f32, y.y as f32, y.z as f32]
+                })
+                .collect()
+        })
+        .collect();
+    (MeshAnimation::new("pieces", Some(topology), frames, 30.0, 0.0).expect("valid"), piece_of)
+}
