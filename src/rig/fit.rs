@@ -108,7 +108,7 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
     let (skeleton, weights, motions) = match source {
         SkeletonSource::Auto => {
             let bones = if moving { options.bones.max(1) } else { 1 };
-            let (pivots, labels, free) = auto_skeleton(&samples, anim, &neighbours, bones, options, diagonal);
+            let (pivots, initial, free) = auto_skeleton(&samples, anim, &neighbours, bones, options, diagonal, &weight_options);
             if pivots.parents.len() < bones {
                 warnings.push(format!(
                     "{}: the motion supports only {} near-rigid bones of the {} asked for",
@@ -117,7 +117,8 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
                     bones
                 ));
             }
-            let (w, m) = alternate(&samples, &neighbours, &pivots, &labels, &free, options, &weight_options);
+            let (w, m) =
+                alternate(&samples, &neighbours, &pivots, &pivots.parents, &initial, &free, options.iterations, &weight_options);
             let skeleton = Skeleton {
                 joint_names: (0..pivots.parents.len()).map(|j| format!("bone_{j}")).collect(),
                 parents: pivots.parents.clone(),
@@ -131,7 +132,9 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
             let labels = nearest_bone_labels(&samples.rest, &pivots);
             report_unused(&labels, skeleton, &mut warnings);
             let free = init_motions(&samples, &labels, &pivots.parents);
-            let (w, m) = alternate(&samples, &neighbours, &pivots, &labels, &free, options, &weight_options);
+            let initial = hard_weights(&labels, options.influences);
+            let (w, m) =
+                alternate(&samples, &neighbours, &pivots, &pivots.parents, &initial, &free, options.iterations, &weight_options);
             (skeleton.clone(), w, m)
         }
         SkeletonSource::SkeletonAndWeights { skeleton, weights, .. } => {
@@ -234,7 +237,8 @@ fn auto_skeleton(
     bones: usize,
     options: &FitOptions,
     diagonal: f64,
-) -> (PivotSkeleton, Vec<usize>, Vec<Matrix3x4<f64>>) {
+    weight_options: &WeightOptions,
+) -> (PivotSkeleton, SkinWeights, Vec<Matrix3x4<f64>>) {
     let total = samples.frames.len();
     let wanted = options.segmentation_frames.max(2).min(total);
     let subset: Vec<usize> = (0..wanted).map(|i| if wanted == 1 { 0 } else { i * (total - 1) / (wanted - 1) }).collect();
@@ -261,7 +265,26 @@ fn auto_skeleton(
     }
     let labels: Vec<usize> = seg.labels.iter().map(|&l| new_index[l]).collect();
     let frames = samples.frames.len();
-    let free: Vec<RigidMotion> = (0..frames).flat_map(|f| order.iter().map(move |&old| (f, old))).map(|(f, old)| motions[f * count + old]).collect();
+    let hard: Vec<Matrix3x4<f64>> = (0..frames)
+        .flat_map(|f| order.iter().map(move |&old| (f, old)))
+        .map(|(f, old)| motions[f * count + old].to_affine())
+        .collect();
+    // Free bones with blended weights first (SSDR): the hard clusters' motions are biased by the
+    // vertices their neighbours share, and joint pivots inherit any bias.
+    let (weights, free_affine) = alternate(
+        samples,
+        neighbours,
+        &PivotSkeleton::free(count),
+        &parents,
+        &hard_weights(&labels, options.influences),
+        &hard,
+        options.iterations,
+        weight_options,
+    );
+    let free: Vec<RigidMotion> = free_affine
+        .iter()
+        .map(|a| RigidMotion { rotation: a.fixed_view::<3, 3>(0, 0).into_owned(), translation: a.column(3).into_owned() })
+        .collect();
 
     let mut pivots = vec![Vector3::zeros(); count];
     let mut centroid = vec![Vector3::zeros(); count];
@@ -298,7 +321,7 @@ fn auto_skeleton(
             }
         }
     }
-    (PivotSkeleton { parents, pivots }, labels, free.iter().map(|m| m.to_affine()).collect())
+    (PivotSkeleton { parents, pivots }, weights, free_affine)
 }
 
 /// Midpoint of the closest pair of rest vertices of bones `a` and `b` (sampled): the joint guess for
@@ -322,41 +345,47 @@ fn closest_midpoint(samples: &Samples, labels: &[usize], a: usize, b: usize) -> 
     best.1
 }
 
-/// Alternates sparse weights and skeleton-constrained motion, starting from hard `labels` and free
-/// per-bone motions; keeps the best of the alternations.
+/// Alternates sparse weights and bone motion constrained to `pivots` (free bones when every bone is
+/// a root), starting from `initial` weights and motions; candidates also come from `tree` parents.
+/// Keeps the best of the alternations.
+#[allow(clippy::too_many_arguments)]
 fn alternate(
     samples: &Samples,
     neighbours: &[Vec<u32>],
     pivots: &PivotSkeleton,
-    labels: &[usize],
-    free: &[Matrix3x4<f64>],
-    options: &FitOptions,
+    tree: &[Option<usize>],
+    initial: &SkinWeights,
+    motions: &[Matrix3x4<f64>],
+    iterations: usize,
     weight_options: &WeightOptions,
 ) -> (SkinWeights, Vec<Matrix3x4<f64>>) {
     let bones = pivots.parents.len();
-    let own: Vec<Vec<u32>> = labels.iter().map(|&l| vec![l as u32]).collect();
-    let hard = weights::pack(&labels.iter().map(|&l| vec![(l as u32, 1.0f32)]).collect::<Vec<_>>(), weight_options.influences);
-    let mut motions = free.to_vec();
-    let mut previous = hard;
-    let mut dominant_own = own;
+    let mut motions = motions.to_vec();
+    let mut previous = initial.clone();
     let mut best: Option<(f64, SkinWeights, Vec<Matrix3x4<f64>>)> = None;
-    for _ in 0..options.iterations.max(1) {
-        let candidates = weights::candidate_bones(&dominant_own, neighbours, &pivots.parents, 2);
+    for _ in 0..iterations.max(1) {
+        let own = weights::bones_of(&previous);
+        let candidates = weights::candidate_bones(&own, neighbours, tree, 2);
         let w = weights::solve_weights(samples, &motions, bones, &candidates, neighbours, Some(&previous), weight_options);
         let solver = PoseSolver::new(&samples.rest, &w, pivots);
         let (m, energy) = solver.solve_frames(&samples.frames, &motions);
-        let better = best.as_ref().is_none_or(|b| energy < b.0);
-        dominant_own = weights::bones_of(&w);
+        let better = best.as_ref().is_none_or(|b| energy < b.0 * (1.0 - 1e-6));
         motions = m.clone();
         previous = w.clone();
-        if better {
+        if best.as_ref().is_none_or(|b| energy < b.0) {
             best = Some((energy, w, m));
-        } else {
+        }
+        if !better {
             break;
         }
     }
     let (_, w, m) = best.expect("at least one alternation runs");
     (w, m)
+}
+
+/// One influence per vertex: its label.
+fn hard_weights(labels: &[usize], influences: usize) -> SkinWeights {
+    weights::pack(&labels.iter().map(|&l| vec![(l as u32, 1.0f32)]).collect::<Vec<_>>(), influences)
 }
 
 /// The pivot skeleton of a given skeleton: its parents and the translations of its bind transforms.

@@ -132,7 +132,7 @@ impl PoseSolver {
             q,
             rest: rest4,
             weights: weights.clone(),
-            max_iterations: 30,
+            max_iterations: 20,
         }
     }
 
@@ -219,28 +219,45 @@ impl PoseSolver {
             e.cross_matrix()
         };
         for _ in 0..self.max_iterations {
-            // J: dr/dtheta, block diagonal (9 x 3 per rotation, identity for root positions).
-            let mut jac = DMatrix::<f64>::zeros(self.params, nt);
-            for j in 0..self.bones {
-                let s = Self::rotation(&r, j);
-                for c in 0..3 {
-                    let d = skew(c) * s;
-                    for a in 0..3 {
-                        for bb in 0..3 {
-                            jac[(9 * j + 3 * a + bb, 3 * j + c)] = d[(a, bb)];
+            // J = dr/dtheta is block diagonal: a 9 x 3 block per rotation (d vec(S) / d omega), the
+            // identity for root positions. Products with it are done blockwise.
+            let blocks: Vec<nalgebra::SMatrix<f64, 9, 3>> = (0..self.bones)
+                .map(|j| {
+                    let s = Self::rotation(&r, j);
+                    let mut d = nalgebra::SMatrix::<f64, 9, 3>::zeros();
+                    for c in 0..3 {
+                        let dc = skew(c) * s;
+                        for a in 0..3 {
+                            for bb in 0..3 {
+                                d[(3 * a + bb, c)] = dc[(a, bb)];
+                            }
                         }
                     }
-                }
+                    d
+                })
+                .collect();
+            // Column (or row) ranges of r that each parameter block of theta acts on.
+            let residual = &self.q * &r - &b;
+            let mut qj = DMatrix::<f64>::zeros(self.params, nt);
+            for j in 0..self.bones {
+                let cols = self.q.columns(9 * j, 9) * blocks[j];
+                qj.columns_mut(3 * j, 3).copy_from(&cols);
             }
             for (i, &(_, slot)) in roots.iter().enumerate() {
-                for a in 0..3 {
-                    jac[(slot + a, 3 * self.bones + 3 * i + a)] = 1.0;
-                }
+                qj.columns_mut(3 * self.bones + 3 * i, 3).copy_from(&self.q.columns(slot, 3));
             }
-            let residual = &self.q * &r - &b;
-            let grad = jac.tr_mul(&residual);
-            let qj = &self.q * &jac;
-            let hess = jac.tr_mul(&qj);
+            let mut hess = DMatrix::<f64>::zeros(nt, nt);
+            let mut grad = DVector::<f64>::zeros(nt);
+            for j in 0..self.bones {
+                let bt = blocks[j].transpose();
+                hess.rows_mut(3 * j, 3).copy_from(&(bt * qj.rows(9 * j, 9)));
+                grad.rows_mut(3 * j, 3).copy_from(&(bt * residual.rows(9 * j, 9)));
+            }
+            for (i, &(_, slot)) in roots.iter().enumerate() {
+                let row = 3 * self.bones + 3 * i;
+                hess.rows_mut(row, 3).copy_from(&qj.rows(slot, 3));
+                grad.rows_mut(row, 3).copy_from(&residual.rows(slot, 3));
+            }
             let mean_diag = (hess.trace() / nt as f64).max(f64::MIN_POSITIVE);
             let mut improved = false;
             for _ in 0..8 {
