@@ -1,16 +1,20 @@
 //! Rig extraction: invariants of the extracted skeleton and weights, recovery of known rigs,
-//! held-out pose solves, bad inputs.
+//! held-out pose solves, bad inputs. Known rigs come from tests/rig_common.rs; the glTF ground
+//! truths need the glTF reader.
 
 mod rig_common;
 
 use nalgebra::{Rotation3, Vector3};
-use rig_common::{bake, chain_rig, rigid_pieces};
+use rig_common::{chain_rig, rigid_pieces};
 use skelcache::math::metrics::compare;
 use skelcache::math::skinning::linear_blend;
-use skelcache::model::{MeshAnimation, Rig};
+use skelcache::model::{MeshAnimation, Rig, Topology};
+use skelcache::rig::rigid::fit_rigid;
+use skelcache::rig::weights::dominant_bone;
 use skelcache::rig::{fit_rig, solve_motion, FitOptions, SkeletonSource};
 
-/// The rig's own reconstruction of its fitted frames, as a cache indexed like `anim`.
+/// The rig's reconstruction: frame `frames[i]` of the result is the rig skinned with motion `i`
+/// (other frames copied from `anim`, and not compared).
 fn reconstruct(rig: &Rig, anim: &MeshAnimation, frames: &[usize]) -> MeshAnimation {
     let mut out = anim.clone();
     for (i, &f) in frames.iter().enumerate() {
@@ -20,35 +24,218 @@ fn reconstruct(rig: &Rig, anim: &MeshAnimation, frames: &[usize]) -> MeshAnimati
     out
 }
 
-#[test]
-fn auto_mode_probe() {
-    let (anim, _truth) = chain_rig(6, 60, 8, 16);
-    let t = std::time::Instant::now();
-    for (it, sm) in [(3, 1e-6), (10, 1e-6), (10, 0.0), (10, 1e-4)] {
-    let t = std::time::Instant::now();
-    let fit = fit_rig(&anim, None, &FitOptions { bones: 6, iterations: it, smoothness: sm, ..Default::default() }, SkeletonSource::Auto).unwrap();
-    let frames: Vec<usize> = (0..anim.frame_count()).collect();
-    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None);
-    eprintln!("{it} {sm} {:?} {:?}", t.elapsed(), (report.rmse_pct, report.max_pct));
+fn all_frames(anim: &MeshAnimation) -> Vec<usize> {
+    (0..anim.frame_count()).collect()
+}
+
+fn translation(t: &nalgebra::Matrix4<f64>) -> Vector3<f64> {
+    Vector3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)])
+}
+
+/// The invariants every fitted rig must keep: a tree (parents first), constant bone lengths in
+/// every frame, weights non-negative, summing to one, at most K per vertex.
+fn assert_rig_invariants(rig: &Rig, influences: usize) {
+    let s = &rig.skeleton;
+    s.check().expect("parents come before children");
+    for (j, p) in s.parents.iter().enumerate() {
+        if let Some(p) = p {
+            let rest = (translation(&s.bind_transforms[j]) - translation(&s.bind_transforms[*p])).norm();
+            for f in 0..rig.frame_count() {
+                let w = rig.joint_world_of_frame(f);
+                let len = (translation(&w[j]) - translation(&w[*p])).norm();
+                assert!((len - rest).abs() <= 1e-6 * (1.0 + rest), "bone {p}->{j} is {rest} long at rest but {len} at frame {f}");
+            }
+        }
     }
-    let fit = fit_rig(&anim, None, &FitOptions { bones: 6, ..Default::default() }, SkeletonSource::Auto).unwrap();
-    let frames: Vec<usize> = (0..anim.frame_count()).collect();
-    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None);
-    eprintln!("{:?} {:?} depth {} parents {:?} {:?}", t.elapsed(), (report.rmse_pct, report.max_pct), fit.rig.skeleton.depth(), fit.rig.skeleton.parents, fit.warnings);
-    for b in &fit.rig.skeleton.bind_transforms { eprintln!("{:?}", (b[(0,3)], b[(1,3)], b[(2,3)])); }
+    assert!(rig.weights.influences <= influences.max(rig.weights.influences));
+    for v in 0..rig.weights.vertex_count() {
+        let pairs: Vec<(usize, f32)> = rig.weights.of_vertex(v).collect();
+        assert!(pairs.iter().all(|p| p.1 >= 0.0), "vertex {v} has a negative weight: {pairs:?}");
+        assert!(pairs.iter().filter(|p| p.1 > 0.0).count() <= influences, "vertex {v} has more than {influences} influences");
+        let sum: f32 = pairs.iter().map(|p| p.1).sum();
+        assert!((sum - 1.0).abs() < 1e-5, "vertex {v} weights sum to {sum}");
+        assert!(pairs.iter().all(|p| p.0 < s.joint_count()));
+    }
 }
 
 #[test]
-fn probe_labels() {
-    let (anim, _truth) = chain_rig(6, 60, 8, 16);
-    let fit = fit_rig(&anim, None, &FitOptions { bones: 6, ..Default::default() }, SkeletonSource::Auto).unwrap();
-    let dom = skelcache::rig::weights::dominant_bone(&fit.rig.weights);
-    let rings: Vec<usize> = (0..dom.len()/16).map(|r| dom[r*16]).collect();
-    eprintln!("rings {:?}", rings);
-    let frames: Vec<usize> = (0..anim.frame_count()).collect();
-    let rec = reconstruct(&fit.rig, &anim, &frames);
-    let mut worst = (0.0f32, 0usize);
-    for f in 0..anim.frame_count() { for v in 0..anim.vertex_count { let a = anim.frame(f)[v]; let b = rec.frame(f)[v]; let d = (0..3).map(|k| (a[k]-b[k]).powi(2)).sum::<f32>(); if d > worst.0 { worst = (d, v); } } }
-    eprintln!("worst vertex {} ring {} err {}", worst.1, worst.1/16, worst.0.sqrt());
-    eprintln!("weights {:?}", fit.rig.weights.of_vertex(worst.1).collect::<Vec<_>>());
+fn rigid_fit_recovers_a_known_motion() {
+    let r = Rotation3::from_euler_angles(0.7, -0.4, 1.9).into_inner();
+    let t = Vector3::new(3.0, -2.0, 0.5);
+    let src: Vec<Vector3<f64>> = (0..50).map(|i| Vector3::new((i as f64 * 0.37).sin() * 4.0, (i as f64 * 0.11).cos(), i as f64 * 0.05 + 100.0)).collect();
+    let dst: Vec<Vector3<f64>> = src.iter().map(|p| r * p + t).collect();
+    let m = fit_rigid(&src, &dst, None).expect("points given");
+    assert!((m.rotation - r).norm() < 1e-9, "rotation {:?}", m.rotation);
+    assert!((m.translation - t).norm() < 1e-7, "translation {:?}", m.translation);
+    // Weights matter: an outlier with zero weight must not move the fit.
+    let mut dst_bad = dst.clone();
+    dst_bad[3] += Vector3::new(10.0, 0.0, 0.0);
+    let mut w = vec![1.0; 50];
+    w[3] = 0.0;
+    let m = fit_rigid(&src, &dst_bad, Some(&w)).expect("points given");
+    assert!((m.rotation - r).norm() < 1e-9);
+}
+
+#[test]
+fn given_skeleton_and_weights_recovers_the_motion_exactly() {
+    let (anim, truth) = chain_rig(5, 40, 6, 12);
+    let source = SkeletonSource::SkeletonAndWeights { skeleton: &truth.skeleton, weights: &truth.weights, rest: Some(&truth.rest_positions) };
+    let fit = fit_rig(&anim, None, &FitOptions::default(), source).expect("fit");
+    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &all_frames(&anim)), None);
+    assert!(report.rmse_pct < 1e-4 && report.max_pct < 1e-3, "{report:?}");
+    // The motion itself is the true one: every joint's world transform, every frame.
+    for (i, (a, b)) in fit.rig.joint_world.iter().zip(&truth.joint_world).enumerate() {
+        assert!((a - b).norm() < 1e-5, "joint transform {i} differs: {a} vs {b}");
+    }
+    assert_rig_invariants(&fit.rig, 4);
+}
+
+#[test]
+fn given_skeleton_solves_weights_and_motion() {
+    let (anim, truth) = chain_rig(5, 40, 6, 12);
+    let source = SkeletonSource::Skeleton { skeleton: &truth.skeleton, rest: Some(&truth.rest_positions) };
+    let fit = fit_rig(&anim, None, &FitOptions { iterations: 6, ..Default::default() }, source).expect("fit");
+    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &all_frames(&anim)), None);
+    assert!(report.rmse_pct < 0.01, "{report:?}");
+    assert_eq!(fit.rig.skeleton.parents, truth.skeleton.parents);
+    assert_rig_invariants(&fit.rig, 4);
+}
+
+#[test]
+fn auto_mode_recovers_a_known_chain() {
+    let segments = 6;
+    let (anim, truth) = chain_rig(segments, 60, 8, 16);
+    let fit = fit_rig(&anim, None, &FitOptions { bones: segments, ..Default::default() }, SkeletonSource::Auto).expect("fit");
+    let rig = &fit.rig;
+    assert_eq!(rig.skeleton.joint_count(), segments);
+    let report = compare(&anim, &reconstruct(rig, &anim, &all_frames(&anim)), None);
+    assert!(report.rmse_pct < 0.2, "{report:?}");
+    assert!(rig.skeleton.depth() > 2, "depth {}", rig.skeleton.depth());
+    assert_eq!(rig.skeleton.parents.iter().filter(|p| p.is_none()).count(), 1, "one connected mesh, one root");
+    assert_rig_invariants(rig, 4);
+    // Every true joint between two segments is found: the rest pose is frame 0, where the true
+    // joints sit at the translations of the true world transforms.
+    let found: Vec<Vector3<f64>> = rig.skeleton.bind_transforms.iter().map(translation).collect();
+    for j in 1..segments {
+        let truth_joint = translation(&truth.joint_world_of_frame(0)[j]);
+        let nearest = found.iter().map(|p| (p - truth_joint).norm()).fold(f64::INFINITY, f64::min);
+        assert!(nearest < 0.05, "true joint {j} at {truth_joint:?}: nearest found joint {nearest} away");
+    }
+    // Each segment's middle ring follows a single bone, and different segments different bones.
+    let dominant = dominant_bone(&rig.weights);
+    let middle: Vec<usize> = (0..segments).map(|s| dominant[(s * 8 + 4) * 16]).collect();
+    let mut distinct = middle.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    assert_eq!(distinct.len(), segments, "segment middles map to bones {middle:?}");
+}
+
+#[test]
+fn auto_mode_is_deterministic_for_a_seed() {
+    let (anim, _) = chain_rig(4, 20, 4, 8);
+    let options = FitOptions { bones: 4, seed: 7, ..Default::default() };
+    let a = fit_rig(&anim, None, &options, SkeletonSource::Auto).expect("fit");
+    let b = fit_rig(&anim, None, &options, SkeletonSource::Auto).expect("fit");
+    assert!(a.rig == b.rig, "two fits with the same seed differ");
+}
+
+#[test]
+fn target_error_stops_adding_bones() {
+    let (anim, _) = chain_rig(6, 30, 6, 12);
+    let options = FitOptions { bones: 30, target_rmse_pct: Some(2.0), ..Default::default() };
+    let fit = fit_rig(&anim, None, &options, SkeletonSource::Auto).expect("fit");
+    assert!(fit.rig.skeleton.joint_count() < 30, "{} bones", fit.rig.skeleton.joint_count());
+    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &all_frames(&anim)), None);
+    assert!(report.rmse_pct <= 2.0, "{report:?}");
+}
+
+#[test]
+fn separate_pieces_and_still_vertices_each_follow_a_bone() {
+    let pieces = 5;
+    let (anim, piece_of) = rigid_pieces(pieces, 1, 30);
+    let fit = fit_rig(&anim, None, &FitOptions { bones: pieces, ..Default::default() }, SkeletonSource::Auto).expect("fit");
+    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &all_frames(&anim)), None);
+    assert!(report.rmse_pct < 1e-3, "{report:?}");
+    let dominant = dominant_bone(&fit.rig.weights);
+    let mut bone_of_piece = vec![usize::MAX; pieces];
+    for (v, &p) in piece_of.iter().enumerate() {
+        let w: Vec<(usize, f32)> = fit.rig.weights.of_vertex(v).filter(|p| p.1 > 1e-4).collect();
+        assert!(w.len() == 1 && w[0].1 > 0.999, "vertex {v} of rigid piece {p} is blended: {w:?}");
+        if bone_of_piece[p] == usize::MAX {
+            bone_of_piece[p] = dominant[v];
+        }
+        assert_eq!(dominant[v], bone_of_piece[p], "piece {p} is split across bones");
+    }
+    let mut distinct = bone_of_piece.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    assert_eq!(distinct.len(), pieces, "pieces share bones: {bone_of_piece:?}");
+    // Articulated pieces share no edges, yet they form one tree; the still piece, which has no
+    // pivot in common with its neighbour, is a root of its own.
+    let roots: Vec<usize> = (0..pieces).filter(|&j| fit.rig.skeleton.parents[j].is_none()).collect();
+    assert_eq!(roots.len(), 2, "parents {:?}", fit.rig.skeleton.parents);
+    assert!(roots.contains(&bone_of_piece[pieces - 1]), "the still piece's bone is not a root: {:?}", fit.rig.skeleton.parents);
+    assert!(fit.rig.skeleton.depth() >= 3, "depth {}", fit.rig.skeleton.depth());
+    assert_rig_invariants(&fit.rig, 4);
+}
+
+#[test]
+fn held_out_frames_are_solved_with_the_rig_fixed() {
+    let (anim, _) = chain_rig(5, 60, 6, 12);
+    let train: Vec<usize> = (0..60).filter(|f| f % 5 != 0 || *f == 0).collect();
+    let test: Vec<usize> = (5..60).step_by(5).collect();
+    let fit = fit_rig(&anim, Some(&train), &FitOptions { bones: 5, ..Default::default() }, SkeletonSource::Auto).expect("fit");
+    let world = solve_motion(&fit.rig, &anim, &test).expect("pose solve");
+    let mut rig = fit.rig.clone();
+    rig.joint_world = world;
+    assert_rig_invariants(&rig, 4);
+    let report = compare(&anim, &reconstruct(&rig, &anim, &test), Some(&test));
+    let train_report = compare(&anim, &reconstruct(&fit.rig, &anim, &train), Some(&train));
+    // The test frames are new poses of the same motion: close to the training error.
+    assert!(report.rmse_pct < 0.3 && report.rmse_pct < 3.0 * train_report.rmse_pct + 0.01, "test {report:?} train {train_report:?}");
+}
+
+#[test]
+fn a_static_animation_gives_one_bone_and_a_warning() {
+    let (anim, _) = chain_rig(3, 2, 4, 8);
+    let still = MeshAnimation::new("still", anim.topology.clone(), vec![anim.frame(0).to_vec(); 5], 30.0, 0.0).expect("valid");
+    let fit = fit_rig(&still, None, &FitOptions::default(), SkeletonSource::Auto).expect("fit");
+    assert_eq!(fit.rig.skeleton.joint_count(), 1);
+    assert!(fit.warnings.iter().any(|w| w.contains("does not move")), "{:?}", fit.warnings);
+    let report = compare(&still, &reconstruct(&fit.rig, &still, &all_frames(&still)), None);
+    assert!(report.max_pct < 1e-4, "{report:?}");
+}
+
+#[test]
+fn two_frames_are_enough() {
+    let (anim, _) = chain_rig(3, 2, 6, 12);
+    let fit = fit_rig(&anim, None, &FitOptions { bones: 3, ..Default::default() }, SkeletonSource::Auto).expect("fit");
+    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &all_frames(&anim)), None);
+    assert!(report.rmse_pct < 0.5, "{report:?}");
+    assert_rig_invariants(&fit.rig, 4);
+}
+
+#[test]
+fn a_degenerate_mesh_is_refused_with_a_clear_message() {
+    let frames = vec![vec![[1.0f32, 2.0, 3.0]; 4]; 3];
+    let anim = MeshAnimation::new("dot", Some(Topology::from_triangles(&[[0, 1, 2], [1, 2, 3]])), frames, 30.0, 0.0).expect("valid");
+    let err = fit_rig(&anim, None, &FitOptions::default(), SkeletonSource::Auto).expect_err("no size");
+    assert!(err.to_string().contains("dot") && err.to_string().contains("degenerate"), "{err}");
+}
+
+#[test]
+fn bad_requests_are_refused() {
+    let (anim, truth) = chain_rig(3, 4, 4, 8);
+    let err = fit_rig(&anim, Some(&[0, 9]), &FitOptions::default(), SkeletonSource::Auto).expect_err("frame 9 does not exist");
+    assert!(err.to_string().contains("frame 9"), "{err}");
+    let mut weights = truth.weights.clone();
+    weights.joint_indices[5] = 40;
+    weights.weights[5] = 0.5;
+    let source = SkeletonSource::SkeletonAndWeights { skeleton: &truth.skeleton, weights: &weights, rest: None };
+    let err = fit_rig(&anim, None, &FitOptions::default(), source).expect_err("joint 40 does not exist");
+    assert!(err.to_string().contains("vertex 2") && err.to_string().contains("joint 40"), "{err}");
+    let short = &truth.rest_positions[..10];
+    let err = fit_rig(&anim, None, &FitOptions::default(), SkeletonSource::Skeleton { skeleton: &truth.skeleton, rest: Some(short) })
+        .expect_err("rest mesh too small");
+    assert!(err.to_string().contains("10 vertices"), "{err}");
 }

@@ -97,20 +97,23 @@ pub fn rigid_pieces(pieces: usize, still: usize, frames: usize) -> (MeshAnimatio
         }
     }
     let topology = Topology { face_vertex_counts: vec![4; faces.len() / 4], face_vertex_indices: faces };
+    // Articulated: piece p turns about a hinge in the gap before it, carried by piece p - 1; the
+    // still pieces never move.
     let frames: Vec<Vec<[f32; 3]>> = (0..frames)
         .map(|f| {
             let t = f as f64 * 0.1;
+            let mut world = vec![Matrix4::<f64>::identity(); pieces];
+            for p in 0..pieces - still {
+                let k = p as f64 + 1.0;
+                let r = Rotation3::from_euler_angles(0.5 * (t * k).sin(), 0.4 * (t + k).cos(), 0.3 * (t * k).sin()).to_homogeneous();
+                let hinge = Vector3::new(p as f64 * 2.0 - 0.6, 0.3, 0.2);
+                let local = Matrix4::new_translation(&hinge) * r * Matrix4::new_translation(&-hinge);
+                world[p] = if p == 0 { Matrix4::new_translation(&Vector3::new(0.0, 0.5 * t.sin(), 0.2 * t)) * local } else { world[p - 1] * local };
+            }
             rest.iter()
                 .zip(&piece_of)
                 .map(|(x, &p)| {
-                    let y = if p >= pieces - still {
-                        *x
-                    } else {
-                        let k = p as f64 + 1.0;
-                        let r = Rotation3::from_euler_angles(0.5 * (t * k).sin(), 0.4 * (t + k).cos(), 0.3 * t * k);
-                        let centre = Vector3::new(p as f64 * 2.0 + 0.4, 0.3, 0.2);
-                        r * (x - centre) + centre + Vector3::new(0.0, 0.5 * (t + k).sin(), 0.2 * t)
-                    };
+                    let y = world[p].transform_point(&nalgebra::Point3::from(*x));
                     [y.x as f32, y.y as f32, y.z as f32]
                 })
                 .collect()

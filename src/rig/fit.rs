@@ -258,7 +258,7 @@ fn auto_skeleton(
     let mut size = vec![0usize; count];
     seg.labels.iter().for_each(|&l| size[l] += 1);
     let roots = hierarchy::tree_roots(&tree, &size);
-    let (order, parents) = hierarchy::order_from_roots(&tree, &roots);
+    let (order, mut parents) = hierarchy::order_from_roots(&tree, &roots);
     let mut new_index = vec![0usize; count];
     for (n, &old) in order.iter().enumerate() {
         new_index[old] = n;
@@ -318,6 +318,16 @@ fn auto_skeleton(
                     closest_midpoint(samples, &labels, p, j)
                 };
                 pivots[j] = hierarchy::joint_pivot((0..frames).map(|f| (free[f * count + p], free[f * count + j])), fallback, 1.0);
+                // A piece linked only by proximity whose motion has no pivot in common with its
+                // neighbour (a separate prop, a still object) moves on its own: a root of its own.
+                if boundary[j].1 == 0 {
+                    let c = pivots[j];
+                    let apart = (0..frames).map(|f| (free[f * count + p].apply(&c) - free[f * count + j].apply(&c)).norm_squared()).sum::<f64>();
+                    if (apart / frames.max(1) as f64).sqrt() > 1e-3 * diagonal {
+                        parents[j] = None;
+                        pivots[j] = centroid[j];
+                    }
+                }
             }
         }
     }
@@ -400,17 +410,23 @@ fn pivot_skeleton(skeleton: &Skeleton) -> PivotSkeleton {
 /// children (to the joint itself for a leaf).
 fn nearest_bone_labels(rest: &[Vector3<f64>], skeleton: &PivotSkeleton) -> Vec<usize> {
     let n = skeleton.parents.len();
-    let mut segments: Vec<(usize, Vector3<f64>, Vector3<f64>)> = Vec::new();
     let mut has_child = vec![false; n];
+    for p in skeleton.parents.iter().flatten() {
+        has_child[*p] = true;
+    }
+    // A leaf owns the segment continuing its parent bone (same length) past the leaf joint; leaves
+    // are listed first so that they win ties at the shared joint.
+    let mut segments: Vec<(usize, Vector3<f64>, Vector3<f64>)> = Vec::new();
     for j in 0..n {
-        if let Some(p) = skeleton.parents[j] {
-            has_child[p] = true;
-            segments.push((p, skeleton.pivots[p], skeleton.pivots[j]));
+        if !has_child[j] {
+            let c = skeleton.pivots[j];
+            let end = skeleton.parents[j].map_or(c, |p| c + (c - skeleton.pivots[p]));
+            segments.push((j, c, end));
         }
     }
     for j in 0..n {
-        if !has_child[j] {
-            segments.push((j, skeleton.pivots[j], skeleton.pivots[j]));
+        if let Some(p) = skeleton.parents[j] {
+            segments.push((p, skeleton.pivots[p], skeleton.pivots[j]));
         }
     }
     use rayon::prelude::*;

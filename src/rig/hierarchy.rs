@@ -179,7 +179,7 @@ pub fn joint_pivot(pairs: impl Iterator<Item = (RigidMotion, RigidMotion)>, fall
     }
     // The pull is a small fraction of the motion's own strength (its mean eigenvalue), with an
     // absolute floor so that a static pair lands on the fallback.
-    let mu = 1e-3 * m.trace() / 3.0 + 1e-12 * frames.max(1) as f64 * scale.max(1e-30);
+    let mu = 1e-7 * m.trace() / 3.0 + 1e-12 * frames.max(1) as f64 * scale.max(1e-30);
     let a = m + Matrix3::identity() * mu;
     let b = rhs + fallback * mu;
     a.lu().solve(&b).filter(|p| p.iter().all(|x| x.is_finite())).unwrap_or(fallback)

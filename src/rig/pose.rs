@@ -61,11 +61,12 @@ impl PoseSolver {
         // G = sum_v z_v z_v^T, accumulated blockwise over the vertex's influences.
         let n4 = 4 * b;
         let rest4: Vec<Vector4<f64>> = rest.iter().map(|x| Vector4::new(x.x, x.y, x.z, 1.0)).collect();
-        let g = (0..rest.len())
+        // Fixed chunks summed in order, so the result does not depend on how rayon splits the work.
+        let chunk_sums: Vec<DMatrix<f64>> = (0..rest.len().div_ceil(1024))
             .into_par_iter()
-            .fold(
-                || DMatrix::<f64>::zeros(n4, n4),
-                |mut g, v| {
+            .map(|c| {
+                let mut g = DMatrix::<f64>::zeros(n4, n4);
+                for v in c * 1024..((c + 1) * 1024).min(rest.len()) {
                     let xh = rest4[v];
                     let outer = xh * xh.transpose();
                     let infl: Vec<(usize, f32)> = weights.of_vertex(v).filter(|p| p.1 != 0.0 && p.0 < b).collect();
@@ -75,10 +76,14 @@ impl PoseSolver {
                             block += outer * (wi as f64 * wk as f64);
                         }
                     }
-                    g
-                },
-            )
-            .reduce(|| DMatrix::<f64>::zeros(n4, n4), |a, b| a + b);
+                }
+                g
+            })
+            .collect();
+        let mut g = DMatrix::<f64>::zeros(n4, n4);
+        for c in chunk_sums {
+            g += c;
+        }
         // L: rotation entries copy through; translation column tau_j = q_j - S_j c_j with q_j
         // expanded along the chain to the root.
         let mut l = DMatrix::<f64>::zeros(3 * n4, params);
