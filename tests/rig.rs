@@ -239,3 +239,31 @@ fn bad_requests_are_refused() {
         .expect_err("rest mesh too small");
     assert!(err.to_string().contains("10 vertices"), "{err}");
 }
+
+#[test]
+fn dual_quaternion_skinning_blends_rotations_rigidly() {
+    use nalgebra::Matrix4;
+    use skelcache::math::skinning::dual_quaternion;
+    use skelcache::model::SkinWeights;
+    // Two bones: identity, and a quarter turn about z through (0, 0, 5) plus a lift of 2 along z.
+    // Halfway, DQS gives the eighth turn (and half the lift): the point keeps its distance from
+    // the axis, where linear blending pulls it inwards to cos(45 deg) of it.
+    let turn = Matrix4::new_translation(&Vector3::new(0.0, 0.0, 2.0)) * Rotation3::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2).to_homogeneous();
+    let mats = vec![Matrix4::identity(), turn];
+    let weights = SkinWeights { influences: 2, joint_indices: vec![0, 1, 0, 1], weights: vec![0.5, 0.5, 0.0, 1.0] };
+    let rest = [[1.0f32, 0.0, 0.0], [0.0, 3.0, 1.0]];
+    let dq = dual_quaternion(&rest, &weights, &mats);
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    let expect = [h, h, 1.0];
+    for k in 0..3 {
+        assert!((dq[0][k] - expect[k]).abs() < 1e-5, "halfway: {:?}", dq[0]);
+    }
+    // Full weight on one bone is that bone's transform.
+    let full = turn.transform_point(&nalgebra::Point3::new(0.0, 3.0, 1.0));
+    for k in 0..3 {
+        assert!((dq[1][k] as f64 - full[k]).abs() < 1e-5, "{:?} vs {full:?}", dq[1]);
+    }
+    let lbs = linear_blend(&rest, &weights, &mats);
+    let r = (lbs[0][0].powi(2) + lbs[0][1].powi(2)).sqrt();
+    assert!((r - h).abs() < 1e-5, "linear blending shrinks to {r}");
+}
