@@ -267,3 +267,99 @@ fn dual_quaternion_skinning_blends_rotations_rigidly() {
     let r = (lbs[0][0].powi(2) + lbs[0][1].powi(2)).sqrt();
     assert!((r - h).abs() < 1e-5, "linear blending shrinks to {r}");
 }
+
+#[test]
+fn bvh_skeleton_reads_joints_hierarchy_and_rest_offsets() {
+    use skelcache::formats::bvh::{parse_skeleton, read_skeleton};
+    let text = "HIERARCHY\nROOT hips\n{\n OFFSET 1 2 3\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n JOINT spine\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  End Site\n  {\n   OFFSET 0 5 0\n  }\n }\n JOINT leg\n {\n  OFFSET 2 -1 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n }\n}\nMOTION\nFrames: 0\n";
+    let s = parse_skeleton(text, std::path::Path::new("t.bvh")).expect("valid");
+    assert_eq!(s.joint_names, ["hips", "spine", "leg"]);
+    assert_eq!(s.parents, [None, Some(0), Some(0)]);
+    assert_eq!(translation(&s.bind_transforms[1]), Vector3::new(1.0, 12.0, 3.0));
+    assert_eq!(translation(&s.bind_transforms[2]), Vector3::new(3.0, 1.0, 3.0));
+    let bad = text.replace("OFFSET 0 10 0", "OFFSET 0 ten 0");
+    let err = parse_skeleton(&bad, std::path::Path::new("t.bvh")).expect_err("not a number");
+    let at = text.find("OFFSET 0 10 0").unwrap() + 9;
+    assert!(err.to_string().contains(&format!("at byte {at}")) && err.to_string().contains("\"ten\""), "{err}");
+    // The shared mocap file: 19 joints.
+    let path = rig_common::shared_data("bvh/test_mocapbank.bvh").expect("shared data present");
+    let s = read_skeleton(&path).expect("the shared BVH reads");
+    assert_eq!(s.joint_count(), 19);
+    assert!(s.depth() > 3);
+}
+
+// Ground truth from the shared glTF characters: baked to point caches by formats::gltf::read,
+// which returns the skin as `truth`.
+
+fn gltf_truth(relative: &str) -> (MeshAnimation, Rig) {
+    let path = rig_common::shared_data(relative).expect("shared data present");
+    let read = skelcache::formats::gltf::read(&path, &Default::default()).expect("the glTF file reads");
+    let truth = read.truth.expect("a skinned character");
+    (read.animation, truth)
+}
+
+fn given_skeleton_reproduces(relative: &str) {
+    let (anim, truth) = gltf_truth(relative);
+    let frames = all_frames(&anim);
+    // Skeleton and weights given: motion only.
+    let source = SkeletonSource::SkeletonAndWeights { skeleton: &truth.skeleton, weights: &truth.weights, rest: Some(&truth.rest_positions) };
+    let fit = fit_rig(&anim, None, &FitOptions::default(), source).expect("fit");
+    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None);
+    assert!(report.rmse_pct < 0.01, "{relative}, skeleton and weights given: {report:?}");
+    // Skeleton given: weights and motion.
+    let source = SkeletonSource::Skeleton { skeleton: &truth.skeleton, rest: Some(&truth.rest_positions) };
+    let fit = fit_rig(&anim, None, &FitOptions { iterations: 6, ..Default::default() }, source).expect("fit");
+    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None);
+    assert!(report.rmse_pct < 0.01, "{relative}, skeleton given: {report:?}");
+    assert_rig_invariants(&fit.rig, 4);
+}
+
+fn auto_mode_reproduces(relative: &str) {
+    let (anim, truth) = gltf_truth(relative);
+    let bones = truth.skeleton.joint_count();
+    let fit = fit_rig(&anim, None, &FitOptions { bones, ..Default::default() }, SkeletonSource::Auto).expect("fit");
+    let report = compare(&anim, &reconstruct(&fit.rig, &anim, &all_frames(&anim)), None);
+    assert!(report.rmse_pct < 0.5, "{relative}, auto with {bones} bones: {report:?}");
+    assert!(fit.rig.skeleton.depth() > 2, "{relative}: depth {}", fit.rig.skeleton.depth());
+    assert_rig_invariants(&fit.rig, 4);
+}
+
+#[test]
+#[ignore = "needs formats::gltf::read (being written on another branch)"]
+fn fox_given_skeleton_within_a_hundredth_of_a_percent() {
+    given_skeleton_reproduces("gltf/Fox.glb");
+}
+
+#[test]
+#[ignore = "needs formats::gltf::read (being written on another branch)"]
+fn cesium_man_given_skeleton_within_a_hundredth_of_a_percent() {
+    given_skeleton_reproduces("gltf/CesiumMan.gltf");
+}
+
+#[test]
+#[ignore = "needs formats::gltf::read (being written on another branch)"]
+fn fox_auto_mode_within_half_a_percent_with_a_deep_tree() {
+    auto_mode_reproduces("gltf/Fox.glb");
+}
+
+#[test]
+#[ignore = "needs formats::gltf::read (being written on another branch)"]
+fn cesium_man_auto_mode_within_half_a_percent_with_a_deep_tree() {
+    auto_mode_reproduces("gltf/CesiumMan.gltf");
+}
+
+#[test]
+#[ignore = "needs formats::gltf::read (being written on another branch)"]
+fn brainstem_pieces_each_follow_their_bone() {
+    let (anim, truth) = gltf_truth("gltf/BrainStem/BrainStem.gltf");
+    let pieces = skelcache::rig::mesh_graph::connected_components(&skelcache::rig::mesh_graph::vertex_neighbours(anim.topology.as_ref(), anim.vertex_count));
+    let fit = fit_rig(&anim, None, &FitOptions { bones: truth.skeleton.joint_count(), ..Default::default() }, SkeletonSource::Auto).expect("fit");
+    let rec = reconstruct(&fit.rig, &anim, &all_frames(&anim));
+    // Every piece is reproduced: its own error stays small, not just the mesh's average.
+    for piece in 0..pieces.1 {
+        let vertices: Vec<usize> = (0..anim.vertex_count).filter(|&v| pieces.0[v] == piece).collect();
+        let report = skelcache::math::metrics::compare_vertices(&anim, &rec, None, &vertices);
+        assert!(report.max_pct < 1.0, "piece {piece} ({} vertices): {report:?}", vertices.len());
+    }
+    assert_rig_invariants(&fit.rig, 4);
+}

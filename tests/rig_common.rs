@@ -121,3 +121,10 @@ pub fn rigid_pieces(pieces: usize, still: usize, frames: usize) -> (MeshAnimatio
         .collect();
     (MeshAnimation::new("pieces", Some(topology), frames, 30.0, 0.0).expect("valid"), piece_of)
 }
+
+/// A file of the shared test data (`../shared/data` from the project root; one level further up
+/// from a worktree under /work/wt), when present.
+pub fn shared_data(relative: &str) -> Option<std::path::PathBuf> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    ["../shared/data", "../../shared/data"].iter().map(|d| root.join(d).join(relative)).find(|p| p.exists())
+}

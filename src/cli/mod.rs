@@ -1,6 +1,7 @@
 //! The command surface, shared by the Rust binary and the Python console script (which calls
 //! `run` through the native module after registering its USD and Alembic readers).
 
+mod evaluate;
 mod info;
 mod synth;
 
@@ -28,6 +29,8 @@ enum Command {
     Info(info::InfoArgs),
     /// Write the built-in benchmark character (point cache plus ground truth) to a folder.
     Synth(synth::SynthArgs),
+    /// Fit the coarse rig (skeleton, weights, motion) and print how well it reproduces the input.
+    Evaluate(evaluate::EvaluateArgs),
 }
 
 /// How an input point cache is read; shared by every subcommand that takes one.
@@ -83,6 +86,10 @@ fn dispatch(cli: Cli) -> Result<i32> {
     match cli.command {
         Command::Info(args) => info::run(&args),
         Command::Synth(args) => synth::run(&args, cli.quiet),
+        Command::Evaluate(args) => {
+            crate::progress::set_quiet(cli.quiet || args.json);
+            evaluate::run(&args)
+        }
     }
 }
 

@@ -3,6 +3,7 @@
 //! Formats read outside Rust (USD and Alembic, through the Python package) plug in as external readers.
 
 pub mod atomic;
+pub mod bvh;
 pub mod gltf;
 pub mod mdd;
 pub mod obj;

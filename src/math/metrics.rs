@@ -36,3 +36,27 @@ pub fn compare(reference: &MeshAnimation, approx: &MeshAnimation, frames: Option
     let count = (frames.len() * reference.vertex_count).max(1) as f64;
     ErrorReport { rmse_pct: 100.0 * (total / count).sqrt() / diagonal, max_pct: 100.0 * max / diagonal, per_frame_rmse_pct: per_frame }
 }
+
+/// `compare` restricted to the vertices listed (a body region: the skirt, the head...), on the
+/// frames listed. The scale is still the whole mesh's frame-0 diagonal, so regions add up.
+pub fn compare_vertices(reference: &MeshAnimation, approx: &MeshAnimation, frames: Option<&[usize]>, vertices: &[usize]) -> ErrorReport {
+    let all: Vec<usize> = (0..reference.frame_count()).collect();
+    let frames = frames.unwrap_or(&all);
+    let diagonal = reference.diagonal().max(f64::MIN_POSITIVE);
+    let mut total = 0.0f64;
+    let mut max = 0.0f64;
+    let mut per_frame = Vec::with_capacity(frames.len());
+    for &f in frames {
+        let (a, b) = (reference.frame(f), approx.frame(f));
+        let mut sum = 0.0f64;
+        for &v in vertices {
+            let d2: f64 = (0..3).map(|k| ((a[v][k] - b[v][k]) as f64).powi(2)).sum();
+            sum += d2;
+            max = max.max(d2.sqrt());
+        }
+        total += sum;
+        per_frame.push(100.0 * (sum / vertices.len().max(1) as f64).sqrt() / diagonal);
+    }
+    let count = (frames.len() * vertices.len()).max(1) as f64;
+    ErrorReport { rmse_pct: 100.0 * (total / count).sqrt() / diagonal, max_pct: 100.0 * max / diagonal, per_frame_rmse_pct: per_frame }
+}
