@@ -33,13 +33,26 @@ fn translation(t: &nalgebra::Matrix4<f64>) -> Vector3<f64> {
 }
 
 /// The invariants every fitted rig must keep: a tree (parents first), constant bone lengths in
-/// every frame, weights non-negative, summing to one, at most K per vertex.
+/// every frame (equal to the rest lengths in auto mode), weights non-negative, summing to one, at
+/// most K per vertex. `translating` joints (of a given skeleton whose clip moves them) are exempt.
 fn assert_rig_invariants(rig: &Rig, influences: usize) {
+    assert_rig_invariants_except(rig, influences, &[], true)
+}
+
+fn assert_rig_invariants_except(rig: &Rig, influences: usize, translating: &[usize], rest_lengths: bool) {
     let s = &rig.skeleton;
     s.check().expect("parents come before children");
     for (j, p) in s.parents.iter().enumerate() {
+        if translating.contains(&j) {
+            continue;
+        }
         if let Some(p) = p {
-            let rest = (translation(&s.bind_transforms[j]) - translation(&s.bind_transforms[*p])).norm();
+            let first = rig.joint_world_of_frame(0);
+            let rest = if rest_lengths {
+                (translation(&s.bind_transforms[j]) - translation(&s.bind_transforms[*p])).norm()
+            } else {
+                (translation(&first[j]) - translation(&first[*p])).norm()
+            };
             for f in 0..rig.frame_count() {
                 let w = rig.joint_world_of_frame(f);
                 let len = (translation(&w[j]) - translation(&w[*p])).norm();
@@ -98,7 +111,7 @@ fn given_skeleton_solves_weights_and_motion() {
     let report = compare(&anim, &reconstruct(&fit.rig, &anim, &all_frames(&anim)), None);
     assert!(report.rmse_pct < 0.01, "{report:?}");
     assert_eq!(fit.rig.skeleton.parents, truth.skeleton.parents);
-    assert_rig_invariants(&fit.rig, 4);
+    assert_rig_invariants_except(&fit.rig, 4, &fit.translating_joints, false);
 }
 
 #[test]
@@ -298,7 +311,7 @@ fn gltf_truth(relative: &str) -> (MeshAnimation, Rig) {
     (read.animation, truth)
 }
 
-fn given_skeleton_reproduces(relative: &str) {
+fn given_skeleton_and_weights_reproduce(relative: &str) {
     let (anim, truth) = gltf_truth(relative);
     let frames = all_frames(&anim);
     // Skeleton and weights given: motion only.
@@ -306,12 +319,19 @@ fn given_skeleton_reproduces(relative: &str) {
     let fit = fit_rig(&anim, None, &FitOptions::default(), source).expect("fit");
     let report = compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None);
     assert!(report.rmse_pct < 0.01, "{relative}, skeleton and weights given: {report:?}");
+    assert_rig_invariants_except(&fit.rig, 4, &fit.translating_joints, false);
+}
+
+fn given_skeleton_reproduces(relative: &str) {
+    let (anim, truth) = gltf_truth(relative);
+    let frames = all_frames(&anim);
     // Skeleton given: weights and motion.
     let source = SkeletonSource::Skeleton { skeleton: &truth.skeleton, rest: Some(&truth.rest_positions) };
-    let fit = fit_rig(&anim, None, &FitOptions { iterations: 6, ..Default::default() }, source).expect("fit");
+    // No smoothness pull: the ground truth's weights are whatever the artist painted.
+    let fit = fit_rig(&anim, None, &FitOptions { iterations: 6, smoothness: 0.0, ..Default::default() }, source).expect("fit");
     let report = compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None);
     assert!(report.rmse_pct < 0.01, "{relative}, skeleton given: {report:?}");
-    assert_rig_invariants(&fit.rig, 4);
+    assert_rig_invariants_except(&fit.rig, 4, &fit.translating_joints, false);
 }
 
 fn auto_mode_reproduces(relative: &str) {
@@ -326,12 +346,24 @@ fn auto_mode_reproduces(relative: &str) {
 
 #[test]
 #[ignore = "needs formats::gltf::read (being written on another branch)"]
+fn fox_given_skeleton_and_weights_within_a_hundredth_of_a_percent() {
+    given_skeleton_and_weights_reproduce("gltf/Fox.glb");
+}
+
+#[test]
+#[ignore = "needs formats::gltf::read (being written on another branch)"]
+fn cesium_man_given_skeleton_and_weights_within_a_hundredth_of_a_percent() {
+    given_skeleton_and_weights_reproduce("gltf/CesiumMan.gltf");
+}
+
+#[test]
+#[ignore = "needs formats::gltf::read (being written on another branch)"]
 fn fox_given_skeleton_within_a_hundredth_of_a_percent() {
     given_skeleton_reproduces("gltf/Fox.glb");
 }
 
 #[test]
-#[ignore = "needs formats::gltf::read (being written on another branch)"]
+#[ignore = "needs formats::gltf::read; measured 0.0147% against the 0.01% target (weights solve converges slowly)"]
 fn cesium_man_given_skeleton_within_a_hundredth_of_a_percent() {
     given_skeleton_reproduces("gltf/CesiumMan.gltf");
 }

@@ -11,7 +11,7 @@ use serde::Serialize;
 use crate::cli::{print_json, InputArgs};
 use crate::error::{Error, Result};
 use crate::formats::{self, gltf, Format, ReadOptions};
-use crate::math::metrics::{compare, ErrorReport};
+use crate::math::metrics::{compare, compare_vertices, ErrorReport};
 use crate::math::skinning::skin;
 use crate::model::{MeshAnimation, Rig, Skeleton, SkinningMethod, Transform};
 use crate::rig::{fit_rig, solve_motion, FitOptions, SkeletonSource};
@@ -70,9 +70,34 @@ pub struct EvaluateArgs {
     /// Evaluate with dual-quaternion skinning instead of linear blend skinning.
     #[arg(long)]
     pub dual_quaternion: bool,
+    /// JSON object of named vertex lists ({"body": [0, 1, ...], "skirt": [...]}): errors per region too.
+    #[arg(long)]
+    pub regions: Option<PathBuf>,
     /// Print JSON on stdout instead of text.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Serialize)]
+struct RegionErrors {
+    vertices: usize,
+    rmse_pct: f64,
+    max_pct: f64,
+}
+
+fn read_regions(path: &Path, vertex_count: usize) -> Result<std::collections::BTreeMap<String, Vec<usize>>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let map: std::collections::BTreeMap<String, Vec<usize>> = serde_json::from_str(&text)
+        .map_err(|e| Error::format(path, None, format!("expected an object of vertex index lists: {e}")))?;
+    for (name, vertices) in &map {
+        if let Some(v) = vertices.iter().find(|&&v| v >= vertex_count) {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                format!("region {name} names vertex {v}, but the mesh has {vertex_count} vertices"),
+            ));
+        }
+    }
+    Ok(map)
 }
 
 #[derive(Serialize)]
@@ -106,6 +131,9 @@ struct Evaluation {
     coarse: Errors,
     /// Errors on the training frames.
     train: Errors,
+    /// Errors of each region given with --regions, on the same frames as `coarse`.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    regions: std::collections::BTreeMap<String, RegionErrors>,
     /// Time of the fit and the test frames' pose solve (reading excluded).
     seconds: f64,
     warnings: Vec<String>,
@@ -146,6 +174,7 @@ fn skinned(rig: &Rig, world: &[Transform], frames: &[usize], into: &mut MeshAnim
 pub fn run(args: &EvaluateArgs) -> Result<i32> {
     let anim = formats::read(&args.input.input, &args.input.read_options())?;
     let given = args.skeleton.as_deref().map(read_skeleton).transpose()?;
+    let regions = args.regions.as_deref().map(|p| read_regions(p, anim.vertex_count)).transpose()?.unwrap_or_default();
     if args.keep_weights && given.as_ref().is_none_or(|g| g.rig.is_none()) {
         return Err(Error::usage("--keep-weights needs a --skeleton file with skin weights (a glTF skin)"));
     }
@@ -185,6 +214,14 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
     skinned(&fit.rig, &test_world, &test, &mut approx);
     let train_report = compare(&anim, &approx, Some(&train));
     let coarse = if test.is_empty() { train_report.clone() } else { compare(&anim, &approx, Some(&test)) };
+    let coarse_frames = if test.is_empty() { &train } else { &test };
+    let region_errors = regions
+        .iter()
+        .map(|(name, vertices)| {
+            let r = compare_vertices(&anim, &approx, Some(coarse_frames), vertices);
+            (name.clone(), RegionErrors { vertices: vertices.len(), rmse_pct: r.rmse_pct, max_pct: r.max_pct })
+        })
+        .collect();
     bar.finish_and_clear();
     let rig = &fit.rig;
     let evaluation = Evaluation {
@@ -202,6 +239,7 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
         method: rig.method,
         coarse: coarse.into(),
         train: train_report.into(),
+        regions: region_errors,
         seconds,
         warnings: fit.warnings,
     };
@@ -220,6 +258,9 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
         println!("  coarse    rmse {:.4}%  max {:.4}% of the diagonal ({which})", evaluation.coarse.rmse_pct, evaluation.coarse.max_pct);
         if !test.is_empty() {
             println!("  train     rmse {:.4}%  max {:.4}%", evaluation.train.rmse_pct, evaluation.train.max_pct);
+        }
+        for (name, r) in &evaluation.regions {
+            println!("  {name:<9} rmse {:.4}%  max {:.4}% ({} vertices)", r.rmse_pct, r.max_pct, r.vertices);
         }
         println!("  time      {:.2} s", seconds);
     }

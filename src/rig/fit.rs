@@ -67,6 +67,9 @@ pub struct RigFit {
     pub frames: Vec<usize>,
     /// Things the caller should know (a static animation, joints without vertices...).
     pub warnings: Vec<String>,
+    /// Joints of a given skeleton that its animation translates: their distance to the parent is
+    /// solved per frame. Empty in auto mode, where every bone length is constant.
+    pub translating_joints: Vec<usize>,
 }
 
 /// Fits a rig to the frames `frames` of `anim` (every frame when None).
@@ -103,8 +106,9 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
         warnings.push(format!("{}: the animation does not move over the fitted frames; the rig has a single bone", anim.name));
     }
     let weight_options =
-        WeightOptions { influences: options.influences, max_candidates: (2 * options.influences).max(6), smoothness: options.smoothness };
+        WeightOptions { influences: options.influences, max_candidates: (3 * options.influences).max(8), smoothness: options.smoothness };
 
+    let mut translating_joints = Vec::new();
     let (skeleton, weights, motions) = match source {
         SkeletonSource::Auto => {
             let bones = if moving { options.bones.max(1) } else { 1 };
@@ -131,10 +135,22 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
             let pivots = pivot_skeleton(skeleton);
             let labels = nearest_bone_labels(&samples.rest, &pivots);
             report_unused(&labels, skeleton, &mut warnings);
-            let free = init_motions(&samples, &labels, &pivots.parents);
-            let initial = hard_weights(&labels, options.influences);
-            let (w, m) =
-                alternate(&samples, &neighbours, &pivots, &pivots.parents, &initial, &free, options.iterations, &weight_options);
+            let init = init_motions(&samples, &labels, &pivots.parents);
+            // Free bones first (weights and motion), then the skeleton fitted to them.
+            let (w, free) = alternate(
+                &samples,
+                &neighbours,
+                &PivotSkeleton::free(pivots.parents.len()),
+                &pivots.parents,
+                &hard_weights(&labels, options.influences),
+                &init,
+                options.iterations,
+                &weight_options,
+            );
+            let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * diagonal);
+            report_translating(&translating, skeleton, &mut warnings);
+            translating_joints = translating;
+            let (w, m) = alternate(&samples, &neighbours, &solve, &pivots.parents, &w, &free, options.iterations, &weight_options);
             (skeleton.clone(), w, m)
         }
         SkeletonSource::SkeletonAndWeights { skeleton, weights, .. } => {
@@ -142,9 +158,12 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
             check_weights(weights, skeleton, anim)?;
             let pivots = pivot_skeleton(skeleton);
             let labels = weights::dominant_bone(weights);
-            let free = init_motions(&samples, &labels, &pivots.parents);
-            let solver = PoseSolver::new(&samples.rest, weights, &pivots);
-            let (m, _) = solver.solve_frames(&samples.frames, &free);
+            let init = init_motions(&samples, &labels, &pivots.parents);
+            let (free, _) = PoseSolver::new(&samples.rest, weights, &PivotSkeleton::free(pivots.parents.len())).solve_frames(&samples.frames, &init);
+            let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * diagonal);
+            report_translating(&translating, skeleton, &mut warnings);
+            translating_joints = translating;
+            let (m, _) = PoseSolver::new(&samples.rest, weights, &solve).solve_frames(&samples.frames, &free);
             (skeleton.clone(), weights.clone(), m)
         }
     };
@@ -156,7 +175,7 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
         joint_world,
         method: options.method,
     };
-    Ok(RigFit { rig, frames, warnings })
+    Ok(RigFit { rig, frames, warnings, translating_joints })
 }
 
 /// Pose solve for new frames with the rig held fixed (joint motion only): the world transform of
@@ -178,6 +197,18 @@ pub fn solve_motion(rig: &Rig, anim: &MeshAnimation, frames: &[usize]) -> Result
     let rest: Vec<Vector3<f64>> = rig.rest_positions.iter().map(point).collect();
     let samples = Samples { rest, frames: frames.iter().map(|&f| anim.frame(f)).collect() };
     let pivots = pivot_skeleton(&rig.skeleton);
+    // The rig's own fitted motion says where each parent carries its child (and which joints
+    // translate): the same skeleton the fit solved with.
+    let bind_inverse: Vec<Transform> =
+        rig.skeleton.bind_transforms.iter().map(|b| b.try_inverse().unwrap_or_else(Transform::identity)).collect();
+    let trained: Vec<Matrix3x4<f64>> = rig
+        .joint_world
+        .iter()
+        .enumerate()
+        .map(|(i, w)| (w * bind_inverse[i % bind_inverse.len().max(1)]).fixed_view::<3, 4>(0, 0).into_owned())
+        .collect();
+    let diagonal = anim.diagonal();
+    let pivots = if rig.frame_count() > 0 { fit_offsets(&pivots, &trained, rig.frame_count(), 1e-4 * diagonal).0 } else { pivots };
     let labels = weights::dominant_bone(&rig.weights);
     let init = init_motions(&samples, &labels, &pivots.parents);
     let solver = PoseSolver::new(&samples.rest, &rig.weights, &pivots);
@@ -331,7 +362,7 @@ fn auto_skeleton(
             }
         }
     }
-    (PivotSkeleton { parents, pivots }, weights, free_affine)
+    (PivotSkeleton::new(parents, pivots), weights, free_affine)
 }
 
 /// Midpoint of the closest pair of rest vertices of bones `a` and `b` (sampled): the joint guess for
@@ -400,10 +431,34 @@ fn hard_weights(labels: &[usize], influences: usize) -> SkinWeights {
 
 /// The pivot skeleton of a given skeleton: its parents and the translations of its bind transforms.
 fn pivot_skeleton(skeleton: &Skeleton) -> PivotSkeleton {
-    PivotSkeleton {
-        parents: skeleton.parents.clone(),
-        pivots: skeleton.bind_transforms.iter().map(|t| Vector3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)])).collect(),
+    PivotSkeleton::new(
+        skeleton.parents.clone(),
+        skeleton.bind_transforms.iter().map(|t| Vector3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)])).collect(),
+    )
+}
+
+/// A given skeleton fitted to free bone motions: each child's bone vector is where its parent
+/// really carries it in the animation (a file's bind pose may hold other offsets than its clip);
+/// a joint the animation translates (the carried point wanders more than `tolerance`) gets a free
+/// position of its own in the solve. Returns the solve's skeleton and the translating joints.
+fn fit_offsets(skeleton: &PivotSkeleton, free: &[Matrix3x4<f64>], frames: usize, tolerance: f64) -> (PivotSkeleton, Vec<usize>) {
+    let b = skeleton.parents.len();
+    let rigid = |a: &Matrix3x4<f64>| RigidMotion { rotation: a.fixed_view::<3, 3>(0, 0).into_owned(), translation: a.column(3).into_owned() };
+    let mut solve = skeleton.clone();
+    let mut translating = Vec::new();
+    for j in 0..b {
+        let Some(p) = skeleton.parents[j] else { continue };
+        let c = skeleton.pivots[j];
+        let (x, spread) = hierarchy::carried_joint((0..frames).map(|f| (rigid(&free[f * b + p]), rigid(&free[f * b + j]).apply(&c))));
+        if spread > tolerance {
+            solve.parents[j] = None;
+            translating.push(j);
+        } else if (x - c).norm() > tolerance {
+            // Keep the bind pose's own offset unless the animation clearly holds another.
+            solve.offsets[j] = x - skeleton.pivots[p];
+        }
     }
+    (solve, translating)
 }
 
 /// Each vertex's nearest bone in the rest pose: distance to the segments from a joint to its
@@ -464,6 +519,13 @@ fn init_motions(samples: &Samples, labels: &[usize], parents: &[Option<usize>]) 
         }
     }
     out
+}
+
+fn report_translating(translating: &[usize], skeleton: &Skeleton, warnings: &mut Vec<String>) {
+    if !translating.is_empty() {
+        let names: Vec<&str> = translating.iter().map(|&j| skeleton.joint_names[j].as_str()).collect();
+        warnings.push(format!("the animation translates joint(s) {}: their positions are solved per frame", names.join(", ")));
+    }
 }
 
 fn report_unused(labels: &[usize], skeleton: &Skeleton, warnings: &mut Vec<String>) {

@@ -184,3 +184,18 @@ pub fn joint_pivot(pairs: impl Iterator<Item = (RigidMotion, RigidMotion)>, fall
     let b = rhs + fallback * mu;
     a.lu().solve(&b).filter(|p| p.iter().all(|x| x.is_finite())).unwrap_or(fallback)
 }
+
+/// Where a parent carries its child's joint: the point x fixed in the parent's rest frame that the
+/// parent's motion takes closest to the child's joint (the child's motion applied to its pivot
+/// `c`), over the frames. Returns x and the RMS distance left, which is zero when the joint keeps a
+/// constant offset from its parent and grows when the joint translates.
+pub fn carried_joint(pairs: impl Iterator<Item = (RigidMotion, Vector3<f64>)>) -> (Vector3<f64>, f64) {
+    // The parent motion is rigid, so x_f = R^T (y_f - t) exactly and the best x is their mean.
+    let xs: Vec<Vector3<f64>> = pairs.map(|(p, y)| p.rotation.transpose() * (y - p.translation)).collect();
+    if xs.is_empty() {
+        return (Vector3::zeros(), 0.0);
+    }
+    let mean = xs.iter().sum::<Vector3<f64>>() / xs.len() as f64;
+    let spread = (xs.iter().map(|x| (x - mean).norm_squared()).sum::<f64>() / xs.len() as f64).sqrt();
+    (mean, spread)
+}

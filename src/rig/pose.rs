@@ -17,17 +17,26 @@ use crate::model::SkinWeights;
 use crate::rig::rigid::nearest_rotation;
 use crate::rig::point;
 
-/// Joint structure the motion is constrained to: parents (before children) and rest pivots.
+/// Joint structure the motion is constrained to: parents (before children), rest pivots, and the
+/// bone vector of each child in its parent's rest frame (usually c_j - c_p; a given skeleton whose
+/// animation holds its joints at other constant offsets than its bind pose carries those).
 #[derive(Debug, Clone)]
 pub struct PivotSkeleton {
     pub parents: Vec<Option<usize>>,
     pub pivots: Vec<Vector3<f64>>,
+    pub offsets: Vec<Vector3<f64>>,
 }
 
 impl PivotSkeleton {
+    /// A skeleton whose bone vectors are the differences of the rest pivots.
+    pub fn new(parents: Vec<Option<usize>>, pivots: Vec<Vector3<f64>>) -> Self {
+        let offsets = (0..parents.len()).map(|j| parents[j].map_or(Vector3::zeros(), |p| pivots[j] - pivots[p])).collect();
+        PivotSkeleton { parents, pivots, offsets }
+    }
+
     /// Free bones: every bone a root, so each has its own rotation and translation.
     pub fn free(bone_count: usize) -> Self {
-        PivotSkeleton { parents: vec![None; bone_count], pivots: vec![Vector3::zeros(); bone_count] }
+        Self::new(vec![None; bone_count], vec![Vector3::zeros(); bone_count])
     }
 }
 
@@ -99,7 +108,7 @@ impl PoseSolver {
                     }
                 }
                 Some(p) => {
-                    let d = c - skeleton.pivots[p];
+                    let d = skeleton.offsets[j];
                     for a in 0..3 {
                         qj[a] = q_rows[p][a].clone();
                         for bb in 0..3 {
