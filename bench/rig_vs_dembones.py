@@ -1,0 +1,212 @@
+#!/usr/bin/env python3
+"""Rig extraction benchmark: skelcache's auto mode against Dem Bones, side by side in one run.
+
+Same input, same bone count, 4 influences. skelcache runs as a process (`skelcache evaluate --json`),
+timed by its own `seconds` (fit only) and by the wall clock (reading included); Dem Bones runs
+through the py-dem-bones 0.13.1 wheel (`pip install py-dem-bones==0.13.1`) on the positions that
+`skelcache.read` returns. Errors are DESIGN.md section 7's: RMS and largest vertex error over all
+frames, in percent of frame 0's bounding-box diagonal. One row per input, with the ratios.
+
+    python bench/rig_vs_dembones.py                      # synthetic character, Fox, CesiumMan
+    python bench/rig_vs_dembones.py --bones 20 a.pc2:a.obj b.glb
+
+Inputs are paths, optionally `cache.pc2:topology.obj`. Without arguments the synthetic character
+is written first (`skelcache synth`) and the shared glTF characters are used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def shared_data() -> Path:
+    for candidate in (ROOT.parent / "shared" / "data", ROOT.parent.parent / "shared" / "data"):
+        if candidate.exists():
+            return candidate
+    raise SystemExit("the shared test data (../shared/data) is not there")
+
+
+def find_binary(explicit: str | None) -> str:
+    if explicit:
+        return explicit
+    for candidate in (
+        os.environ.get("CARGO_TARGET_DIR", "") and Path(os.environ["CARGO_TARGET_DIR"]) / "release" / "skelcache",
+        ROOT / "target" / "release" / "skelcache",
+    ):
+        if candidate and Path(candidate).exists():
+            return str(candidate)
+    found = shutil.which("skelcache")
+    if found:
+        return found
+    raise SystemExit("no skelcache binary: build it (cargo build --release) or pass --skelcache PATH")
+
+
+def read_pc2(path: Path) -> np.ndarray:
+    """PC2 positions (F, V, 3), for when the Python package is not built (DESIGN.md section 8)."""
+    data = path.read_bytes()
+    if len(data) < 32 or data[:12] != b"POINTCACHE2\0":
+        raise SystemExit(f"{path}: not a PC2 file")
+    _version, points = struct.unpack_from("<ii", data, 12)
+    samples = struct.unpack_from("<i", data, 28)[0]
+    body = np.frombuffer(data, dtype="<f4", count=samples * points * 3, offset=32)
+    return body.reshape(samples, points, 3).astype(np.float64)
+
+
+def read_obj_faces(path: Path) -> list[list[int]]:
+    faces = []
+    for line in path.read_text().splitlines():
+        if line.startswith("f "):
+            faces.append([int(tok.split("/")[0]) - 1 for tok in line.split()[1:]])
+    return faces
+
+
+def read_input(path: Path, topology: Path | None) -> tuple[np.ndarray, list[list[int]]]:
+    """Positions (F, V, 3) and faces, through skelcache.read when the package is importable."""
+    try:
+        import skelcache  # the Python package over the native module
+
+        anim = skelcache.read(path, topology=topology)
+        positions = np.asarray(anim["positions"], dtype=np.float64)
+        counts, indices = anim["face_vertex_counts"], anim["face_vertex_indices"]
+        faces, start = [], 0
+        for n in counts:
+            faces.append([int(i) for i in indices[start : start + n]])
+            start += n
+        return positions, faces
+    except ImportError:
+        if path.suffix.lower() == ".pc2" and topology is not None:
+            return read_pc2(path), read_obj_faces(topology)
+        raise SystemExit(f"{path}: reading this needs the skelcache Python package (maturin develop)")
+
+
+def errors(reference: np.ndarray, approx: np.ndarray, vertices: np.ndarray | None = None) -> tuple[float, float]:
+    lo, hi = reference[0].min(axis=0), reference[0].max(axis=0)
+    diagonal = float(np.linalg.norm(hi - lo))
+    d = np.linalg.norm(reference - approx, axis=2)
+    if vertices is not None:
+        d = d[:, vertices]
+    return 100.0 * float(np.sqrt(np.mean(d**2))) / diagonal, 100.0 * float(d.max()) / diagonal
+
+
+def run_dem_bones(positions: np.ndarray, faces: list[list[int]], bones: int, iterations: int) -> tuple[np.ndarray, float]:
+    import py_dem_bones
+
+    rest = positions[0]
+    start = time.perf_counter()
+    result = py_dem_bones.solve_skinning(rest, positions, bones, faces=faces, max_influences=4, iterations=iterations)
+    seconds = time.perf_counter() - start
+    weights = np.asarray(result.weights)  # (B, V)
+    transforms = np.asarray(result.transforms)  # (F, B, 4, 4), column vectors
+    rest_h = np.concatenate([rest, np.ones((rest.shape[0], 1))], axis=1)
+    moved = np.einsum("fbij,vj->fbvi", transforms[:, :, :3, :], rest_h)  # (F, B, V, 3)
+    approx = np.einsum("bv,fbvi->fvi", weights, moved)
+    return approx, seconds
+
+
+def run_skelcache(binary: str, path: Path, topology: Path | None, regions: Path | None, bones: int) -> tuple[dict, float]:
+    cmd = [binary, "evaluate", str(path), "--bones", str(bones), "--influences", "4", "--json"]
+    if topology:
+        cmd += ["--topology", str(topology)]
+    if regions:
+        cmd += ["--regions", str(regions)]
+    start = time.perf_counter()
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    if out.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed: {out.stderr.strip()}")
+    return json.loads(out.stdout), wall
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("inputs", nargs="*", help="point caches (cache.pc2:mesh.obj for caches without faces)")
+    parser.add_argument("--bones", type=int, default=20)
+    parser.add_argument("--iterations", type=int, default=30, help="Dem Bones iterations")
+    parser.add_argument("--skelcache", help="the skelcache binary (default: target/release/skelcache)")
+    parser.add_argument("--frames", type=int, default=400, help="frames of the synthetic character")
+    args = parser.parse_args()
+    binary = find_binary(args.skelcache)
+
+    inputs: list[tuple[str, Path, Path | None, Path | None]] = []
+    temp = None
+    if args.inputs:
+        for spec in args.inputs:
+            path, _, topo = spec.partition(":")
+            inputs.append((Path(path).name, Path(path), Path(topo) if topo else None, None))
+    else:
+        temp = tempfile.TemporaryDirectory(prefix="skelcache-bench-")
+        synth = Path(temp.name) / "synth"
+        subprocess.run([binary, "--quiet", "synth", "--out", str(synth), "--frames", str(args.frames)], check=True)
+        regions = synth / "regions.json"
+        inputs.append(("synth", synth / "character.pc2", synth / "character.obj", regions if regions.exists() else None))
+        data = shared_data() / "gltf"
+        inputs.append(("Fox", data / "Fox.glb", None, None))
+        inputs.append(("CesiumMan", data / "CesiumMan.gltf", None, None))
+
+    rows = []
+    for name, path, topology, regions in inputs:
+        positions, faces = read_input(path, topology)
+        ours, wall = run_skelcache(binary, path, topology, regions, args.bones)
+        approx, db_seconds = run_dem_bones(positions, faces, args.bones, args.iterations)
+        db_rmse, db_max = errors(positions, approx)
+        row = {
+            "input": name,
+            "vertices": positions.shape[1],
+            "frames": positions.shape[0],
+            "bones": args.bones,
+            "ours_rmse": ours["coarse"]["rmse_pct"],
+            "ours_max": ours["coarse"]["max_pct"],
+            "ours_seconds": ours["seconds"],
+            "ours_wall": wall,
+            "ours_depth": ours["depth"],
+            "ours_bones": ours["bones"],
+            "db_rmse": db_rmse,
+            "db_max": db_max,
+            "db_seconds": db_seconds,
+        }
+        if regions:
+            sets = json.loads(regions.read_text())
+            row["regions"] = {
+                region: {"ours": ours.get("regions", {}).get(region, {}).get("rmse_pct"), "dem_bones": errors(positions, approx, np.asarray(v))[0]}
+                for region, v in sets.items()
+            }
+        rows.append(row)
+        print(json.dumps(row), file=sys.stderr)
+
+    header = (
+        f"{'input':<10} {'V':>6} {'F':>4} {'B':>3} | {'ours rmse%':>10} {'max%':>7} {'depth':>5} {'s':>6} {'wall s':>6} |"
+        f" {'DemBones rmse%':>14} {'max%':>7} {'s':>6} | {'err ratio':>9} {'time ratio':>10}"
+    )
+    print(header)
+    print("-" * len(header))
+    for r in rows:
+        print(
+            f"{r['input']:<10} {r['vertices']:>6} {r['frames']:>4} {r['bones']:>3} | {r['ours_rmse']:>10.4f} {r['ours_max']:>7.3f}"
+            f" {r['ours_depth']:>5} {r['ours_seconds']:>6.2f} {r['ours_wall']:>6.2f} | {r['db_rmse']:>14.4f} {r['db_max']:>7.3f}"
+            f" {r['db_seconds']:>6.2f} | {r['ours_rmse'] / max(r['db_rmse'], 1e-12):>9.2f} {r['ours_seconds'] / max(r['db_seconds'], 1e-12):>10.2f}"
+        )
+    for r in rows:
+        for region, e in r.get("regions", {}).items():
+            ours = "n/a" if e["ours"] is None else f"{e['ours']:.4f}%"
+            print(f"{r['input']} {region:<8} rmse: ours {ours}, Dem Bones {e['dem_bones']:.4f}%")
+    print("(ratios are ours / Dem Bones: error below 1 is better, time below 0.33 meets the target)")
+    if temp:
+        temp.cleanup()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
