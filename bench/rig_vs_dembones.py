@@ -73,9 +73,11 @@ def read_obj_faces(path: Path) -> list[list[int]]:
     return faces
 
 
-def read_input(path: Path, topology: Path | None) -> tuple[np.ndarray, list[list[int]]]:
+def read_input(path: Path, topology: Path | None, use_package: bool = True) -> tuple[np.ndarray, list[list[int]]]:
     """Positions (F, V, 3) and faces, through skelcache.read when the package is importable."""
     try:
+        if not use_package:
+            raise ImportError("asked not to")
         import skelcache  # the Python package over the native module
 
         anim = skelcache.read(path, topology=topology)
@@ -137,6 +139,7 @@ def main() -> int:
     parser.add_argument("--iterations", type=int, default=30, help="Dem Bones iterations")
     parser.add_argument("--skelcache", help="the skelcache binary (default: target/release/skelcache)")
     parser.add_argument("--frames", type=int, default=400, help="frames of the synthetic character")
+    parser.add_argument("--no-package", action="store_true", help="read PC2 + OBJ inputs with numpy, not skelcache.read")
     args = parser.parse_args()
     binary = find_binary(args.skelcache)
 
@@ -158,7 +161,7 @@ def main() -> int:
 
     rows = []
     for name, path, topology, regions in inputs:
-        positions, faces = read_input(path, topology)
+        positions, faces = read_input(path, topology, not args.no_package)
         ours, wall = run_skelcache(binary, path, topology, regions, args.bones)
         approx, db_seconds = run_dem_bones(positions, faces, args.bones, args.iterations)
         db_rmse, db_max = errors(positions, approx)
