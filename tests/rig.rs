@@ -395,3 +395,22 @@ fn brainstem_pieces_each_follow_their_bone() {
     }
     assert_rig_invariants(&fit.rig, 4);
 }
+
+#[test]
+#[ignore = "needs the PC2 and OBJ readers (wt-formats) and the synth fixture (main)"]
+fn synthetic_character_error_is_dominated_by_skirt_and_jiggle() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/synth_small");
+    let options = skelcache::formats::ReadOptions { topology: Some(dir.join("character.obj")), ..Default::default() };
+    let anim = skelcache::formats::read(&dir.join("character.pc2"), &options).expect("the fixture reads");
+    let regions: std::collections::BTreeMap<String, Vec<usize>> =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("regions.json")).expect("regions")).expect("regions JSON");
+    let fit = fit_rig(&anim, None, &FitOptions { bones: 20, ..Default::default() }, SkeletonSource::Auto).expect("fit");
+    assert!(fit.rig.skeleton.depth() > 2, "depth {}", fit.rig.skeleton.depth());
+    assert_rig_invariants(&fit.rig, 4);
+    let rec = reconstruct(&fit.rig, &anim, &all_frames(&anim));
+    let region = |name: &str| skelcache::math::metrics::compare_vertices(&anim, &rec, None, &regions[name]).rmse_pct;
+    let (body, skirt, jiggle) = (region("body"), region("skirt"), region("jiggle"));
+    // Skinning explains the body; what it cannot explain is the motion-dependent detail.
+    assert!(skirt > 1.5 * body && jiggle > 1.5 * body, "body {body}% skirt {skirt}% jiggle {jiggle}%");
+    assert!(compare(&anim, &rec, None).rmse_pct < 0.5);
+}
