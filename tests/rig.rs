@@ -18,7 +18,7 @@ use skelcache::rig::{fit_rig, solve_motion, FitOptions, SkeletonSource};
 fn reconstruct(rig: &Rig, anim: &MeshAnimation, frames: &[usize]) -> MeshAnimation {
     let mut out = anim.clone();
     for (i, &f) in frames.iter().enumerate() {
-        let pos = linear_blend(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(i));
+        let pos = skelcache::math::skinning::skin_frame(rig, i);
         out.frame_mut(f).copy_from_slice(&pos);
     }
     out
@@ -413,4 +413,23 @@ fn synthetic_character_error_is_dominated_by_skirt_and_jiggle() {
     // Skinning explains the body; what it cannot explain is the motion-dependent detail.
     assert!(skirt > 1.5 * body && jiggle > 1.5 * body, "body {body}% skirt {skirt}% jiggle {jiggle}%");
     assert!(compare(&anim, &rec, None).rmse_pct < 0.5);
+}
+
+#[test]
+fn dual_quaternion_fit_reproduces_a_dual_quaternion_rig() {
+    use skelcache::model::SkinningMethod;
+    let (_, mut truth) = chain_rig(4, 30, 6, 12);
+    truth.method = SkinningMethod::DualQuaternion;
+    let frames: Vec<Vec<[f32; 3]>> = (0..truth.frame_count()).map(|f| skelcache::math::skinning::skin_frame(&truth, f)).collect();
+    let (lbs_anim, _) = chain_rig(4, 30, 6, 12);
+    let anim = MeshAnimation::new("dq", lbs_anim.topology.clone(), frames, 30.0, 0.0).expect("valid");
+    let source = SkeletonSource::SkeletonAndWeights { skeleton: &truth.skeleton, weights: &truth.weights, rest: Some(&truth.rest_positions) };
+    let dq = fit_rig(&anim, None, &FitOptions { method: SkinningMethod::DualQuaternion, ..Default::default() }, source).expect("fit");
+    let lbs = fit_rig(&anim, None, &FitOptions::default(), source).expect("fit");
+    let frames = all_frames(&anim);
+    let dq_report = compare(&anim, &reconstruct(&dq.rig, &anim, &frames), None);
+    let lbs_report = compare(&anim, &reconstruct(&lbs.rig, &anim, &frames), None);
+    assert!(dq_report.rmse_pct < 1e-3, "{dq_report:?}");
+    assert!(lbs_report.rmse_pct > 10.0 * dq_report.rmse_pct, "linear blending fits a DQS cache as well? {lbs_report:?}");
+    assert_rig_invariants(&dq.rig, 4);
 }

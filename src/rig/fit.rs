@@ -167,6 +167,14 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
             (skeleton.clone(), weights.clone(), m)
         }
     };
+    // Dual-quaternion skinning: the linear-blend fit's weights and skeleton, the motion re-solved
+    // for dual-quaternion blending.
+    let motions = if options.method == SkinningMethod::DualQuaternion {
+        let solve = solve_skeleton(&skeleton, &motions, samples.frames.len(), diagonal);
+        PoseSolver::new(&samples.rest, &weights, &solve).solve_frames_dual_quaternion(&samples.frames, &motions, DQ_SAMPLE)
+    } else {
+        motions
+    };
     let joint_world = world_from_skinning(&motions, &skeleton.bind_transforms);
     let rig = Rig {
         skeleton,
@@ -208,12 +216,26 @@ pub fn solve_motion(rig: &Rig, anim: &MeshAnimation, frames: &[usize]) -> Result
         .map(|(i, w)| (w * bind_inverse[i % bind_inverse.len().max(1)]).fixed_view::<3, 4>(0, 0).into_owned())
         .collect();
     let diagonal = anim.diagonal();
-    let pivots = if rig.frame_count() > 0 { fit_offsets(&pivots, &trained, rig.frame_count(), 1e-4 * diagonal).0 } else { pivots };
+    let pivots = if rig.frame_count() > 0 { solve_skeleton(&rig.skeleton, &trained, rig.frame_count(), diagonal) } else { pivots };
     let labels = weights::dominant_bone(&rig.weights);
     let init = init_motions(&samples, &labels, &pivots.parents);
     let solver = PoseSolver::new(&samples.rest, &rig.weights, &pivots);
     let (motions, _) = solver.solve_frames(&samples.frames, &init);
+    let motions = if rig.method == SkinningMethod::DualQuaternion {
+        solver.solve_frames_dual_quaternion(&samples.frames, &motions, DQ_SAMPLE)
+    } else {
+        motions
+    };
     Ok(world_from_skinning(&motions, &rig.skeleton.bind_transforms))
+}
+
+/// Vertices the dual-quaternion pose solve looks at per frame.
+const DQ_SAMPLE: usize = 600;
+
+/// The constraint a rig's motion was solved under: its skeleton with the bone vectors (and
+/// translating joints) its own skinning matrices `motions` show.
+fn solve_skeleton(skeleton: &Skeleton, motions: &[Matrix3x4<f64>], frames: usize, diagonal: f64) -> PivotSkeleton {
+    fit_offsets(&pivot_skeleton(skeleton), motions, frames, 1e-4 * diagonal).0
 }
 
 fn check_frames(anim: &MeshAnimation, frames: &[usize]) -> Result<()> {

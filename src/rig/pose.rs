@@ -13,7 +13,8 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x4, Rotation3, Vector3, Vector4};
 use rayon::prelude::*;
 
-use crate::model::SkinWeights;
+use crate::math::skinning::dual_quaternion_of;
+use crate::model::{SkinWeights, Transform};
 use crate::rig::rigid::nearest_rotation;
 use crate::rig::point;
 
@@ -323,5 +324,134 @@ impl PoseSolver {
             frames.par_iter().enumerate().map(|(f, frame)| self.solve_frame(frame, &init[f * b..(f + 1) * b])).collect();
         let energy = solved.iter().map(|s| s.1).sum();
         (solved.into_iter().flat_map(|s| s.0).collect(), energy)
+    }
+}
+
+/// Dual-quaternion skinning is not linear in the bone matrices, so its pose solve works on the
+/// vertices directly: Gauss-Newton / LM with a forward-difference Jacobian over the same joint
+/// parameters, on a strided sample of the vertices, started from the linear-blend solution.
+impl PoseSolver {
+    fn rotation_step(&self, r: &DVector<f64>, step: &DVector<f64>, roots: &[(usize, usize)]) -> DVector<f64> {
+        let mut trial = r.clone();
+        for j in 0..self.bones {
+            let w = Vector3::new(step[3 * j], step[3 * j + 1], step[3 * j + 2]);
+            let s = Rotation3::new(w).into_inner() * Self::rotation(r, j);
+            for a in 0..3 {
+                for bb in 0..3 {
+                    trial[9 * j + 3 * a + bb] = s[(a, bb)];
+                }
+            }
+        }
+        for (i, &(_, slot)) in roots.iter().enumerate() {
+            for a in 0..3 {
+                trial[slot + a] += step[3 * self.bones + 3 * i + a];
+            }
+        }
+        trial
+    }
+
+    /// Residuals (skinned - target) of the sample vertices under dual-quaternion skinning.
+    fn dq_residuals(&self, r: &DVector<f64>, frame: &[[f32; 3]], sample: &[usize]) -> DVector<f64> {
+        let dq: Vec<_> = self
+            .affine_from(r)
+            .iter()
+            .map(|a| {
+                let mut m = Transform::identity();
+                m.fixed_view_mut::<3, 4>(0, 0).copy_from(a);
+                dual_quaternion_of(&m)
+            })
+            .collect();
+        let mut out = DVector::zeros(3 * sample.len());
+        for (i, &v) in sample.iter().enumerate() {
+            let x = self.rest[v].xyz();
+            let mut real = nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0);
+            let mut dual = real;
+            let mut pivot = None;
+            for (j, w) in self.weights.of_vertex(v) {
+                if w == 0.0 || j >= self.bones {
+                    continue;
+                }
+                let (qr, qd) = dq[j];
+                let p = *pivot.get_or_insert(qr);
+                let s = if qr.dot(&p) < 0.0 { -(w as f64) } else { w as f64 };
+                real += qr * s;
+                dual += qd * s;
+            }
+            let n = real.norm();
+            let y = point(&frame[v]);
+            let moved = if n > 1e-12 {
+                let (real, dual) = (real / n, dual / n);
+                nalgebra::UnitQuaternion::new_unchecked(real) * x + (dual * real.conjugate()).imag() * 2.0
+            } else {
+                x
+            };
+            for a in 0..3 {
+                out[3 * i + a] = moved[a] - y[a];
+            }
+        }
+        out
+    }
+
+    /// Skinning matrices of one frame for dual-quaternion skinning, refined from `init`.
+    pub fn solve_frame_dual_quaternion(&self, frame: &[[f32; 3]], init: &[Matrix3x4<f64>], sample: &[usize], iterations: usize) -> Vec<Matrix3x4<f64>> {
+        let mut r = self.params_from(init);
+        let roots: Vec<(usize, usize)> = (0..self.bones).filter_map(|j| self.root_slot[j].map(|s| (j, s))).collect();
+        let nt = 3 * self.bones + 3 * roots.len();
+        let mut res = self.dq_residuals(&r, frame, sample);
+        let mut energy = res.norm_squared();
+        let mut lambda = 1e-3;
+        let h = 1e-6;
+        for _ in 0..iterations {
+            let mut jac = DMatrix::<f64>::zeros(res.len(), nt);
+            for k in 0..nt {
+                let mut step = DVector::zeros(nt);
+                step[k] = h;
+                let moved = self.dq_residuals(&self.rotation_step(&r, &step, &roots), frame, sample);
+                jac.set_column(k, &((moved - &res) / h));
+            }
+            let jtj = jac.tr_mul(&jac);
+            let grad = jac.tr_mul(&res);
+            let mean_diag = (jtj.trace() / nt as f64).max(f64::MIN_POSITIVE);
+            let mut improved = false;
+            for _ in 0..6 {
+                let mut damped = jtj.clone();
+                for i in 0..nt {
+                    damped[(i, i)] += lambda * (jtj[(i, i)] + 1e-6 * mean_diag);
+                }
+                let Some(step) = damped.cholesky().map(|c| c.solve(&(-&grad))) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let trial = self.rotation_step(&r, &step, &roots);
+                let trial_res = self.dq_residuals(&trial, frame, sample);
+                let e = trial_res.norm_squared();
+                if e < energy {
+                    improved = energy - e > 1e-10 * energy;
+                    r = trial;
+                    res = trial_res;
+                    energy = e;
+                    lambda = (lambda / 3.0).max(1e-9);
+                    break;
+                }
+                lambda *= 4.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        self.affine_from(&r)
+    }
+
+    /// `solve_frame_dual_quaternion` on every frame in parallel, on at most `max_sample` vertices.
+    pub fn solve_frames_dual_quaternion(&self, frames: &[&[[f32; 3]]], init: &[Matrix3x4<f64>], max_sample: usize) -> Vec<Matrix3x4<f64>> {
+        let n = self.rest.len();
+        let stride = n.div_ceil(max_sample.max(1)).max(1);
+        let sample: Vec<usize> = (0..n).step_by(stride).collect();
+        let b = self.bones;
+        frames
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(f, frame)| self.solve_frame_dual_quaternion(frame, &init[f * b..(f + 1) * b], &sample, 8))
+            .collect()
     }
 }
