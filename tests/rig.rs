@@ -385,13 +385,15 @@ fn cesium_man_auto_mode_within_half_a_percent_with_a_deep_tree() {
 fn brainstem_pieces_each_follow_their_bone() {
     let (anim, truth) = gltf_truth("gltf/BrainStem/BrainStem.gltf");
     let pieces = skelcache::rig::mesh_graph::connected_components(&skelcache::rig::mesh_graph::vertex_neighbours(anim.topology.as_ref(), anim.vertex_count));
-    let fit = fit_rig(&anim, None, &FitOptions { bones: truth.skeleton.joint_count(), ..Default::default() }, SkeletonSource::Auto).expect("fit");
+    let _ = truth;
+    // As many bones as pieces asked for: pieces that move together share one (24 are found).
+    let fit = fit_rig(&anim, None, &FitOptions { bones: pieces.1, ..Default::default() }, SkeletonSource::Auto).expect("fit");
     let rec = reconstruct(&fit.rig, &anim, &all_frames(&anim));
     // Every piece is reproduced: its own error stays small, not just the mesh's average.
     for piece in 0..pieces.1 {
         let vertices: Vec<usize> = (0..anim.vertex_count).filter(|&v| pieces.0[v] == piece).collect();
         let report = skelcache::math::metrics::compare_vertices(&anim, &rec, None, &vertices);
-        assert!(report.max_pct < 1.0, "piece {piece} ({} vertices): {report:?}", vertices.len());
+        assert!(report.max_pct < 0.01, "piece {piece} ({} vertices): {report:?}", vertices.len());
     }
     assert_rig_invariants(&fit.rig, 4);
 }
