@@ -5,6 +5,7 @@
 pub mod atomic;
 mod binary;
 pub mod bridge;
+pub mod bvh;
 pub mod glb_write;
 pub mod gltf;
 pub mod mdd;
