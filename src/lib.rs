@@ -5,6 +5,7 @@
 //! `python` (the pyo3 bindings, behind the `python` feature).
 
 pub mod cli;
+pub mod detail;
 pub mod error;
 pub mod formats;
 pub mod math;

@@ -1,0 +1,164 @@
+//! Joint features of a frame: the local rotation of every non-root joint at frames t, t-1, ...
+//! (the paper's exponential map by default), normalised per dimension with a stored mean and scale.
+//! Roots are left out so that the features do not change when the whole character turns or moves.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
+
+use crate::error::{Error, Result};
+use crate::model::{Rig, Skeleton};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RotationRepresentation {
+    /// axis * angle (3 values).
+    #[default]
+    ExpMap,
+    /// (w, x, y, z) on the w >= 0 hemisphere (4 values).
+    Quaternion,
+    /// Roll, pitch, yaw in radians (3 values).
+    Euler,
+}
+
+impl RotationRepresentation {
+    pub fn width(self) -> usize {
+        match self {
+            RotationRepresentation::Quaternion => 4,
+            _ => 3,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            RotationRepresentation::ExpMap => "expmap",
+            RotationRepresentation::Quaternion => "quaternion",
+            RotationRepresentation::Euler => "euler",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Result<Self> {
+        match name {
+            "expmap" => Ok(RotationRepresentation::ExpMap),
+            "quaternion" => Ok(RotationRepresentation::Quaternion),
+            "euler" => Ok(RotationRepresentation::Euler),
+            other => Err(Error::usage(format!("unknown rotation representation '{other}' (expmap, quaternion, euler)"))),
+        }
+    }
+}
+
+/// What goes into a frame's feature vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FeatureSpec {
+    pub rotation: RotationRepresentation,
+    /// Number of frames looked at: 2 = frames t and t-1 (the paper's choice).
+    pub history: usize,
+}
+
+impl Default for FeatureSpec {
+    fn default() -> Self {
+        FeatureSpec { rotation: RotationRepresentation::ExpMap, history: 2 }
+    }
+}
+
+/// Per-dimension mean and scale of the training features.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeatureNormalisation {
+    pub mean: Vec<f64>,
+    pub scale: Vec<f64>,
+}
+
+/// Joints that contribute features: every joint with a parent.
+pub fn feature_joints(skeleton: &Skeleton) -> Vec<usize> {
+    (0..skeleton.joint_count()).filter(|&j| skeleton.parents[j].is_some()).collect()
+}
+
+/// Length of one frame's feature vector.
+pub fn feature_dimension(skeleton: &Skeleton, spec: &FeatureSpec) -> usize {
+    feature_joints(skeleton).len() * spec.rotation.width() * spec.history
+}
+
+/// The rotation part of a local transform in the chosen representation (any scale or shear is
+/// removed by taking the closest rotation).
+pub fn rotation_values(linear: &Matrix3<f64>, representation: RotationRepresentation, out: &mut Vec<f64>) {
+    let rotation = Rotation3::from_matrix_eps(linear, 1e-12, 100, Rotation3::identity());
+    match representation {
+        RotationRepresentation::ExpMap => {
+            let v = rotation.scaled_axis();
+            out.extend_from_slice(&[v.x, v.y, v.z]);
+        }
+        RotationRepresentation::Quaternion => {
+            let q = UnitQuaternion::from_rotation_matrix(&rotation);
+            let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+            out.extend_from_slice(&[s * q.w, s * q.i, s * q.j, s * q.k]);
+        }
+        RotationRepresentation::Euler => {
+            let (r, p, y) = rotation.euler_angles();
+            out.extend_from_slice(&[r, p, y]);
+        }
+    }
+}
+
+/// Raw (unnormalised) features of `frames` of `rig`, `frames.len() x feature_dimension` row-major.
+/// The history of frame t uses rig frames t-1, t-2, ... clamped at frame 0.
+pub fn joint_features(rig: &Rig, frames: &[usize], spec: &FeatureSpec) -> Result<Vec<f64>> {
+    if spec.history == 0 {
+        return Err(Error::usage("feature history must be at least 1 frame"));
+    }
+    let joints = feature_joints(&rig.skeleton);
+    if joints.is_empty() {
+        return Err(Error::invalid("detail features", "the skeleton has no joint below a root, so there is no joint motion to learn from"));
+    }
+    let count = rig.frame_count();
+    let mut out = Vec::with_capacity(frames.len() * feature_dimension(&rig.skeleton, spec));
+    for &t in frames {
+        if t >= count {
+            return Err(Error::invalid("detail features", format!("frame {t} requested but the rig has {count} frames")));
+        }
+        for h in 0..spec.history {
+            let local = rig.joint_local_of_frame(t.saturating_sub(h));
+            for &j in &joints {
+                let m = local[j].fixed_view::<3, 3>(0, 0).into_owned();
+                if !m.iter().all(|v| v.is_finite()) {
+                    return Err(Error::invalid("detail features", format!("frame {t}: joint {} has a non-finite transform", rig.skeleton.joint_names[j])));
+                }
+                rotation_values(&m, spec.rotation, &mut out);
+            }
+        }
+    }
+    Ok(out)
+}
+
+impl FeatureNormalisation {
+    /// Mean and standard deviation of each dimension of `raw` (`p` values per row); a constant
+    /// dimension keeps scale 1 so that it normalises to 0 instead of dividing by zero.
+    pub fn fit(raw: &[f64], p: usize) -> Self {
+        let n = (raw.len() / p.max(1)).max(1) as f64;
+        let mut mean = vec![0.0; p];
+        for row in raw.chunks_exact(p) {
+            for (m, v) in mean.iter_mut().zip(row) {
+                *m += v / n;
+            }
+        }
+        let mut scale = vec![0.0; p];
+        for row in raw.chunks_exact(p) {
+            for k in 0..p {
+                scale[k] += (row[k] - mean[k]).powi(2) / n;
+            }
+        }
+        for s in &mut scale {
+            *s = if s.sqrt() > 1e-9 { s.sqrt() } else { 1.0 };
+        }
+        FeatureNormalisation { mean, scale }
+    }
+
+    pub fn dimension(&self) -> usize {
+        self.mean.len()
+    }
+
+    pub fn apply(&self, raw: &mut [f64]) {
+        let p = self.dimension();
+        for row in raw.chunks_exact_mut(p) {
+            for k in 0..p {
+                row[k] = (row[k] - self.mean[k]) / self.scale[k];
+            }
+        }
+    }
+}

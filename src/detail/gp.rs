@@ -1,0 +1,137 @@
+//! GP regression from inputs to several outputs that share one RBF kernel, hyper-parameters by
+//! maximum marginal likelihood (SCG). Used straight from joint features to residual coefficients
+//! (the `gp` model) and as the sgplvm's back-mapping from features to latent points.
+
+use faer::linalg::solvers::{DenseSolveCore, Solve};
+use faer::Mat;
+
+use crate::detail::gp_likelihood::{add_diagonal, cholesky, gp_negative_log_likelihood, trace, GramTargets};
+use crate::detail::kernel::Rbf;
+use crate::detail::scg::{scg_minimise, ScgOptions};
+use crate::error::{Error, Result};
+
+/// A fitted GP regression: everything prediction needs, nothing recomputed on load.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GpRegression {
+    pub kernel: Rbf,
+    /// log of the output noise variance.
+    pub log_noise: f64,
+    pub input_dim: usize,
+    /// Training inputs, `n x input_dim` row-major.
+    pub inputs: Vec<f64>,
+    /// Output mean removed before fitting (`r`).
+    pub output_mean: Vec<f64>,
+    /// K^-1 (Y - mean), `n x r`.
+    pub alpha: Mat<f64>,
+    /// K^-1 (noise included), `n x n`, for the predictive variance.
+    pub k_inverse: Mat<f64>,
+}
+
+/// Mean and variance of one prediction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GpPrediction {
+    pub mean: Vec<f64>,
+    /// Variance of the latent function (noise excluded), the same for every output.
+    pub variance: f64,
+}
+
+/// Relative jitter on the diagonal: keeps K positive definite when the noise goes to zero.
+pub const JITTER: f64 = 1e-8;
+
+/// Median distance between input points: a scale-free first guess for the lengthscale.
+pub fn median_distance(x: &[f64], q: usize) -> f64 {
+    let n = x.len() / q;
+    let mut d = Vec::with_capacity(n * (n - 1) / 2);
+    // Subsample the pairs of long sequences: the median needs few.
+    let stride = (n / 200).max(1);
+    for i in (0..n).step_by(stride) {
+        for j in (0..i).step_by(stride) {
+            let s: f64 = (0..q).map(|k| (x[i * q + k] - x[j * q + k]).powi(2)).sum();
+            d.push(s.sqrt());
+        }
+    }
+    d.sort_by(|a, b| a.total_cmp(b));
+    let m = d.get(d.len() / 2).copied().unwrap_or(1.0);
+    if m > 0.0 && m.is_finite() {
+        m
+    } else {
+        1.0
+    }
+}
+
+/// The regression's objective over [log s^2, log l, log noise]: value and gradient.
+pub fn gp_objective(params: &[f64], inputs: &[f64], q: usize, targets: &GramTargets) -> Result<(f64, Vec<f64>)> {
+    let kernel = Rbf { log_variance: params[0], log_lengthscale: params[1] };
+    let k_rbf = kernel.matrix(inputs, q);
+    let mut k = k_rbf.clone();
+    let noise = params[2].exp();
+    add_diagonal(&mut k, noise + JITTER * kernel.variance());
+    let term = gp_negative_log_likelihood(&k, targets, true)?;
+    let g = term.d_kernel.ok_or_else(|| Error::invalid("GP", "missing gradient"))?;
+    let mut unused = vec![0.0; inputs.len()];
+    let [d_var, d_len] = kernel.gradients(inputs, q, &k_rbf, &g, &mut unused);
+    // The jitter scales with the variance, so it belongs to d/dlog s^2 too.
+    let d_var = d_var + trace(&g) * JITTER * kernel.variance();
+    Ok((term.value, vec![d_var, d_len, trace(&g) * noise]))
+}
+
+impl GpRegression {
+    /// Fits the GP to `outputs` (`n x r`) at `inputs` (`n x q` row-major), `iterations` of SCG on
+    /// the marginal likelihood from a data-driven start.
+    pub fn train(inputs: &[f64], q: usize, outputs: &Mat<f64>, iterations: usize) -> Result<Self> {
+        let n = outputs.nrows();
+        if q == 0 || inputs.len() != n * q {
+            return Err(Error::invalid("GP regression", format!("{} input values for {n} points of dimension {q}", inputs.len())));
+        }
+        if n < 2 {
+            return Err(Error::invalid("GP regression", "at least 2 training points are needed"));
+        }
+        let r = outputs.ncols();
+        let output_mean: Vec<f64> = (0..r).map(|j| (0..n).map(|i| outputs[(i, j)]).sum::<f64>() / n as f64).collect();
+        let centred = Mat::from_fn(n, r, |i, j| outputs[(i, j)] - output_mean[j]);
+        let targets = GramTargets { factor: centred.clone(), dimension: r as f64 };
+        let variance = ((0..r).map(|j| (0..n).map(|i| centred[(i, j)].powi(2)).sum::<f64>()).sum::<f64>() / (n * r) as f64)
+            .max(1e-12);
+        let start = vec![variance.ln(), median_distance(inputs, q).ln(), (0.01 * variance).ln()];
+        let options = ScgOptions { iterations, ..ScgOptions::default() };
+        let result = scg_minimise(|p| gp_objective(p, inputs, q, &targets).ok(), start, &options)
+            .ok_or_else(|| Error::invalid("GP regression", "the marginal likelihood is undefined at the starting point"))?;
+        Self::from_parameters(inputs, q, &centred, output_mean, &result.x)
+    }
+
+    /// The regression for given hyper-parameters [log s^2, log l, log noise] and centred outputs.
+    pub fn from_parameters(inputs: &[f64], q: usize, centred: &Mat<f64>, output_mean: Vec<f64>, params: &[f64]) -> Result<Self> {
+        let kernel = Rbf { log_variance: params[0], log_lengthscale: params[1] };
+        let mut k = kernel.matrix(inputs, q);
+        add_diagonal(&mut k, params[2].exp() + JITTER * kernel.variance());
+        let llt = cholesky(&k, "GP regression")?;
+        let alpha = llt.solve(centred.as_ref());
+        let k_inverse = llt.inverse();
+        Ok(GpRegression { kernel, log_noise: params[2], input_dim: q, inputs: inputs.to_vec(), output_mean, alpha, k_inverse })
+    }
+
+    pub fn point_count(&self) -> usize {
+        self.alpha.nrows()
+    }
+
+    /// Predictive mean and latent variance at `x` (`input_dim` values).
+    pub fn predict(&self, x: &[f64]) -> GpPrediction {
+        let k_star = self.kernel.cross(x, &self.inputs, self.input_dim);
+        let n = k_star.len();
+        let r = self.alpha.ncols();
+        let mean = (0..r)
+            .map(|j| self.output_mean[j] + (0..n).map(|i| k_star[i] * self.alpha[(i, j)]).sum::<f64>())
+            .collect();
+        let mut quadratic = 0.0;
+        for j in 0..n {
+            let column: f64 = (0..n).map(|i| self.k_inverse[(i, j)] * k_star[i]).sum();
+            quadratic += column * k_star[j];
+        }
+        GpPrediction { mean, variance: (self.kernel.variance() - quadratic).max(0.0) }
+    }
+
+    /// Variance at `x` relative to the prior variance: 0 on the training data, 1 far from it.
+    pub fn relative_variance(&self, variance: f64) -> f64 {
+        (variance / self.kernel.variance()).clamp(0.0, 1.0)
+    }
+}

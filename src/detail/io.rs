@@ -1,0 +1,430 @@
+//! Detail-model files: a little-endian binary image that round-trips every number exactly.
+//!
+//!   "SKDETAIL" (8 bytes), u32 version, u64 payload length, payload, u64 FNV-1a checksum of the payload
+//!
+//! Reading checks the magic, the version, the length, the checksum and then every size inside the
+//! payload against the others, so a truncated, corrupt or inconsistent file is refused with the
+//! byte offset of the problem instead of producing a model that panics later.
+
+use std::path::Path;
+
+use faer::Mat;
+
+use crate::detail::features::{FeatureNormalisation, FeatureSpec, RotationRepresentation};
+use crate::detail::gp::GpRegression;
+use crate::detail::kernel::{Linear, Rbf, RbfLinear};
+use crate::detail::linear::Ridge;
+use crate::detail::model::{DetailModel, ModelKind, Regressor, Validation};
+use crate::detail::pca::PcaBasis;
+use crate::detail::residuals::ResidualSpace;
+use crate::detail::sgplvm::Sgplvm;
+use crate::error::{Error, Result};
+use crate::formats::atomic::write_file_atomic;
+
+const MAGIC: &[u8; 8] = b"SKDETAIL";
+const VERSION: u32 = 1;
+const HEADER: usize = 8 + 4 + 8;
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+struct Writer(Vec<u8>);
+
+impl Writer {
+    fn u8(&mut self, v: u8) {
+        self.0.push(v);
+    }
+    fn u64(&mut self, v: usize) {
+        self.0.extend_from_slice(&(v as u64).to_le_bytes());
+    }
+    fn f64(&mut self, v: f64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f64s(&mut self, v: &[f64]) {
+        self.u64(v.len());
+        v.iter().for_each(|&x| self.f64(x));
+    }
+    fn usizes(&mut self, v: &[usize]) {
+        self.u64(v.len());
+        v.iter().for_each(|&x| self.u64(x));
+    }
+    fn str(&mut self, s: &str) {
+        self.u64(s.len());
+        self.0.extend_from_slice(s.as_bytes());
+    }
+    fn mat(&mut self, m: &Mat<f64>) {
+        self.u64(m.nrows());
+        self.u64(m.ncols());
+        for j in 0..m.ncols() {
+            for i in 0..m.nrows() {
+                self.f64(m[(i, j)]);
+            }
+        }
+    }
+    fn rbf(&mut self, k: &Rbf) {
+        self.f64(k.log_variance);
+        self.f64(k.log_lengthscale);
+    }
+    fn gp(&mut self, gp: &GpRegression) {
+        self.rbf(&gp.kernel);
+        self.f64(gp.log_noise);
+        self.u64(gp.input_dim);
+        self.f64s(&gp.inputs);
+        self.f64s(&gp.output_mean);
+        self.mat(&gp.alpha);
+        self.mat(&gp.k_inverse);
+    }
+}
+
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+    /// Offset of `bytes[0]` in the file, for messages.
+    base: usize,
+    path: &'a Path,
+}
+
+impl<'a> Reader<'a> {
+    fn fail<T>(&self, message: impl Into<String>) -> Result<T> {
+        Err(Error::format(self.path, Some((self.base + self.at) as u64), message))
+    }
+    fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8]> {
+        if self.bytes.len() - self.at < n {
+            return self.fail(format!("file ends inside {what}"));
+        }
+        let s = &self.bytes[self.at..self.at + n];
+        self.at += n;
+        Ok(s)
+    }
+    fn u8(&mut self, what: &str) -> Result<u8> {
+        Ok(self.take(1, what)?[0])
+    }
+    fn u64(&mut self, what: &str) -> Result<usize> {
+        let b = self.take(8, what)?;
+        let v = u64::from_le_bytes(b.try_into().map_err(|_| Error::format(self.path, None, "short read"))?);
+        usize::try_from(v).or_else(|_| self.fail(format!("{what} {v} is too large")))
+    }
+    /// A count of items of `size` bytes each, refused when the rest of the file cannot hold them.
+    fn count(&mut self, size: usize, what: &str) -> Result<usize> {
+        let n = self.u64(what)?;
+        if n.checked_mul(size).is_none_or(|b| b > self.bytes.len() - self.at) {
+            self.at -= 8;
+            return self.fail(format!("{what}: {n} items do not fit in the rest of the file"));
+        }
+        Ok(n)
+    }
+    fn f64(&mut self, what: &str) -> Result<f64> {
+        let b = self.take(8, what)?;
+        Ok(f64::from_le_bytes(b.try_into().map_err(|_| Error::format(self.path, None, "short read"))?))
+    }
+    fn f64s(&mut self, what: &str) -> Result<Vec<f64>> {
+        let n = self.count(8, what)?;
+        (0..n).map(|_| self.f64(what)).collect()
+    }
+    fn usizes(&mut self, what: &str) -> Result<Vec<usize>> {
+        let n = self.count(8, what)?;
+        (0..n).map(|_| self.u64(what)).collect()
+    }
+    fn str(&mut self, what: &str) -> Result<String> {
+        let n = self.count(1, what)?;
+        let b = self.take(n, what)?;
+        match std::str::from_utf8(b) {
+            Ok(s) => Ok(s.to_string()),
+            Err(_) => {
+                self.at -= n;
+                self.fail(format!("{what} is not UTF-8"))
+            }
+        }
+    }
+    fn mat(&mut self, what: &str) -> Result<Mat<f64>> {
+        let rows = self.u64(what)?;
+        let cols = self.u64(what)?;
+        if rows.checked_mul(cols).and_then(|c| c.checked_mul(8)).is_none_or(|b| b > self.bytes.len() - self.at) {
+            return self.fail(format!("{what}: a {rows} x {cols} matrix does not fit in the rest of the file"));
+        }
+        let data: Vec<f64> = (0..rows * cols).map(|_| self.f64(what)).collect::<Result<_>>()?;
+        Ok(Mat::from_fn(rows, cols, |i, j| data[j * rows + i]))
+    }
+    fn rbf(&mut self, what: &str) -> Result<Rbf> {
+        Ok(Rbf { log_variance: self.f64(what)?, log_lengthscale: self.f64(what)? })
+    }
+    fn gp(&mut self, what: &str) -> Result<GpRegression> {
+        let start = self.at;
+        let kernel = self.rbf(what)?;
+        let log_noise = self.f64(what)?;
+        let input_dim = self.u64(what)?;
+        let inputs = self.f64s(what)?;
+        let output_mean = self.f64s(what)?;
+        let alpha = self.mat(what)?;
+        let k_inverse = self.mat(what)?;
+        let n = alpha.nrows();
+        if input_dim == 0 || inputs.len() != n * input_dim || k_inverse.nrows() != n || k_inverse.ncols() != n || output_mean.len() != alpha.ncols() {
+            self.at = start;
+            return self.fail(format!("{what}: the sizes of the inputs, weights and covariance disagree"));
+        }
+        Ok(GpRegression { kernel, log_noise, input_dim, inputs, output_mean, alpha, k_inverse })
+    }
+}
+
+fn space_code(s: ResidualSpace) -> u8 {
+    match s {
+        ResidualSpace::Rest => 0,
+        ResidualSpace::World => 1,
+    }
+}
+
+fn rotation_code(r: RotationRepresentation) -> u8 {
+    match r {
+        RotationRepresentation::ExpMap => 0,
+        RotationRepresentation::Quaternion => 1,
+        RotationRepresentation::Euler => 2,
+    }
+}
+
+fn kind_code(k: ModelKind) -> u8 {
+    match k {
+        ModelKind::None => 0,
+        ModelKind::Linear => 1,
+        ModelKind::Gp => 2,
+        ModelKind::Sgplvm => 3,
+        ModelKind::Auto => 4,
+    }
+}
+
+fn kind_of_code(c: u8) -> Option<ModelKind> {
+    [ModelKind::None, ModelKind::Linear, ModelKind::Gp, ModelKind::Sgplvm, ModelKind::Auto].get(c as usize).copied()
+}
+
+/// The model as the bytes of a model file.
+pub fn model_to_bytes(model: &DetailModel) -> Vec<u8> {
+    let mut w = Writer(Vec::new());
+    w.u64(model.vertex_count);
+    w.u64(model.joint_names.len());
+    model.joint_names.iter().for_each(|n| w.str(n));
+    w.u8(space_code(model.space));
+    w.u8(rotation_code(model.features.rotation));
+    w.u64(model.features.history);
+    w.f64s(&model.normalisation.mean);
+    w.f64s(&model.normalisation.scale);
+    let b = &model.basis;
+    w.u64(b.dimension);
+    w.f64s(&b.mean);
+    w.f64s(&b.components);
+    w.f64s(&b.singular_values);
+    w.f64(b.energy_kept);
+    w.usizes(&model.training_frames);
+    w.u64(model.validation.len());
+    for v in &model.validation {
+        w.u8(kind_code(v.kind));
+        w.f64(v.rms_error);
+    }
+    w.u8(kind_code(model.regressor.kind()));
+    match &model.regressor {
+        Regressor::None { components } => w.u64(*components),
+        Regressor::Linear(r) => {
+            w.f64s(&r.input_mean);
+            w.f64s(&r.output_mean);
+            w.mat(&r.weights);
+            w.mat(&r.gram_inverse);
+            w.f64(r.lambda);
+            w.f64(r.max_training_leverage);
+        }
+        Regressor::Gp(gp) => w.gp(gp),
+        Regressor::Sgplvm(s) => {
+            w.u64(s.latent_dimension);
+            w.f64s(&s.latent);
+            w.rbf(&s.residual_kernel);
+            w.f64(s.residual_log_noise);
+            w.rbf(&s.feature_kernel);
+            w.f64(s.feature_log_noise);
+            w.rbf(&s.dynamics_kernel.rbf);
+            w.f64(s.dynamics_kernel.linear.log_variance);
+            w.f64(s.dynamics_log_noise);
+            w.mat(&s.alpha);
+            w.mat(&s.k_inverse);
+            w.gp(&s.backmap);
+            w.f64(s.objective_start);
+            w.f64(s.objective_end);
+        }
+    }
+    let payload = w.0;
+    let mut out = Vec::with_capacity(payload.len() + HEADER + 8);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&VERSION.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&payload);
+    out.extend_from_slice(&fnv1a(&payload).to_le_bytes());
+    out
+}
+
+/// Parses model-file bytes; `path` only names the source in messages.
+pub fn model_from_bytes(bytes: &[u8], path: &Path) -> Result<DetailModel> {
+    if bytes.len() < HEADER + 8 || &bytes[..8] != MAGIC {
+        return Err(Error::format(path, Some(0), "not a skelcache detail model (the file does not start with SKDETAIL)"));
+    }
+    let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+    if version != VERSION {
+        return Err(Error::format(path, Some(8), format!("detail model version {version}; this build reads version {VERSION}")));
+    }
+    let mut len = [0u8; 8];
+    len.copy_from_slice(&bytes[12..20]);
+    let length = u64::from_le_bytes(len);
+    if length != (bytes.len() - HEADER - 8) as u64 {
+        return Err(Error::format(
+            path,
+            Some(12),
+            format!("the header announces a {length}-byte payload but the file holds {} (truncated or padded)", bytes.len() - HEADER - 8),
+        ));
+    }
+    let payload = &bytes[HEADER..bytes.len() - 8];
+    let mut sum = [0u8; 8];
+    sum.copy_from_slice(&bytes[bytes.len() - 8..]);
+    if fnv1a(payload) != u64::from_le_bytes(sum) {
+        return Err(Error::format(path, Some((bytes.len() - 8) as u64), "checksum mismatch: the model file is corrupt"));
+    }
+    let mut r = Reader { bytes: payload, at: 0, base: HEADER, path };
+    let vertex_count = r.u64("vertex count")?;
+    let joints = r.count(8, "joint count")?;
+    let joint_names = (0..joints).map(|_| r.str("joint name")).collect::<Result<Vec<_>>>()?;
+    let space = match r.u8("residual space")? {
+        0 => ResidualSpace::Rest,
+        1 => ResidualSpace::World,
+        c => return r.fail(format!("unknown residual space code {c}")),
+    };
+    let rotation = match r.u8("rotation representation")? {
+        0 => RotationRepresentation::ExpMap,
+        1 => RotationRepresentation::Quaternion,
+        2 => RotationRepresentation::Euler,
+        c => return r.fail(format!("unknown rotation representation code {c}")),
+    };
+    let history = r.u64("feature history")?;
+    let at_features = r.at;
+    let normalisation = FeatureNormalisation { mean: r.f64s("feature mean")?, scale: r.f64s("feature scale")? };
+    let p = normalisation.mean.len();
+    if normalisation.scale.len() != p || p == 0 || history == 0 {
+        r.at = at_features;
+        return r.fail("feature normalisation: mean and scale differ in length, or the feature spec is empty");
+    }
+    let at_basis = r.at;
+    let dimension = r.u64("basis dimension")?;
+    let mean = r.f64s("basis mean")?;
+    let components = r.f64s("basis components")?;
+    let singular_values = r.f64s("basis singular values")?;
+    let energy_kept = r.f64("basis energy")?;
+    let k = singular_values.len();
+    if dimension != 3 * vertex_count || mean.len() != dimension || components.len() != k * dimension {
+        r.at = at_basis;
+        return r.fail(format!("basis sizes disagree with {vertex_count} vertices and {k} components"));
+    }
+    let basis = PcaBasis { dimension, mean, components, singular_values, energy_kept };
+    let training_frames = r.usizes("training frames")?;
+    let candidates = r.count(9, "validation count")?;
+    let mut validation = Vec::with_capacity(candidates);
+    for _ in 0..candidates {
+        let Some(kind) = kind_of_code(r.u8("validation model")?) else { return r.fail("unknown model code in the validation list") };
+        validation.push(Validation { kind, rms_error: r.f64("validation error")? });
+    }
+    let at_regressor = r.at;
+    let regressor = match kind_of_code(r.u8("model kind")?) {
+        Some(ModelKind::None) => Regressor::None { components: r.u64("component count")? },
+        Some(ModelKind::Linear) => Regressor::Linear(Ridge {
+            input_mean: r.f64s("ridge input mean")?,
+            output_mean: r.f64s("ridge output mean")?,
+            weights: r.mat("ridge weights")?,
+            gram_inverse: r.mat("ridge Gram inverse")?,
+            lambda: r.f64("ridge lambda")?,
+            max_training_leverage: r.f64("ridge leverage")?,
+        }),
+        Some(ModelKind::Gp) => Regressor::Gp(r.gp("GP regression")?),
+        Some(ModelKind::Sgplvm) => {
+            let q = r.u64("latent dimension")?;
+            let latent = r.f64s("latent points")?;
+            let residual_kernel = r.rbf("residual kernel")?;
+            let residual_log_noise = r.f64("residual noise")?;
+            let feature_kernel = r.rbf("feature kernel")?;
+            let feature_log_noise = r.f64("feature noise")?;
+            let rbf = r.rbf("dynamics kernel")?;
+            let linear = Linear { log_variance: r.f64("dynamics kernel")? };
+            let dynamics_log_noise = r.f64("dynamics noise")?;
+            let alpha = r.mat("sgplvm weights")?;
+            let k_inverse = r.mat("sgplvm covariance")?;
+            let backmap = r.gp("back-mapping")?;
+            let objective_start = r.f64("objective")?;
+            let objective_end = r.f64("objective")?;
+            let n = alpha.nrows();
+            if q == 0 || latent.len() != n * q || k_inverse.nrows() != n || k_inverse.ncols() != n || backmap.alpha.ncols() != q || backmap.point_count() != n {
+                r.at = at_regressor;
+                return r.fail("sgplvm: the sizes of the latent points, weights and back-mapping disagree");
+            }
+            Regressor::Sgplvm(Box::new(Sgplvm {
+                latent_dimension: q,
+                latent,
+                residual_kernel,
+                residual_log_noise,
+                feature_kernel,
+                feature_log_noise,
+                dynamics_kernel: RbfLinear { rbf, linear },
+                dynamics_log_noise,
+                alpha,
+                k_inverse,
+                backmap,
+                objective_start,
+                objective_end,
+            }))
+        }
+        _ => return r.fail("unknown model kind code"),
+    };
+    // The regressor must read p features and give k coefficients.
+    let (inputs, outputs) = match &regressor {
+        Regressor::None { components } => (p, *components),
+        Regressor::Linear(l) => {
+            let ok = l.weights.nrows() == l.input_mean.len() && l.gram_inverse.nrows() == l.input_mean.len() && l.gram_inverse.ncols() == l.input_mean.len() && l.output_mean.len() == l.weights.ncols();
+            (if ok { l.input_mean.len() } else { usize::MAX }, l.weights.ncols())
+        }
+        Regressor::Gp(g) => (g.input_dim, g.alpha.ncols()),
+        Regressor::Sgplvm(s) => (s.backmap.input_dim, s.alpha.ncols()),
+    };
+    if inputs != p || outputs != k {
+        r.at = at_regressor;
+        return r.fail(format!("the regressor maps {inputs} features to {outputs} coefficients, but the model has {p} features and {k} basis vectors"));
+    }
+    if r.at != payload.len() {
+        return r.fail(format!("{} unread bytes after the model", payload.len() - r.at));
+    }
+    Ok(DetailModel {
+        vertex_count,
+        joint_names,
+        space,
+        basis,
+        features: FeatureSpec { rotation, history },
+        normalisation,
+        regressor,
+        training_frames,
+        validation,
+    })
+}
+
+/// Writes `model` to `path` atomically.
+pub fn write_model(path: &Path, model: &DetailModel) -> Result<()> {
+    let bytes = model_to_bytes(model);
+    write_file_atomic(path, |w| std::io::Write::write_all(w, &bytes).map_err(|e| Error::io(path, e)))
+}
+
+/// Reads a model file.
+pub fn read_model(path: &Path) -> Result<DetailModel> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    model_from_bytes(&bytes, path)
+}
+
+/// Reads a model file and refuses it unless it was trained for `rig` (vertex count, joint list).
+pub fn read_model_for_rig(path: &Path, rig: &crate::model::Rig) -> Result<DetailModel> {
+    let model = read_model(path)?;
+    model.check_rig(rig).map_err(|e| Error::format(path, None, e.to_string()))?;
+    Ok(model)
+}

@@ -1,0 +1,147 @@
+//! Covariance functions over row-major point sets (`n` points of dimension `q`, point `i` at
+//! `x[i*q..(i+1)*q]`), with analytic gradients. Hyper-parameters live in log space so that an
+//! unconstrained optimiser keeps them positive.
+//!
+//! Gradients are contracted with `dL/dK` (an `n x n` matrix the likelihood supplies) instead of
+//! forming the `n x n x q` tensor `dK/dX`: that keeps a gradient evaluation O(n^2 q).
+
+use faer::Mat;
+
+fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum()
+}
+
+/// Squared-exponential kernel k(a, b) = s^2 exp(-|a - b|^2 / (2 l^2)).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rbf {
+    /// log s^2.
+    pub log_variance: f64,
+    /// log l.
+    pub log_lengthscale: f64,
+}
+
+impl Rbf {
+    pub fn new(variance: f64, lengthscale: f64) -> Self {
+        Rbf { log_variance: variance.ln(), log_lengthscale: lengthscale.ln() }
+    }
+
+    pub fn variance(&self) -> f64 {
+        self.log_variance.exp()
+    }
+
+    pub fn lengthscale(&self) -> f64 {
+        self.log_lengthscale.exp()
+    }
+
+    /// k(a, b) for one pair.
+    pub fn eval(&self, a: &[f64], b: &[f64]) -> f64 {
+        let l2 = (2.0 * self.log_lengthscale).exp();
+        self.variance() * (-0.5 * squared_distance(a, b) / l2).exp()
+    }
+
+    /// The `n x n` matrix over the points of `x` (dimension `q`).
+    pub fn matrix(&self, x: &[f64], q: usize) -> Mat<f64> {
+        let n = x.len() / q;
+        let mut k = Mat::<f64>::zeros(n, n);
+        for i in 0..n {
+            k[(i, i)] = self.variance();
+            for j in 0..i {
+                let v = self.eval(&x[i * q..(i + 1) * q], &x[j * q..(j + 1) * q]);
+                k[(i, j)] = v;
+                k[(j, i)] = v;
+            }
+        }
+        k
+    }
+
+    /// The values k(a_i, x_j) for one point `a` against every point of `x`.
+    pub fn cross(&self, a: &[f64], x: &[f64], q: usize) -> Vec<f64> {
+        x.chunks_exact(q).map(|xj| self.eval(a, xj)).collect()
+    }
+
+    /// Given `k` (this kernel's matrix over `x`) and `g = dL/dK` (symmetric), adds dL/dx to `dx`
+    /// and returns [dL/dlog s^2, dL/dlog l].
+    pub fn gradients(&self, x: &[f64], q: usize, k: &Mat<f64>, g: &Mat<f64>, dx: &mut [f64]) -> [f64; 2] {
+        let n = x.len() / q;
+        let inv_l2 = (-2.0 * self.log_lengthscale).exp();
+        let (mut d_var, mut d_len) = (0.0, 0.0);
+        for i in 0..n {
+            let xi = &x[i * q..(i + 1) * q];
+            d_var += g[(i, i)] * k[(i, i)];
+            for j in 0..n {
+                if j == i {
+                    continue;
+                }
+                let xj = &x[j * q..(j + 1) * q];
+                let gk = g[(i, j)] * k[(i, j)];
+                d_var += gk;
+                d_len += gk * squared_distance(xi, xj) * inv_l2;
+                // dK_ij/dx_i = -K_ij (x_i - x_j) / l^2, and K_ji is the same entry.
+                let c = -(g[(i, j)] + g[(j, i)]) * k[(i, j)] * inv_l2;
+                for d in 0..q {
+                    dx[i * q + d] += c * (xi[d] - xj[d]);
+                }
+            }
+        }
+        [d_var, d_len]
+    }
+}
+
+/// Linear kernel k(a, b) = c a.b, the part of the GPDM dynamics kernel that lets a trajectory
+/// extrapolate smoothly instead of falling back to the mean.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Linear {
+    /// log c.
+    pub log_variance: f64,
+}
+
+impl Linear {
+    pub fn variance(&self) -> f64 {
+        self.log_variance.exp()
+    }
+
+    pub fn eval(&self, a: &[f64], b: &[f64]) -> f64 {
+        self.variance() * a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>()
+    }
+
+    pub fn matrix(&self, x: &[f64], q: usize) -> Mat<f64> {
+        let n = x.len() / q;
+        Mat::from_fn(n, n, |i, j| self.eval(&x[i * q..(i + 1) * q], &x[j * q..(j + 1) * q]))
+    }
+
+    /// Adds dL/dx to `dx` for `g = dL/dK` and returns dL/dlog c.
+    pub fn gradients(&self, x: &[f64], q: usize, k: &Mat<f64>, g: &Mat<f64>, dx: &mut [f64]) -> f64 {
+        let n = x.len() / q;
+        let c = self.variance();
+        let mut d_var = 0.0;
+        for i in 0..n {
+            for j in 0..n {
+                d_var += g[(i, j)] * k[(i, j)];
+                // dK_ij/dx_i = c x_j and dK_ji/dx_i = c x_j.
+                let s = (g[(i, j)] + g[(j, i)]) * c;
+                for d in 0..q {
+                    dx[i * q + d] += s * x[j * q + d];
+                }
+            }
+        }
+        d_var
+    }
+}
+
+/// The GPDM dynamics kernel: RBF plus linear, over the previous latent point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RbfLinear {
+    pub rbf: Rbf,
+    pub linear: Linear,
+}
+
+impl RbfLinear {
+    pub fn eval(&self, a: &[f64], b: &[f64]) -> f64 {
+        self.rbf.eval(a, b) + self.linear.eval(a, b)
+    }
+
+    /// The two parts' matrices separately (the gradients need each one).
+    pub fn matrices(&self, x: &[f64], q: usize) -> (Mat<f64>, Mat<f64>) {
+        (self.rbf.matrix(x, q), self.linear.matrix(x, q))
+    }
+}
