@@ -1,0 +1,594 @@
+//! Detail model (MCA_F): gradients against finite differences, each regressor against a known
+//! function, residuals against independent skinning, PCA against a dense SVD, model files.
+
+use faer::Mat;
+use nalgebra::{DMatrix, Rotation3, Translation3, Vector3};
+
+use skelcache::detail::features::{joint_features, FeatureSpec, RotationRepresentation};
+use skelcache::detail::gp::{gp_objective, GpRegression};
+use skelcache::detail::gp_likelihood::{gp_negative_log_likelihood, GramTargets};
+use skelcache::detail::io::{model_from_bytes, model_to_bytes, read_model, read_model_for_rig, write_model};
+use skelcache::detail::kernel::{Linear, Rbf};
+use skelcache::detail::linear::Ridge;
+use skelcache::detail::pca::{fit_pca, BasisSize};
+use skelcache::detail::residuals::{apply_offsets, frame_residuals, residual_matrix, ResidualSpace};
+use skelcache::detail::scg::{scg_minimise, ScgOptions};
+use skelcache::detail::sgplvm::{sgplvm_objective, transitions_of_frames, Sgplvm, SgplvmOptions, SgplvmProblem, SgplvmTerms, HYPER_PARAMETERS};
+use skelcache::detail::{fit_detail_model, DetailOptions, ModelKind};
+use skelcache::math::skinning::linear_blend;
+use skelcache::model::{MeshAnimation, Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
+
+/// Deterministic pseudo-random numbers in [-1, 1).
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+    fn vec(&mut self, n: usize) -> Vec<f64> {
+        (0..n).map(|_| self.next()).collect()
+    }
+}
+
+/// Central finite differences of `f` at `x`, compared with `gradient` entry by entry.
+fn check_gradient(name: &str, f: &dyn Fn(&[f64]) -> f64, x: &[f64], gradient: &[f64], tolerance: f64) {
+    assert_eq!(x.len(), gradient.len(), "{name}: gradient length");
+    let mut worst = 0.0f64;
+    for i in 0..x.len() {
+        let h = 1e-5 * x[i].abs().max(1.0);
+        let mut xp = x.to_vec();
+        let mut xm = x.to_vec();
+        xp[i] += h;
+        xm[i] -= h;
+        let numeric = (f(&xp) - f(&xm)) / (2.0 * h);
+        let err = (numeric - gradient[i]).abs() / numeric.abs().max(gradient[i].abs()).max(1.0);
+        worst = worst.max(err);
+        assert!(err < tolerance, "{name}: d/dx[{i}] analytic {} vs numeric {numeric} (relative error {err})", gradient[i]);
+    }
+    assert!(worst.is_finite());
+}
+
+fn symmetric(rng: &mut Lcg, n: usize) -> Mat<f64> {
+    let a = rng.vec(n * n);
+    Mat::from_fn(n, n, |i, j| a[i * n + j] + a[j * n + i])
+}
+
+fn contract(g: &Mat<f64>, k: &Mat<f64>) -> f64 {
+    let mut s = 0.0;
+    for i in 0..k.nrows() {
+        for j in 0..k.ncols() {
+            s += g[(i, j)] * k[(i, j)];
+        }
+    }
+    s
+}
+
+#[test]
+fn rbf_kernel_gradients_match_finite_differences() {
+    let mut rng = Lcg(1);
+    let (n, q) = (7, 3);
+    let x = rng.vec(n * q);
+    let g = symmetric(&mut rng, n);
+    let kernel = Rbf::new(1.7, 0.8);
+    let mut dx = vec![0.0; n * q];
+    let k = kernel.matrix(&x, q);
+    let [d_var, d_len] = kernel.gradients(&x, q, &k, &g, &mut dx);
+    check_gradient("rbf x", &|x: &[f64]| contract(&g, &kernel.matrix(x, q)), &x, &dx, 1e-6);
+    let theta = [kernel.log_variance, kernel.log_lengthscale];
+    let of_theta = |t: &[f64]| contract(&g, &Rbf { log_variance: t[0], log_lengthscale: t[1] }.matrix(&x, q));
+    check_gradient("rbf hyper", &of_theta, &theta, &[d_var, d_len], 1e-6);
+}
+
+#[test]
+fn linear_kernel_gradients_match_finite_differences() {
+    let mut rng = Lcg(2);
+    let (n, q) = (6, 4);
+    let x = rng.vec(n * q);
+    let g = symmetric(&mut rng, n);
+    let kernel = Linear { log_variance: 0.3 };
+    let mut dx = vec![0.0; n * q];
+    let k = kernel.matrix(&x, q);
+    let d_var = kernel.gradients(&x, q, &k, &g, &mut dx);
+    check_gradient("linear x", &|x: &[f64]| contract(&g, &kernel.matrix(x, q)), &x, &dx, 1e-6);
+    check_gradient("linear hyper", &|t: &[f64]| contract(&g, &Linear { log_variance: t[0] }.matrix(&x, q)), &[0.3], &[d_var], 1e-6);
+}
+
+fn spd(rng: &mut Lcg, n: usize) -> Mat<f64> {
+    let a = rng.vec(n * n);
+    let a = Mat::from_fn(n, n, |i, j| a[i * n + j]);
+    let mut k = a.as_ref() * a.transpose();
+    for i in 0..n {
+        k[(i, i)] += n as f64;
+    }
+    k
+}
+
+#[test]
+fn gp_likelihood_matches_dense_formula_and_its_gradients() {
+    let mut rng = Lcg(3);
+    let (n, r, d) = (6, 3, 40.0);
+    let k = spd(&mut rng, n);
+    let c = Mat::from_fn(n, r, |_, _| rng.next());
+    let targets = GramTargets { factor: c.clone(), dimension: d };
+    let term = gp_negative_log_likelihood(&k, &targets, true).unwrap();
+    // Independent value: nalgebra determinant and inverse of the dense matrices.
+    let kd = DMatrix::from_fn(n, n, |i, j| k[(i, j)]);
+    let cd = DMatrix::from_fn(n, r, |i, j| c[(i, j)]);
+    let s = &cd * cd.transpose();
+    let expected = 0.5 * d * kd.determinant().ln()
+        + 0.5 * (kd.clone().try_inverse().unwrap() * s).trace()
+        + 0.5 * n as f64 * d * (2.0 * std::f64::consts::PI).ln();
+    assert!((term.value - expected).abs() < 1e-9 * expected.abs().max(1.0), "{} vs {expected}", term.value);
+    // dL/dK, perturbing K_ij and K_ji together (the derivative is then G_ij + G_ji).
+    let g = term.d_kernel.unwrap();
+    let upper: Vec<(usize, usize)> = (0..n).flat_map(|i| (i..n).map(move |j| (i, j))).collect();
+    let values: Vec<f64> = upper.iter().map(|&(i, j)| k[(i, j)]).collect();
+    let analytic: Vec<f64> = upper.iter().map(|&(i, j)| if i == j { g[(i, i)] } else { g[(i, j)] + g[(j, i)] }).collect();
+    let of_k = |v: &[f64]| {
+        let mut m = k.clone();
+        for (&(i, j), &x) in upper.iter().zip(v) {
+            m[(i, j)] = x;
+            m[(j, i)] = x;
+        }
+        gp_negative_log_likelihood(&m, &targets, false).unwrap().value
+    };
+    check_gradient("likelihood dK", &of_k, &values, &analytic, 1e-6);
+    // dL/dC.
+    let dc = term.d_factor.unwrap();
+    let cv: Vec<f64> = (0..n * r).map(|t| c[(t / r, t % r)]).collect();
+    let dcv: Vec<f64> = (0..n * r).map(|t| dc[(t / r, t % r)]).collect();
+    let of_c = |v: &[f64]| {
+        let f = Mat::from_fn(n, r, |i, j| v[i * r + j]);
+        gp_negative_log_likelihood(&k, &GramTargets { factor: f, dimension: d }, false).unwrap().value
+    };
+    check_gradient("likelihood dC", &of_c, &cv, &dcv, 1e-6);
+}
+
+#[test]
+fn gp_hyper_parameter_gradients_match_finite_differences() {
+    let mut rng = Lcg(4);
+    let (n, q, r) = (12, 2, 3);
+    let x = rng.vec(n * q);
+    let y = Mat::from_fn(n, r, |_, _| rng.next());
+    let targets = GramTargets { factor: y, dimension: r as f64 };
+    let p = [0.2, -0.3, -2.0];
+    let (_, g) = gp_objective(&p, &x, q, &targets).unwrap();
+    check_gradient("gp hyper", &|p: &[f64]| gp_objective(p, &x, q, &targets).unwrap().0, &p, &g, 1e-5);
+}
+
+fn sgplvm_problem(rng: &mut Lcg, terms: SgplvmTerms) -> (SgplvmProblem, Vec<f64>) {
+    let (n, q, p, r) = (10, 3, 4, 5);
+    // Frames with a gap so that the dynamics have two segments (two start points).
+    let frames: Vec<usize> = (0..n).map(|i| if i < 6 { i } else { i + 2 }).collect();
+    let (transitions, starts) = transitions_of_frames(&frames);
+    assert_eq!(starts, vec![0, 6]);
+    assert_eq!(transitions.len(), n - 2);
+    let problem = SgplvmProblem {
+        latent_dimension: q,
+        residuals: GramTargets { factor: Mat::from_fn(n, r, |_, _| rng.next()), dimension: 50.0 },
+        features: GramTargets { factor: Mat::from_fn(n, p, |_, _| rng.next()), dimension: p as f64 },
+        transitions,
+        starts,
+        terms,
+    };
+    let mut params = rng.vec(n * q);
+    params.extend_from_slice(&[0.1, 0.2, -1.5, -0.2, 0.1, -1.8, 0.0, 0.3, -1.0, -2.0]);
+    assert_eq!(params.len(), n * q + HYPER_PARAMETERS);
+    (problem, params)
+}
+
+#[test]
+fn sgplvm_objective_gradients_match_finite_differences_term_by_term() {
+    let all = SgplvmTerms { residuals: true, features: true, dynamics: true };
+    let cases = [
+        ("residual GP", SgplvmTerms { residuals: true, features: false, dynamics: false }),
+        ("feature GP", SgplvmTerms { residuals: false, features: true, dynamics: false }),
+        ("GPDM dynamics", SgplvmTerms { residuals: false, features: false, dynamics: true }),
+        ("all terms", all),
+    ];
+    for (name, terms) in cases {
+        let mut rng = Lcg(5);
+        let (problem, params) = sgplvm_problem(&mut rng, terms);
+        let (_, g) = sgplvm_objective(&params, &problem).unwrap();
+        check_gradient(name, &|p: &[f64]| sgplvm_objective(p, &problem).unwrap().0, &params, &g, 1e-5);
+    }
+}
+
+#[test]
+fn scg_finds_the_minimum_of_the_rosenbrock_function() {
+    let f = |x: &[f64]| {
+        let v = (1.0 - x[0]).powi(2) + 100.0 * (x[1] - x[0] * x[0]).powi(2);
+        let g = vec![-2.0 * (1.0 - x[0]) - 400.0 * x[0] * (x[1] - x[0] * x[0]), 200.0 * (x[1] - x[0] * x[0])];
+        Some((v, g))
+    };
+    let result = scg_minimise(f, vec![-1.2, 1.0], &ScgOptions { iterations: 2000, x_tolerance: 1e-12, f_tolerance: 1e-16 }).unwrap();
+    assert!((result.x[0] - 1.0).abs() < 1e-4 && (result.x[1] - 1.0).abs() < 1e-4, "{:?}", result.x);
+    // Accepted steps never increase the objective.
+    assert!(result.trace.windows(2).all(|w| w[1] <= w[0] + 1e-12));
+}
+
+#[test]
+fn pca_through_the_gram_matrix_matches_a_dense_svd() {
+    let mut rng = Lcg(6);
+    let (n, d) = (8, 30);
+    // Rank 5 plus a little noise, so the spectrum has a clear top.
+    let a = DMatrix::from_fn(n, 5, |_, _| rng.next());
+    let b = DMatrix::from_fn(5, d, |_, _| rng.next());
+    let noise = DMatrix::from_fn(n, d, |_, _| 1e-3 * rng.next());
+    let y = a * b + noise;
+    let fit = fit_pca(Mat::from_fn(n, d, |i, j| y[(i, j)]).as_ref(), BasisSize::Count(3)).unwrap();
+    let mean = DMatrix::from_fn(1, d, |_, j| y.column(j).mean());
+    let yc = DMatrix::from_fn(n, d, |i, j| y[(i, j)] - mean[(0, j)]);
+    let svd = yc.clone().svd(true, true);
+    let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
+    order.sort_by(|&i, &j| svd.singular_values[j].total_cmp(&svd.singular_values[i]));
+    let basis = &fit.basis;
+    for k in 0..3 {
+        let s = svd.singular_values[order[k]];
+        assert!((basis.singular_values[k] - s).abs() < 1e-9 * s, "singular value {k}: {} vs {s}", basis.singular_values[k]);
+        // Same direction up to sign.
+        let v = svd.v_t.as_ref().unwrap().row(order[k]);
+        let dot: f64 = (0..d).map(|j| v[j] * basis.components[k * d + j]).sum();
+        assert!((dot.abs() - 1.0).abs() < 1e-9, "component {k}: |cos| = {}", dot.abs());
+    }
+    // Coefficients are the projections; the Gram factor reproduces Yc Yc^T exactly.
+    for i in 0..n {
+        let row: Vec<f64> = (0..d).map(|j| y[(i, j)]).collect();
+        let c = basis.project(&row);
+        for k in 0..3 {
+            assert!((c[k] - fit.coefficients[(i, k)]).abs() < 1e-9);
+        }
+    }
+    let gram = &yc * yc.transpose();
+    let f = &fit.gram_factor;
+    for i in 0..n {
+        for j in 0..n {
+            let v: f64 = (0..f.ncols()).map(|k| f[(i, k)] * f[(j, k)]).sum();
+            assert!((v - gram[(i, j)]).abs() < 1e-9 * gram.norm(), "Gram factor ({i},{j})");
+        }
+    }
+    // An energy threshold keeps the fewest components reaching it.
+    let by_energy = fit_pca(Mat::from_fn(n, d, |i, j| y[(i, j)]).as_ref(), BasisSize::Energy(0.9)).unwrap();
+    let s2: Vec<f64> = order.iter().map(|&i| svd.singular_values[i].powi(2)).collect();
+    let total: f64 = s2.iter().sum();
+    let expected = (1..=s2.len()).find(|&k| s2[..k].iter().sum::<f64>() >= 0.9 * total).unwrap();
+    assert_eq!(by_energy.basis.component_count(), expected);
+}
+
+// A small character: a chain of 4 joints up the y axis under a root that turns and moves, a tube
+// of vertices around it, and rest-space detail that depends on the joint angles of t and t-1.
+
+const JOINTS: usize = 4;
+
+fn joint_angles(f: usize) -> [f64; JOINTS] {
+    let t = f as f64;
+    [0.0, 0.6 * (0.11 * t).sin(), 0.5 * (0.07 * t + 1.0).sin(), 0.4 * (0.13 * t + 2.0).sin()]
+}
+
+fn chain_world(f: usize, angles: &[f64; JOINTS]) -> Vec<Transform> {
+    let t = f as f64;
+    let root: Transform = Translation3::new(0.3 * (0.05 * t).sin(), 0.0, 0.1 * t / 10.0).to_homogeneous()
+        * Rotation3::from_axis_angle(&Vector3::y_axis(), 0.02 * t).to_homogeneous();
+    let mut world = vec![root];
+    for j in 1..JOINTS {
+        let local: Transform = Translation3::new(0.0, 1.0, 0.0).to_homogeneous()
+            * Rotation3::from_axis_angle(&Vector3::z_axis(), angles[j]).to_homogeneous()
+            * Rotation3::from_axis_angle(&Vector3::x_axis(), 0.5 * angles[j]).to_homogeneous();
+        world.push(world[j - 1] * local);
+    }
+    world
+}
+
+fn rest_mesh() -> (Vec<[f32; 3]>, SkinWeights) {
+    let mut rest = Vec::new();
+    let (mut joints, mut weights) = (Vec::new(), Vec::new());
+    for h in 0..16 {
+        let y = h as f64 * 0.2;
+        for a in 0..8 {
+            let phi = a as f64 * std::f64::consts::TAU / 8.0;
+            rest.push([(0.3 * phi.cos()) as f32, y as f32, (0.3 * phi.sin()) as f32]);
+            let s = (y).min(2.999);
+            let lower = s.floor() as usize;
+            let w = (s - lower as f64) as f32;
+            joints.extend_from_slice(&[lower as u32, (lower + 1) as u32]);
+            weights.extend_from_slice(&[1.0 - w, w]);
+        }
+    }
+    (rest, SkinWeights { influences: 2, joint_indices: joints, weights })
+}
+
+/// Rest-space detail of frame f: a radial bulge driven by the angles of frames f and f-1.
+fn true_detail(rest: &[[f32; 3]], f: usize) -> Vec<[f64; 3]> {
+    let a = joint_angles(f);
+    let b = joint_angles(f.saturating_sub(1));
+    rest.iter()
+        .map(|p| {
+            let y = p[1] as f64;
+            let radial = [p[0] as f64 / 0.3, 0.0, p[2] as f64 / 0.3];
+            let amount = 0.05 * ((a[1] * 2.0 + y).sin() * a[2] + 3.0 * (a[3] - b[3]) * (y * 1.5).cos());
+            [amount * radial[0], 0.02 * a[1] * y, amount * radial[2]]
+        })
+        .collect()
+}
+
+fn character(frames: usize) -> (MeshAnimation, Rig) {
+    let (rest, weights) = rest_mesh();
+    let bind_rest: Vec<Transform> = (0..JOINTS).map(|j| Translation3::new(0.0, j as f64, 0.0).to_homogeneous()).collect();
+    let skeleton = Skeleton {
+        joint_names: (0..JOINTS).map(|j| format!("joint{j}")).collect(),
+        parents: (0..JOINTS).map(|j| j.checked_sub(1)).collect(),
+        bind_transforms: bind_rest,
+    };
+    let mut joint_world = Vec::new();
+    for f in 0..frames {
+        joint_world.extend(chain_world(f, &joint_angles(f)));
+    }
+    let rig = Rig { skeleton, weights, rest_positions: rest.clone(), joint_world, method: SkinningMethod::Linear };
+    let mut out = Vec::new();
+    for f in 0..frames {
+        let detail = true_detail(&rest, f);
+        let moved: Vec<[f32; 3]> = rest
+            .iter()
+            .zip(&detail)
+            .map(|(p, d)| [p[0] + d[0] as f32, p[1] + d[1] as f32, p[2] + d[2] as f32])
+            .collect();
+        out.push(linear_blend(&moved, &rig.weights, &rig.skinning_matrices(f)));
+    }
+    (MeshAnimation::new("tube", None, out, 24.0, 0.0).unwrap(), rig)
+}
+
+#[test]
+fn rest_space_residuals_reproduce_the_input_through_skinning() {
+    let (anim, rig) = character(12);
+    for f in [0, 5, 11] {
+        let r = frame_residuals(&anim, &rig, f, ResidualSpace::Rest).unwrap();
+        // Independent check: the crate's plain LBS of rest + offset.
+        let moved: Vec<[f32; 3]> = rig.rest_positions.iter().zip(&r).map(|(p, o)| [p[0] + o[0] as f32, p[1] + o[1] as f32, p[2] + o[2] as f32]).collect();
+        let skinned = linear_blend(&moved, &rig.weights, &rig.skinning_matrices(f));
+        for (v, (a, b)) in skinned.iter().zip(anim.frame(f)).enumerate() {
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() < 2e-5, "frame {f} vertex {v}: {a:?} vs {b:?}");
+            }
+        }
+        // The offsets are the detail the animation was built from.
+        for (o, d) in r.iter().zip(true_detail(&rig.rest_positions, f)) {
+            for k in 0..3 {
+                assert!((o[k] - d[k]).abs() < 2e-5);
+            }
+        }
+        // World space: plain skinning plus the offset, and apply_offsets inverts both.
+        let w = frame_residuals(&anim, &rig, f, ResidualSpace::World).unwrap();
+        let plain = linear_blend(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f));
+        for ((p, o), x) in plain.iter().zip(&w).zip(anim.frame(f)) {
+            for k in 0..3 {
+                assert!((p[k] as f64 + o[k] - x[k] as f64).abs() < 2e-5);
+            }
+        }
+        for (space, offsets) in [(ResidualSpace::Rest, &r), (ResidualSpace::World, &w)] {
+            let o32: Vec<[f32; 3]> = offsets.iter().map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]).collect();
+            let back = apply_offsets(&rig, f, &o32, space).unwrap();
+            for (a, b) in back.iter().zip(anim.frame(f)) {
+                for k in 0..3 {
+                    assert!((a[k] - b[k]).abs() < 2e-5);
+                }
+            }
+        }
+    }
+    // Shape of the matrix: one row per frame, x y z per vertex.
+    let y = residual_matrix(&anim, &rig, &[1, 3], ResidualSpace::Rest).unwrap();
+    assert_eq!((y.nrows(), y.ncols()), (2, 3 * anim.vertex_count));
+}
+
+#[test]
+fn features_are_local_rotations_without_the_root() {
+    let (_, rig) = character(6);
+    let spec = FeatureSpec { rotation: RotationRepresentation::ExpMap, history: 2 };
+    let z = joint_features(&rig, &[4], &spec).unwrap();
+    assert_eq!(z.len(), (JOINTS - 1) * 3 * 2);
+    // Independent: the local rotation of joint j is Rz(a) Rx(a/2), built directly.
+    for (h, f) in [(0usize, 4usize), (1, 3)] {
+        let a = joint_angles(f);
+        for j in 1..JOINTS {
+            let r = Rotation3::from_axis_angle(&Vector3::z_axis(), a[j]) * Rotation3::from_axis_angle(&Vector3::x_axis(), 0.5 * a[j]);
+            let e = r.scaled_axis();
+            let at = (h * (JOINTS - 1) + (j - 1)) * 3;
+            for k in 0..3 {
+                assert!((z[at + k] - e[k]).abs() < 1e-9, "history {h} joint {j}");
+            }
+        }
+    }
+    let q = joint_features(&rig, &[4], &FeatureSpec { rotation: RotationRepresentation::Quaternion, history: 1 }).unwrap();
+    assert_eq!(q.len(), (JOINTS - 1) * 4);
+    for j in 0..JOINTS - 1 {
+        let norm: f64 = q[j * 4..j * 4 + 4].iter().map(|v| v * v).sum();
+        assert!((norm - 1.0).abs() < 1e-9 && q[j * 4] >= 0.0);
+    }
+}
+
+#[test]
+fn gp_regression_recovers_a_known_function() {
+    let truth = |x: &[f64]| [x[0].sin() + 0.5 * (2.0 * x[1]).cos(), x[0] * x[1]];
+    let mut rng = Lcg(7);
+    let n = 80;
+    let x: Vec<f64> = rng.vec(n * 2).iter().map(|v| 2.0 * v).collect();
+    let y = Mat::from_fn(n, 2, |i, j| truth(&x[i * 2..i * 2 + 2])[j]);
+    let gp = GpRegression::train(&x, 2, &y, 200).unwrap();
+    let mut worst = 0.0f64;
+    for _ in 0..50 {
+        let t = [1.5 * rng.next(), 1.5 * rng.next()];
+        let p = gp.predict(&t);
+        let e = truth(&t);
+        worst = worst.max((p.mean[0] - e[0]).abs()).max((p.mean[1] - e[1]).abs());
+    }
+    assert!(worst < 0.02, "largest error {worst} of a function of range ~2");
+    // Far from the data the variance returns to the prior.
+    let far = gp.predict(&[30.0, -30.0]);
+    assert!(gp.relative_variance(far.variance) > 0.99);
+    assert!(gp.relative_variance(gp.predict(&x[0..2]).variance) < 0.01);
+}
+
+#[test]
+fn ridge_recovers_a_known_linear_map() {
+    let mut rng = Lcg(8);
+    let (n, p, r) = (60, 5, 3);
+    let w = rng.vec(p * r);
+    let bias = [0.5, -1.0, 2.0];
+    let x = rng.vec(n * p);
+    let y = Mat::from_fn(n, r, |i, j| bias[j] + (0..p).map(|k| x[i * p + k] * w[k * r + j]).sum::<f64>());
+    let ridge = Ridge::train(&x, p, &y).unwrap();
+    let t = rng.vec(p);
+    let (out, excess) = ridge.predict(&t);
+    for j in 0..r {
+        let e = bias[j] + (0..p).map(|k| t[k] * w[k * r + j]).sum::<f64>();
+        assert!((out[j] - e).abs() < 1e-3, "output {j}: {} vs {e}", out[j]);
+    }
+    assert_eq!(excess, 0.0);
+    let (_, far) = ridge.predict(&[100.0; 5]);
+    assert!(far > 0.9);
+}
+
+/// Data from a known smooth latent trajectory: features and outputs are two different smooth
+/// functions of the same 2-D latent point.
+fn latent_case(n: usize) -> (Vec<[f64; 2]>, Mat<f64>, Mat<f64>) {
+    let latent: Vec<[f64; 2]> = (0..n).map(|t| {
+        let s = t as f64 * 0.08;
+        [s.cos() * (1.0 + 0.3 * (0.5 * s).sin()), s.sin()]
+    }).collect();
+    let mut rng = Lcg(9);
+    let a = rng.vec(10 * 2);
+    let b = rng.vec(120 * 2);
+    let phase = rng.vec(120);
+    let z = Mat::from_fn(n, 10, |i, k| (a[2 * k] * latent[i][0] + a[2 * k + 1] * latent[i][1]).tanh());
+    let y = Mat::from_fn(n, 120, |i, k| (1.5 * (b[2 * k] * latent[i][0] + b[2 * k + 1] * latent[i][1]) + phase[k]).sin());
+    (latent, z, y)
+}
+
+#[test]
+fn sgplvm_fits_a_known_latent_trajectory_and_predicts_held_out_frames() {
+    let n = 120;
+    let (_, z, y) = latent_case(n);
+    let train: Vec<usize> = (0..n).filter(|i| i % 5 != 0 || *i == 0).collect();
+    let test: Vec<usize> = (1..n).filter(|i| i % 5 == 0).collect();
+    let pick = |m: &Mat<f64>, rows: &[usize]| Mat::from_fn(rows.len(), m.ncols(), |i, j| m[(rows[i], j)]);
+    let pca = fit_pca(pick(&y, &train).as_ref(), BasisSize::Energy(0.9999)).unwrap();
+    // Normalise the features with training statistics, as the model does.
+    let zt = pick(&z, &train);
+    let targets = GramTargets { factor: pca.gram_factor.clone(), dimension: y.ncols() as f64 };
+    let model = Sgplvm::train(&zt, &targets, &pca.coefficients, &train, &SgplvmOptions::default()).unwrap();
+    assert!(model.objective_end < model.objective_start, "SCG did not lower the objective");
+    let (mut err, mut spread) = (0.0, 0.0);
+    for &t in &test {
+        let features: Vec<f64> = (0..z.ncols()).map(|k| z[(t, k)]).collect();
+        let (c, v) = model.predict(&features);
+        assert!(v < 0.5, "held-out frame {t} inside the trajectory has relative variance {v}");
+        let r = pca.basis.reconstruct(&c);
+        for j in 0..y.ncols() {
+            err += (r[j] - y[(t, j)]).powi(2);
+            spread += (pca.basis.mean[j] - y[(t, j)]).powi(2);
+        }
+    }
+    let relative = (err / spread).sqrt();
+    assert!(relative < 0.03, "held-out error is {relative} of predicting the mean");
+}
+
+fn every5(frames: usize) -> (Vec<usize>, Vec<usize>) {
+    ((0..frames).filter(|f| f % 5 != 0 || *f == 0).collect(), (1..frames).filter(|f| f % 5 == 0).collect())
+}
+
+/// RMS over held-out frames of predicted rest-space detail against the truth.
+fn detail_error(kind: ModelKind, space: ResidualSpace) -> (f64, f64, skelcache::detail::DetailModel) {
+    let (anim, rig) = character(100);
+    let (train, test) = every5(100);
+    let options = DetailOptions { kind, space, ..DetailOptions::default() };
+    let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
+    let prediction = model.predict(&rig, &test).unwrap();
+    let (mut hybrid, mut coarse) = (0.0, 0.0);
+    for (i, &f) in test.iter().enumerate() {
+        let rebuilt = apply_offsets(&rig, f, &prediction.offsets[i], space).unwrap();
+        let skinned = linear_blend(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f));
+        for ((a, s), x) in rebuilt.iter().zip(&skinned).zip(anim.frame(f)) {
+            for k in 0..3 {
+                hybrid += ((a[k] - x[k]) as f64).powi(2);
+                coarse += ((s[k] - x[k]) as f64).powi(2);
+            }
+        }
+    }
+    (hybrid.sqrt(), coarse.sqrt(), model)
+}
+
+#[test]
+fn every_model_beats_skinning_alone_on_held_out_frames() {
+    for (kind, factor) in [(ModelKind::Gp, 1000.0), (ModelKind::Sgplvm, 300.0), (ModelKind::Linear, 20.0)] {
+        let (hybrid, coarse, model) = detail_error(kind, ResidualSpace::Rest);
+        assert_eq!(model.kind(), kind);
+        assert!(hybrid * factor < coarse, "{}: hybrid {hybrid} vs skinning only {coarse}", kind.name());
+    }
+    let (hybrid, coarse, _) = detail_error(ModelKind::None, ResidualSpace::Rest);
+    // `none` predicts the mean residual only.
+    assert!(hybrid < coarse && hybrid > 0.3 * coarse);
+}
+
+#[test]
+fn auto_picks_the_candidate_with_the_lowest_validation_error() {
+    let (hybrid, coarse, model) = detail_error(ModelKind::Auto, ResidualSpace::Rest);
+    assert_eq!(model.validation.len(), 4);
+    let best = model.validation.iter().min_by(|a, b| a.rms_error.total_cmp(&b.rms_error)).unwrap();
+    assert_eq!(model.kind(), best.kind);
+    assert!(hybrid * 3.0 < coarse);
+}
+
+#[test]
+fn confidence_drops_when_the_motion_leaves_the_training_range() {
+    let (anim, mut rig) = character(60);
+    let train: Vec<usize> = (0..60).collect();
+    let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { kind: ModelKind::Gp, ..DetailOptions::default() }).unwrap();
+    let inside = model.predict(&rig, &[30]).unwrap().confidence[0];
+    // Edit frame 30 (and 29, its history) to bend every joint far beyond the trained angles.
+    for f in [29, 30] {
+        let world = chain_world(f, &[0.0, 2.5, -2.5, 2.5]);
+        rig.joint_world[f * JOINTS..(f + 1) * JOINTS].copy_from_slice(&world);
+    }
+    let outside = model.predict(&rig, &[30]).unwrap().confidence[0];
+    assert!(inside > 0.9 && outside < 0.5, "confidence inside {inside}, outside {outside}");
+}
+
+#[test]
+fn model_files_round_trip_exactly_and_bad_ones_are_refused() {
+    let (anim, rig) = character(40);
+    let train: Vec<usize> = (0..40).collect();
+    let dir = tempfile::tempdir().unwrap();
+    for kind in [ModelKind::Sgplvm, ModelKind::Gp, ModelKind::Linear, ModelKind::None] {
+        let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { kind, ..DetailOptions::default() }).unwrap();
+        let path = dir.path().join(format!("{}.skdetail", kind.name()));
+        write_model(&path, &model).unwrap();
+        let back = read_model(&path).unwrap();
+        assert!(back == model, "{}: the model read back differs", kind.name());
+        let (a, b) = (model.predict(&rig, &[3, 17]).unwrap(), back.predict(&rig, &[3, 17]).unwrap());
+        assert!(a == b, "{}: predictions differ after the round trip", kind.name());
+    }
+    let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { kind: ModelKind::Gp, ..DetailOptions::default() }).unwrap();
+    let bytes = model_to_bytes(&model);
+    let p = std::path::Path::new("m.skdetail");
+    // A flipped byte anywhere in the payload fails the checksum.
+    let mut corrupt = bytes.clone();
+    corrupt[bytes.len() / 2] ^= 0x40;
+    let e = model_from_bytes(&corrupt, p).unwrap_err().to_string();
+    assert!(e.contains("m.skdetail") && e.contains("corrupt"), "{e}");
+    let e = model_from_bytes(&bytes[..bytes.len() - 100], p).unwrap_err().to_string();
+    assert!(e.contains("truncated"), "{e}");
+    let e = model_from_bytes(b"not a model at all, just text", p).unwrap_err().to_string();
+    assert!(e.contains("SKDETAIL"), "{e}");
+    // A rig with another vertex count or joint list is refused.
+    let path = dir.path().join("gp.skdetail");
+    let mut fewer = rig.clone();
+    fewer.rest_positions.pop();
+    fewer.weights.joint_indices.truncate(fewer.weights.joint_indices.len() - 2);
+    fewer.weights.weights.truncate(fewer.weights.weights.len() - 2);
+    let e = read_model_for_rig(&path, &fewer).unwrap_err().to_string();
+    assert!(e.contains("128 vertices") && e.contains("127"), "{e}");
+    let mut renamed = rig.clone();
+    renamed.skeleton.joint_names[2] = "elbow".into();
+    let e = read_model_for_rig(&path, &renamed).unwrap_err().to_string();
+    assert!(e.contains("joint 2") && e.contains("elbow"), "{e}");
+    assert!(model.predict(&renamed, &[1]).is_err());
+}
