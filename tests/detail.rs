@@ -501,10 +501,11 @@ fn detail_error(kind: ModelKind, space: ResidualSpace) -> (f64, f64, skelcache::
     let (train, test) = every5(100);
     let options = DetailOptions { kind, space, ..DetailOptions::default() };
     let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
-    let prediction = model.predict(&rig, &test).unwrap();
+    let (meshes, prediction) = model.predict_positions(&rig, &test).unwrap();
+    assert_eq!(prediction.offsets.len(), test.len());
     let (mut hybrid, mut coarse) = (0.0, 0.0);
     for (i, &f) in test.iter().enumerate() {
-        let rebuilt = apply_offsets(&rig, f, &prediction.offsets[i], space).unwrap();
+        let rebuilt = &meshes[i];
         let skinned = linear_blend(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f));
         for ((a, s), x) in rebuilt.iter().zip(&skinned).zip(anim.frame(f)) {
             for k in 0..3 {

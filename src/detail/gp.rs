@@ -35,6 +35,15 @@ pub struct GpPrediction {
     pub variance: f64,
 }
 
+/// The two products of a GP posterior at one point: k*^T alpha (one value per output) and
+/// k*^T K^-1 k*. Columns of an owned faer matrix are contiguous, so both are plain dot products.
+pub fn posterior_terms(k_star: &[f64], alpha: &Mat<f64>, k_inverse: &Mat<f64>) -> (Vec<f64>, f64) {
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
+    let weighted = (0..alpha.ncols()).map(|j| dot(k_star, alpha.col_as_slice(j))).collect();
+    let quadratic = (0..k_inverse.ncols()).map(|j| k_star[j] * dot(k_star, k_inverse.col_as_slice(j))).sum();
+    (weighted, quadratic)
+}
+
 /// Relative jitter on the diagonal: keeps K positive definite when the noise goes to zero.
 pub const JITTER: f64 = 1e-8;
 
@@ -117,16 +126,8 @@ impl GpRegression {
     /// Predictive mean and latent variance at `x` (`input_dim` values).
     pub fn predict(&self, x: &[f64]) -> GpPrediction {
         let k_star = self.kernel.cross(x, &self.inputs, self.input_dim);
-        let n = k_star.len();
-        let r = self.alpha.ncols();
-        let mean = (0..r)
-            .map(|j| self.output_mean[j] + (0..n).map(|i| k_star[i] * self.alpha[(i, j)]).sum::<f64>())
-            .collect();
-        let mut quadratic = 0.0;
-        for j in 0..n {
-            let column: f64 = (0..n).map(|i| self.k_inverse[(i, j)] * k_star[i]).sum();
-            quadratic += column * k_star[j];
-        }
+        let (weighted, quadratic) = posterior_terms(&k_star, &self.alpha, &self.k_inverse);
+        let mean = weighted.iter().zip(&self.output_mean).map(|(w, m)| w + m).collect();
         GpPrediction { mean, variance: (self.kernel.variance() - quadratic).max(0.0) }
     }
 

@@ -10,7 +10,7 @@ use crate::detail::gp::GpRegression;
 use crate::detail::gp_likelihood::GramTargets;
 use crate::detail::linear::Ridge;
 use crate::detail::pca::{fit_pca, BasisSize, PcaBasis, PcaFit};
-use crate::detail::residuals::{check_rig, residual_matrix, ResidualSpace};
+use crate::detail::residuals::{apply_offsets, check_rig, residual_matrix, ResidualSpace};
 use crate::detail::sgplvm::{Sgplvm, SgplvmOptions};
 use crate::error::{Error, Result};
 use crate::model::{MeshAnimation, Rig};
@@ -321,5 +321,17 @@ impl DetailModel {
             confidence: variance.iter().map(|v| 1.0 - v).collect(),
             variance,
         })
+    }
+
+    /// The hybrid mesh of `frames` of `rig`: skinning plus the predicted detail, with the
+    /// prediction (for its confidence and blend-shape weights).
+    pub fn predict_positions(&self, rig: &Rig, frames: &[usize]) -> Result<(Vec<Vec<[f32; 3]>>, DetailPrediction)> {
+        let prediction = self.predict(rig, frames)?;
+        let meshes = frames
+            .iter()
+            .zip(&prediction.offsets)
+            .map(|(&f, o)| apply_offsets(rig, f, o, self.space))
+            .collect::<Result<Vec<_>>>()?;
+        Ok((meshes, prediction))
     }
 }

@@ -13,7 +13,7 @@
 use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Mat, Side};
 
-use crate::detail::gp::{median_distance, GpRegression, JITTER};
+use crate::detail::gp::{median_distance, posterior_terms, GpRegression, JITTER};
 use crate::detail::gp_likelihood::{add_diagonal, cholesky, gp_negative_log_likelihood, trace, GramTargets};
 use crate::detail::kernel::{Linear, Rbf, RbfLinear};
 use crate::detail::scg::{scg_minimise, ScgOptions};
@@ -288,12 +288,7 @@ impl Sgplvm {
     pub fn coefficients_at(&self, x: &[f64]) -> (Vec<f64>, f64) {
         let q = self.latent_dimension;
         let k_star = self.residual_kernel.cross(x, &self.latent, q);
-        let n = k_star.len();
-        let mean = (0..self.alpha.ncols()).map(|j| (0..n).map(|i| k_star[i] * self.alpha[(i, j)]).sum()).collect();
-        let mut quadratic = 0.0;
-        for j in 0..n {
-            quadratic += k_star[j] * (0..n).map(|i| self.k_inverse[(i, j)] * k_star[i]).sum::<f64>();
-        }
+        let (mean, quadratic) = posterior_terms(&k_star, &self.alpha, &self.k_inverse);
         let variance = (self.residual_kernel.variance() - quadratic).max(0.0);
         (mean, (variance / self.residual_kernel.variance()).clamp(0.0, 1.0))
     }
