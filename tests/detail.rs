@@ -593,3 +593,30 @@ fn model_files_round_trip_exactly_and_bad_ones_are_refused() {
     assert!(e.contains("joint 2") && e.contains("elbow"), "{e}");
     assert!(model.predict(&renamed, &[1]).is_err());
 }
+
+#[test]
+fn bad_training_requests_are_refused_with_the_reason() {
+    let (anim, rig) = character(20);
+    let options = DetailOptions { kind: ModelKind::Linear, ..DetailOptions::default() };
+    let frames: Vec<usize> = (0..10).collect();
+    let e = fit_detail_model(&anim, &rig, &[1, 2, 25, 3], &options).unwrap_err().to_string();
+    assert!(e.contains("frame 25") && e.contains("20 frames"), "{e}");
+    let e = fit_detail_model(&anim, &rig, &[1, 2, 2, 3], &options).unwrap_err().to_string();
+    assert!(e.contains("frame 2 is listed twice"), "{e}");
+    let e = fit_detail_model(&anim, &rig, &[1, 2], &options).unwrap_err().to_string();
+    assert!(e.contains("at least 3"), "{e}");
+    let mut other = rig.clone();
+    other.rest_positions.truncate(100);
+    other.weights.joint_indices.truncate(200);
+    other.weights.weights.truncate(200);
+    let e = fit_detail_model(&anim, &other, &frames, &options).unwrap_err().to_string();
+    assert!(e.contains("128 vertices") && e.contains("100"), "{e}");
+    let e = fit_pca(Mat::<f64>::zeros(4, 6).as_ref(), BasisSize::Count(0)).unwrap_err().to_string();
+    assert!(e.contains("at least 1 component"), "{e}");
+    // A NaN joint transform is named by frame and joint, not a panic.
+    let mut broken = rig.clone();
+    broken.joint_world[5 * JOINTS + 2][(0, 0)] = f64::NAN;
+    let model = fit_detail_model(&anim, &rig, &frames, &options).unwrap();
+    let e = model.predict(&broken, &[5]).unwrap_err().to_string();
+    assert!(e.contains("frame 5") && e.contains("joint"), "{e}");
+}

@@ -38,7 +38,18 @@ pub struct GpPrediction {
 /// The two products of a GP posterior at one point: k*^T alpha (one value per output) and
 /// k*^T K^-1 k*. Columns of an owned faer matrix are contiguous, so both are plain dot products.
 pub fn posterior_terms(k_star: &[f64], alpha: &Mat<f64>, k_inverse: &Mat<f64>) -> (Vec<f64>, f64) {
-    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
+    // Four partial sums let the compiler vectorise the reduction (prediction runs per frame).
+    let dot = |a: &[f64], b: &[f64]| {
+        let mut acc = [0.0f64; 4];
+        let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+        let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(p, q)| p * q).sum();
+        for (x, y) in ca.zip(cb) {
+            for k in 0..4 {
+                acc[k] += x[k] * y[k];
+            }
+        }
+        acc.iter().sum::<f64>() + tail
+    };
     let weighted = (0..alpha.ncols()).map(|j| dot(k_star, alpha.col_as_slice(j))).collect();
     let quadratic = (0..k_inverse.ncols()).map(|j| k_star[j] * dot(k_star, k_inverse.col_as_slice(j))).sum();
     (weighted, quadratic)

@@ -194,7 +194,12 @@ fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], op
             let mut z_train: Vec<f64> = train.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
             let norm = FeatureNormalisation::fit(&z_train, p);
             norm.apply(&mut z_train);
-            let regressor = Regressor::train(kind, &z_train, p, &pca, &train_frames, options)?;
+            // A candidate that cannot be trained on this split (a covariance that is not positive
+            // definite, say) is out of the running rather than a failure of `auto`.
+            let Ok(regressor) = Regressor::train(kind, &z_train, p, &pca, &train_frames, options) else {
+                sum = f64::INFINITY;
+                break;
+            };
             for &i in &test {
                 let mut z = raw[i * p..(i + 1) * p].to_vec();
                 norm.apply(&mut z);
@@ -235,6 +240,8 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         (options.kind, Vec::new())
     };
     let pca = fit_pca(y.as_ref(), options.basis)?;
+    // Residuals that do not vary leave nothing to regress: the mean offset is the whole model.
+    let kind = if pca.basis.component_count() == 0 { ModelKind::None } else { kind };
     let normalisation = FeatureNormalisation::fit(&raw, p);
     let mut z = raw;
     normalisation.apply(&mut z);

@@ -96,6 +96,7 @@ pub fn fit_pca(y: MatRef<'_, f64>, size: BasisSize) -> Result<PcaFit> {
     let floor = values[0] * 1e-12;
     let rank = values.iter().take_while(|&&l| l > floor && l > 0.0).count();
     let kept = match size {
+        BasisSize::Count(0) => return Err(Error::usage("a detail basis needs at least 1 component")),
         BasisSize::Count(k) => k.min(rank),
         BasisSize::Energy(fraction) => {
             if !(0.0..=1.0).contains(&fraction) {
