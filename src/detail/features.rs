@@ -156,8 +156,8 @@ impl FeatureNormalisation {
     pub fn apply(&self, raw: &mut [f64]) {
         let p = self.dimension();
         for row in raw.chunks_exact_mut(p) {
-            for k in 0..p {
-                row[k] = (row[k] - self.mean[k]) / self.scale[k];
+            for ((v, m), s) in row.iter_mut().zip(&self.mean).zip(&self.scale) {
+                *v = (*v - m) / s;
             }
         }
     }

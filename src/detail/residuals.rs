@@ -48,7 +48,7 @@ pub fn check_rig(rig: &Rig, animation: Option<&MeshAnimation>) -> Result<()> {
             format!("vertex {} names joint {}, but the skeleton has {joints}", k / rig.weights.influences.max(1), rig.weights.joint_indices[k]),
         ));
     }
-    if joints == 0 || rig.joint_world.len() % joints != 0 {
+    if joints == 0 || !rig.joint_world.len().is_multiple_of(joints) {
         return Err(Error::invalid("rig", "the joint motion is not a whole number of frames"));
     }
     if let Some(anim) = animation {
