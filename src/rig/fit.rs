@@ -147,10 +147,16 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
                 options.iterations,
                 &weight_options,
             );
+            let (solve, _) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * diagonal);
+            let (mut w, mut m) = alternate(&samples, &neighbours, &solve, &pivots.parents, &w, &free, options.iterations, &weight_options);
+            // The first bone vectors came from the free bones of hard-initialised weights; with
+            // the solved weights, free bones are closer to the truth: measure the vectors again.
+            let free_skeleton = PivotSkeleton::free(pivots.parents.len());
+            let (free, _) = PoseSolver::new(&samples.rest, &w, &free_skeleton).solve_frames(&samples.frames, &m);
             let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * diagonal);
+            (w, m) = alternate(&samples, &neighbours, &solve, &pivots.parents, &w, &m, options.iterations, &weight_options);
             report_translating(&translating, skeleton, &mut warnings);
             translating_joints = translating;
-            let (w, m) = alternate(&samples, &neighbours, &solve, &pivots.parents, &w, &free, options.iterations, &weight_options);
             (skeleton.clone(), w, m)
         }
         SkeletonSource::SkeletonAndWeights { skeleton, weights, .. } => {
