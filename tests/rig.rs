@@ -251,6 +251,15 @@ fn bad_requests_are_refused() {
     let err = fit_rig(&anim, None, &FitOptions::default(), SkeletonSource::Skeleton { skeleton: &truth.skeleton, rest: Some(short) })
         .expect_err("rest mesh too small");
     assert!(err.to_string().contains("10 vertices"), "{err}");
+    let empty = skelcache::model::Skeleton { joint_names: vec![], parents: vec![], bind_transforms: vec![] };
+    let err = fit_rig(&anim, None, &FitOptions::default(), SkeletonSource::Skeleton { skeleton: &empty, rest: None }).expect_err("no joints");
+    assert!(err.to_string().contains("no joints"), "{err}");
+    // All-zero weights on a vertex: a sensible result, not a panic.
+    let mut zero = truth.weights.clone();
+    zero.weights[0] = 0.0;
+    zero.weights[1] = 0.0;
+    let source = SkeletonSource::SkeletonAndWeights { skeleton: &truth.skeleton, weights: &zero, rest: Some(&truth.rest_positions) };
+    fit_rig(&anim, None, &FitOptions::default(), source).expect("a vertex without weights does not stop the fit");
 }
 
 #[test]

@@ -85,6 +85,11 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
         return Err(Error::invalid(&anim.name, "degenerate mesh: frame 0's bounding box has zero size (every vertex at one point)"));
     }
     let mut warnings = Vec::new();
+    if let SkeletonSource::Skeleton { skeleton, .. } | SkeletonSource::SkeletonAndWeights { skeleton, .. } = source {
+        if skeleton.joint_count() == 0 {
+            return Err(Error::invalid(&anim.name, "the given skeleton has no joints"));
+        }
+    }
     let rest_given = match source {
         SkeletonSource::Auto => None,
         SkeletonSource::Skeleton { rest, .. } | SkeletonSource::SkeletonAndWeights { rest, .. } => rest,
@@ -533,6 +538,9 @@ fn nearest_bone_labels(rest: &[Vector3<f64>], skeleton: &PivotSkeleton) -> Vec<u
 /// vertices follows its parent (identity for a root).
 fn init_motions(samples: &Samples, labels: &[usize], parents: &[Option<usize>]) -> Vec<Matrix3x4<f64>> {
     let bones = parents.len();
+    // A vertex whose weights are all zero names no bone; let it start on the first.
+    let labels: Vec<usize> = labels.iter().map(|&l| if l < bones { l } else { 0 }).collect();
+    let labels = &labels[..];
     let motions = cluster::fit_cluster_motions(samples, labels, bones, None);
     let mut members = vec![0usize; bones];
     labels.iter().for_each(|&l| members[l] += 1);
