@@ -85,6 +85,11 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
         return Err(Error::invalid(&anim.name, "degenerate mesh: frame 0's bounding box has zero size (every vertex at one point)"));
     }
     let mut warnings = Vec::new();
+    if let SkeletonSource::Skeleton { skeleton, .. } | SkeletonSource::SkeletonAndWeights { skeleton, .. } = source {
+        if skeleton.joint_count() == 0 {
+            return Err(Error::invalid(&anim.name, "the given skeleton has no joints"));
+        }
+    }
     let rest_given = match source {
         SkeletonSource::Auto => None,
         SkeletonSource::Skeleton { rest, .. } | SkeletonSource::SkeletonAndWeights { rest, .. } => rest,
@@ -147,10 +152,16 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
                 options.iterations,
                 &weight_options,
             );
+            let (solve, _) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * diagonal);
+            let (mut w, mut m) = alternate(&samples, &neighbours, &solve, &pivots.parents, &w, &free, options.iterations, &weight_options);
+            // The first bone vectors came from the free bones of hard-initialised weights; with
+            // the solved weights, free bones are closer to the truth: measure the vectors again.
+            let free_skeleton = PivotSkeleton::free(pivots.parents.len());
+            let (free, _) = PoseSolver::new(&samples.rest, &w, &free_skeleton).solve_frames(&samples.frames, &m);
             let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * diagonal);
+            (w, m) = alternate(&samples, &neighbours, &solve, &pivots.parents, &w, &m, options.iterations, &weight_options);
             report_translating(&translating, skeleton, &mut warnings);
             translating_joints = translating;
-            let (w, m) = alternate(&samples, &neighbours, &solve, &pivots.parents, &w, &free, options.iterations, &weight_options);
             (skeleton.clone(), w, m)
         }
         SkeletonSource::SkeletonAndWeights { skeleton, weights, .. } => {
@@ -527,6 +538,9 @@ fn nearest_bone_labels(rest: &[Vector3<f64>], skeleton: &PivotSkeleton) -> Vec<u
 /// vertices follows its parent (identity for a root).
 fn init_motions(samples: &Samples, labels: &[usize], parents: &[Option<usize>]) -> Vec<Matrix3x4<f64>> {
     let bones = parents.len();
+    // A vertex whose weights are all zero names no bone; let it start on the first.
+    let labels: Vec<usize> = labels.iter().map(|&l| if l < bones { l } else { 0 }).collect();
+    let labels = &labels[..];
     let motions = cluster::fit_cluster_motions(samples, labels, bones, None);
     let mut members = vec![0usize; bones];
     labels.iter().for_each(|&l| members[l] += 1);
