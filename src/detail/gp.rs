@@ -61,7 +61,7 @@ pub const JITTER: f64 = 1e-8;
 /// Median distance between input points: a scale-free first guess for the lengthscale.
 pub fn median_distance(x: &[f64], q: usize) -> f64 {
     let n = x.len() / q;
-    let mut d = Vec::with_capacity(n * (n - 1) / 2);
+    let mut d = Vec::with_capacity(n * n.saturating_sub(1) / 2);
     // Subsample the pairs of long sequences: the median needs few.
     let stride = (n / 200).max(1);
     for i in (0..n).step_by(stride) {

@@ -130,6 +130,18 @@ pub fn sgplvm_objective(params: &[f64], problem: &SgplvmProblem) -> Result<(f64,
     let q = problem.latent_dimension;
     let n = problem.residuals.factor.nrows();
     let nx = n * q;
+    if params.len() != nx + HYPER_PARAMETERS || problem.features.factor.nrows() != n {
+        return Err(Error::invalid(
+            "sgplvm",
+            format!("{} parameters for {n} latent points of dimension {q} (expected {})", params.len(), nx + HYPER_PARAMETERS),
+        ));
+    }
+    if let Some(&(a, b)) = problem.transitions.iter().find(|&&(a, b)| a >= n || b >= n) {
+        return Err(Error::invalid("sgplvm", format!("transition ({a}, {b}) names a point beyond the {n} latent points")));
+    }
+    if let Some(&s) = problem.starts.iter().find(|&&s| s >= n) {
+        return Err(Error::invalid("sgplvm", format!("start point {s} is beyond the {n} latent points")));
+    }
     let (x, hyper) = params.split_at(nx);
     let mut gradient = vec![0.0; params.len()];
     let (dx, dp) = gradient.split_at_mut(nx);
