@@ -7,6 +7,7 @@
 pub mod cli;
 pub mod detail;
 pub mod error;
+pub mod flow;
 pub mod formats;
 pub mod math;
 pub mod model;

@@ -8,13 +8,17 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 
+use crate::cli::options::{DetailArgs, FitArgs};
 use crate::cli::{print_json, InputArgs};
+use crate::detail::{apply_offsets, fit_detail_model, DetailModel, ResidualSpace};
 use crate::error::{Error, Result};
-use crate::formats::{self, gltf, Format, ReadOptions};
+use crate::flow::convert::skeleton_source;
+use crate::flow::{read_given_skeleton, skin_with_rest_offsets};
+use crate::formats;
 use crate::math::metrics::{compare, compare_vertices, ErrorReport};
 use crate::math::skinning::skin;
-use crate::model::{MeshAnimation, Rig, Skeleton, SkinningMethod, Transform};
-use crate::rig::{fit_rig, solve_motion, FitOptions, SkeletonSource};
+use crate::model::{MeshAnimation, Rig, SkinningMethod, Transform};
+use crate::rig::{fit_rig, solve_motion, SkeletonSource};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -45,31 +49,12 @@ impl Holdout {
 pub struct EvaluateArgs {
     #[command(flatten)]
     pub input: InputArgs,
-    /// Bones to find in auto mode (the maximum with --target-error).
-    #[arg(long, default_value_t = 20)]
-    pub bones: usize,
-    /// Add bones until the RMS error is this percentage of the diagonal (at most --bones).
-    #[arg(long)]
-    pub target_error: Option<f64>,
-    /// Most influences per vertex.
-    #[arg(long, default_value_t = 4)]
-    pub influences: usize,
-    /// Use this file's skeleton (glTF skin, BVH) instead of finding one.
-    #[arg(long)]
-    pub skeleton: Option<PathBuf>,
-    /// With a glTF --skeleton: keep its skin weights too and solve the motion only.
-    #[arg(long)]
-    pub keep_weights: bool,
+    #[command(flatten)]
+    pub fit: FitArgs,
+    #[command(flatten)]
+    pub detail: DetailArgs,
     #[arg(long, value_enum, default_value_t = Holdout::None)]
     pub holdout: Holdout,
-    /// Alternations of weights and motion.
-    #[arg(long, default_value_t = 3)]
-    pub iterations: usize,
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Evaluate with dual-quaternion skinning instead of linear blend skinning.
-    #[arg(long)]
-    pub dual_quaternion: bool,
     /// JSON object of named vertex lists ({"body": [0, 1, ...], "skirt": [...]}): errors per region too.
     #[arg(long)]
     pub regions: Option<PathBuf>,
@@ -131,31 +116,46 @@ struct Evaluation {
     coarse: Errors,
     /// Errors on the training frames.
     train: Errors,
+    /// Skinning plus the detail predicted from the (test frames') motion, on the same frames as `coarse`.
+    hybrid: Errors,
+    /// The detail model used (auto's choice when --model auto).
+    model: String,
     /// Errors of each region given with --regions, on the same frames as `coarse`.
     #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     regions: std::collections::BTreeMap<String, RegionErrors>,
-    /// Time of the fit and the test frames' pose solve (reading excluded).
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    hybrid_regions: std::collections::BTreeMap<String, RegionErrors>,
+    /// Time of the rig fit, the test frames' pose solve, the detail training and prediction (reading excluded).
     seconds: f64,
     warnings: Vec<String>,
 }
 
-/// A given skeleton (and its bind-pose mesh and weights, when the file has them).
-struct GivenSkeleton {
-    skeleton: Skeleton,
-    rig: Option<Rig>,
+/// The rig with joint motion on every frame: the fitted motion of `train` and the solved motion of `test`.
+fn whole_motion(rig: &Rig, train: &[usize], test: &[usize], test_world: &[Transform]) -> Rig {
+    let joints = rig.skeleton.joint_count();
+    let frames = train.len() + test.len();
+    let mut world = vec![Transform::identity(); frames * joints];
+    for (i, &f) in train.iter().enumerate() {
+        world[f * joints..(f + 1) * joints].copy_from_slice(&rig.joint_world[i * joints..(i + 1) * joints]);
+    }
+    for (i, &f) in test.iter().enumerate() {
+        world[f * joints..(f + 1) * joints].copy_from_slice(&test_world[i * joints..(i + 1) * joints]);
+    }
+    Rig { joint_world: world, ..rig.clone() }
 }
 
-fn read_skeleton(path: &Path) -> Result<GivenSkeleton> {
-    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-    match ext.as_str() {
-        "bvh" => Ok(GivenSkeleton { skeleton: formats::bvh::read_skeleton(path)?, rig: None }),
-        _ if Format::of_path(path).ok() == Some(Format::Gltf) => {
-            let read = gltf::read(path, &ReadOptions::default())?;
-            let rig = read.truth.ok_or_else(|| Error::usage(format!("{}: the file has no skin to take a skeleton from", path.display())))?;
-            Ok(GivenSkeleton { skeleton: rig.skeleton.clone(), rig: Some(rig) })
-        }
-        _ => Err(Error::usage(format!("{}: a skeleton is read from a glTF skin (.gltf, .glb) or a BVH file (.bvh)", path.display()))),
+/// A copy of `anim` whose `frames` are skinning plus the detail `model` predicts from `rig`'s motion.
+fn hybrid(anim: &MeshAnimation, rig: &Rig, model: &DetailModel, frames: &[usize]) -> Result<(MeshAnimation, Vec<f64>)> {
+    let prediction = model.predict(rig, frames)?;
+    let mut out = anim.clone();
+    for (i, &f) in frames.iter().enumerate() {
+        let positions = match model.space {
+            ResidualSpace::Rest => skin_with_rest_offsets(rig, f, Some(&prediction.offsets[i])),
+            ResidualSpace::World => apply_offsets(rig, f, &prediction.offsets[i], ResidualSpace::World)?,
+        };
+        out.frame_mut(f).copy_from_slice(&positions);
     }
+    Ok((out, prediction.confidence))
 }
 
 /// Skins `rig` with per-frame joint world transforms `world`, one frame per entry of `frames`,
@@ -173,33 +173,19 @@ fn skinned(rig: &Rig, world: &[Transform], frames: &[usize], into: &mut MeshAnim
 
 pub fn run(args: &EvaluateArgs) -> Result<i32> {
     let anim = formats::read(&args.input.input, &args.input.read_options())?;
-    let given = args.skeleton.as_deref().map(read_skeleton).transpose()?;
+    let given = args.fit.skeleton.as_deref().map(read_given_skeleton).transpose()?;
     let regions = args.regions.as_deref().map(|p| read_regions(p, anim.vertex_count)).transpose()?.unwrap_or_default();
-    if args.keep_weights && given.as_ref().is_none_or(|g| g.rig.is_none()) {
-        return Err(Error::usage("--keep-weights needs a --skeleton file with skin weights (a glTF skin)"));
-    }
     let (train, test) = args.holdout.split(anim.frame_count());
     if args.holdout != Holdout::None && test.is_empty() {
         return Err(Error::usage(format!("{}: {} frames leave no test frames for --holdout", anim.name, anim.frame_count())));
     }
-    let options = FitOptions {
-        bones: args.bones,
-        target_rmse_pct: args.target_error,
-        influences: args.influences,
-        iterations: args.iterations,
-        seed: args.seed,
-        method: if args.dual_quaternion { SkinningMethod::DualQuaternion } else { SkinningMethod::Linear },
-        ..FitOptions::default()
-    };
-    // The given skeleton's bind-pose mesh is used when it is this animation's mesh.
-    let rest = given.as_ref().and_then(|g| g.rig.as_ref()).filter(|r| r.rest_positions.len() == anim.vertex_count);
-    let (source, mode) = match &given {
-        None => (SkeletonSource::Auto, "auto"),
-        Some(g) if args.keep_weights => {
-            let rig = rest.ok_or_else(|| Error::usage("--keep-weights: the skeleton file's mesh does not match the input's vertex count"))?;
-            (SkeletonSource::SkeletonAndWeights { skeleton: &g.skeleton, weights: &rig.weights, rest: Some(&rig.rest_positions) }, "skeleton+weights")
-        }
-        Some(g) => (SkeletonSource::Skeleton { skeleton: &g.skeleton, rest: rest.map(|r| r.rest_positions.as_slice()) }, "skeleton"),
+    let options = args.fit.fit_options();
+    let detail_options = args.detail.detail_options()?;
+    let source = skeleton_source(given.as_ref(), args.fit.keep_weights, &anim)?;
+    let mode = match source {
+        SkeletonSource::Auto => "auto",
+        SkeletonSource::Skeleton { .. } => "skeleton",
+        SkeletonSource::SkeletonAndWeights { .. } => "skeleton+weights",
     };
     let bar = crate::progress::bar(3, "evaluate");
     let start = Instant::now();
@@ -207,7 +193,6 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
     let fit = fit_rig(&anim, Some(&train), &options, source)?;
     bar.inc(1);
     let test_world = if test.is_empty() { Vec::new() } else { solve_motion(&fit.rig, &anim, &test)? };
-    let seconds = start.elapsed().as_secs_f64();
     bar.inc(1);
     let mut approx = anim.clone();
     skinned(&fit.rig, &fit.rig.joint_world, &train, &mut approx);
@@ -215,13 +200,27 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
     let train_report = compare(&anim, &approx, Some(&train));
     let coarse = if test.is_empty() { train_report.clone() } else { compare(&anim, &approx, Some(&test)) };
     let coarse_frames = if test.is_empty() { &train } else { &test };
-    let region_errors = regions
-        .iter()
-        .map(|(name, vertices)| {
-            let r = compare_vertices(&anim, &approx, Some(coarse_frames), vertices);
-            (name.clone(), RegionErrors { vertices: vertices.len(), rmse_pct: r.rmse_pct, max_pct: r.max_pct })
-        })
-        .collect();
+    // The detail: trained on the training frames only, predicted from the motion of the frames
+    // measured (the test frames' solved motion under a holdout), with frame t-1 from whichever
+    // side holds it, as an edited motion would give it.
+    let full = whole_motion(&fit.rig, &train, &test, &test_world);
+    bar.set_message("detail");
+    let model = fit_detail_model(&anim, &full, &train, &detail_options)?;
+    let (hybrid_anim, _) = hybrid(&anim, &full, &model, coarse_frames)?;
+    let hybrid_report = compare(&anim, &hybrid_anim, Some(coarse_frames));
+    let seconds = start.elapsed().as_secs_f64();
+    bar.inc(1);
+    let per_region = |approx: &MeshAnimation| -> std::collections::BTreeMap<String, RegionErrors> {
+        regions
+            .iter()
+            .map(|(name, vertices)| {
+                let r = compare_vertices(&anim, approx, Some(coarse_frames), vertices);
+                (name.clone(), RegionErrors { vertices: vertices.len(), rmse_pct: r.rmse_pct, max_pct: r.max_pct })
+            })
+            .collect()
+    };
+    let region_errors = per_region(&approx);
+    let hybrid_regions = per_region(&hybrid_anim);
     bar.finish_and_clear();
     let rig = &fit.rig;
     let evaluation = Evaluation {
@@ -239,7 +238,10 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
         method: rig.method,
         coarse: coarse.into(),
         train: train_report.into(),
+        hybrid: hybrid_report.into(),
+        model: model.kind().name().to_string(),
         regions: region_errors,
+        hybrid_regions,
         seconds,
         warnings: fit.warnings,
     };
@@ -256,6 +258,7 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
         );
         let which = if test.is_empty() { "all frames".to_string() } else { format!("{} test frames", test.len()) };
         println!("  coarse    rmse {:.4}%  max {:.4}% of the diagonal ({which})", evaluation.coarse.rmse_pct, evaluation.coarse.max_pct);
+        println!("  hybrid    rmse {:.4}%  max {:.4}% ({} detail model)", evaluation.hybrid.rmse_pct, evaluation.hybrid.max_pct, evaluation.model);
         if !test.is_empty() {
             println!("  train     rmse {:.4}%  max {:.4}%", evaluation.train.rmse_pct, evaluation.train.max_pct);
         }

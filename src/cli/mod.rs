@@ -1,8 +1,11 @@
 //! The command surface, shared by the Rust binary and the Python console script (which calls
 //! `run` through the native module after registering its USD and Alembic readers).
 
+mod bake;
+mod convert;
 mod evaluate;
 mod info;
+pub(crate) mod options;
 mod synth;
 
 use std::ffi::OsString;
@@ -29,8 +32,18 @@ enum Command {
     Info(info::InfoArgs),
     /// Write the built-in benchmark character (point cache plus ground truth) to a folder.
     Synth(synth::SynthArgs),
-    /// Fit the coarse rig (skeleton, weights, motion) and print how well it reproduces the input.
+    /// Fit the rig and the detail model and print how well they reproduce the input (held-out frames too).
     Evaluate(evaluate::EvaluateArgs),
+    /// Convert a point cache into a UsdSkel rig stage with its detail model (needs the Python package).
+    Convert(convert::ConvertArgs),
+    /// Bake a (possibly edited) rig stage, detail included, into a point cache.
+    Bake(bake::BakeArgs),
+    /// Write the blend-shape weights predicted for an edited motion as an override layer.
+    Resolve(bake::ResolveArgs),
+    /// Solve the joint motion of a new performance of the same mesh, as a layer over the rig.
+    FitPose(bake::FitPoseArgs),
+    /// Validate a stage: pxr's UsdValidation plus skelcache's rig checks (exit 0 clean, 1 problems, 2 unreadable).
+    Validate(bake::ValidateArgs),
 }
 
 /// How an input point cache is read; shared by every subcommand that takes one.
@@ -90,6 +103,17 @@ fn dispatch(cli: Cli) -> Result<i32> {
             crate::progress::set_quiet(cli.quiet || args.json);
             evaluate::run(&args)
         }
+        Command::Convert(args) => {
+            crate::progress::set_quiet(cli.quiet || args.json);
+            convert::run(&args)
+        }
+        Command::Bake(args) => {
+            crate::progress::set_quiet(cli.quiet || args.json);
+            bake::run_bake(&args)
+        }
+        Command::Resolve(args) => bake::run_resolve(&args),
+        Command::FitPose(args) => bake::run_fit_pose(&args),
+        Command::Validate(args) => bake::run_validate(&args),
     }
 }
 

@@ -20,7 +20,7 @@ fn call<'py>(py: Python<'py>, bridge: &Py<PyAny>, method: &str, path: &Path, arg
     bridge.bind(py).call_method1(method, args).map_err(|e| Error::format(path, None, exception_message(py, &e, path)))
 }
 
-fn shaped<T: numpy::Element>(py: Python<'_>, shape: &[usize], data: Vec<T>) -> PyResult<Bound<'_, PyAny>> {
+fn shaped<'py, T: numpy::Element>(py: Python<'py>, shape: &[usize], data: Vec<T>) -> PyResult<Bound<'py, PyAny>> {
     let err = |e: numpy::ndarray::ShapeError| pyo3::exceptions::PyValueError::new_err(e.to_string());
     Ok(match *shape {
         [a, b] => Array2::from_shape_vec((a, b), data).map_err(err)?.into_pyarray(py).into_any(),

@@ -102,7 +102,12 @@ def pxr_skinned_points(stage_path) -> np.ndarray:
     from pxr import Gf, Usd, UsdGeom, UsdSkel
 
     stage = Usd.Stage.Open(str(stage_path))
-    stage.SetEditTarget(stage.GetSessionLayer())
+    session = stage.GetSessionLayer()
+    # A layer whose timeCodesPerSecond differs from the root's is time-scaled on composition:
+    # give the session layer the root's rate or the baked samples land at scaled times.
+    session.timeCodesPerSecond = stage.GetTimeCodesPerSecond()
+    session.framesPerSecond = stage.GetFramesPerSecond()
+    stage.SetEditTarget(session)
     root = UsdSkel.Root(stage.GetDefaultPrim())
     start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     if not UsdSkel.BakeSkinning(root, Gf.Interval(start, end)):

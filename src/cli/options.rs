@@ -1,0 +1,130 @@
+//! Flags shared by the subcommands that fit a rig (evaluate, convert) and train a detail model.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+
+use crate::detail::{BasisSize, DetailOptions, FeatureSpec, ModelKind, ResidualSpace, RotationRepresentation};
+use crate::error::{Error, Result};
+use crate::model::SkinningMethod;
+use crate::rig::FitOptions;
+
+#[derive(Args, Debug, Clone)]
+pub struct FitArgs {
+    /// Bones to find in auto mode (the maximum with --target-error).
+    #[arg(long, default_value_t = 20)]
+    pub bones: usize,
+    /// Add bones until the RMS error is this percentage of the diagonal (at most --bones).
+    #[arg(long)]
+    pub target_error: Option<f64>,
+    /// Most influences per vertex.
+    #[arg(long, default_value_t = 4)]
+    pub influences: usize,
+    /// Use this file's skeleton (glTF skin, BVH) instead of finding one.
+    #[arg(long)]
+    pub skeleton: Option<PathBuf>,
+    /// With a glTF --skeleton: keep its skin weights too and solve the motion only.
+    #[arg(long)]
+    pub keep_weights: bool,
+    /// Alternations of weights and motion.
+    #[arg(long, default_value_t = 3)]
+    pub iterations: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Dual-quaternion skinning instead of linear blend skinning.
+    #[arg(long)]
+    pub dual_quaternion: bool,
+}
+
+impl FitArgs {
+    pub fn fit_options(&self) -> FitOptions {
+        FitOptions {
+            bones: self.bones,
+            target_rmse_pct: self.target_error,
+            influences: self.influences,
+            iterations: self.iterations,
+            seed: self.seed,
+            method: if self.dual_quaternion { SkinningMethod::DualQuaternion } else { SkinningMethod::Linear },
+            ..FitOptions::default()
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModelArg {
+    Auto,
+    Sgplvm,
+    Gp,
+    Linear,
+    None,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RotationArg {
+    Exp,
+    Quat,
+    Euler,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SpaceArg {
+    Rest,
+    World,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct DetailArgs {
+    /// Detail model learning the residual from the joint motion.
+    #[arg(long, value_enum, default_value_t = ModelArg::Auto)]
+    pub model: ModelArg,
+    /// Joint-rotation features.
+    #[arg(long, value_enum, default_value_t = RotationArg::Exp)]
+    pub rotation: RotationArg,
+    /// Space of the residual offsets (rest: through each vertex's blended transform).
+    #[arg(long, value_enum, default_value_t = SpaceArg::Rest)]
+    pub space: SpaceArg,
+    /// Frames of joint rotations per feature vector (2 = frames t and t-1).
+    #[arg(long, default_value_t = 2)]
+    pub history: usize,
+    /// Basis size: a fraction of the residual energy (0 < x < 1) or a count of components (x >= 1).
+    #[arg(long, default_value_t = 0.999)]
+    pub basis: f64,
+}
+
+impl DetailArgs {
+    pub fn detail_options(&self) -> Result<DetailOptions> {
+        let basis = if self.basis > 0.0 && self.basis < 1.0 {
+            BasisSize::Energy(self.basis)
+        } else if self.basis >= 1.0 && self.basis.fract() == 0.0 {
+            BasisSize::Count(self.basis as usize)
+        } else {
+            return Err(Error::usage(format!("--basis {}: give an energy fraction in (0, 1) or a whole count >= 1", self.basis)));
+        };
+        if self.history == 0 {
+            return Err(Error::usage("--history must be at least 1"));
+        }
+        Ok(DetailOptions {
+            kind: match self.model {
+                ModelArg::Auto => ModelKind::Auto,
+                ModelArg::Sgplvm => ModelKind::Sgplvm,
+                ModelArg::Gp => ModelKind::Gp,
+                ModelArg::Linear => ModelKind::Linear,
+                ModelArg::None => ModelKind::None,
+            },
+            space: match self.space {
+                SpaceArg::Rest => ResidualSpace::Rest,
+                SpaceArg::World => ResidualSpace::World,
+            },
+            basis,
+            features: FeatureSpec {
+                rotation: match self.rotation {
+                    RotationArg::Exp => RotationRepresentation::ExpMap,
+                    RotationArg::Quat => RotationRepresentation::Quaternion,
+                    RotationArg::Euler => RotationRepresentation::Euler,
+                },
+                history: self.history,
+            },
+            ..DetailOptions::default()
+        })
+    }
+}

@@ -1,0 +1,94 @@
+//! Bake: a (possibly edited) rig stage back to a point cache. The detail model predicts the
+//! blend-shape weights from the stage's joint motion, so the detail follows the edit; skinning of
+//! the rest mesh plus the detail gives the points, exactly as UsdSkel evaluates the stage with
+//! those weights.
+
+use std::path::Path;
+
+use rayon::prelude::*;
+
+use crate::detail::{io as model_io, DetailModel};
+use crate::error::{Error, Result};
+use crate::flow::convert::detail_shapes;
+use crate::flow::skin_with_rest_offsets;
+use crate::model::{MeshAnimation, RigStage};
+
+pub struct Baked {
+    pub animation: MeshAnimation,
+    /// Blend-shape weights used per frame (predicted, or the stage's own without a model).
+    pub shape_weights: Option<Vec<Vec<f32>>>,
+    /// Per-frame confidence of the detail prediction (1 inside the training motion, towards 0 outside).
+    pub confidence: Option<Vec<f64>>,
+    /// Name of the detail model that predicted the weights.
+    pub model: Option<String>,
+}
+
+/// The detail model stored in the stage, checked against its rig; None when the stage has none.
+pub fn stored_model(stage: &RigStage, path: &Path) -> Result<Option<DetailModel>> {
+    let Some(detail) = &stage.detail else { return Ok(None) };
+    if detail.model_payload.is_empty() {
+        return Ok(None);
+    }
+    let model = model_io::model_from_bytes(&detail.model_payload, path)?;
+    model.check_rig(&stage.rig).map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
+    if model.basis.component_count() + 1 != detail.shape_offsets.len() {
+        return Err(Error::invalid(
+            path.display().to_string(),
+            format!("the detail model has {} basis shapes but the mesh has {} detail blend shapes", model.basis.component_count() + 1, detail.shape_offsets.len()),
+        ));
+    }
+    Ok(Some(model))
+}
+
+/// Blend-shape weights and confidence the stored model predicts for every frame of the stage.
+pub fn predict_shape_weights(stage: &RigStage, model: &DetailModel) -> Result<(Vec<Vec<f32>>, Vec<f64>)> {
+    let frames: Vec<usize> = (0..stage.frame_count()).collect();
+    let prediction = model.predict(&stage.rig, &frames)?;
+    let (_, weights) = detail_shapes(model, &prediction.coefficients);
+    Ok((weights, prediction.confidence))
+}
+
+/// Rest-space detail offsets of blend shapes `shapes` at `weights`.
+fn blend(shapes: &[Vec<[f32; 3]>], weights: &[f32]) -> Vec<[f32; 3]> {
+    let mut out = vec![[0.0f32; 3]; shapes.first().map_or(0, |s| s.len())];
+    for (shape, &w) in shapes.iter().zip(weights) {
+        if w != 0.0 {
+            for (o, d) in out.iter_mut().zip(shape) {
+                for k in 0..3 {
+                    o[k] += w * d[k];
+                }
+            }
+        }
+    }
+    out
+}
+
+pub fn bake(stage: &RigStage, path: &Path, with_detail: bool) -> Result<Baked> {
+    let frames = stage.frame_count();
+    if frames == 0 {
+        return Err(Error::invalid(path.display().to_string(), "the stage has no frames to bake"));
+    }
+    let model = if with_detail { stored_model(stage, path)? } else { None };
+    let (weights, confidence) = match (&model, &stage.detail) {
+        (Some(model), _) => {
+            let (w, c) = predict_shape_weights(stage, model)?;
+            (Some(w), Some(c))
+        }
+        (None, Some(detail)) if with_detail => (Some(detail.shape_weights.clone()), None),
+        _ => (None, None),
+    };
+    let positions: Vec<Vec<[f32; 3]>> = (0..frames)
+        .into_par_iter()
+        .map(|f| {
+            let offsets = match (&weights, &stage.detail) {
+                (Some(w), Some(detail)) => Some(blend(&detail.shape_offsets, &w[f])),
+                _ => None,
+            };
+            skin_with_rest_offsets(&stage.rig, f, offsets.as_deref())
+        })
+        .collect();
+    let mut animation = MeshAnimation::new(stage.name.clone(), Some(stage.topology.clone()), positions, stage.fps, stage.start_frame)?;
+    animation.up_axis = stage.up_axis;
+    animation.meters_per_unit = stage.meters_per_unit;
+    Ok(Baked { animation, shape_weights: weights, confidence, model: model.map(|m| m.kind().name().to_string()) })
+}
