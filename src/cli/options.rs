@@ -20,7 +20,7 @@ pub struct FitArgs {
     /// Most influences per vertex.
     #[arg(long, default_value_t = 4)]
     pub influences: usize,
-    /// Use this file's skeleton (glTF skin, BVH) instead of finding one.
+    /// Use this file's skeleton (glTF skin, BVH, rig JSON) instead of finding one.
     #[arg(long)]
     pub skeleton: Option<PathBuf>,
     /// With a glTF --skeleton: keep its skin weights too and solve the motion only.

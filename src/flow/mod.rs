@@ -18,17 +18,22 @@ pub struct GivenSkeleton {
     pub rig: Option<Rig>,
 }
 
-/// Reads a skeleton from a glTF skin (.gltf, .glb) or a BVH file.
+/// Reads a skeleton from a glTF skin (.gltf, .glb), a BVH file, or a rig JSON (the synthetic
+/// character's truth.json).
 pub fn read_given_skeleton(path: &Path) -> Result<GivenSkeleton> {
     let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
     match ext.as_str() {
         "bvh" => Ok(GivenSkeleton { skeleton: formats::bvh::read_skeleton(path)?, rig: None }),
+        "json" => {
+            let rig = formats::rig_json::read(path)?;
+            Ok(GivenSkeleton { skeleton: rig.skeleton.clone(), rig: Some(rig) })
+        }
         _ if Format::of_path(path).ok() == Some(Format::Gltf) => {
             let read = gltf::read(path, &ReadOptions::default())?;
             let rig = read.truth.ok_or_else(|| Error::usage(format!("{}: the file has no skin to take a skeleton from", path.display())))?;
             Ok(GivenSkeleton { skeleton: rig.skeleton.clone(), rig: Some(rig) })
         }
-        _ => Err(Error::usage(format!("{}: a skeleton is read from a glTF skin (.gltf, .glb) or a BVH file (.bvh)", path.display()))),
+        _ => Err(Error::usage(format!("{}: a skeleton is read from a glTF skin (.gltf, .glb), a BVH file (.bvh) or a rig JSON (.json)", path.display()))),
     }
 }
 

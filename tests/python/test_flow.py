@@ -1,0 +1,261 @@
+"""The whole flow through real processes and files: convert, edit in an override layer (as a DCC
+would, with pxr), resolve, bake to every format, fit-pose; each result checked against an
+independent computation: pxr's own UsdSkel.BakeSkinning, alembic3d, pygltflib, OpenEXR, numpy."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from conftest import DATA, ROOT, console_script, rust_binary, run
+from numpy_rigs import pxr_skinned_points
+
+SMALL = ROOT / "fixtures" / "synth_small"
+CACHE, MESH, TRUTH = SMALL / "character.pc2", SMALL / "character.obj", SMALL / "truth.json"
+
+
+def read_pc2(path):
+    """PC2 by DESIGN.md section 8, in numpy: no skelcache code involved."""
+    data = path.read_bytes()
+    assert data[:12] == b"POINTCACHE2\0"
+    _, points, _, _, samples = struct.unpack("<iiffi", data[12:32])
+    return np.frombuffer(data[32:], dtype="<f4").reshape(samples, points, 3)
+
+
+def diagonal(frames):
+    return float(np.linalg.norm(frames[0].max(axis=0) - frames[0].min(axis=0)))
+
+
+def ok(result):
+    assert result.returncode == 0, result.stderr
+    return result
+
+
+@pytest.fixture(scope="module")
+def cli():
+    return console_script()
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory, cli):
+    """The small synthetic character converted with its own skeleton (so joints have names)."""
+    folder = tmp_path_factory.mktemp("flow")
+    out = folder / "rig.usda"
+    report = json.loads(ok(run(cli, "convert", str(CACHE), "--topology", str(MESH), "--skeleton", str(TRUTH), "-o", str(out), "--json")).stdout)
+    return out, report
+
+
+def test_convert_writes_a_clean_rig_that_pxr_skins_like_skelcache(rig, cli, tmp_path):
+    path, report = rig
+    assert report["bones"] == 17 and report["blend_shapes"] >= 2
+    assert report["hybrid"]["rmse_pct"] < report["coarse"]["rmse_pct"]
+    assert ok(run(cli, "validate", str(path))).stdout.strip().endswith("(0 errors, 0 warnings)")
+    baked = tmp_path / "bake.pc2"
+    ok(run(cli, "bake", str(path), "-o", str(baked)))
+    ours = read_pc2(baked)
+    pxr = pxr_skinned_points(path)  # UsdSkel.BakeSkinning, blend shapes included
+    assert np.abs(pxr - ours).max() / diagonal(ours) < 1e-5
+    # Unedited, the bake reproduces the input within the error convert reported.
+    source = read_pc2(CACHE)
+    rmse = 100 * np.sqrt(((ours - source) ** 2).sum(-1).mean()) / diagonal(source)
+    assert rmse == pytest.approx(report["hybrid"]["rmse_pct"], rel=1e-3)
+
+
+def test_dual_quaternion_rig_agrees_with_pxr(cli, tmp_path):
+    path = tmp_path / "dq.usdc"
+    ok(run(cli, "convert", str(CACHE), "--topology", str(MESH), "--bones", "10", "--dual-quaternion", "--model", "linear", "-o", str(path)))
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(path))
+    assert stage.GetPrimAtPath("/Character/Body").GetAttribute("primvars:skel:skinningMethod").Get() == "dualQuaternion"
+    del stage
+    baked = tmp_path / "dq.pc2"
+    ok(run(cli, "bake", str(path), "-o", str(baked)))
+    ours = read_pc2(baked)
+    assert np.abs(pxr_skinned_points(path) - ours).max() / diagonal(ours) < 1e-5
+
+
+def test_gltf_character_converts_and_agrees_with_pxr(cli, tmp_path):
+    path = tmp_path / "fox.usda"
+    ok(run(cli, "convert", str(DATA / "gltf" / "Fox.glb"), "--clip", "Walk", "--bones", "12", "--model", "gp", "-o", str(path)))
+    baked = tmp_path / "fox.pc2"
+    ok(run(cli, "bake", str(path), "-o", str(baked)))
+    ours = read_pc2(baked)
+    assert np.abs(pxr_skinned_points(path) - ours).max() / diagonal(ours) < 1e-5
+
+
+def _edit_layer(rig_path, out, joint="l_shoulder", degrees=60.0):
+    """An override layer as a DCC writes it: one joint rotated further at every frame."""
+    from pxr import Gf, Sdf, Usd
+
+    stage = Usd.Stage.CreateNew(str(out))
+    stage.GetRootLayer().subLayerPaths.append(rig_path.name)
+    rig = Usd.Stage.Open(str(rig_path))
+    stage.SetStartTimeCode(rig.GetStartTimeCode())
+    stage.SetEndTimeCode(rig.GetEndTimeCode())
+    stage.SetTimeCodesPerSecond(rig.GetTimeCodesPerSecond())
+    stage.SetFramesPerSecond(rig.GetFramesPerSecond())
+    stage.GetRootLayer().defaultPrim = "Character"
+    anim = rig.GetPrimAtPath("/Character/Skeleton/Anim")
+    joints = [str(j).rsplit("/", 1)[-1] for j in anim.GetAttribute("joints").Get()]
+    k = joints.index(joint)
+    source = anim.GetAttribute("rotations")
+    target = stage.OverridePrim("/Character/Skeleton/Anim").CreateAttribute("rotations", Sdf.ValueTypeNames.QuatfArray)
+    extra = Gf.Quatf(Gf.Rotation(Gf.Vec3d(0, 0, 1), degrees).GetQuat())
+    for t in source.GetTimeSamples():
+        values = list(source.Get(t))
+        values[k] = values[k] * extra
+        target.Set(values, t)
+    stage.GetRootLayer().Save()
+    return out
+
+
+def test_edit_moves_its_region_and_the_detail_follows(rig, cli, tmp_path):
+    path, _ = rig
+    edited = _edit_layer(path, path.parent / "edit_arm.usda")
+    outs = {}
+    for name, stage, extra in [("plain", path, []), ("edited", edited, []), ("bare", edited, ["--no-detail"])]:
+        outs[name] = tmp_path / f"{name}.pc2"
+        ok(run(cli, "bake", str(stage), "-o", str(outs[name]), *extra))
+    plain, edited_frames, bare = (read_pc2(outs[n]) for n in ("plain", "edited", "bare"))
+    diag = diagonal(plain)
+    truth = json.loads(TRUTH.read_text())
+    names = truth["joint_names"] if "joint_names" in truth else [j["name"] for j in truth["joints"]]
+    moved = np.linalg.norm(edited_frames - plain, axis=-1).max(axis=0) / diag
+    regions = json.loads((SMALL / "regions.json").read_text())
+    legs_and_skirt = np.asarray(regions["skirt"])
+    # The arm swings up by 60 degrees: some vertices move by a large fraction of the diagonal ...
+    assert moved.max() > 0.1, names
+    # ... the skirt (far from the shoulder, on the pelvis) barely moves beyond its detail change.
+    assert moved[legs_and_skirt].max() < moved.max() / 5
+    # The detail responds to the edit: edited bake differs from skinning only, and from the unedited detail.
+    assert np.abs(edited_frames - bare).max() / diag > 1e-4
+    detail_plain = plain - read_pc2(_bake_bare(cli, path, tmp_path))
+    detail_edit = edited_frames - bare
+    assert np.abs(detail_edit - detail_plain).max() / diag > 1e-4
+
+
+def _bake_bare(cli, stage, tmp_path):
+    out = tmp_path / "plain_bare.pc2"
+    ok(run(cli, "bake", str(stage), "-o", str(out), "--no-detail"))
+    return out
+
+
+def test_resolved_stage_skinned_by_pxr_matches_the_bake(rig, cli, tmp_path):
+    path, _ = rig
+    edited = _edit_layer(path, path.parent / "edit_for_resolve.usda", degrees=40.0)
+    resolved = path.parent / "resolved.usda"
+    ok(run(cli, "resolve", str(edited), "-o", str(resolved)))
+    baked = tmp_path / "edited.pc2"
+    ok(run(cli, "bake", str(edited), "-o", str(baked)))
+    ours = read_pc2(baked)
+    assert np.abs(pxr_skinned_points(resolved) - ours).max() / diagonal(ours) < 1e-5
+
+
+def test_every_output_format_reads_back_independently(rig, cli, tmp_path):
+    path, _ = rig
+    reference = tmp_path / "ref.pc2"
+    ok(run(cli, "bake", str(path), "-o", str(reference)))
+    expected = read_pc2(reference)
+    diag = diagonal(expected)
+
+    ok(run(cli, "bake", str(path), "-o", str(tmp_path / "out.mdd")))
+    data = (tmp_path / "out.mdd").read_bytes()
+    frames, points = struct.unpack(">ii", data[:8])
+    mdd = np.frombuffer(data[8 + 4 * frames:], dtype=">f4").reshape(frames, points, 3)
+    np.testing.assert_array_equal(mdd, expected)
+
+    ok(run(cli, "bake", str(path), "-o", str(tmp_path / "out.usdc"), "--confidence-primvar"))
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(tmp_path / "out.usdc"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Character/Body"))
+    usd = np.asarray([mesh.GetPointsAttr().Get(t) for t in mesh.GetPointsAttr().GetTimeSamples()])
+    np.testing.assert_array_equal(usd, expected)
+    assert not mesh.GetPrim().HasAPI(__import__("pxr").UsdSkel.BindingAPI)
+    assert UsdGeom.PrimvarsAPI(mesh).GetPrimvar("skelcache:confidence").Get(0.0) is not None
+
+    ok(run(cli, "bake", str(path), "-o", str(tmp_path / "out.abc")))
+    from alembic3d import Abc, AbcGeom
+
+    archive = Abc.IArchive(str(tmp_path / "out.abc"))
+    schema = AbcGeom.IPolyMesh(archive.getTop().getChild(0), Abc.WrapExistingFlag.kWrapExisting).getSchema()
+    sampling = schema.getTimeSampling()
+    abc = np.asarray([np.asarray(schema.getValue(Abc.ISampleSelector(sampling.getSampleTime(i), Abc.ISampleSelector.TimeIndexType.kNearIndex)).getPositions()) for i in range(schema.getNumSamples())])
+    np.testing.assert_array_equal(abc, expected)
+
+    ok(run(cli, "bake", str(path), "-o", str(tmp_path / "out.glb")))
+    import pygltflib
+
+    gltf = pygltflib.GLTF2().load(str(tmp_path / "out.glb"))
+    blob = gltf.binary_blob()
+
+    def accessor(index):
+        a = gltf.accessors[index]
+        view = gltf.bufferViews[a.bufferView]
+        start = (view.byteOffset or 0) + (a.byteOffset or 0)
+        width = {"VEC3": 3, "SCALAR": 1}[a.type]
+        return np.frombuffer(blob, dtype="<f4", count=a.count * width, offset=start).reshape(a.count, width)
+
+    primitive = gltf.meshes[0].primitives[0]
+    base = accessor(primitive.attributes.POSITION)
+    for f in (0, len(expected) // 2, len(expected) - 1):
+        got = base + accessor(primitive.targets[f]["POSITION"])
+        assert np.abs(got - expected[f]).max() / diag < 1e-6
+
+    ok(run(cli, "bake", str(path), "-o", str(tmp_path / "out.exr")))
+    import OpenEXR
+
+    sidecar = json.loads((tmp_path / "out.json").read_text())
+    with OpenEXR.File(str(tmp_path / "out.exr")) as exr:
+        channels = exr.channels()
+        rgb = channels["RGB"].pixels if "RGB" in channels else np.stack([channels[c].pixels for c in "RGB"], axis=-1)
+    width, rows = sidecar["width"], sidecar["rows_per_frame"]
+    v = np.arange(points)
+    for f in (0, len(expected) - 1):
+        texels = rgb[f * rows + v // width, v % width]
+        np.testing.assert_array_equal(texels, expected[f])
+
+
+def test_held_out_frames_through_files_with_fit_pose(cli, tmp_path):
+    """Convert the first 80% of frames, fit-pose the rest onto the fixed rig, bake, compare."""
+    import skelcache
+
+    source = skelcache.read(CACHE, topology=MESH)
+    positions = source["positions"]
+    split = int(len(positions) * 0.8)
+    train, test = tmp_path / "train.pc2", tmp_path / "test.pc2"
+    skelcache.write(train, positions[:split], fps=source["fps"])
+    skelcache.write(test, positions[split:], fps=source["fps"], start_frame=float(split))
+    rig_path = tmp_path / "rig.usda"
+    ok(run(cli, "convert", str(train), "--topology", str(MESH), "--skeleton", str(TRUTH), "-o", str(rig_path)))
+    anim = tmp_path / "new.usda"
+    report = json.loads(ok(run(cli, "fit-pose", str(rig_path), str(test), "--topology", str(MESH), "-o", str(anim), "--json")).stdout)
+    assert report["frames"] == len(positions) - split
+    baked = tmp_path / "new.pc2"
+    ok(run(cli, "bake", str(anim), "-o", str(baked)))
+    got = read_pc2(baked)
+    expected = positions[split:]
+    assert got.shape == expected.shape
+    rmse = 100 * np.sqrt(((got - expected) ** 2).sum(-1).mean()) / diagonal(positions)
+    # held-out frames: the skinning error of the pose solve plus an imperfect prediction
+    assert rmse < 2 * report["coarse_rmse_pct"] + 0.05, (rmse, report)
+    assert ok(run(cli, "validate", str(anim))).returncode == 0
+
+
+def test_bad_requests_fail_cleanly_and_write_nothing(rig, cli, tmp_path):
+    path, _ = rig
+    result = run(cli, "convert", str(CACHE), "-o", str(tmp_path / "x.usda"))
+    assert result.returncode == 1 and "--topology" in result.stderr and "Traceback" not in result.stderr
+    result = run(cli, "bake", str(path), "-o", str(path))
+    assert result.returncode == 1 and "refusing to write" in result.stderr
+    result = run(cli, "bake", str(CACHE), "-o", str(tmp_path / "y.pc2"))
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert not (tmp_path / "y.pc2").exists() and not (tmp_path / "x.usda").exists()
+    assert run(cli, "validate", str(tmp_path / "missing.usda")).returncode == 2
+    result = run([str(rust_binary())], "convert", str(CACHE), "--topology", str(MESH), "-o", str(tmp_path / "z.usda"))
+    assert result.returncode == 1 and "Python package" in result.stderr
+    assert list(tmp_path.iterdir()) == []
