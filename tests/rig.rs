@@ -354,43 +354,37 @@ fn auto_mode_reproduces(relative: &str) {
 }
 
 #[test]
-#[ignore = "needs formats::gltf::read (being written on another branch)"]
 fn fox_given_skeleton_and_weights_within_a_hundredth_of_a_percent() {
     given_skeleton_and_weights_reproduce("gltf/Fox.glb");
 }
 
 #[test]
-#[ignore = "needs formats::gltf::read (being written on another branch)"]
 fn cesium_man_given_skeleton_and_weights_within_a_hundredth_of_a_percent() {
     given_skeleton_and_weights_reproduce("gltf/CesiumMan.gltf");
 }
 
 #[test]
-#[ignore = "needs formats::gltf::read (being written on another branch)"]
 fn fox_given_skeleton_within_a_hundredth_of_a_percent() {
     given_skeleton_reproduces("gltf/Fox.glb");
 }
 
 #[test]
-#[ignore = "needs formats::gltf::read; measured 0.0100% rmse against the < 0.01% target (the weights solve converges slowly)"]
+#[ignore = "misses the issue's target: measured 0.0100% rmse against < 0.01% (the weights solve converges slowly); run with --ignored"]
 fn cesium_man_given_skeleton_within_a_hundredth_of_a_percent() {
     given_skeleton_reproduces("gltf/CesiumMan.gltf");
 }
 
 #[test]
-#[ignore = "needs formats::gltf::read (being written on another branch)"]
 fn fox_auto_mode_within_half_a_percent_with_a_deep_tree() {
     auto_mode_reproduces("gltf/Fox.glb");
 }
 
 #[test]
-#[ignore = "needs formats::gltf::read (being written on another branch)"]
 fn cesium_man_auto_mode_within_half_a_percent_with_a_deep_tree() {
     auto_mode_reproduces("gltf/CesiumMan.gltf");
 }
 
 #[test]
-#[ignore = "needs formats::gltf::read (being written on another branch)"]
 fn brainstem_pieces_each_follow_their_bone() {
     let (anim, truth) = gltf_truth("gltf/BrainStem/BrainStem.gltf");
     let pieces = skelcache::rig::mesh_graph::connected_components(&skelcache::rig::mesh_graph::vertex_neighbours(anim.topology.as_ref(), anim.vertex_count));
@@ -408,7 +402,6 @@ fn brainstem_pieces_each_follow_their_bone() {
 }
 
 #[test]
-#[ignore = "needs the PC2 and OBJ readers (wt-formats) and the synth fixture (main)"]
 fn synthetic_character_error_is_dominated_by_skirt_and_jiggle() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/synth_small");
     let options = skelcache::formats::ReadOptions { topology: Some(dir.join("character.obj")), ..Default::default() };

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ._atomic import replacing
 from ._native import SkelcacheError
 
 __all__ = ["read_alembic", "reader", "reverse_faces", "list_polymeshes"]
@@ -243,10 +244,8 @@ def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> No
     indices = animation.get("face_vertex_indices")
     indices = np.zeros(0, np.int32) if indices is None else reverse_faces(counts, np.asarray(indices, dtype=np.int32)).astype(np.int32)
     name = str(animation.get("name") or "mesh") or "mesh"
-    folder, base = os.path.split(path)
-    tmp = os.path.join(folder, f".{base}.tmp-{os.getpid()}")
-    try:
-        archive = Abc.OArchive(tmp)
+    with replacing(path) as tmp:
+        archive = Abc.OArchive(str(tmp))
         sampling = archive.addTimeSampling(AbcCoreAbstract.TimeSampling(1.0 / fps, start / fps))
         mesh = AbcGeom.OPolyMesh(archive.getTop(), name, sampling)
         schema = mesh.getSchema()
@@ -255,8 +254,3 @@ def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> No
         for frame in positions:
             schema.set(AbcGeom.OPolyMeshSchemaSample(_imath_array(imath.V3fArray, frame), face_indices, face_counts))
         del schema, mesh, archive  # the archive is finished when its last reference goes
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise

@@ -22,13 +22,14 @@ from ._native import SkelcacheError
 def write_example_edit(rig: str | os.PathLike, out: str | os.PathLike, joint: str = "l_shoulder", degrees: float = 60.0, slowdown: float = 1.5) -> Path:
     from pxr import Gf, Sdf, Usd, UsdSkel
 
-    from .usd.layers import _animation_path, _new_layer_over, _save
+    from ._atomic import replacing
+    from .usd.layers import _animation_path, _new_layer_over
 
     rig, out = Path(rig), Path(out)
     if slowdown <= 0:
         raise SkelcacheError(f"--slowdown {slowdown}: must be positive")
-    layer_stage, composed, tmp = _new_layer_over(rig, out)
-    try:
+    with replacing(out) as tmp:
+        layer_stage, composed = _new_layer_over(rig, out, tmp)
         layer_stage.GetRootLayer().subLayerOffsets[0] = Sdf.LayerOffset(0.0, slowdown)
         start, end = composed.GetStartTimeCode(), composed.GetEndTimeCode()
         frames = int(math.floor((end - start) * slowdown + 1e-9)) + 1
@@ -51,10 +52,7 @@ def write_example_edit(rig: str | os.PathLike, out: str | os.PathLike, joint: st
             values = list(source.Get(t / slowdown))
             values[k] = values[k] * extra
             target.Set(values, t)
-        _save(layer_stage, tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        layer_stage.GetRootLayer().Save()
     return out
 
 

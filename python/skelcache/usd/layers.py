@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import replacing
 from .errors import UsdInputError
 from .point_cache import _open_stage
 from .rig_stage import local_transforms, _gf_matrices
@@ -25,13 +26,12 @@ def _animation_path(stage, path: Path):
     raise UsdInputError(f"{path}: no Skeleton with a skel:animationSource: this is not a rig stage")
 
 
-def _new_layer_over(source: Path, out: Path):
-    """A new stage at a temporary beside `out`, sublayering `source` by a path relative to `out`."""
+def _new_layer_over(source: Path, out: Path, tmp: Path):
+    """A new stage at `tmp` (a temporary for `out`), sublayering `source` by a path relative to `out`."""
     from pxr import Usd, UsdGeom
 
     if out.suffix not in (".usd", ".usda", ".usdc"):
         raise UsdInputError(f"{out}: a layer must be .usd, .usda or .usdc")
-    tmp = out.with_name(f".{out.stem}.tmp-{os.getpid()}{out.suffix}")
     layer_stage = Usd.Stage.CreateNew(str(tmp))
     relative = os.path.relpath(source.resolve(), out.resolve().parent)
     layer_stage.GetRootLayer().subLayerPaths.append(relative)
@@ -42,12 +42,7 @@ def _new_layer_over(source: Path, out: Path):
     UsdGeom.SetStageMetersPerUnit(layer_stage, UsdGeom.GetStageMetersPerUnit(composed))
     if composed.GetDefaultPrim():
         layer_stage.GetRootLayer().defaultPrim = composed.GetDefaultPrim().GetName()
-    return layer_stage, composed, tmp
-
-
-def _save(layer_stage, tmp: Path, out: Path) -> None:
-    layer_stage.GetRootLayer().Save()
-    os.replace(tmp, out)
+    return layer_stage, composed
 
 
 def write_shape_weights_layer(source: str | Path, out: str | Path, times: list[float], weights: np.ndarray) -> Path:
@@ -55,18 +50,15 @@ def write_shape_weights_layer(source: str | Path, out: str | Path, times: list[f
     from pxr import Sdf, Vt
 
     source, out = Path(source), Path(out)
-    layer_stage, composed, tmp = _new_layer_over(source, out)
-    try:
+    with replacing(out) as tmp:
+        layer_stage, composed = _new_layer_over(source, out, tmp)
         anim_path = _animation_path(composed, source)
         layer_stage.SetStartTimeCode(float(times[0]))
         layer_stage.SetEndTimeCode(float(times[-1]))
         attr = layer_stage.OverridePrim(anim_path).CreateAttribute("blendShapeWeights", Sdf.ValueTypeNames.FloatArray)
         for t, w in zip(times, np.asarray(weights, dtype=np.float32)):
             attr.Set(Vt.FloatArray.FromNumpy(w), float(t))
-        _save(layer_stage, tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        layer_stage.GetRootLayer().Save()
     return out
 
 
@@ -76,8 +68,8 @@ def write_animation_layer(source: str | Path, out: str | Path, rig: dict) -> Pat
     from pxr import Sdf, UsdSkel, Vt
 
     source, out = Path(source), Path(out)
-    layer_stage, composed, tmp = _new_layer_over(source, out)
-    try:
+    with replacing(out) as tmp:
+        layer_stage, composed = _new_layer_over(source, out, tmp)
         anim_path = _animation_path(composed, source)
         world = np.asarray(rig["joint_world"], dtype=np.float64)
         start = float(rig.get("start_frame", 0.0))
@@ -97,8 +89,5 @@ def write_animation_layer(source: str | Path, out: str | Path, rig: dict) -> Pat
             attr = over.CreateAttribute("blendShapeWeights", Sdf.ValueTypeNames.FloatArray)
             for f, w in enumerate(np.asarray(rig["blend_shape_weights"], dtype=np.float32)):
                 attr.Set(Vt.FloatArray.FromNumpy(w), start + f)
-        _save(layer_stage, tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        layer_stage.GetRootLayer().Save()
     return out

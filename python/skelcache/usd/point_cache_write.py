@@ -3,11 +3,11 @@ and extent, and no skinning left behind (UsdSkel.BakeSkinning's output fails val
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
+from .._atomic import replacing
 from .errors import UsdInputError
 
 
@@ -24,8 +24,7 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
         raise UsdInputError(f"{path}: positions must be (frames, points, 3)")
     fps = float(animation.get("fps", 30.0))
     start = float(animation.get("start_frame", 0.0))
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-    try:
+    with replacing(path) as tmp:
         stage = Usd.Stage.CreateNew(str(tmp))
         stage.SetTimeCodesPerSecond(fps)
         stage.SetFramesPerSecond(fps)
@@ -52,9 +51,4 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
             if conf_attr is not None:
                 conf_attr.Set(float(confidence[f]), t)
         stage.GetRootLayer().Save()
-        del stage
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path

@@ -4,11 +4,11 @@ convention (translation in the last column) and are transposed into Gf's row-vec
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
+from .._atomic import replacing
 from .errors import UsdInputError
 from .plugin import DETAIL_MODEL_TYPE
 
@@ -63,10 +63,6 @@ def _check_rig(rig: dict) -> None:
         raise UsdInputError(f"rig: joint_world must be (frames, {j}, 4, 4)")
 
 
-def _temporary_beside(path: Path) -> Path:
-    return path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-
-
 def write_rig_stage(path: str | Path, rig: dict) -> Path:
     """Writes `rig` (see python/skelcache/usd/__init__.py for the keys) as a UsdSkel stage at `path`,
     usda or usdc by extension, through a temporary file renamed at the end."""
@@ -76,16 +72,10 @@ def write_rig_stage(path: str | Path, rig: dict) -> Path:
     if path.suffix not in (".usd", ".usda", ".usdc"):
         raise UsdInputError(f"{path}: a rig stage must be .usd, .usda or .usdc")
     _check_rig(rig)
-    tmp = _temporary_beside(path)
-    try:
+    with replacing(path) as tmp:
         stage = Usd.Stage.CreateNew(str(tmp))
         _author(stage, rig)
         stage.GetRootLayer().Save()
-        del stage
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 
