@@ -37,13 +37,13 @@ build: venv
 # layer that raises the left arm and slows the motion 1.5x), bake the edit with its detail, validate.
 demo: setup
 	$(SKELCACHE) synth --out $(DEMO)
-	$(SKELCACHE) convert $(DEMO)/character.pc2 --topology $(DEMO)/character.obj --skeleton $(DEMO)/truth.json -o $(DEMO)/rig.usda
-	$(PY) -m skelcache.examples edit $(DEMO)/rig.usda $(DEMO)/edit.usda --joint l_shoulder --degrees 60 --slowdown 1.5
+	$(SKELCACHE) convert $(DEMO)/character.pc2 --topology $(DEMO)/character.obj --skeleton $(DEMO)/truth.json -o $(DEMO)/rig.usdc
+	$(PY) -m skelcache.examples edit $(DEMO)/rig.usdc $(DEMO)/edit.usda --joint l_shoulder --degrees 60 --slowdown 1.5
 	$(SKELCACHE) bake $(DEMO)/edit.usda -o $(DEMO)/edit_baked.usdc
-	$(SKELCACHE) bake $(DEMO)/rig.usda -o $(DEMO)/unedited_baked.pc2
-	$(SKELCACHE) validate $(DEMO)/rig.usda
+	$(SKELCACHE) bake $(DEMO)/rig.usdc -o $(DEMO)/unedited_baked.pc2
+	$(SKELCACHE) validate $(DEMO)/rig.usdc
 	$(SKELCACHE) validate $(DEMO)/edit_baked.usdc
-	@echo "results in $(DEMO)/: rig.usda (rig + detail model), edit.usda (the edit layer),"
+	@echo "results in $(DEMO)/: rig.usdc (rig + detail model), edit.usda (the edit layer),"
 	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted)"
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
