@@ -259,3 +259,53 @@ def test_bad_requests_fail_cleanly_and_write_nothing(rig, cli, tmp_path):
     result = run([str(rust_binary())], "convert", str(CACHE), "--topology", str(MESH), "-o", str(tmp_path / "z.usda"))
     assert result.returncode == 1 and "Python package" in result.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_bone_length_edit_moves_the_limb_rigidly(cli, tmp_path):
+    """Retargeting: the upper arm made 30% longer in an override layer. The forearm moves out along
+    the arm, undistorted (its shape is the same up to a rigid motion), and the other side stays put.
+    The rig keeps the character's true weights, so the forearm is known independently."""
+    from pxr import Gf, Sdf, Usd
+
+    path = tmp_path / "rig.usda"
+    ok(run(cli, "convert", str(CACHE), "--topology", str(MESH), "--skeleton", str(TRUTH), "--keep-weights", "-o", str(path)))
+    stage = Usd.Stage.CreateNew(str(path.parent / "longer_arm.usda"))
+    stage.GetRootLayer().subLayerPaths.append(path.name)
+    source_stage = Usd.Stage.Open(str(path))
+    for key in ("startTimeCode", "endTimeCode", "timeCodesPerSecond", "framesPerSecond"):
+        stage.GetRootLayer().pseudoRoot.SetInfo(key, source_stage.GetRootLayer().pseudoRoot.GetInfo(key))
+    stage.GetRootLayer().defaultPrim = "Character"
+    anim = source_stage.GetPrimAtPath("/Character/Skeleton/Anim")
+    joints = [str(j).rsplit("/", 1)[-1] for j in anim.GetAttribute("joints").Get()]
+    elbow = joints.index("l_elbow")
+    source = anim.GetAttribute("translations")
+    target = stage.OverridePrim("/Character/Skeleton/Anim").CreateAttribute("translations", Sdf.ValueTypeNames.Float3Array)
+    for t in source.GetTimeSamples():
+        values = list(source.Get(t))
+        values[elbow] = Gf.Vec3f(values[elbow] * 1.3)
+        target.Set(values, t)
+    stage.GetRootLayer().Save()
+    outs = {}
+    for name, stage_path in [("plain", path), ("longer", path.parent / "longer_arm.usda")]:
+        outs[name] = tmp_path / f"{name}.pc2"
+        ok(run(cli, "bake", str(stage_path), "-o", str(outs[name]), "--no-detail"))
+    plain, longer = read_pc2(outs["plain"]), read_pc2(outs["longer"])
+    diag = diagonal(plain)
+    truth = json.loads(TRUTH.read_text())
+    k = truth["influences"]
+    weights = np.zeros((len(plain[0]), len(joints)))
+    for v in range(len(plain[0])):
+        for j, x in zip(truth["joint_indices"][v * k:(v + 1) * k], truth["weights"][v * k:(v + 1) * k]):
+            weights[v, j] += x
+    forearm = np.flatnonzero(weights[:, joints.index("l_elbow")] + weights[:, joints.index("l_wrist")] > 0.999)
+    other_side = np.flatnonzero(weights[:, joints.index("r_elbow")] + weights[:, joints.index("r_wrist")] > 0.999)
+    assert len(forearm) > 5 and len(other_side) > 5
+    moved = np.linalg.norm(longer - plain, axis=-1)
+    assert moved[:, forearm].min() / diag > 0.01  # the forearm went out along the longer arm
+    assert moved[:, other_side].max() / diag < 1e-6  # the right arm did not move at all
+    # Undistorted: the forearm's pairwise distances are unchanged on every frame.
+    a, b = forearm[:, None], forearm[None, :]
+    for f in range(0, len(plain), 7):
+        d_plain = np.linalg.norm(plain[f][a] - plain[f][b], axis=-1)
+        d_longer = np.linalg.norm(longer[f][a] - longer[f][b], axis=-1)
+        assert np.abs(d_plain - d_longer).max() / diag < 1e-5
