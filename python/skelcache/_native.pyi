@@ -39,3 +39,10 @@ def register_reader(format_name: str, reader: Callable[[str, dict[str, Any]], di
 
 def run_cli(argv: list[str]) -> int:
     """Runs the skelcache command line (argv[0] is the program name); returns the exit code."""
+
+def run_json(argv: list[str]) -> str:
+    """Runs a subcommand given with --json (argv without the program name); returns its JSON report.
+    Raises SkelcacheError with the one-line message on failure."""
+
+def register_bridge(bridge: Any) -> None:
+    """Registers the object through which the core reaches pxr and alembic3d (skelcache.bridge.Bridge)."""

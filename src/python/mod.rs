@@ -371,6 +371,20 @@ fn register_bridge(bridge: Bound<'_, PyAny>) -> PyResult<()> {
     Ok(())
 }
 
+/// Runs a subcommand with `--json` (argv without the program name) and returns its report as a
+/// JSON string; a failure raises SkelcacheError with its one-line message.
+#[pyfunction]
+fn run_json(py: Python<'_>, argv: Vec<String>) -> PyResult<String> {
+    let result = py.detach(|| {
+        catch_unwind(AssertUnwindSafe(|| crate::cli::run_json(std::iter::once("skelcache".to_string()).chain(argv))))
+            .unwrap_or_else(|_| Err("internal error (please report)".to_string()))
+    });
+    match result {
+        Ok(value) => Ok(value.to_string()),
+        Err(message) => Err(SkelcacheError::new_err(message)),
+    }
+}
+
 /// Runs the skelcache command line (`argv[0]` is the program name) and returns its exit code.
 #[pyfunction]
 fn run_cli(py: Python<'_>, argv: Vec<String>) -> i32 {
@@ -398,5 +412,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(register_reader, m)?)?;
     m.add_function(wrap_pyfunction!(register_bridge, m)?)?;
     m.add_function(wrap_pyfunction!(run_cli, m)?)?;
+    m.add_function(wrap_pyfunction!(run_json, m)?)?;
     Ok(())
 }

@@ -309,3 +309,19 @@ def test_bone_length_edit_moves_the_limb_rigidly(cli, tmp_path):
         d_plain = np.linalg.norm(plain[f][a] - plain[f][b], axis=-1)
         d_longer = np.linalg.norm(longer[f][a] - longer[f][b], axis=-1)
         assert np.abs(d_plain - d_longer).max() / diag < 1e-5
+
+
+def test_python_api_runs_the_same_flow(tmp_path):
+    import skelcache
+
+    rig_path = tmp_path / "rig.usdc"
+    report = skelcache.convert(CACHE, rig_path, topology=MESH, bones=8, model="linear")
+    assert report["bones"] == 8 and report["model"] == "linear"
+    assert skelcache.validate(rig_path)["ok"]
+    baked = skelcache.bake(rig_path, tmp_path / "out.pc2", frames=(3, 10))
+    assert baked["frames"] == 8
+    assert read_pc2(tmp_path / "out.pc2").shape == (8, 530, 3)
+    with pytest.raises(skelcache.SkelcacheError, match="refusing to write"):
+        skelcache.bake(rig_path, rig_path)
+    with pytest.raises(skelcache.SkelcacheError, match="unexpected argument|--no-such"):
+        skelcache.evaluate(CACHE, no_such_flag=True)
