@@ -241,7 +241,7 @@ mod tests {
     #[test]
     fn slerp_follows_the_arc_at_constant_speed() {
         // Rotations about z by 0 and 120 degrees; a quarter of the way is 30 degrees.
-        let half = |deg: f64| (deg.to_radians() / 2.0);
+        let half = |deg: f64| deg.to_radians() / 2.0;
         let a = [0.0, 0.0, 0.0, 1.0];
         let b = [0.0, 0.0, half(120.0).sin(), half(120.0).cos()];
         let track = KeyTrack::new(vec![0.0, 1.0], [a, b].concat(), 4, Interpolation::Linear).unwrap();
