@@ -44,11 +44,16 @@ test: setup
 	  if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; status=0; fi; \
 	  exit $$status
 
-# Every bench prints one row of figures per case; add each new bench (a cargo example) here.
+# Every bench prints one row of figures per case, peers side by side; add each new bench here: a cargo
+# example to BENCHES, a script under bench/ (run with the .venv's Python) to PY_BENCHES.
+# docs/BENCHMARKS.md holds the commands and the figures of a run.
 BENCHES := bench_io
+PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/detail_vs_gpy.py bench/rig_vs_dembones.py
 
-bench:
+bench: setup
 	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done
+	@for s in $(PY_BENCHES); do echo "== $$s"; \
+	  CARGO_TARGET_DIR=$(abspath $(TARGET_DIR)) $(PY) $$s || exit $$?; done
 
 clean-venv:
 	rm -rf $(VENV)

@@ -21,6 +21,19 @@ import sys
 import time
 
 
+def native_build():
+    """(path, mtime) of the skelcache native module this Python would load, to notice a rebuild mid-run."""
+    import importlib.util
+    try:
+        spec = importlib.util.find_spec("skelcache._native")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin:
+        return None
+    st = os.stat(spec.origin)
+    return spec.origin, time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(st.st_mtime)) + " UTC"
+
+
 def find_skelcache(given):
     if given:
         return given
@@ -97,6 +110,9 @@ def main():
     a = ap.parse_args()
     sk = find_skelcache(a.skelcache)
     ensure_data(sk, a.data)
+    build0 = native_build()
+    if build0:
+        print(f"native module: {build0[0]} built {build0[1]}", file=sys.stderr)
     rows = []
     t0 = time.perf_counter()
     for protocol in a.protocols.split(","):
@@ -121,6 +137,10 @@ def main():
         print(f"- {protocol}: best {best['model']} / {best['rotation']} / {best['space']}: hybrid "
               f"{best['hybrid']:.4f}% vs coarse {best['coarse']:.4f}% = {best['ratio']:.2f}x{met}")
     print(f"\n{len(rows)} runs in {time.perf_counter() - t0:.0f} s")
+    build1 = native_build()
+    if build0:
+        print(f"native module built {build0[1]}"
+              + ("" if build1 == build0 else f"; REBUILT during the run ({build1[1] if build1 else 'gone'})"))
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
