@@ -620,3 +620,24 @@ fn bad_training_requests_are_refused_with_the_reason() {
     let e = model.predict(&broken, &[5]).unwrap_err().to_string();
     assert!(e.contains("frame 5") && e.contains("joint"), "{e}");
 }
+
+#[test]
+fn reconstruct_all_equals_row_by_row_reconstruction() {
+    use skelcache::detail::PcaBasis;
+    let (k, d) = (5usize, 37usize);
+    let components: Vec<f64> = (0..k * d).map(|i| ((i * 7919) % 101) as f64 / 50.0 - 1.0).collect();
+    let basis = PcaBasis {
+        dimension: d,
+        mean: (0..d).map(|j| j as f64 * 0.1).collect(),
+        components,
+        singular_values: vec![1.0; k],
+        energy_kept: 1.0,
+    };
+    let coefficients: Vec<Vec<f64>> = (0..9).map(|f| (0..k).map(|c| ((f * 3 + c) as f64).sin()).collect()).collect();
+    let all = basis.reconstruct_all(&coefficients);
+    for (row, c) in all.iter().zip(&coefficients) {
+        for (a, b) in row.iter().zip(basis.reconstruct(c)) {
+            assert!((a - b).abs() < 1e-12);
+        }
+    }
+}

@@ -125,8 +125,10 @@ struct Evaluation {
     regions: std::collections::BTreeMap<String, RegionErrors>,
     #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     hybrid_regions: std::collections::BTreeMap<String, RegionErrors>,
-    /// Time of the rig fit, the test frames' pose solve, the detail training and prediction (reading excluded).
+    /// Time of the rig fit and the test frames' pose solve (reading excluded).
     seconds: f64,
+    /// Time of the detail model's training and prediction.
+    detail_seconds: f64,
     warnings: Vec<String>,
 }
 
@@ -203,12 +205,14 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
     // The detail: trained on the training frames only, predicted from the motion of the frames
     // measured (the test frames' solved motion under a holdout), with frame t-1 from whichever
     // side holds it, as an edited motion would give it.
+    let seconds = start.elapsed().as_secs_f64();
+    let detail_start = Instant::now();
     let full = whole_motion(&fit.rig, &train, &test, &test_world);
     bar.set_message("detail");
     let model = fit_detail_model(&anim, &full, &train, &detail_options)?;
     let (hybrid_anim, _) = hybrid(&anim, &full, &model, coarse_frames)?;
     let hybrid_report = compare(&anim, &hybrid_anim, Some(coarse_frames));
-    let seconds = start.elapsed().as_secs_f64();
+    let detail_seconds = detail_start.elapsed().as_secs_f64();
     bar.inc(1);
     let per_region = |approx: &MeshAnimation| -> std::collections::BTreeMap<String, RegionErrors> {
         regions
@@ -243,6 +247,7 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
         regions: region_errors,
         hybrid_regions,
         seconds,
+        detail_seconds,
         warnings: fit.warnings,
     };
     if args.json {
@@ -265,7 +270,7 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
         for (name, r) in &evaluation.regions {
             println!("  {name:<9} rmse {:.4}%  max {:.4}% ({} vertices)", r.rmse_pct, r.max_pct, r.vertices);
         }
-        println!("  time      {:.2} s", seconds);
+        println!("  time      {:.2} s rig, {:.2} s detail", seconds, detail_seconds);
     }
     Ok(0)
 }

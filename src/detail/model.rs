@@ -312,12 +312,12 @@ impl DetailModel {
         }
         self.normalisation.apply(&mut z);
         let predicted = self.predict_coefficients(&z);
-        let offsets = predicted
+        let coefficients: Vec<Vec<f64>> = predicted.iter().map(|(c, _)| c.clone()).collect();
+        let offsets = self
+            .basis
+            .reconstruct_all(&coefficients)
             .par_iter()
-            .map(|(c, _)| {
-                let r = self.basis.reconstruct(c);
-                r.chunks_exact(3).map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]).collect()
-            })
+            .map(|r| r.chunks_exact(3).map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]).collect())
             .collect();
         let variance: Vec<f64> = predicted.iter().map(|(_, v)| *v).collect();
         Ok(DetailPrediction {

@@ -62,6 +62,20 @@ impl PcaBasis {
             .collect()
     }
 
+    /// The rows that many coefficient vectors stand for, as one matrix product (coefficients x
+    /// components, plus the mean): the bake's hot path, several times faster than row by row.
+    pub fn reconstruct_all(&self, coefficients: &[Vec<f64>]) -> Vec<Vec<f64>> {
+        let k = self.component_count();
+        let d = self.dimension;
+        if k == 0 {
+            return vec![self.mean.clone(); coefficients.len()];
+        }
+        let c = Mat::from_fn(coefficients.len(), k, |i, j| coefficients[i].get(j).copied().unwrap_or(0.0));
+        let b = Mat::from_fn(k, d, |i, j| self.components[i * d + j]);
+        let y = &c * &b;
+        (0..coefficients.len()).map(|i| (0..d).map(|j| y[(i, j)] + self.mean[j]).collect()).collect()
+    }
+
     /// The row of `dimension` values that `coefficients` stand for.
     pub fn reconstruct(&self, coefficients: &[f64]) -> Vec<f64> {
         let mut y = self.mean.clone();

@@ -69,23 +69,24 @@ pub fn bake(stage: &RigStage, path: &Path, with_detail: bool) -> Result<Baked> {
         return Err(Error::invalid(path.display().to_string(), "the stage has no frames to bake"));
     }
     let model = if with_detail { stored_model(stage, path)? } else { None };
-    let (weights, confidence) = match (&model, &stage.detail) {
+    // Rest-space detail per frame: the model's own reconstruction (mean + basis . coefficients,
+    // the blend shapes at the predicted weights), or the stage's authored weights without a model.
+    let (offsets, weights, confidence): (Option<Vec<Vec<[f32; 3]>>>, _, _) = match (&model, &stage.detail) {
         (Some(model), _) => {
-            let (w, c) = predict_shape_weights(stage, model)?;
-            (Some(w), Some(c))
+            let all: Vec<usize> = (0..frames).collect();
+            let prediction = model.predict(&stage.rig, &all)?;
+            let (_, weights) = detail_shapes(model, &prediction.coefficients);
+            (Some(prediction.offsets), Some(weights), Some(prediction.confidence))
         }
-        (None, Some(detail)) if with_detail => (Some(detail.shape_weights.clone()), None),
-        _ => (None, None),
+        (None, Some(detail)) if with_detail => {
+            let offsets = detail.shape_weights.par_iter().map(|w| blend(&detail.shape_offsets, w)).collect();
+            (Some(offsets), Some(detail.shape_weights.clone()), None)
+        }
+        _ => (None, None, None),
     };
     let positions: Vec<Vec<[f32; 3]>> = (0..frames)
         .into_par_iter()
-        .map(|f| {
-            let offsets = match (&weights, &stage.detail) {
-                (Some(w), Some(detail)) => Some(blend(&detail.shape_offsets, &w[f])),
-                _ => None,
-            };
-            skin_with_rest_offsets(&stage.rig, f, offsets.as_deref())
-        })
+        .map(|f| skin_with_rest_offsets(&stage.rig, f, offsets.as_ref().map(|o| o[f].as_slice())))
         .collect();
     let mut animation = MeshAnimation::new(stage.name.clone(), Some(stage.topology.clone()), positions, stage.fps, stage.start_frame)?;
     animation.up_axis = stage.up_axis;
