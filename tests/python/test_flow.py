@@ -78,9 +78,10 @@ def test_dual_quaternion_rig_agrees_with_pxr(cli, tmp_path):
     assert np.abs(pxr_skinned_points(path) - ours).max() / diagonal(ours) < 1e-5
 
 
-def test_gltf_character_converts_and_agrees_with_pxr(cli, tmp_path):
+@pytest.mark.parametrize("method", [[], ["--dual-quaternion"]], ids=["linear", "dual-quaternion"])
+def test_gltf_character_converts_and_agrees_with_pxr(cli, tmp_path, method):
     path = tmp_path / "fox.usda"
-    ok(run(cli, "convert", str(DATA / "gltf" / "Fox.glb"), "--clip", "Walk", "--bones", "12", "--model", "gp", "-o", str(path)))
+    ok(run(cli, "convert", str(DATA / "gltf" / "Fox.glb"), "--clip", "Walk", "--bones", "12", "--model", "gp", *method, "-o", str(path)))
     baked = tmp_path / "fox.pc2"
     ok(run(cli, "bake", str(path), "-o", str(baked)))
     ours = read_pc2(baked)
