@@ -43,6 +43,10 @@ pub struct BakeArgs {
     /// USD output: write the per-frame confidence as the primvar skelcache:confidence.
     #[arg(long)]
     pub confidence_primvar: bool,
+    /// .glb output: write the rig itself (joints, skin, the detail as morph targets driven by the
+    /// predicted weights) instead of one morph target per baked frame.
+    #[arg(long)]
+    pub glb_rig: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -94,7 +98,13 @@ pub fn run_bake(args: &BakeArgs) -> Result<i32> {
     let stage = bridge.read_rig_stage(&args.stage, args.frames)?;
     let baked = bake(&stage, &args.stage, !args.no_detail)?;
     let confidence = baked.confidence.as_deref();
-    if args.confidence_primvar && bridge::writes(&args.output) {
+    let is_glb = args.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb"));
+    if args.glb_rig && !is_glb {
+        return Err(Error::usage("--glb-rig needs a .glb output"));
+    }
+    if args.glb_rig {
+        crate::formats::glb_write::write_rig(&stage, baked.shape_weights.as_deref(), &args.output)?;
+    } else if args.confidence_primvar && bridge::writes(&args.output) {
         bridge.write_point_cache(&baked.animation, &args.output, confidence)?;
     } else if args.confidence_primvar {
         return Err(Error::usage("--confidence-primvar needs a USD output (.usd, .usda, .usdc)"));

@@ -8,12 +8,15 @@ use serde_json::{json, Value};
 
 use crate::error::{Error, Result};
 use crate::formats::atomic;
-use crate::model::MeshAnimation;
+use nalgebra::{Rotation3, UnitQuaternion};
+
+use crate::model::{MeshAnimation, RigStage, SkinningMethod, Transform};
 
 const ARRAY_BUFFER: u32 = 34962;
 const ELEMENT_ARRAY_BUFFER: u32 = 34963;
 const FLOAT: u32 = 5126;
 const UNSIGNED_INT: u32 = 5125;
+const UNSIGNED_SHORT: u32 = 5123;
 
 /// The binary chunk and the JSON that describes it, built together so offsets always agree.
 #[derive(Default)]
@@ -65,6 +68,22 @@ impl GlbBuilder {
             accessor["max"] = json!([max]);
         }
         self.accessors.push(accessor);
+        self.accessors.len() - 1
+    }
+
+    /// An accessor of floats grouped `width` at a time (VEC4, MAT4...), without bounds.
+    pub fn floats(&mut self, values: &[f32], kind: &str, width: usize, target: Option<u32>) -> usize {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let view = self.view(&bytes, target);
+        self.accessors.push(json!({"bufferView": view, "componentType": FLOAT, "count": values.len() / width, "type": kind}));
+        self.accessors.len() - 1
+    }
+
+    /// A VEC4 accessor of unsigned shorts (JOINTS_n).
+    pub fn joints(&mut self, values: &[u16]) -> usize {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let view = self.view(&bytes, Some(ARRAY_BUFFER));
+        self.accessors.push(json!({"bufferView": view, "componentType": UNSIGNED_SHORT, "count": values.len() / 4, "type": "VEC4"}));
         self.accessors.len() - 1
     }
 
@@ -149,6 +168,124 @@ pub fn write_morph_animation(anim: &MeshAnimation, path: &Path) -> Result<()> {
             "samplers": [{"input": input, "output": output, "interpolation": "LINEAR"}],
             "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]
         }],
+    });
+    let bytes = glb.finish(document)?;
+    atomic::write_file_atomic(path, |w| std::io::Write::write_all(w, &bytes).map_err(|e| Error::io(path, e)))
+}
+
+/// Translation, rotation (x, y, z, w) and scale of an affine transform whose linear part is a
+/// rotation times a positive scale per axis (what rigs hold).
+fn trs(m: &Transform) -> ([f32; 3], [f32; 4], [f32; 3]) {
+    let columns = [m.fixed_view::<3, 1>(0, 0).into_owned(), m.fixed_view::<3, 1>(0, 1).into_owned(), m.fixed_view::<3, 1>(0, 2).into_owned()];
+    let scale = [columns[0].norm(), columns[1].norm(), columns[2].norm()];
+    let rotation = nalgebra::Matrix3::from_columns(&[columns[0] / scale[0], columns[1] / scale[1], columns[2] / scale[2]]);
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rotation));
+    (
+        [m[(0, 3)] as f32, m[(1, 3)] as f32, m[(2, 3)] as f32],
+        [q.i as f32, q.j as f32, q.k as f32, q.w as f32],
+        [scale[0] as f32, scale[1] as f32, scale[2] as f32],
+    )
+}
+
+/// Writes the rig itself as a .glb: the joints as a node hierarchy animated by translation,
+/// rotation and scale, the mesh skinned to them (up to 8 influences), and the detail blend shapes as
+/// morph targets driven by `shape_weights` (one row per frame). Linear blend skinning only: glTF has
+/// no dual-quaternion skinning.
+pub fn write_rig(stage: &RigStage, shape_weights: Option<&[Vec<f32>]>, path: &Path) -> Result<()> {
+    let rig = &stage.rig;
+    if rig.method != SkinningMethod::Linear {
+        return Err(Error::usage(format!("{}: glTF skins blend linearly; this rig uses dual-quaternion skinning", path.display())));
+    }
+    let joints = rig.skeleton.joint_count();
+    let frames = rig.frame_count();
+    if joints > u16::MAX as usize || rig.weights.influences > 8 {
+        return Err(Error::usage(format!("{}: glTF takes at most 65535 joints and 8 influences per vertex", path.display())));
+    }
+    let mut glb = GlbBuilder::default();
+    let vertices = rig.rest_positions.len();
+    let mut attributes = json!({"POSITION": glb.vec3(&rig.rest_positions)});
+    let k = rig.weights.influences;
+    for set in 0..k.div_ceil(4) {
+        let mut joint_ids = vec![0u16; vertices * 4];
+        let mut weights = vec![0f32; vertices * 4];
+        for v in 0..vertices {
+            for slot in 0..4 {
+                let i = set * 4 + slot;
+                if i < k {
+                    joint_ids[v * 4 + slot] = rig.weights.joint_indices[v * k + i] as u16;
+                    weights[v * 4 + slot] = rig.weights.weights[v * k + i];
+                }
+            }
+        }
+        attributes[format!("JOINTS_{set}")] = json!(glb.joints(&joint_ids));
+        attributes[format!("WEIGHTS_{set}")] = json!(glb.floats(&weights, "VEC4", 4, Some(ARRAY_BUFFER)));
+    }
+    let mut primitive = json!({"attributes": attributes, "mode": 4});
+    let triangles: Vec<u32> = stage.topology.triangles().into_iter().flatten().collect();
+    primitive["indices"] = json!(glb.indices(&triangles));
+    let shapes = stage.detail.as_ref().map_or(&[][..], |d| d.shape_offsets.as_slice());
+    let weights = shape_weights.filter(|_| !shapes.is_empty());
+    if weights.is_some() {
+        primitive["targets"] = json!(shapes.iter().map(|s| json!({"POSITION": glb.vec3(s)})).collect::<Vec<_>>());
+    }
+    let inverse_bind: Vec<f32> = rig
+        .skeleton
+        .bind_transforms
+        .iter()
+        .flat_map(|b| {
+            let inv = b.try_inverse().unwrap_or_else(Transform::identity);
+            // glTF matrices are column-major.
+            (0..16).map(move |i| inv[(i % 4, i / 4)] as f32)
+        })
+        .collect();
+    let inverse_bind = glb.floats(&inverse_bind, "MAT4", 16, None);
+    let local: Vec<Vec<Transform>> = (0..frames).map(|f| rig.joint_local_of_frame(f)).collect();
+    let mut nodes = vec![json!({"name": stage.name, "mesh": 0, "skin": 0})];
+    for j in 0..joints {
+        let (t, r, sc) = trs(&local[0][j]);
+        let children: Vec<usize> = (0..joints).filter(|&c| rig.skeleton.parents[c] == Some(j)).map(|c| c + 1).collect();
+        let mut node = json!({"name": rig.skeleton.joint_names[j], "translation": t, "rotation": r, "scale": sc});
+        if !children.is_empty() {
+            node["children"] = json!(children);
+        }
+        nodes.push(node);
+    }
+    let times = glb.scalars(&frame_seconds(frames, stage.fps), true);
+    let mut samplers = Vec::new();
+    let mut channels = Vec::new();
+    for j in 0..joints {
+        let decomposed: Vec<_> = local.iter().map(|l| trs(&l[j])).collect();
+        let tracks: [(&str, Vec<f32>, &str, usize); 3] = [
+            ("translation", decomposed.iter().flat_map(|d| d.0).collect(), "VEC3", 3),
+            ("rotation", decomposed.iter().flat_map(|d| d.1).collect(), "VEC4", 4),
+            ("scale", decomposed.iter().flat_map(|d| d.2).collect(), "VEC3", 3),
+        ];
+        for (target, values, kind, width) in tracks {
+            let output = glb.floats(&values, kind, width, None);
+            channels.push(json!({"sampler": samplers.len(), "target": {"node": j + 1, "path": target}}));
+            samplers.push(json!({"input": times, "output": output, "interpolation": "LINEAR"}));
+        }
+    }
+    let mut mesh = json!({"name": stage.name, "primitives": [primitive]});
+    if let Some(weights) = weights {
+        let flat: Vec<f32> = weights.iter().flatten().copied().collect();
+        let output = glb.scalars(&flat, false);
+        channels.push(json!({"sampler": samplers.len(), "target": {"node": 0, "path": "weights"}}));
+        samplers.push(json!({"input": times, "output": output, "interpolation": "LINEAR"}));
+        mesh["weights"] = json!(weights[0]);
+        mesh["extras"] = json!({"targetNames": (0..shapes.len()).map(|k| format!("Detail_{k}")).collect::<Vec<_>>()});
+    }
+    let roots: Vec<usize> = (0..joints).filter(|&j| rig.skeleton.parents[j].is_none()).map(|j| j + 1).collect();
+    let mut scene_nodes = vec![0usize];
+    scene_nodes.extend(roots);
+    let document = json!({
+        "asset": {"version": "2.0", "generator": concat!("skelcache ", env!("CARGO_PKG_VERSION"))},
+        "scene": 0,
+        "scenes": [{"nodes": scene_nodes}],
+        "nodes": nodes,
+        "meshes": [mesh],
+        "skins": [{"joints": (1..=joints).collect::<Vec<_>>(), "inverseBindMatrices": inverse_bind}],
+        "animations": [{"name": "rig", "samplers": samplers, "channels": channels}],
     });
     let bytes = glb.finish(document)?;
     atomic::write_file_atomic(path, |w| std::io::Write::write_all(w, &bytes).map_err(|e| Error::io(path, e)))

@@ -102,8 +102,9 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
         None => key_rate(&tracks.all().map(|t| t.times()).collect::<Vec<_>>()).unwrap_or(FALLBACK_FPS),
     };
     let (t0, t1) = tracks.time_range();
-    // Whole frames from the first key up to the last; the small slack absorbs f32 key times.
-    let frames_f = ((t1 - t0) * fps + 1e-6).floor() + 1.0;
+    // Whole frames from the first key up to the last. Key times are f32 seconds: a clip that ends
+    // on a frame can land a few millionths of a frame short, which the slack absorbs.
+    let frames_f = ((t1 - t0) * fps + 1e-3).floor() + 1.0;
     let vertex_count: usize = primitives.iter().map(|p| p.base.len()).sum();
     if !(frames_f * vertex_count as f64 <= MAX_POSITIONS as f64) {
         return Err(Error::usage(format!(

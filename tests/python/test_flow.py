@@ -326,3 +326,24 @@ def test_python_api_runs_the_same_flow(tmp_path):
         skelcache.bake(rig_path, rig_path)
     with pytest.raises(skelcache.SkelcacheError, match="unexpected argument|--no-such"):
         skelcache.evaluate(CACHE, no_such_flag=True)
+
+
+def test_glb_rig_option_replays_the_bake(rig, cli, tmp_path):
+    """The rig itself as .glb (joints, skin, detail morph targets driven by the predicted weights):
+    evaluated by a glTF player (our reader, checked against numpy and pygltflib in
+    test_gltf_reference.py), it gives the baked points."""
+    import pygltflib
+    import skelcache
+
+    path, report = rig
+    ok(run(cli, "bake", str(path), "-o", str(tmp_path / "rig.glb"), "--glb-rig"))
+    ok(run(cli, "bake", str(path), "-o", str(tmp_path / "bake.pc2")))
+    gltf = pygltflib.GLTF2().load(str(tmp_path / "rig.glb"))
+    assert len(gltf.skins) == 1 and len(gltf.skins[0].joints) == report["bones"]
+    assert len(gltf.meshes[0].primitives[0].targets) == report["blend_shapes"]
+    played = skelcache.read(tmp_path / "rig.glb")["positions"]
+    expected = read_pc2(tmp_path / "bake.pc2")
+    assert played.shape == expected.shape
+    assert np.abs(played - expected).max() / diagonal(expected) < 1e-5
+    result = run(cli, "bake", str(path), "-o", str(tmp_path / "x.pc2"), "--glb-rig")
+    assert result.returncode == 1 and ".glb" in result.stderr
