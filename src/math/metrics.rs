@@ -17,24 +17,8 @@ pub struct ErrorReport {
 /// Compares `approx` with `reference` on the frames listed (all frames when `frames` is None).
 /// `approx` frames are indexed like `reference`'s.
 pub fn compare(reference: &MeshAnimation, approx: &MeshAnimation, frames: Option<&[usize]>) -> ErrorReport {
-    let all: Vec<usize> = (0..reference.frame_count()).collect();
-    let frames = frames.unwrap_or(&all);
-    let diagonal = reference.diagonal().max(f64::MIN_POSITIVE);
-    let mut total = 0.0f64;
-    let mut max = 0.0f64;
-    let mut per_frame = Vec::with_capacity(frames.len());
-    for &f in frames {
-        let mut sum = 0.0f64;
-        for (a, b) in reference.frame(f).iter().zip(approx.frame(f)) {
-            let d2: f64 = (0..3).map(|k| ((a[k] - b[k]) as f64).powi(2)).sum();
-            sum += d2;
-            max = max.max(d2.sqrt());
-        }
-        total += sum;
-        per_frame.push(100.0 * (sum / reference.vertex_count as f64).sqrt() / diagonal);
-    }
-    let count = (frames.len() * reference.vertex_count).max(1) as f64;
-    ErrorReport { rmse_pct: 100.0 * (total / count).sqrt() / diagonal, max_pct: 100.0 * max / diagonal, per_frame_rmse_pct: per_frame }
+    let all: Vec<usize> = (0..reference.vertex_count).collect();
+    compare_vertices(reference, approx, frames, &all)
 }
 
 /// `compare` restricted to the vertices listed (a body region: the skirt, the head...), on the
