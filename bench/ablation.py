@@ -19,29 +19,7 @@ import shutil
 import subprocess
 import sys
 import time
-
-
-def native_build():
-    """(path, mtime) of the skelcache native module this Python would load, to notice a rebuild mid-run."""
-    import importlib.util
-    try:
-        spec = importlib.util.find_spec("skelcache._native")
-    except (ImportError, ValueError):
-        return None
-    if spec is None or not spec.origin:
-        return None
-    st = os.stat(spec.origin)
-    return spec.origin, time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(st.st_mtime)) + " UTC"
-
-
-def find_skelcache(given):
-    if given:
-        return given
-    here = os.path.dirname(os.path.abspath(sys.executable))
-    cand = os.path.join(here, "skelcache")
-    if os.path.exists(cand):
-        return cand
-    return shutil.which("skelcache") or "skelcache"
+from bench_common import find_skelcache, native_build
 
 
 def ensure_data(skelcache, data):

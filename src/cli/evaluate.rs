@@ -16,7 +16,6 @@ use crate::flow::convert::skeleton_source;
 use crate::flow::{read_given_skeleton, skin_with_rest_offsets};
 use crate::formats;
 use crate::math::metrics::{compare, compare_vertices, ErrorReport};
-use crate::math::skinning::skin;
 use crate::model::{MeshAnimation, Rig, SkinningMethod, Transform};
 use crate::rig::{fit_rig, solve_motion, SkeletonSource};
 
@@ -160,19 +159,6 @@ fn hybrid(anim: &MeshAnimation, rig: &Rig, model: &DetailModel, frames: &[usize]
     Ok((out, prediction.confidence))
 }
 
-/// Skins `rig` with per-frame joint world transforms `world`, one frame per entry of `frames`,
-/// into a copy of `anim`.
-fn skinned(rig: &Rig, world: &[Transform], frames: &[usize], into: &mut MeshAnimation) {
-    let joints = rig.skeleton.joint_count();
-    let bind_inverse: Vec<Transform> =
-        rig.skeleton.bind_transforms.iter().map(|b| b.try_inverse().unwrap_or_else(Transform::identity)).collect();
-    for (i, &f) in frames.iter().enumerate() {
-        let mats: Vec<Transform> = world[i * joints..(i + 1) * joints].iter().zip(&bind_inverse).map(|(w, b)| w * b).collect();
-        let pos = skin(&rig.rest_positions, &rig.weights, &mats, rig.method);
-        into.frame_mut(f).copy_from_slice(&pos);
-    }
-}
-
 pub fn run(args: &EvaluateArgs) -> Result<i32> {
     let anim = formats::read(&args.input.input, &args.input.read_options())?;
     let given = args.fit.skeleton.as_deref().map(read_given_skeleton).transpose()?;
@@ -196,9 +182,12 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
     bar.inc(1);
     let test_world = if test.is_empty() { Vec::new() } else { solve_motion(&fit.rig, &anim, &test)? };
     bar.inc(1);
+    // The rig with motion on every frame: fitted on the training frames, solved on the test ones.
+    let full = whole_motion(&fit.rig, &train, &test, &test_world);
     let mut approx = anim.clone();
-    skinned(&fit.rig, &fit.rig.joint_world, &train, &mut approx);
-    skinned(&fit.rig, &test_world, &test, &mut approx);
+    for f in 0..anim.frame_count() {
+        approx.frame_mut(f).copy_from_slice(&skin_with_rest_offsets(&full, f, None));
+    }
     let train_report = compare(&anim, &approx, Some(&train));
     let coarse = if test.is_empty() { train_report.clone() } else { compare(&anim, &approx, Some(&test)) };
     let coarse_frames = if test.is_empty() { &train } else { &test };
@@ -207,7 +196,6 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
     // side holds it, as an edited motion would give it.
     let seconds = start.elapsed().as_secs_f64();
     let detail_start = Instant::now();
-    let full = whole_motion(&fit.rig, &train, &test, &test_world);
     bar.set_message("detail");
     let model = fit_detail_model(&anim, &full, &train, &detail_options)?;
     let (hybrid_anim, _) = hybrid(&anim, &full, &model, coarse_frames)?;

@@ -276,29 +276,11 @@ impl PoseSolver {
             let mean_diag = (hess.trace() / nt as f64).max(f64::MIN_POSITIVE);
             let mut improved = false;
             for _ in 0..8 {
-                let mut damped = hess.clone();
-                for i in 0..nt {
-                    damped[(i, i)] += lambda * (hess[(i, i)] + 1e-6 * mean_diag);
-                }
-                let Some(step) = damped.cholesky().map(|c| c.solve(&(-&grad))) else {
+                let Some(step) = damped_step(&hess, &grad, lambda, mean_diag) else {
                     lambda *= 10.0;
                     continue;
                 };
-                let mut trial = r.clone();
-                for j in 0..self.bones {
-                    let w = Vector3::new(step[3 * j], step[3 * j + 1], step[3 * j + 2]);
-                    let s = Rotation3::new(w).into_inner() * Self::rotation(&r, j);
-                    for a in 0..3 {
-                        for bb in 0..3 {
-                            trial[9 * j + 3 * a + bb] = s[(a, bb)];
-                        }
-                    }
-                }
-                for (i, &(_, slot)) in roots.iter().enumerate() {
-                    for a in 0..3 {
-                        trial[slot + a] += step[3 * self.bones + 3 * i + a];
-                    }
-                }
+                let trial = self.rotation_step(&r, &step, &roots);
                 let e = self.energy(&trial, &b, yy);
                 if e <= energy {
                     let gain = energy - e;
@@ -331,6 +313,8 @@ impl PoseSolver {
 /// vertices directly: Gauss-Newton / LM with a forward-difference Jacobian over the same joint
 /// parameters, on a strided sample of the vertices, started from the linear-blend solution.
 impl PoseSolver {
+    /// `r` moved by a Gauss-Newton step: each bone's rotation by the exponential of its three step
+    /// values, each root's translation by its three.
     fn rotation_step(&self, r: &DVector<f64>, step: &DVector<f64>, roots: &[(usize, usize)]) -> DVector<f64> {
         let mut trial = r.clone();
         for j in 0..self.bones {
@@ -414,11 +398,7 @@ impl PoseSolver {
             let mean_diag = (jtj.trace() / nt as f64).max(f64::MIN_POSITIVE);
             let mut improved = false;
             for _ in 0..6 {
-                let mut damped = jtj.clone();
-                for i in 0..nt {
-                    damped[(i, i)] += lambda * (jtj[(i, i)] + 1e-6 * mean_diag);
-                }
-                let Some(step) = damped.cholesky().map(|c| c.solve(&(-&grad))) else {
+                let Some(step) = damped_step(&jtj, &grad, lambda, mean_diag) else {
                     lambda *= 10.0;
                     continue;
                 };
@@ -454,4 +434,15 @@ impl PoseSolver {
             .flat_map_iter(|(f, frame)| self.solve_frame_dual_quaternion(frame, &init[f * b..(f + 1) * b], &sample, 8))
             .collect()
     }
+}
+
+/// The Levenberg-Marquardt step of normal equations `normal * step = -grad`, damped by `lambda`
+/// times the diagonal (plus a sliver of its mean, so zero-curvature directions stay solvable);
+/// None when the damped system is not positive definite.
+fn damped_step(normal: &DMatrix<f64>, grad: &DVector<f64>, lambda: f64, mean_diag: f64) -> Option<DVector<f64>> {
+    let mut damped = normal.clone();
+    for i in 0..normal.nrows() {
+        damped[(i, i)] += lambda * (normal[(i, i)] + 1e-6 * mean_diag);
+    }
+    damped.cholesky().map(|c| c.solve(&(-grad)))
 }
