@@ -163,7 +163,7 @@ fn run() -> Result<()> {
         PcaBasis {
             dimension: dim,
             mean: vec![0.0; dim],
-            components: (0..k * dim).map(|t| ((t as f64) * 0.618).sin() / (dim as f64).sqrt()).collect(),
+            components: (0..k * dim).map(|t| (((t as f64) * 0.618).sin() / (dim as f64).sqrt()) as f32).collect(),
             singular_values: pca.basis.singular_values.clone(),
             energy_kept: pca.basis.energy_kept,
         }

@@ -228,15 +228,16 @@ fn pca_through_the_gram_matrix_matches_a_dense_svd() {
         assert!((basis.singular_values[k] - s).abs() < 1e-9 * s, "singular value {k}: {} vs {s}", basis.singular_values[k]);
         // Same direction up to sign.
         let v = svd.v_t.as_ref().unwrap().row(order[k]);
-        let dot: f64 = (0..d).map(|j| v[j] * basis.components[k * d + j]).sum();
-        assert!((dot.abs() - 1.0).abs() < 1e-9, "component {k}: |cos| = {}", dot.abs());
+        let dot: f64 = (0..d).map(|j| v[j] * basis.components[k * d + j] as f64).sum();
+        // The components are stored in f32.
+        assert!((dot.abs() - 1.0).abs() < 1e-6, "component {k}: |cos| = {}", dot.abs());
     }
     // Coefficients are the projections; the Gram factor reproduces Yc Yc^T exactly.
     for i in 0..n {
         let row: Vec<f64> = (0..d).map(|j| y[(i, j)]).collect();
         let c = basis.project(&row);
         for k in 0..3 {
-            assert!((c[k] - fit.coefficients[(i, k)]).abs() < 1e-9);
+            assert!((c[k] - fit.coefficients[(i, k)]).abs() < 1e-6 * row.iter().map(|x| x.abs()).sum::<f64>());
         }
     }
     let gram = &yc * yc.transpose();
@@ -502,7 +503,7 @@ fn detail_error(kind: ModelKind, space: ResidualSpace) -> (f64, f64, skelcache::
     let options = DetailOptions { kind, space, ..DetailOptions::default() };
     let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
     let (meshes, prediction) = model.predict_positions(&rig, &test).unwrap();
-    assert_eq!(prediction.offsets.len(), test.len());
+    assert_eq!(prediction.offsets.len(), test.len() * rig.rest_positions.len() * 3);
     let (mut hybrid, mut coarse) = (0.0, 0.0);
     for (i, &f) in test.iter().enumerate() {
         let rebuilt = &meshes[i];
@@ -579,6 +580,13 @@ fn model_files_round_trip_exactly_and_bad_ones_are_refused() {
     assert!(e.contains("truncated"), "{e}");
     let e = model_from_bytes(b"not a model at all, just text", p).unwrap_err().to_string();
     assert!(e.contains("SKDETAIL"), "{e}");
+    // Another version is refused by number, version 1 with the way out.
+    for (version, expected) in [(9u32, "version 9"), (1, "convert the input again")] {
+        let mut other = bytes.clone();
+        other[8..12].copy_from_slice(&version.to_le_bytes());
+        let e = model_from_bytes(&other, p).unwrap_err().to_string();
+        assert!(e.contains(expected), "{e}");
+    }
     // A rig with another vertex count or joint list is refused.
     let path = dir.path().join("gp.skdetail");
     let mut fewer = rig.clone();
@@ -625,7 +633,7 @@ fn bad_training_requests_are_refused_with_the_reason() {
 fn reconstruct_all_equals_row_by_row_reconstruction() {
     use skelcache::detail::PcaBasis;
     let (k, d) = (5usize, 37usize);
-    let components: Vec<f64> = (0..k * d).map(|i| ((i * 7919) % 101) as f64 / 50.0 - 1.0).collect();
+    let components: Vec<f32> = (0..k * d).map(|i| ((i * 7919) % 101) as f32 / 50.0 - 1.0).collect();
     let basis = PcaBasis {
         dimension: d,
         mean: (0..d).map(|j| j as f64 * 0.1).collect(),
@@ -635,9 +643,10 @@ fn reconstruct_all_equals_row_by_row_reconstruction() {
     };
     let coefficients: Vec<Vec<f64>> = (0..9).map(|f| (0..k).map(|c| ((f * 3 + c) as f64).sin()).collect()).collect();
     let all = basis.reconstruct_all(&coefficients);
-    for (row, c) in all.iter().zip(&coefficients) {
+    assert_eq!(all.len(), coefficients.len() * d);
+    for (row, c) in all.chunks_exact(d).zip(&coefficients) {
         for (a, b) in row.iter().zip(basis.reconstruct(c)) {
-            assert!((a - b).abs() < 1e-12);
+            assert!((*a as f64 - b).abs() <= 1e-6 * b.abs().max(1.0), "{a} vs {b}");
         }
     }
 }

@@ -151,8 +151,8 @@ fn hybrid(anim: &MeshAnimation, rig: &Rig, model: &DetailModel, frames: &[usize]
     let mut out = anim.clone();
     for (i, &f) in frames.iter().enumerate() {
         let positions = match model.space {
-            ResidualSpace::Rest => skin_with_rest_offsets(rig, f, Some(&prediction.offsets[i])),
-            ResidualSpace::World => apply_offsets(rig, f, &prediction.offsets[i], ResidualSpace::World)?,
+            ResidualSpace::Rest => skin_with_rest_offsets(rig, f, Some(prediction.frame_offsets(i))),
+            ResidualSpace::World => apply_offsets(rig, f, prediction.frame_offsets(i), ResidualSpace::World)?,
         };
         out.frame_mut(f).copy_from_slice(&positions);
     }

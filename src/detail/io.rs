@@ -1,6 +1,10 @@
 //! Detail-model files: a little-endian binary image that round-trips every number exactly.
 //!
-//!   "SKDETAIL" (8 bytes), u32 version, u64 payload length, payload, u64 FNV-1a checksum of the payload
+//!   "SKDETAIL" (8 bytes), u32 version, u64 payload length, payload, u64 checksum of the payload
+//!
+//! The checksum is FNV-1a over the payload's little-endian u64 words, then its last bytes one by
+//! one: a stage's model is tens of MB, and a byte-wise hash was a tenth of a bake. Version 1
+//! (f64 basis, byte-wise hash) is refused with the way out: convert again.
 //!
 //! Reading checks the magic, the version, the length, the checksum and then every size inside the
 //! payload against the others, so a truncated, corrupt or inconsistent file is refused with the
@@ -22,16 +26,17 @@ use crate::error::{Error, Result};
 use crate::formats::atomic::write_file_atomic;
 
 const MAGIC: &[u8; 8] = b"SKDETAIL";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
 const HEADER: usize = 8 + 4 + 8;
 
-fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
+
+fn checksum(bytes: &[u8]) -> u64 {
+    let words = bytes.chunks_exact(8);
+    let tail = words.remainder();
+    let h = words.fold(FNV_OFFSET, |h, w| (h ^ u64::from_le_bytes([w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7]])).wrapping_mul(FNV_PRIME));
+    tail.iter().fold(h, |h, &b| (h ^ b as u64).wrapping_mul(FNV_PRIME))
 }
 
 struct Writer(Vec<u8>);
@@ -48,7 +53,11 @@ impl Writer {
     }
     fn f64s(&mut self, v: &[f64]) {
         self.u64(v.len());
-        v.iter().for_each(|&x| self.f64(x));
+        self.0.extend(v.iter().flat_map(|x| x.to_le_bytes()));
+    }
+    fn f32s(&mut self, v: &[f32]) {
+        self.u64(v.len());
+        self.0.extend(v.iter().flat_map(|x| x.to_le_bytes()));
     }
     fn usizes(&mut self, v: &[usize]) {
         self.u64(v.len());
@@ -125,7 +134,13 @@ impl<'a> Reader<'a> {
     }
     fn f64s(&mut self, what: &str) -> Result<Vec<f64>> {
         let n = self.count(8, what)?;
-        (0..n).map(|_| self.f64(what)).collect()
+        let bytes = self.take(n * 8, what)?;
+        Ok(bytes.chunks_exact(8).map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]])).collect())
+    }
+    fn f32s(&mut self, what: &str) -> Result<Vec<f32>> {
+        let n = self.count(4, what)?;
+        let bytes = self.take(n * 4, what)?;
+        Ok(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
     }
     fn usizes(&mut self, what: &str) -> Result<Vec<usize>> {
         let n = self.count(8, what)?;
@@ -215,7 +230,7 @@ pub fn model_to_bytes(model: &DetailModel) -> Vec<u8> {
     let b = &model.basis;
     w.u64(b.dimension);
     w.f64s(&b.mean);
-    w.f64s(&b.components);
+    w.f32s(&b.components);
     w.f64s(&b.singular_values);
     w.f64(b.energy_kept);
     w.usizes(&model.training_frames);
@@ -259,7 +274,7 @@ pub fn model_to_bytes(model: &DetailModel) -> Vec<u8> {
     out.extend_from_slice(&VERSION.to_le_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
     out.extend_from_slice(&payload);
-    out.extend_from_slice(&fnv1a(&payload).to_le_bytes());
+    out.extend_from_slice(&checksum(&payload).to_le_bytes());
     out
 }
 
@@ -269,6 +284,9 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path) -> Result<DetailModel> {
         return Err(Error::format(path, Some(0), "not a skelcache detail model (the file does not start with SKDETAIL)"));
     }
     let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+    if version == 1 {
+        return Err(Error::format(path, Some(8), "a version-1 detail model (from skelcache before its f32 basis): convert the input again"));
+    }
     if version != VERSION {
         return Err(Error::format(path, Some(8), format!("detail model version {version}; this build reads version {VERSION}")));
     }
@@ -285,7 +303,7 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path) -> Result<DetailModel> {
     let payload = &bytes[HEADER..bytes.len() - 8];
     let mut sum = [0u8; 8];
     sum.copy_from_slice(&bytes[bytes.len() - 8..]);
-    if fnv1a(payload) != u64::from_le_bytes(sum) {
+    if checksum(payload) != u64::from_le_bytes(sum) {
         return Err(Error::format(path, Some((bytes.len() - 8) as u64), "checksum mismatch: the model file is corrupt"));
     }
     let mut r = Reader { bytes: payload, at: 0, base: HEADER, path };
@@ -314,7 +332,7 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path) -> Result<DetailModel> {
     let at_basis = r.at;
     let dimension = r.u64("basis dimension")?;
     let mean = r.f64s("basis mean")?;
-    let components = r.f64s("basis components")?;
+    let components = r.f32s("basis components")?;
     let singular_values = r.f64s("basis singular values")?;
     let energy_kept = r.f64("basis energy")?;
     let k = singular_values.len();

@@ -151,14 +151,23 @@ pub struct DetailModel {
 pub struct DetailPrediction {
     pub frames: Vec<usize>,
     pub space: ResidualSpace,
-    /// Offsets per frame and vertex, in `space` (rest space: add to the rest mesh before skinning).
-    pub offsets: Vec<Vec<[f32; 3]>>,
+    /// Offsets per frame and vertex, frame after frame (see `frame_offsets`), in `space` (rest
+    /// space: add to the rest mesh before skinning).
+    pub offsets: Vec<f32>,
     /// Basis coefficients per frame (the blend-shape weights).
     pub coefficients: Vec<Vec<f64>>,
     /// Relative predictive variance per frame (0 on the training motion, 1 as uncertain as the prior).
     pub variance: Vec<f64>,
     /// 1 - variance: how far the frame's motion is inside what the model was trained on.
     pub confidence: Vec<f64>,
+}
+
+impl DetailPrediction {
+    /// The offsets of the `i`-th predicted frame, one per vertex.
+    pub fn frame_offsets(&self, i: usize) -> &[[f32; 3]] {
+        let d = self.offsets.len() / self.frames.len().max(1);
+        self.offsets[i * d..(i + 1) * d].as_chunks::<3>().0
+    }
 }
 
 fn check_frames(frames: &[usize], count: usize, what: &str) -> Result<()> {
@@ -313,12 +322,7 @@ impl DetailModel {
         self.normalisation.apply(&mut z);
         let predicted = self.predict_coefficients(&z);
         let coefficients: Vec<Vec<f64>> = predicted.iter().map(|(c, _)| c.clone()).collect();
-        let offsets = self
-            .basis
-            .reconstruct_all(&coefficients)
-            .par_iter()
-            .map(|r| r.chunks_exact(3).map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]).collect())
-            .collect();
+        let offsets = self.basis.reconstruct_all(&coefficients);
         let variance: Vec<f64> = predicted.iter().map(|(_, v)| *v).collect();
         Ok(DetailPrediction {
             frames: frames.to_vec(),
@@ -336,8 +340,8 @@ impl DetailModel {
         let prediction = self.predict(rig, frames)?;
         let meshes = frames
             .iter()
-            .zip(&prediction.offsets)
-            .map(|(&f, o)| apply_offsets(rig, f, o, self.space))
+            .enumerate()
+            .map(|(i, &f)| apply_offsets(rig, f, prediction.frame_offsets(i), self.space))
             .collect::<Result<Vec<_>>>()?;
         Ok((meshes, prediction))
     }

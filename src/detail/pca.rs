@@ -5,7 +5,8 @@
 //! With Yc = Y - mean and Yc Yc^T = U L U^T, the basis vectors are b_k = Yc^T u_k / sqrt(l_k)
 //! (orthonormal, the blend shapes) and the coefficients are Yc b_k = sqrt(l_k) u_k.
 
-use faer::{Mat, MatRef, Side};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 
 use crate::error::{Error, Result};
 
@@ -29,8 +30,9 @@ impl Default for BasisSize {
 pub struct PcaBasis {
     pub dimension: usize,
     pub mean: Vec<f64>,
-    /// `k x dimension` row-major, orthonormal rows.
-    pub components: Vec<f64>,
+    /// `k x dimension` row-major, orthonormal rows, in f32: the precision of the blend shapes they
+    /// become, half the bytes in a stage, and twice the speed in the bake's matrix product.
+    pub components: Vec<f32>,
     /// Singular values of the centred data for the kept components, decreasing.
     pub singular_values: Vec<f64>,
     /// Fraction of the energy the kept components carry.
@@ -58,22 +60,26 @@ impl PcaBasis {
         let d = self.dimension;
         self.components
             .chunks_exact(d)
-            .map(|b| b.iter().zip(y.iter().zip(&self.mean)).map(|(bk, (yk, mk))| bk * (yk - mk)).sum())
+            .map(|b| b.iter().zip(y.iter().zip(&self.mean)).map(|(&bk, (yk, mk))| bk as f64 * (yk - mk)).sum())
             .collect()
     }
 
-    /// The rows that many coefficient vectors stand for, as one matrix product (coefficients x
-    /// components, plus the mean): the bake's hot path, several times faster than row by row.
-    pub fn reconstruct_all(&self, coefficients: &[Vec<f64>]) -> Vec<Vec<f64>> {
-        let k = self.component_count();
-        let d = self.dimension;
-        if k == 0 {
-            return vec![self.mean.clone(); coefficients.len()];
+    /// The rows that many coefficient vectors stand for (mean + coefficients x components), in
+    /// f32, one after the other (`n x dimension`): the bake's hot path, one matrix product
+    /// accumulated onto the mean in place. Row-major `k x d` components are column-major `d x k`,
+    /// and the output rows are the columns of a column-major `d x n`: no copy on either side.
+    pub fn reconstruct_all(&self, coefficients: &[Vec<f64>]) -> Vec<f32> {
+        let (k, d, n) = (self.component_count(), self.dimension, coefficients.len());
+        let mean: Vec<f32> = self.mean.iter().map(|&m| m as f32).collect();
+        let mut rows = Vec::with_capacity(n * d);
+        (0..n).for_each(|_| rows.extend_from_slice(&mean));
+        if k > 0 && n > 0 {
+            let components = MatRef::from_column_major_slice(&self.components, d, k);
+            let c = Mat::from_fn(k, n, |i, f| coefficients[f].get(i).copied().unwrap_or(0.0) as f32);
+            let out = MatMut::from_column_major_slice_mut(&mut rows, d, n);
+            matmul(out, Accum::Add, components, c.as_ref(), 1.0, Par::rayon(0));
         }
-        let c = Mat::from_fn(coefficients.len(), k, |i, j| coefficients[i].get(j).copied().unwrap_or(0.0));
-        let b = Mat::from_fn(k, d, |i, j| self.components[i * d + j]);
-        let y = &c * &b;
-        (0..coefficients.len()).map(|i| (0..d).map(|j| y[(i, j)] + self.mean[j]).collect()).collect()
+        rows
     }
 
     /// The row of `dimension` values that `coefficients` stand for.
@@ -81,8 +87,8 @@ impl PcaBasis {
         let mut y = self.mean.clone();
         for (c, b) in coefficients.iter().zip(self.components.chunks_exact(self.dimension)) {
             if *c != 0.0 {
-                for (yk, bk) in y.iter_mut().zip(b) {
-                    *yk += c * bk;
+                for (yk, &bk) in y.iter_mut().zip(b) {
+                    *yk += c * bk as f64;
                 }
             }
         }
@@ -132,7 +138,7 @@ pub fn fit_pca(y: MatRef<'_, f64>, size: BasisSize) -> Result<PcaFit> {
     let components_mat = scaled.transpose() * centred.as_ref();
     let mut components = Vec::with_capacity(kept * d);
     for k in 0..kept {
-        components.extend((0..d).map(|j| components_mat[(k, j)]));
+        components.extend((0..d).map(|j| components_mat[(k, j)] as f32));
     }
     let energy_kept = if total > 0.0 { values[..kept].iter().sum::<f64>() / total } else { 1.0 };
     let singular_values = values[..kept].iter().map(|l| l.sqrt()).collect();

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::detail::{io as model_io, DetailModel};
 use crate::error::{Error, Result};
-use crate::flow::convert::detail_shapes;
+use crate::flow::convert::detail_shape_weights;
 use crate::flow::skin_with_rest_offsets;
 use crate::model::{MeshAnimation, RigStage};
 
@@ -44,13 +44,11 @@ pub fn stored_model(stage: &RigStage, path: &Path) -> Result<Option<DetailModel>
 pub fn predict_shape_weights(stage: &RigStage, model: &DetailModel) -> Result<(Vec<Vec<f32>>, Vec<f64>)> {
     let frames: Vec<usize> = (0..stage.frame_count()).collect();
     let prediction = model.predict(&stage.rig, &frames)?;
-    let (_, weights) = detail_shapes(model, &prediction.coefficients);
-    Ok((weights, prediction.confidence))
+    Ok((detail_shape_weights(&prediction.coefficients), prediction.confidence))
 }
 
-/// Rest-space detail offsets of blend shapes `shapes` at `weights`.
-fn blend(shapes: &[Vec<[f32; 3]>], weights: &[f32]) -> Vec<[f32; 3]> {
-    let mut out = vec![[0.0f32; 3]; shapes.first().map_or(0, |s| s.len())];
+/// Writes into `out` the rest-space detail offsets of blend shapes `shapes` at `weights`.
+fn blend_into(out: &mut [[f32; 3]], shapes: &[Vec<[f32; 3]>], weights: &[f32]) {
     for (shape, &w) in shapes.iter().zip(weights) {
         if w != 0.0 {
             for (o, d) in out.iter_mut().zip(shape) {
@@ -60,7 +58,6 @@ fn blend(shapes: &[Vec<[f32; 3]>], weights: &[f32]) -> Vec<[f32; 3]> {
             }
         }
     }
-    out
 }
 
 pub fn bake(stage: &RigStage, path: &Path, with_detail: bool) -> Result<Baked> {
@@ -69,25 +66,28 @@ pub fn bake(stage: &RigStage, path: &Path, with_detail: bool) -> Result<Baked> {
         return Err(Error::invalid(path.display().to_string(), "the stage has no frames to bake"));
     }
     let model = if with_detail { stored_model(stage, path)? } else { None };
-    // Rest-space detail per frame: the model's own reconstruction (mean + basis . coefficients,
-    // the blend shapes at the predicted weights), or the stage's authored weights without a model.
-    let (offsets, weights, confidence): (Option<Vec<Vec<[f32; 3]>>>, _, _) = match (&model, &stage.detail) {
+    // Rest-space detail, frame after frame: the model's own reconstruction (mean + basis .
+    // coefficients, the blend shapes at the predicted weights), or the stage's authored weights
+    // without a model.
+    let vertices = stage.rig.rest_positions.len();
+    let (offsets, weights, confidence): (Option<Vec<f32>>, _, _) = match (&model, &stage.detail) {
         (Some(model), _) => {
             let all: Vec<usize> = (0..frames).collect();
             let prediction = model.predict(&stage.rig, &all)?;
-            let (_, weights) = detail_shapes(model, &prediction.coefficients);
-            (Some(prediction.offsets), Some(weights), Some(prediction.confidence))
+            (Some(prediction.offsets), Some(detail_shape_weights(&prediction.coefficients)), Some(prediction.confidence))
         }
         (None, Some(detail)) if with_detail => {
-            let offsets = detail.shape_weights.par_iter().map(|w| blend(&detail.shape_offsets, w)).collect();
+            let mut offsets = vec![0.0f32; frames * vertices * 3];
+            offsets
+                .par_chunks_mut(vertices * 3)
+                .zip(&detail.shape_weights)
+                .for_each(|(out, w)| blend_into(out.as_chunks_mut::<3>().0, &detail.shape_offsets, w));
             (Some(offsets), Some(detail.shape_weights.clone()), None)
         }
         _ => (None, None, None),
     };
-    let positions: Vec<Vec<[f32; 3]>> = (0..frames)
-        .into_par_iter()
-        .map(|f| skin_with_rest_offsets(&stage.rig, f, offsets.as_ref().map(|o| o[f].as_slice())))
-        .collect();
+    let frame_offsets = |f: usize| offsets.as_ref().map(|o| o[f * vertices * 3..(f + 1) * vertices * 3].as_chunks::<3>().0);
+    let positions: Vec<Vec<[f32; 3]>> = (0..frames).into_par_iter().map(|f| skin_with_rest_offsets(&stage.rig, f, frame_offsets(f))).collect();
     let mut animation = MeshAnimation::new(stage.name.clone(), Some(stage.topology.clone()), positions, stage.fps, stage.start_frame)?;
     animation.up_axis = stage.up_axis;
     animation.meters_per_unit = stage.meters_per_unit;

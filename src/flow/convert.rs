@@ -53,17 +53,17 @@ pub fn skeleton_source<'a>(given: Option<&'a GivenSkeleton>, keep_weights: bool,
     }
 }
 
-/// The blend shapes (mean first) and their weights per frame for predicted coefficients.
-pub fn detail_shapes(model: &DetailModel, coefficients: &[Vec<f64>]) -> (Vec<Vec<[f32; 3]>>, Vec<Vec<f32>>) {
+/// The detail's blend shapes: the basis mean first, then the basis components.
+pub fn detail_shapes(model: &DetailModel) -> Vec<Vec<[f32; 3]>> {
     let basis = &model.basis;
-    let as_points = |v: &[f64]| -> Vec<[f32; 3]> { v.chunks_exact(3).map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]).collect() };
-    let mut shapes = vec![as_points(&basis.mean)];
-    shapes.extend(basis.components.chunks_exact(basis.dimension.max(1)).map(as_points));
-    let weights = coefficients
-        .iter()
-        .map(|c| std::iter::once(1.0f32).chain(c.iter().map(|&x| x as f32)).collect())
-        .collect();
-    (shapes, weights)
+    let mut shapes = vec![basis.mean.chunks_exact(3).map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]).collect()];
+    shapes.extend(basis.components.chunks_exact(basis.dimension.max(1)).map(|b| b.as_chunks::<3>().0.to_vec()));
+    shapes
+}
+
+/// The blend-shape weights per frame for predicted basis coefficients: the mean always at 1.
+pub fn detail_shape_weights(coefficients: &[Vec<f64>]) -> Vec<Vec<f32>> {
+    coefficients.iter().map(|c| std::iter::once(1.0f32).chain(c.iter().map(|&x| x as f32)).collect()).collect()
 }
 
 pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &ConvertOptions) -> Result<Conversion> {
@@ -83,11 +83,11 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
     let mut hybrid_anim = anim.clone();
     for (i, &f) in frames.iter().enumerate() {
         coarse_anim.frame_mut(f).copy_from_slice(&skin_with_rest_offsets(&rig, f, None));
-        hybrid_anim.frame_mut(f).copy_from_slice(&skin_with_rest_offsets(&rig, f, Some(&prediction.offsets[i])));
+        hybrid_anim.frame_mut(f).copy_from_slice(&skin_with_rest_offsets(&rig, f, Some(prediction.frame_offsets(i))));
     }
     let coarse = compare(anim, &coarse_anim, None);
     let hybrid = compare(anim, &hybrid_anim, None);
-    let (shape_offsets, shape_weights) = detail_shapes(&model, &prediction.coefficients);
+    let (shape_offsets, shape_weights) = (detail_shapes(&model), detail_shape_weights(&prediction.coefficients));
     let detail = DetailLayer {
         shape_offsets,
         shape_weights,

@@ -70,15 +70,24 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
     Ok(d)
 }
 
-/// A numpy array (any dtype numpy converts) as flat f64 values with its shape.
-fn f64_array(obj: &Bound<'_, PyAny>, what: &str, context: &Path) -> Result<(Vec<f64>, Vec<usize>)> {
+/// A numpy array (any dtype numpy converts to `dtype`, the name of `T`) as flat values with its shape.
+fn number_array<T: numpy::Element + Copy>(obj: &Bound<'_, PyAny>, dtype: &str, what: &str, context: &Path) -> Result<(Vec<T>, Vec<usize>)> {
     let bad = |msg: String| Error::format(context, None, format!("{what}: {msg}"));
-    let array = contiguous(obj, "float64").map_err(|e| bad(format!("not a number array: {e}")))?;
-    let array = array.downcast::<PyArrayDyn<f64>>().map_err(|e| bad(format!("not a number array: {e}")))?;
+    let array = contiguous(obj, dtype).map_err(|e| bad(format!("not a number array: {e}")))?;
+    let array = array.downcast::<PyArrayDyn<T>>().map_err(|e| bad(format!("not a number array: {e}")))?;
     let shape = array.shape().to_vec();
     let readonly = array.readonly();
     let flat = readonly.as_slice().map_err(|e| bad(format!("not contiguous: {e}")))?.to_vec();
     Ok((flat, shape))
+}
+
+fn f64_array(obj: &Bound<'_, PyAny>, what: &str, context: &Path) -> Result<(Vec<f64>, Vec<usize>)> {
+    number_array(obj, "float64", what, context)
+}
+
+/// Float32 data (points, offsets, weights) read as f32: no round trip through f64.
+fn f32_array(obj: &Bound<'_, PyAny>, what: &str, context: &Path) -> Result<(Vec<f32>, Vec<usize>)> {
+    number_array(obj, "float32", what, context)
 }
 
 fn expect_shape(shape: &[usize], expected: &[Option<usize>], what: &str, context: &Path) -> Result<()> {
@@ -114,7 +123,7 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
     expect_shape(&world_shape, &[None, Some(j), Some(4), Some(4)], "joint_world", path)?;
     let (indices, indices_shape) = f64_array(&item("joint_indices")?, "joint_indices", path)?;
     expect_shape(&indices_shape, &[Some(v), None], "joint_indices", path)?;
-    let (weights, weights_shape) = f64_array(&item("joint_weights")?, "joint_weights", path)?;
+    let (weights, weights_shape) = f32_array(&item("joint_weights")?, "joint_weights", path)?;
     expect_shape(&weights_shape, &indices_shape.iter().map(|&s| Some(s)).collect::<Vec<_>>(), "joint_weights", path)?;
     let skeleton = Skeleton { joint_names: names, parents, bind_transforms: transforms(&bind) };
     skeleton.check().map_err(|e| bad(e.to_string()))?;
@@ -127,7 +136,7 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
         weights: SkinWeights {
             influences: indices_shape[1],
             joint_indices: indices.iter().map(|&i| i as u32).collect(),
-            weights: weights.iter().map(|&w| w as f32).collect(),
+            weights,
         },
         rest_positions: rest.chunks_exact(3).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect(),
         joint_world: transforms(&world),
@@ -139,21 +148,25 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
     let detail = match optional("blend_shape_offsets") {
         None => None,
         Some(offsets) => {
-            let (offsets, shape) = f64_array(&offsets, "blend_shape_offsets", path)?;
+            let (offsets, shape) = f32_array(&offsets, "blend_shape_offsets", path)?;
             expect_shape(&shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
-            let (weights, wshape) = f64_array(&item("blend_shape_weights")?, "blend_shape_weights", path)?;
+            let (weights, wshape) = f32_array(&item("blend_shape_weights")?, "blend_shape_weights", path)?;
             expect_shape(&wshape, &[Some(world_shape[0]), Some(shape[0])], "blend_shape_weights", path)?;
             let model = optional("detail_model");
             let text = |key: &str, default: &str| -> String {
                 model.as_ref().and_then(|m| m.get_item(key).ok()).and_then(|x| x.extract::<String>().ok()).unwrap_or_else(|| default.to_string())
             };
-            let payload: Vec<u8> = model.as_ref().and_then(|m| m.get_item("payload").ok()).and_then(|p| p.extract::<Vec<u8>>().ok()).unwrap_or_default();
+            // Copied from the bytes' buffer: extracting a Vec<u8> would convert byte by byte.
+            let payload: Vec<u8> = match model.as_ref().and_then(|m| m.get_item("payload").ok()) {
+                None => Vec::new(),
+                Some(p) => p.downcast::<PyBytes>().map_err(|_| bad("detail_model.payload is not bytes".into()))?.as_bytes().to_vec(),
+            };
             let history = model.as_ref().and_then(|m| m.get_item("history").ok()).and_then(|x| x.extract::<usize>().ok()).unwrap_or(1);
             let range = model.as_ref().and_then(|m| m.get_item("training_range").ok()).and_then(|x| x.extract::<(f64, f64)>().ok()).unwrap_or((0.0, 0.0));
             let rmse = model.as_ref().and_then(|m| m.get_item("training_rmse_pct").ok()).and_then(|x| x.extract::<f64>().ok()).unwrap_or(0.0);
             Some(DetailLayer {
-                shape_offsets: offsets.chunks_exact(v * 3).map(|s| s.chunks_exact(3).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect()).collect(),
-                shape_weights: weights.chunks_exact(shape[0].max(1)).map(|w| w.iter().map(|&x| x as f32).collect()).collect(),
+                shape_offsets: offsets.chunks_exact(v * 3).map(|s| s.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect()).collect(),
+                shape_weights: weights.chunks_exact(shape[0].max(1)).map(|w| w.to_vec()).collect(),
                 model_payload: payload,
                 model_kind: text("model_type", "none"),
                 rotation_feature: text("rotation_feature", "expMap"),

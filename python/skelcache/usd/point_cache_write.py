@@ -14,7 +14,7 @@ from .errors import UsdInputError
 def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.ndarray | None = None) -> Path:
     """Writes `animation` (the dict `read_point_cache` returns) to a new usd/usda/usdc file, through a
     temporary renamed at the end. `confidence` (F,) becomes a constant primvar, time-sampled."""
-    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+    from pxr import Gf, Sdf, UsdGeom, Vt
 
     path = Path(path)
     if path.suffix not in (".usd", ".usda", ".usdc"):
@@ -24,31 +24,48 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
         raise UsdInputError(f"{path}: positions must be (frames, points, 3)")
     fps = float(animation.get("fps", 30.0))
     start = float(animation.get("start_frame", 0.0))
+    # Written at the Sdf level in one change block: a Usd.Stage would send a change notice per
+    # time sample, which costs more than the samples themselves.
+    # Extents per frame: reducing the transposed copy is several times faster than axis=1.
+    by_axis = positions.transpose(0, 2, 1).copy()
+    lows, highs = by_axis.min(axis=2), by_axis.max(axis=2)
+    counts = animation.get("face_vertex_counts")
     with replacing(path) as tmp:
-        stage = Usd.Stage.CreateNew(str(tmp))
-        stage.SetTimeCodesPerSecond(fps)
-        stage.SetFramesPerSecond(fps)
-        stage.SetStartTimeCode(start)
-        stage.SetEndTimeCode(start + len(positions) - 1)
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if str(animation.get("up_axis", "Y")).upper() == "Z" else UsdGeom.Tokens.y)
-        UsdGeom.SetStageMetersPerUnit(stage, float(animation.get("meters_per_unit") or 1.0))
-        root = UsdGeom.Xform.Define(stage, "/Character")
-        stage.SetDefaultPrim(root.GetPrim())
-        mesh = UsdGeom.Mesh.Define(stage, "/Character/Body")
-        counts = animation.get("face_vertex_counts")
-        if counts is not None and len(counts):
-            mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.asarray(counts, dtype=np.int32)))
-            mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(animation["face_vertex_indices"], dtype=np.int32)))
-        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-        points, extent = mesh.CreatePointsAttr(), mesh.CreateExtentAttr()
-        conf_attr = None
-        if confidence is not None:
-            conf_attr = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("skelcache:confidence", Sdf.ValueTypeNames.Float, UsdGeom.Tokens.constant)
-        for f, frame in enumerate(positions):
-            t = start + f
-            points.Set(Vt.Vec3fArray.FromNumpy(frame), t)
-            extent.Set(Vt.Vec3fArray([Gf.Vec3f(*map(float, frame.min(axis=0))), Gf.Vec3f(*map(float, frame.max(axis=0)))]), t)
-            if conf_attr is not None:
-                conf_attr.Set(float(confidence[f]), t)
-        stage.GetRootLayer().Save()
+        layer = Sdf.Layer.CreateNew(str(tmp))
+        with Sdf.ChangeBlock():
+            layer.timeCodesPerSecond = fps
+            layer.framesPerSecond = fps
+            layer.startTimeCode = start
+            layer.endTimeCode = start + len(positions) - 1
+            up = UsdGeom.Tokens.z if str(animation.get("up_axis", "Y")).upper() == "Z" else UsdGeom.Tokens.y
+            layer.pseudoRoot.SetInfo(UsdGeom.Tokens.upAxis, up)
+            layer.pseudoRoot.SetInfo(UsdGeom.Tokens.metersPerUnit, float(animation.get("meters_per_unit") or 1.0))
+            Sdf.PrimSpec(layer, "Character", Sdf.SpecifierDef, "Xform")
+            layer.defaultPrim = "Character"
+            mesh = Sdf.PrimSpec(layer.GetPrimAtPath("/Character"), "Body", Sdf.SpecifierDef, "Mesh")
+
+            def attribute(name, type_name, value=None, variability=Sdf.VariabilityVarying):
+                spec = Sdf.AttributeSpec(mesh, name, type_name, variability)
+                if value is not None:
+                    spec.default = value
+                return spec.path
+
+            if counts is not None and len(counts):
+                attribute("faceVertexCounts", Sdf.ValueTypeNames.IntArray, Vt.IntArray.FromNumpy(np.asarray(counts, dtype=np.int32)))
+                attribute("faceVertexIndices", Sdf.ValueTypeNames.IntArray,
+                          Vt.IntArray.FromNumpy(np.asarray(animation["face_vertex_indices"], dtype=np.int32)))
+            attribute("subdivisionScheme", Sdf.ValueTypeNames.Token, UsdGeom.Tokens.none, Sdf.VariabilityUniform)
+            points = attribute("points", Sdf.ValueTypeNames.Point3fArray)
+            extent = attribute("extent", Sdf.ValueTypeNames.Float3Array)
+            conf = None
+            if confidence is not None:
+                conf = attribute("primvars:skelcache:confidence", Sdf.ValueTypeNames.Float)
+                layer.GetAttributeAtPath(conf).SetInfo(UsdGeom.Tokens.interpolation, UsdGeom.Tokens.constant)
+            for f, frame in enumerate(positions):
+                t = start + f
+                layer.SetTimeSample(points, t, Vt.Vec3fArray.FromNumpy(frame))
+                layer.SetTimeSample(extent, t, Vt.Vec3fArray([Gf.Vec3f(*map(float, lows[f])), Gf.Vec3f(*map(float, highs[f]))]))
+                if conf is not None:
+                    layer.SetTimeSample(conf, t, float(confidence[f]))
+        layer.Save()
     return path

@@ -80,7 +80,9 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None) 
     influences = skinning.GetNumInfluencesPerComponent()
     geom_bind = np.asarray(skinning.GetGeomBindTransform(), dtype=np.float64).T
     rest = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64)
-    rest = rest @ geom_bind[:3, :3].T + geom_bind[:3, 3]
+    # einsum rather than @: a float64 matmul wakes OpenBLAS's threads, which then spin for a while
+    # on the cores the bake needs next.
+    rest = np.einsum("ij,kj->ik", rest, geom_bind[:3, :3]) + geom_bind[:3, 3]
     rig = {
         "rest_positions": rest,
         "face_vertex_counts": np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int32),
