@@ -414,14 +414,20 @@ fn gp_regression_recovers_a_known_function() {
     let x: Vec<f64> = rng.vec(n * 2).iter().map(|v| 2.0 * v).collect();
     let y = Mat::from_fn(n, 2, |i, j| truth(&x[i * 2..i * 2 + 2])[j]);
     let gp = GpRegression::train(&x, 2, &y, 200).unwrap();
+    let queries: Vec<f64> = (0..100).map(|_| 1.5 * rng.next()).chain([30.0, -30.0]).collect();
+    let batch = gp.predict_all(&queries);
     let mut worst = 0.0f64;
-    for _ in 0..50 {
-        let t = [1.5 * rng.next(), 1.5 * rng.next()];
-        let p = gp.predict(&t);
-        let e = truth(&t);
+    for (t, b) in queries.chunks_exact(2).zip(&batch).take(50) {
+        let p = gp.predict(t);
+        let e = truth(t);
         worst = worst.max((p.mean[0] - e[0]).abs()).max((p.mean[1] - e[1]).abs());
+        // The batch (matrix products) and the one-point path agree to rounding (the variance is a
+        // difference of nearly equal numbers near the data: compared on the prior's scale).
+        assert!((p.mean[0] - b.mean[0]).abs() < 1e-8 && (p.mean[1] - b.mean[1]).abs() < 1e-8, "{p:?} vs {b:?}");
+        assert!((p.variance - b.variance).abs() < 1e-6 * gp.kernel.variance(), "{p:?} vs {b:?}");
     }
     assert!(worst < 0.02, "largest error {worst} of a function of range ~2");
+    assert!(gp.relative_variance(batch[50].variance) > 0.99, "the batch's far point has the prior variance");
     // Far from the data the variance returns to the prior.
     let far = gp.predict(&[30.0, -30.0]);
     assert!(gp.relative_variance(far.variance) > 0.99);

@@ -20,10 +20,10 @@ class Bridge:
 
         write_rig_stage(path, rig)
 
-    def read_rig_stage(self, path: str, frames) -> dict:
+    def read_rig_stage(self, path: str, frames, blend_shapes: str = "always") -> dict:
         from .usd.rig_read import read_rig_stage
 
-        return read_rig_stage(path, tuple(frames) if frames is not None else None)
+        return read_rig_stage(path, tuple(frames) if frames is not None else None, blend_shapes)
 
     def write_point_cache(self, path: str, animation: dict, confidence) -> None:
         suffix = Path(path).suffix.lower()

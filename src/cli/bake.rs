@@ -11,6 +11,7 @@ use crate::cli::{print_json, InputArgs};
 use crate::error::{Error, Result};
 use crate::flow::bake::{bake, predict_shape_weights, stored_model};
 use crate::formats::{self, atomic, bridge};
+use crate::model::BlendShapeData;
 use crate::rig::solve_motion;
 
 /// Frames whose confidence is below this are reported: the motion has left what the model saw.
@@ -95,7 +96,9 @@ pub fn run_bake(args: &BakeArgs) -> Result<i32> {
     atomic::refuse_overwriting_input(&args.output, &[args.stage.as_path()])?;
     let bridge = bridge::get("bake")?;
     let start = Instant::now();
-    let stage = bridge.read_rig_stage(&args.stage, args.frames)?;
+    // The .glb rig carries the blend shapes themselves; every other output only needs the model.
+    let shapes = if args.glb_rig { BlendShapeData::Read } else { BlendShapeData::UnlessModelled };
+    let stage = bridge.read_rig_stage(&args.stage, args.frames, shapes)?;
     let baked = bake(&stage, &args.stage, !args.no_detail)?;
     let confidence = baked.confidence.as_deref();
     let is_glb = args.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb"));
@@ -167,7 +170,7 @@ struct ResolveReport {
 pub fn run_resolve(args: &ResolveArgs) -> Result<i32> {
     atomic::refuse_overwriting_input(&args.output, &[args.stage.as_path()])?;
     let bridge = bridge::get("resolve")?;
-    let stage = bridge.read_rig_stage(&args.stage, args.frames)?;
+    let stage = bridge.read_rig_stage(&args.stage, args.frames, BlendShapeData::UnlessModelled)?;
     let model = stored_model(&stage, &args.stage)?
         .ok_or_else(|| Error::usage(format!("{}: the stage holds no detail model to resolve (convert it with skelcache convert)", args.stage.display())))?;
     let (weights, confidence) = predict_shape_weights(&stage, &model)?;
@@ -219,7 +222,7 @@ pub fn run_fit_pose(args: &FitPoseArgs) -> Result<i32> {
     atomic::refuse_overwriting_input(&args.output, &inputs)?;
     let bridge = bridge::get("fit-pose")?;
     let start = Instant::now();
-    let mut stage = bridge.read_rig_stage(&args.rig, None)?;
+    let mut stage = bridge.read_rig_stage(&args.rig, None, BlendShapeData::Read)?;
     let anim = formats::read(&args.input.input, &args.input.read_options())?;
     if anim.vertex_count != stage.rig.rest_positions.len() {
         return Err(Error::invalid(

@@ -142,6 +142,23 @@ impl GpRegression {
         GpPrediction { mean, variance: (self.kernel.variance() - quadratic).max(0.0) }
     }
 
+    /// `predict` at many points (`m x input_dim` row-major) at once: the posterior's products as
+    /// matrix products (K* alpha, and the row sums of (K* K^-1) o K*), the bake's way.
+    pub fn predict_all(&self, xs: &[f64]) -> Vec<GpPrediction> {
+        let k_star = self.kernel.cross_matrix(xs, &self.inputs, self.input_dim);
+        let means = &k_star * &self.alpha;
+        let projected = &k_star * &self.k_inverse;
+        (0..k_star.nrows())
+            .map(|i| {
+                let quadratic: f64 = (0..k_star.ncols()).map(|j| projected[(i, j)] * k_star[(i, j)]).sum();
+                GpPrediction {
+                    mean: (0..means.ncols()).map(|j| means[(i, j)] + self.output_mean[j]).collect(),
+                    variance: (self.kernel.variance() - quadratic).max(0.0),
+                }
+            })
+            .collect()
+    }
+
     /// Variance at `x` relative to the prior variance: 0 on the training data, 1 far from it.
     pub fn relative_variance(&self, variance: f64) -> f64 {
         (variance / self.kernel.variance()).clamp(0.0, 1.0)

@@ -6,6 +6,7 @@
 //! forming the `n x n x q` tensor `dK/dX`: that keeps a gradient evaluation O(n^2 q).
 
 use faer::Mat;
+use rayon::prelude::*;
 
 fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum()
@@ -37,6 +38,18 @@ impl Rbf {
     pub fn eval(&self, a: &[f64], b: &[f64]) -> f64 {
         let l2 = (2.0 * self.log_lengthscale).exp();
         self.variance() * (-0.5 * squared_distance(a, b) / l2).exp()
+    }
+
+    /// The `m x n` matrix k(a_i, x_j) between the points of `a` and of `x` (dimension `q`), rows in
+    /// parallel: a batch prediction's cross-covariances.
+    pub fn cross_matrix(&self, a: &[f64], x: &[f64], q: usize) -> Mat<f64> {
+        let (m, n) = (a.len() / q, x.len() / q);
+        let (variance, half_inv_l2) = (self.variance(), 0.5 * (-2.0 * self.log_lengthscale).exp());
+        let rows: Vec<Vec<f64>> = a
+            .par_chunks_exact(q)
+            .map(|ai| x.chunks_exact(q).map(|xj| variance * (-half_inv_l2 * squared_distance(ai, xj)).exp()).collect())
+            .collect();
+        Mat::from_fn(m, n, |i, j| rows[i][j])
     }
 
     /// The `n x n` matrix over the points of `x` (dimension `q`).

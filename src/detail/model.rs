@@ -106,6 +106,17 @@ impl Regressor {
         }
     }
 
+    /// `predict` for many feature vectors (`p` values each, one after the other).
+    pub fn predict_all(&self, features: &[f64], p: usize) -> Vec<(Vec<f64>, f64)> {
+        match self {
+            Regressor::Gp(gp) => gp.predict_all(features).into_iter().map(|g| {
+                let v = gp.relative_variance(g.variance);
+                (g.mean, v)
+            }).collect(),
+            _ => features.par_chunks_exact(p).map(|z| self.predict(z)).collect(),
+        }
+    }
+
     /// Trains `kind` (not Auto) on normalised `features` (`n x p` row-major) against the PCA fit.
     pub fn train(kind: ModelKind, features: &[f64], p: usize, pca: &PcaFit, frames: &[usize], options: &DetailOptions) -> Result<Self> {
         let coefficients = &pca.coefficients;
@@ -303,7 +314,7 @@ impl DetailModel {
     /// Coefficients and relative variance for normalised feature rows (`p` values each).
     pub fn predict_coefficients(&self, normalised_features: &[f64]) -> Vec<(Vec<f64>, f64)> {
         let p = self.normalisation.dimension();
-        normalised_features.par_chunks_exact(p).map(|z| self.regressor.predict(z)).collect()
+        self.regressor.predict_all(normalised_features, p)
     }
 
     /// Detail offsets (in `self.space`) and confidence for the joint motion of `frames` of `rig`

@@ -31,10 +31,10 @@ pub fn stored_model(stage: &RigStage, path: &Path) -> Result<Option<DetailModel>
     }
     let model = model_io::model_from_bytes(&detail.model_payload, path)?;
     model.check_rig(&stage.rig).map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
-    if model.basis.component_count() + 1 != detail.shape_offsets.len() {
+    if model.basis.component_count() + 1 != detail.shape_count {
         return Err(Error::invalid(
             path.display().to_string(),
-            format!("the detail model has {} basis shapes but the mesh has {} detail blend shapes", model.basis.component_count() + 1, detail.shape_offsets.len()),
+            format!("the detail model has {} basis shapes but the mesh has {} detail blend shapes", model.basis.component_count() + 1, detail.shape_count),
         ));
     }
     Ok(Some(model))

@@ -89,6 +89,7 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
     let hybrid = compare(anim, &hybrid_anim, None);
     let (shape_offsets, shape_weights) = (detail_shapes(&model), detail_shape_weights(&prediction.coefficients));
     let detail = DetailLayer {
+        shape_count: shape_offsets.len(),
         shape_offsets,
         shape_weights,
         model_payload: model_io::model_to_bytes(&model),

@@ -7,14 +7,14 @@ use std::path::Path;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::error::{Error, Result};
-use crate::model::{MeshAnimation, RigStage};
+use crate::model::{BlendShapeData, MeshAnimation, RigStage};
 
 pub trait Bridge: Send + Sync {
     /// Writes a rig stage (usda / usdc by extension).
     fn write_rig_stage(&self, stage: &RigStage, path: &Path) -> Result<()>;
     /// Reads a composed rig stage, its joint motion evaluated by UsdSkel on every whole time code
     /// of `frames` (first, last), or of the stage's range.
-    fn read_rig_stage(&self, path: &Path, frames: Option<(f64, f64)>) -> Result<RigStage>;
+    fn read_rig_stage(&self, path: &Path, frames: Option<(f64, f64)>, shapes: BlendShapeData) -> Result<RigStage>;
     /// Writes a point cache that Rust does not write itself (USD, Alembic), with an optional
     /// per-frame confidence.
     fn write_point_cache(&self, anim: &MeshAnimation, path: &Path, confidence: Option<&[f64]>) -> Result<()>;

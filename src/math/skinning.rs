@@ -9,17 +9,23 @@ use crate::model::{Rig, SkinWeights, SkinningMethod, Transform};
 
 /// Linear blend skinning of `rest` with per-joint `matrices` (world * bind^-1).
 pub fn linear_blend(rest: &[[f32; 3]], weights: &SkinWeights, matrices: &[Transform]) -> Vec<[f32; 3]> {
+    // The affine rows of each matrix, so the inner loop is 12 multiply-adds per influence, without
+    // the homogeneous divide of `Matrix4::transform_point`.
+    let affine: Vec<[[f64; 4]; 3]> = matrices.iter().map(|m| std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))).collect();
     rest.par_iter()
         .enumerate()
         .map(|(v, p)| {
-            let p = nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            let mut out = nalgebra::Vector3::zeros();
+            let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+            let mut out = [0.0f64; 3];
             for (j, w) in weights.of_vertex(v) {
                 if w != 0.0 {
-                    out += (matrices[j].transform_point(&p).coords) * w as f64;
+                    let (a, w) = (&affine[j], w as f64);
+                    for (o, row) in out.iter_mut().zip(a) {
+                        *o += w * (row[0] * x + row[1] * y + row[2] * z + row[3]);
+                    }
                 }
             }
-            [out.x as f32, out.y as f32, out.z as f32]
+            [out[0] as f32, out[1] as f32, out[2] as f32]
         })
         .collect()
 }

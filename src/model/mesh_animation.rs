@@ -58,7 +58,7 @@ impl MeshAnimation {
         }
         let anim = MeshAnimation {
             topology,
-            positions: frames.into_iter().flatten().collect(),
+            positions: frames.concat(),
             vertex_count,
             fps,
             start_frame,

@@ -7,5 +7,5 @@ pub mod topology;
 
 pub use mesh_animation::{MeshAnimation, MeshPiece, UpAxis};
 pub use rig::{Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
-pub use rig_stage::{DetailLayer, RigStage};
+pub use rig_stage::{BlendShapeData, DetailLayer, RigStage};
 pub use topology::Topology;

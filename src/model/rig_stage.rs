@@ -6,10 +6,13 @@ use crate::model::{Rig, Topology, UpAxis};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetailLayer {
+    /// How many detail blend shapes the mesh has (also when their data was not read).
+    pub shape_count: usize,
     /// Rest-space blend-shape offsets, one `Vec` of V offsets per shape. Shape 0 is the mean detail
-    /// (weight 1 on every frame); the others are the basis components.
+    /// (weight 1 on every frame); the others are the basis components. Empty when the stage was
+    /// read with `BlendShapeData::UnlessModelled` and holds a model.
     pub shape_offsets: Vec<Vec<[f32; 3]>>,
-    /// Blend-shape weights per frame, one `Vec` of `shape_offsets.len()` weights per frame.
+    /// Blend-shape weights per frame, one `Vec` of `shape_count` weights per frame (empty as above).
     pub shape_weights: Vec<Vec<f32>>,
     /// The trained model as the exact bytes of a model file (detail::io), when there is one.
     pub model_payload: Vec<u8>,
@@ -20,6 +23,15 @@ pub struct DetailLayer {
     pub residual_space: String,
     pub training_range: (f64, f64),
     pub training_rmse_pct: f64,
+}
+
+/// Whether reading a rig stage fetches the blend shapes' offsets and weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BlendShapeData {
+    Read,
+    /// Not when the stage holds a detail model: a bake predicts the weights and reconstructs the
+    /// offsets from the model's basis, so reading them would only cost time.
+    UnlessModelled,
 }
 
 #[derive(Debug, Clone, PartialEq)]

@@ -12,7 +12,7 @@ use pyo3::types::{PyBytes, PyDict};
 use super::{animation_dict, contiguous, exception_message, topology_from, transforms_array};
 use crate::error::{Error, Result};
 use crate::formats::bridge::Bridge;
-use crate::model::{DetailLayer, MeshAnimation, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
+use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
 
 pub(super) struct PyBridge(pub Py<PyAny>);
 
@@ -145,13 +145,27 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
     let topology = topology_from(optional("face_vertex_counts").as_ref(), optional("face_vertex_indices").as_ref(), &path.display().to_string())?
         .unwrap_or_default();
     let number = |key: &str| optional(key).and_then(|x| x.extract::<f64>().ok());
-    let detail = match optional("blend_shape_offsets") {
-        None => None,
+    // Blend shapes come with their data, or (read `unless-model` from a stage with a model) by
+    // name only.
+    let names: Vec<String> = match optional("blend_shape_names") {
+        Some(n) => n.extract().map_err(|_| bad("blend_shape_names is not a list of strings".into()))?,
+        None => Vec::new(),
+    };
+    let shape_data = match optional("blend_shape_offsets") {
         Some(offsets) => {
             let (offsets, shape) = f32_array(&offsets, "blend_shape_offsets", path)?;
             expect_shape(&shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
             let (weights, wshape) = f32_array(&item("blend_shape_weights")?, "blend_shape_weights", path)?;
             expect_shape(&wshape, &[Some(world_shape[0]), Some(shape[0])], "blend_shape_weights", path)?;
+            let offsets: Vec<Vec<[f32; 3]>> = offsets.chunks_exact(v * 3).map(|s| s.as_chunks::<3>().0.to_vec()).collect();
+            Some((shape[0], offsets, weights.chunks_exact(shape[0].max(1)).map(|w| w.to_vec()).collect()))
+        }
+        None if !names.is_empty() => Some((names.len(), Vec::new(), Vec::new())),
+        None => None,
+    };
+    let detail = match shape_data {
+        None => None,
+        Some((shape_count, shape_offsets, shape_weights)) => {
             let model = optional("detail_model");
             let text = |key: &str, default: &str| -> String {
                 model.as_ref().and_then(|m| m.get_item(key).ok()).and_then(|x| x.extract::<String>().ok()).unwrap_or_else(|| default.to_string())
@@ -165,8 +179,9 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
             let range = model.as_ref().and_then(|m| m.get_item("training_range").ok()).and_then(|x| x.extract::<(f64, f64)>().ok()).unwrap_or((0.0, 0.0));
             let rmse = model.as_ref().and_then(|m| m.get_item("training_rmse_pct").ok()).and_then(|x| x.extract::<f64>().ok()).unwrap_or(0.0);
             Some(DetailLayer {
-                shape_offsets: offsets.chunks_exact(v * 3).map(|s| s.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect()).collect(),
-                shape_weights: weights.chunks_exact(shape[0].max(1)).map(|w| w.to_vec()).collect(),
+                shape_count,
+                shape_offsets,
+                shape_weights,
                 model_payload: payload,
                 model_kind: text("model_type", "none"),
                 rotation_feature: text("rotation_feature", "expMap"),
@@ -205,9 +220,13 @@ impl Bridge for PyBridge {
         })
     }
 
-    fn read_rig_stage(&self, path: &Path, frames: Option<(f64, f64)>) -> Result<RigStage> {
+    fn read_rig_stage(&self, path: &Path, frames: Option<(f64, f64)>, shapes: BlendShapeData) -> Result<RigStage> {
         Python::attach(|py| {
-            let value = call(py, &self.0, "read_rig_stage", path, (path.display().to_string(), frames))?;
+            let shapes = match shapes {
+                BlendShapeData::Read => "always",
+                BlendShapeData::UnlessModelled => "unless-model",
+            };
+            let value = call(py, &self.0, "read_rig_stage", path, (path.display().to_string(), frames, shapes))?;
             rig_stage_from_dict(&value, path)
         })
     }

@@ -22,6 +22,22 @@ def test_rig_reads_back_as_written(tmp_path):
     np.testing.assert_allclose(back["blend_shape_weights"], rig["blend_shape_weights"], atol=1e-7)
     np.testing.assert_allclose(back["rest_positions"], rig["rest_positions"], atol=1e-6)
     assert back["times"].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    # Without a detail model, "unless-model" still reads the shapes (a bake blends them).
+    plain = read_rig_stage(tmp_path / "rig.usdc", blend_shapes="unless-model")
+    np.testing.assert_allclose(plain["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
+
+
+def test_blend_shape_data_is_skipped_only_when_a_model_predicts_it(tmp_path):
+    rig = chain_rig(frames=4, joints=3, influences=2, blend_shapes=3, seed=9)
+    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 3, "payload": b"SKDETAIL-test"}
+    path = write_rig_stage(tmp_path / "rig.usdc", rig)
+    full = read_rig_stage(path)
+    lean = read_rig_stage(path, blend_shapes="unless-model")
+    assert len(full["blend_shape_names"]) == 3 and lean["blend_shape_names"] == full["blend_shape_names"]
+    np.testing.assert_allclose(full["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
+    assert lean["blend_shape_offsets"] is None and lean["blend_shape_weights"] is None
+    assert lean["detail_model"]["payload"] == b"SKDETAIL-test"
+    np.testing.assert_allclose(lean["joint_world"], full["joint_world"])
 
 
 def test_override_layer_edit_is_composed(tmp_path):

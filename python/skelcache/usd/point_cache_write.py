@@ -26,9 +26,10 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
     start = float(animation.get("start_frame", 0.0))
     # Written at the Sdf level in one change block: a Usd.Stage would send a change notice per
     # time sample, which costs more than the samples themselves.
-    # Extents per frame: reducing the transposed copy is several times faster than axis=1.
-    by_axis = positions.transpose(0, 2, 1).copy()
-    lows, highs = by_axis.min(axis=2), by_axis.max(axis=2)
+    # Extents per frame, one axis at a time: a strided reduction per axis is several times faster
+    # than reducing (F, V, 3) over axis 1, and copies nothing.
+    lows = np.stack([positions[:, :, k].min(axis=1) for k in range(3)], axis=1)
+    highs = np.stack([positions[:, :, k].max(axis=1) for k in range(3)], axis=1)
     counts = animation.get("face_vertex_counts")
     with replacing(path) as tmp:
         layer = Sdf.Layer.CreateNew(str(tmp))

@@ -44,9 +44,13 @@ def frame_times(stage, frames: tuple[float, float] | None, sampled: list[float])
     return [start + k for k in range(int(np.floor(end - start + 1e-9)) + 1)]
 
 
-def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None) -> dict:
+def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, blend_shapes: str = "always") -> dict:
     """The rig dict (keys as write_rig_stage takes them) of the first skinned Mesh of the stage,
-    joint motion evaluated per time code by UsdSkel, plus "times", "mesh_path", "skeleton_path"."""
+    joint motion evaluated per time code by UsdSkel, plus "times", "mesh_path", "skeleton_path" and
+    "blend_shape_names". With blend_shapes="unless-model", a stage holding a detail model gives the
+    blend shapes' names only (offsets and weights None): what a bake needs, at a fraction of the cost."""
+    if blend_shapes not in ("always", "unless-model"):
+        raise ValueError(f"blend_shapes={blend_shapes!r}: give 'always' or 'unless-model'")
     from pxr import Usd, UsdGeom, UsdSkel
 
     path = Path(path)
@@ -103,19 +107,21 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None) 
         "mesh_path": str(mesh_prim.GetPath()),
         "skeleton_path": str(skeleton.GetPath()),
     }
-    _read_blend_shapes(stage, rig, skinning, skel_query, times)
     model_prim = next((p for p in Usd.PrimRange(root.GetPrim()) if p.GetTypeName() == "SkelcacheDetailModel"), None)
     rig["detail_model"] = read_detail_model(model_prim) if model_prim is not None else None
+    modelled = rig["detail_model"] is not None and len(rig["detail_model"]["payload"]) > 0
+    _read_blend_shapes(stage, rig, skinning, skel_query, times, names_only=modelled and blend_shapes == "unless-model")
     return rig
 
 
-def _read_blend_shapes(stage, rig, skinning, skel_query, times) -> None:
+def _read_blend_shapes(stage, rig, skinning, skel_query, times, names_only: bool) -> None:
     from pxr import UsdSkel
 
     binding = UsdSkel.BindingAPI(skinning.GetPrim())
     names = [str(n) for n in binding.GetBlendShapesAttr().Get() or []]
     targets = binding.GetBlendShapeTargetsRel().GetTargets() if names else []
-    if not names:
+    rig["blend_shape_names"] = names
+    if not names or names_only:
         rig["blend_shape_offsets"], rig["blend_shape_weights"] = None, None
         return
     point_count = len(rig["rest_positions"])
@@ -135,6 +141,5 @@ def _read_blend_shapes(stage, rig, skinning, skel_query, times) -> None:
         values = anim_query.ComputeBlendShapeWeights(t) if anim_query else []
         by_name = dict(zip(anim_names, values))
         weights[f] = [by_name.get(n, 0.0) for n in names]
-    rig["blend_shape_names"] = names
     rig["blend_shape_offsets"] = offsets
     rig["blend_shape_weights"] = weights
