@@ -4,15 +4,18 @@
     python bench/bake_vs_pxr.py [--stage RIG.usdc] [--skelcache PATH] [--repeat N] [--keep DIR]
 
 Without --stage the built-in character is written (`skelcache synth`, 9354 vertices, 400 frames) and
-converted (`skelcache convert ... -o rig.usdc`). Then, in this one run, one after the other:
+converted (`skelcache convert ... -o rig.usdc`). Then, in this one run, one after the other, each timing
+repeated --repeat times and the fastest kept:
 
-- ours: `skelcache bake rig.usdc -o out.usdc` (detail predicted and included) and with `--no-detail`,
-  timed by the wall clock of the process (start-up, reading, predicting, skinning, writing);
-- pxr: open the stage, set the session layer's timeCodesPerSecond/framesPerSecond to the root layer's,
-  edit target = session layer, UsdSkel.BakeSkinning(UsdSkel.Root(defaultPrim), Gf.Interval(start, end)),
-  then write the result: the session layer exported to a usdc (the baked points; the minimum a file needs),
-  and, reported apart, the flattened stage exported to a usdc (a stand-alone file like ours).
-  Timed in-process (pxr already imported; the import time is printed apart).
+- ours in-process: `skelcache.bake(rig.usdc, out.usdc)` from this Python process (pxr imported, the
+  same footing as pxr's in-process timing): read the composed stage, predict the detail, skin, write;
+- pxr in-process: open the stage, set the session layer's timeCodesPerSecond/framesPerSecond to the
+  root layer's, edit target = session layer, UsdSkel.BakeSkinning(UsdSkel.Root(defaultPrim),
+  Gf.Interval(start, end)), then the session layer exported to a usdc (the baked points; the minimum a
+  file needs) and, reported apart, the flattened stage exported to a usdc (a stand-alone file like ours);
+- both again as fresh processes, timed by the wall clock: `skelcache bake rig.usdc -o out.usdc` (and
+  `--no-detail`) against a `python -c` running pxr's open + BakeSkinning + session export (start-up and
+  pxr's import included on both sides).
 
 Prints frames/s for each and the ratios ours/pxr; the issue's target is ours >= 2x pxr with the detail.
 Also prints the largest point difference between ours and pxr's bake, in % of frame 0's diagonal.
@@ -58,6 +61,20 @@ def pxr_bake(stage_path, out_session, out_flat, Usd, UsdSkel, Gf, Sdf):
     t4 = time.perf_counter()
     return {"open": t1 - t0, "bake": t2 - t1, "session_export": t3 - t2, "flat_export": t4 - t3,
             "start": start, "end": end, "stage": stage}
+
+
+PXR_PROCESS = """
+import sys
+from pxr import Gf, Usd, UsdSkel
+stage = Usd.Stage.Open(sys.argv[1])
+session = stage.GetSessionLayer()
+session.timeCodesPerSecond = stage.GetRootLayer().timeCodesPerSecond
+session.framesPerSecond = stage.GetRootLayer().framesPerSecond
+stage.SetEditTarget(Usd.EditTarget(session))
+if not UsdSkel.BakeSkinning(UsdSkel.Root(stage.GetDefaultPrim()), Gf.Interval(stage.GetStartTimeCode(), stage.GetEndTimeCode())):
+    sys.exit("UsdSkel.BakeSkinning returned False")
+session.Export(sys.argv[2])
+"""
 
 
 def mesh_points(stage, times):
@@ -113,45 +130,57 @@ def main():
     pxr_session = os.path.join(work, "pxr_session.usdc")
     pxr_flat = os.path.join(work, "pxr_flat.usdc")
 
+    import skelcache
+
     build0 = native_build()
-    t_detail = min(wall([sk, "--quiet", "bake", stage_path, "-o", ours_detail]) for _ in range(a.repeat))
-    t_plain = min(wall([sk, "--quiet", "bake", stage_path, "-o", ours_plain, "--no-detail"])
-                  for _ in range(a.repeat))
+    ours_inproc = os.path.join(work, "ours_inprocess.usdc")
+
+    def in_process():
+        t0 = time.perf_counter()
+        skelcache.bake(stage_path, ours_inproc)
+        return time.perf_counter() - t0
+
+    t_inproc = min(in_process() for _ in range(a.repeat))
     runs = [pxr_bake(stage_path, pxr_session, pxr_flat, Usd, UsdSkel, Gf, Sdf) for _ in range(a.repeat)]
     best = min(runs, key=lambda r: r["open"] + r["bake"] + r["session_export"])
     pxr_min = best["open"] + best["bake"] + best["session_export"]
     pxr_flat_total = pxr_min + best["flat_export"]
+    t_detail = min(wall([sk, "--quiet", "bake", stage_path, "-o", ours_detail]) for _ in range(a.repeat))
+    t_plain = min(wall([sk, "--quiet", "bake", stage_path, "-o", ours_plain, "--no-detail"])
+                  for _ in range(a.repeat))
+    t_pxr_process = min(wall([sys.executable, "-c", PXR_PROCESS, stage_path, pxr_session]) for _ in range(a.repeat))
 
     build1 = native_build()
     if build0:
         print(f"native module: {build0[0]} built {build0[1]}"
               + ("" if build1 == build0 else f"; REBUILT during the run ({build1[1] if build1 else 'gone'})"))
-    rows = [
-        ("skelcache bake (detail), process wall", t_detail),
-        ("skelcache bake --no-detail, process wall", t_plain),
-        ("pxr BakeSkinning only (in-process)", best["bake"]),
-        ("pxr open + BakeSkinning + session-layer export", pxr_min),
-        ("pxr open + BakeSkinning + session export + flattened export", pxr_flat_total),
-    ]
-    print(f"\n| case | seconds | frames/s | ours (detail) speed-up |")
-    print("|---|---|---|---|")
-    for name, s in rows:
-        print(f"| {name} | {s:.3f} | {frames / s:.1f} | {s / t_detail:.2f}x |")
-    print(f"\npxr import: {import_s:.2f} s (not counted); pxr open {best['open']:.3f} s, "
+    print(f"\n| case | seconds | frames/s |")
+    print("|---|---|---|")
+    for name, sec in [
+        ("ours in-process: skelcache.bake (detail)", t_inproc),
+        ("pxr in-process: open + BakeSkinning + session-layer export", pxr_min),
+        ("pxr in-process: ... + flattened export", pxr_flat_total),
+        ("pxr in-process: BakeSkinning only", best["bake"]),
+        ("ours process: skelcache bake (detail)", t_detail),
+        ("ours process: skelcache bake --no-detail", t_plain),
+        ("pxr process: python -c open + BakeSkinning + session export", t_pxr_process),
+    ]:
+        print(f"| {name} | {sec:.3f} | {frames / sec:.1f} |")
+    print(f"\npxr import: {import_s:.2f} s (not in the in-process rows); pxr open {best['open']:.3f} s, "
           f"bake {best['bake']:.3f} s, session export {best['session_export']:.3f} s, "
           f"flattened export {best['flat_export']:.3f} s")
-    ratio = pxr_min / t_detail
-    print(f"ratio ours(detail)/pxr(open+bake+session export): {ratio:.2f}x "
-          f"(target >= 2x: {'met' if ratio >= 2 else 'NOT met'}); "
-          f"against pxr BakeSkinning alone: {best['bake'] / t_detail:.2f}x")
-    for p in (ours_detail, ours_plain, pxr_session, pxr_flat):
+    for label, ours, theirs in (("in-process", t_inproc, pxr_min), ("process", t_detail, t_pxr_process)):
+        ratio = theirs / ours
+        print(f"ratio ours(detail)/pxr, {label}: {ratio:.2f}x (target >= 2x: {'met' if ratio >= 2 else 'NOT met'})")
+    print(f"ratio ours(detail, in-process)/pxr BakeSkinning alone: {best['bake'] / t_inproc:.2f}x")
+    for p in (ours_inproc, ours_detail, ours_plain, pxr_session, pxr_flat):
         print(f"  wrote {p}: {os.path.getsize(p) / 1e6:.1f} MB")
 
     # Agreement: pxr's bake applies the stage's stored blend-shape weights; ours predicts them.
     diag = float(np.linalg.norm(hi - lo))
     times = [start, start + (end - start) // 2, end]
     _, ref = mesh_points(best["stage"], times)
-    for label, path in (("detail", ours_detail), ("no-detail", ours_plain)):
+    for label, path in (("detail, in-process", ours_inproc), ("detail", ours_detail), ("no-detail", ours_plain)):
         _, got = mesh_points(Usd.Stage.Open(path), times)
         if ref is None or got is None:
             print(f"  compare {label}: no time-sampled mesh found")

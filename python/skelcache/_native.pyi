@@ -46,3 +46,6 @@ def run_json(argv: list[str]) -> str:
 
 def register_bridge(bridge: Any) -> None:
     """Registers the object through which the core reaches pxr and alembic3d (skelcache.bridge.Bridge)."""
+
+def frame_bounds(positions: np.ndarray) -> np.ndarray:
+    """Per-frame bounds (F, 2, 3) [min, max] of positions (F, V, 3) float32."""

@@ -7,6 +7,7 @@
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
+use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 
@@ -71,8 +72,8 @@ impl PcaBasis {
     pub fn reconstruct_all(&self, coefficients: &[Vec<f64>]) -> Vec<f32> {
         let (k, d, n) = (self.component_count(), self.dimension, coefficients.len());
         let mean: Vec<f32> = self.mean.iter().map(|&m| m as f32).collect();
-        let mut rows = Vec::with_capacity(n * d);
-        (0..n).for_each(|_| rows.extend_from_slice(&mean));
+        let mut rows = vec![0.0f32; n * d];
+        rows.par_chunks_mut(d.max(1)).for_each(|row| row.copy_from_slice(&mean));
         if k > 0 && n > 0 {
             let components = MatRef::from_column_major_slice(&self.components, d, k);
             let c = Mat::from_fn(k, n, |i, f| coefficients[f].get(i).copied().unwrap_or(0.0) as f32);

@@ -94,12 +94,12 @@ impl MeshAnimation {
 
     /// Axis-aligned bounds of one frame: (min, max).
     pub fn frame_bounds(&self, f: usize) -> ([f32; 3], [f32; 3]) {
-        bounds(self.frame(f))
+        bounds_of(self.frame(f))
     }
 
     /// Axis-aligned bounds over all frames.
     pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
-        bounds(&self.positions)
+        bounds_of(&self.positions)
     }
 
     /// Diagonal of frame 0's bounding box: the scale every error figure is relative to.
@@ -141,7 +141,8 @@ impl MeshAnimation {
     }
 }
 
-fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+/// Axis-aligned bounds of `points`: (min, max).
+pub fn bounds_of(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
     for p in points {

@@ -365,6 +365,33 @@ fn register_reader(format_name: &str, reader: Bound<'_, PyAny>) -> PyResult<()> 
 
 /// Registers the object that reaches pxr and alembic3d for the core (python/skelcache/bridge.py):
 /// rig stages, USD / Alembic point-cache writing, validation.
+/// Per-frame bounds (F, 2, 3) of positions (F, V, 3): the extents a USD point cache carries,
+/// computed in parallel on the array's own buffer.
+#[pyfunction]
+fn frame_bounds<'py>(py: Python<'py>, positions: Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let array = contiguous(&positions, "float32")?;
+    let array = array.downcast::<PyArrayDyn<f32>>()?;
+    let shape = array.shape().to_vec();
+    if shape.len() != 3 || shape[2] != 3 || shape[1] == 0 {
+        return Err(SkelcacheError::new_err(format!("positions must have shape (frames, vertices >= 1, 3), got {shape:?}")));
+    }
+    let readonly = array.readonly();
+    let flat = readonly.as_slice().map_err(|e| SkelcacheError::new_err(e.to_string()))?;
+    let bounds: Vec<f32> = py.detach(|| {
+        use rayon::prelude::*;
+        flat.as_chunks::<3>()
+            .0
+            .par_chunks_exact(shape[1])
+            .flat_map_iter(|frame| {
+                let (lo, hi) = crate::model::bounds_of(frame);
+                lo.into_iter().chain(hi)
+            })
+            .collect()
+    });
+    let out = Array3::from_shape_vec((shape[0], 2, 3), bounds).map_err(|e| SkelcacheError::new_err(e.to_string()))?;
+    Ok(out.into_pyarray(py).into_any())
+}
+
 #[pyfunction]
 fn register_bridge(bridge: Bound<'_, PyAny>) -> PyResult<()> {
     crate::formats::bridge::register(Arc::new(bridge::PyBridge(bridge.unbind())));
@@ -411,6 +438,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_gltf, m)?)?;
     m.add_function(wrap_pyfunction!(register_reader, m)?)?;
     m.add_function(wrap_pyfunction!(register_bridge, m)?)?;
+    m.add_function(wrap_pyfunction!(frame_bounds, m)?)?;
     m.add_function(wrap_pyfunction!(run_cli, m)?)?;
     m.add_function(wrap_pyfunction!(run_json, m)?)?;
     Ok(())

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import skelcache
+from skelcache import _native
 from conftest import DATA, ROOT
 
 
@@ -232,3 +233,13 @@ def test_read_gltf_truth_arrays_skin_into_the_point_cache(name):
         expected = (truth["weights"][..., None].astype(np.float64) * chosen).sum(axis=1)[:, :3]
         assert np.abs(expected - read["positions"][f]).max() < 1e-5 * diagonal
     assert np.abs(read["positions"][frames // 2] - read["positions"][0]).max() > 1e-3 * diagonal
+
+
+def test_frame_bounds_match_numpy():
+    positions = np.random.default_rng(3).normal(size=(7, 50, 3)).astype(np.float32)
+    bounds = _native.frame_bounds(positions)
+    assert bounds.shape == (7, 2, 3)
+    np.testing.assert_array_equal(bounds[:, 0], positions.min(axis=1))
+    np.testing.assert_array_equal(bounds[:, 1], positions.max(axis=1))
+    with pytest.raises(_native.SkelcacheError, match="shape"):
+        _native.frame_bounds(np.zeros((3, 4), dtype=np.float32))

@@ -8,13 +8,14 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import replacing
+from .._native import frame_bounds
 from .errors import UsdInputError
 
 
 def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.ndarray | None = None) -> Path:
     """Writes `animation` (the dict `read_point_cache` returns) to a new usd/usda/usdc file, through a
     temporary renamed at the end. `confidence` (F,) becomes a constant primvar, time-sampled."""
-    from pxr import Gf, Sdf, UsdGeom, Vt
+    from pxr import Sdf, UsdGeom, Vt
 
     path = Path(path)
     if path.suffix not in (".usd", ".usda", ".usdc"):
@@ -26,10 +27,7 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
     start = float(animation.get("start_frame", 0.0))
     # Written at the Sdf level in one change block: a Usd.Stage would send a change notice per
     # time sample, which costs more than the samples themselves.
-    # Extents per frame, one axis at a time: a strided reduction per axis is several times faster
-    # than reducing (F, V, 3) over axis 1, and copies nothing.
-    lows = np.stack([positions[:, :, k].min(axis=1) for k in range(3)], axis=1)
-    highs = np.stack([positions[:, :, k].max(axis=1) for k in range(3)], axis=1)
+    bounds = frame_bounds(positions)  # (F, 2, 3), in parallel in the native core
     counts = animation.get("face_vertex_counts")
     with replacing(path) as tmp:
         layer = Sdf.Layer.CreateNew(str(tmp))
@@ -65,7 +63,7 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
             for f, frame in enumerate(positions):
                 t = start + f
                 layer.SetTimeSample(points, t, Vt.Vec3fArray.FromNumpy(frame))
-                layer.SetTimeSample(extent, t, Vt.Vec3fArray([Gf.Vec3f(*map(float, lows[f])), Gf.Vec3f(*map(float, highs[f]))]))
+                layer.SetTimeSample(extent, t, Vt.Vec3fArray.FromNumpy(bounds[f]))
                 if conf is not None:
                     layer.SetTimeSample(conf, t, float(confidence[f]))
         layer.Save()
