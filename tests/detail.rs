@@ -509,7 +509,7 @@ fn detail_error(kind: ModelKind, space: ResidualSpace) -> (f64, f64, skelcache::
     let options = DetailOptions { kind, space, ..DetailOptions::default() };
     let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
     let (meshes, prediction) = model.predict_positions(&rig, &test).unwrap();
-    assert_eq!(prediction.offsets.len(), test.len() * rig.rest_positions.len() * 3);
+    assert_eq!(prediction.offsets.len(), test.len() * rig.rest_positions.len());
     let (mut hybrid, mut coarse) = (0.0, 0.0);
     for (i, &f) in test.iter().enumerate() {
         let rebuilt = &meshes[i];
@@ -636,7 +636,7 @@ fn bad_training_requests_are_refused_with_the_reason() {
 }
 
 #[test]
-fn reconstruct_all_equals_row_by_row_reconstruction() {
+fn reconstruct_all_into_equals_row_by_row_reconstruction() {
     use skelcache::detail::PcaBasis;
     let (k, d) = (5usize, 37usize);
     let components: Vec<f32> = (0..k * d).map(|i| ((i * 7919) % 101) as f32 / 50.0 - 1.0).collect();
@@ -648,8 +648,8 @@ fn reconstruct_all_equals_row_by_row_reconstruction() {
         energy_kept: 1.0,
     };
     let coefficients: Vec<Vec<f64>> = (0..9).map(|f| (0..k).map(|c| ((f * 3 + c) as f64).sin()).collect()).collect();
-    let all = basis.reconstruct_all(&coefficients);
-    assert_eq!(all.len(), coefficients.len() * d);
+    let mut all = vec![0.0f32; coefficients.len() * d];
+    basis.reconstruct_all_into(&coefficients, &mut all);
     for (row, c) in all.chunks_exact(d).zip(&coefficients) {
         for (a, b) in row.iter().zip(basis.reconstruct(c)) {
             assert!((*a as f64 - b).abs() <= 1e-6 * b.abs().max(1.0), "{a} vs {b}");

@@ -164,7 +164,7 @@ pub struct DetailPrediction {
     pub space: ResidualSpace,
     /// Offsets per frame and vertex, frame after frame (see `frame_offsets`), in `space` (rest
     /// space: add to the rest mesh before skinning).
-    pub offsets: Vec<f32>,
+    pub offsets: Vec<[f32; 3]>,
     /// Basis coefficients per frame (the blend-shape weights).
     pub coefficients: Vec<Vec<f64>>,
     /// Relative predictive variance per frame (0 on the training motion, 1 as uncertain as the prior).
@@ -176,8 +176,8 @@ pub struct DetailPrediction {
 impl DetailPrediction {
     /// The offsets of the `i`-th predicted frame, one per vertex.
     pub fn frame_offsets(&self, i: usize) -> &[[f32; 3]] {
-        let d = self.offsets.len() / self.frames.len().max(1);
-        self.offsets[i * d..(i + 1) * d].as_chunks::<3>().0
+        let v = self.offsets.len() / self.frames.len().max(1);
+        &self.offsets[i * v..(i + 1) * v]
     }
 }
 
@@ -333,7 +333,8 @@ impl DetailModel {
         self.normalisation.apply(&mut z);
         let predicted = self.predict_coefficients(&z);
         let coefficients: Vec<Vec<f64>> = predicted.iter().map(|(c, _)| c.clone()).collect();
-        let offsets = self.basis.reconstruct_all(&coefficients);
+        let mut offsets = vec![[0.0f32; 3]; frames.len() * self.vertex_count];
+        self.basis.reconstruct_all_into(&coefficients, offsets.as_flattened_mut());
         let variance: Vec<f64> = predicted.iter().map(|(_, v)| *v).collect();
         Ok(DetailPrediction {
             frames: frames.to_vec(),

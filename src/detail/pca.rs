@@ -65,22 +65,21 @@ impl PcaBasis {
             .collect()
     }
 
-    /// The rows that many coefficient vectors stand for (mean + coefficients x components), in
-    /// f32, one after the other (`n x dimension`): the bake's hot path, one matrix product
-    /// accumulated onto the mean in place. Row-major `k x d` components are column-major `d x k`,
-    /// and the output rows are the columns of a column-major `d x n`: no copy on either side.
-    pub fn reconstruct_all(&self, coefficients: &[Vec<f64>]) -> Vec<f32> {
+    /// Writes into `rows` (`n x dimension`, one row after the other) the rows that `n` coefficient
+    /// vectors stand for (mean + coefficients x components), in f32: the bake's hot path, one
+    /// matrix product accumulated onto the mean in place. Row-major `k x d` components are
+    /// column-major `d x k`, and the rows are the columns of a column-major `d x n`: no copies.
+    pub fn reconstruct_all_into(&self, coefficients: &[Vec<f64>], rows: &mut [f32]) {
         let (k, d, n) = (self.component_count(), self.dimension, coefficients.len());
+        assert_eq!(rows.len(), n * d, "reconstruct_all_into: {n} rows of {d} values need a buffer of {}", n * d);
         let mean: Vec<f32> = self.mean.iter().map(|&m| m as f32).collect();
-        let mut rows = vec![0.0f32; n * d];
         rows.par_chunks_mut(d.max(1)).for_each(|row| row.copy_from_slice(&mean));
         if k > 0 && n > 0 {
             let components = MatRef::from_column_major_slice(&self.components, d, k);
             let c = Mat::from_fn(k, n, |i, f| coefficients[f].get(i).copied().unwrap_or(0.0) as f32);
-            let out = MatMut::from_column_major_slice_mut(&mut rows, d, n);
+            let out = MatMut::from_column_major_slice_mut(rows, d, n);
             matmul(out, Accum::Add, components, c.as_ref(), 1.0, Par::rayon(0));
         }
-        rows
     }
 
     /// The row of `dimension` values that `coefficients` stand for.

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use crate::detail::{io as model_io, DetailModel};
 use crate::error::{Error, Result};
 use crate::flow::convert::detail_shape_weights;
-use crate::flow::skin_with_rest_offsets;
+use crate::flow::skin_all_with_rest_offsets;
 use crate::model::{MeshAnimation, RigStage};
 
 pub struct Baked {
@@ -70,25 +70,24 @@ pub fn bake(stage: &RigStage, path: &Path, with_detail: bool) -> Result<Baked> {
     // coefficients, the blend shapes at the predicted weights), or the stage's authored weights
     // without a model.
     let vertices = stage.rig.rest_positions.len();
-    let (offsets, weights, confidence): (Option<Vec<f32>>, _, _) = match (&model, &stage.detail) {
+    let (offsets, weights, confidence) = match (&model, &stage.detail) {
         (Some(model), _) => {
             let all: Vec<usize> = (0..frames).collect();
             let prediction = model.predict(&stage.rig, &all)?;
             (Some(prediction.offsets), Some(detail_shape_weights(&prediction.coefficients)), Some(prediction.confidence))
         }
         (None, Some(detail)) if with_detail => {
-            let mut offsets = vec![0.0f32; frames * vertices * 3];
+            let mut offsets = vec![[0.0f32; 3]; frames * vertices];
             offsets
-                .par_chunks_mut(vertices * 3)
+                .par_chunks_mut(vertices.max(1))
                 .zip(&detail.shape_weights)
-                .for_each(|(out, w)| blend_into(out.as_chunks_mut::<3>().0, &detail.shape_offsets, w));
+                .for_each(|(out, w)| blend_into(out, &detail.shape_offsets, w));
             (Some(offsets), Some(detail.shape_weights.clone()), None)
         }
         _ => (None, None, None),
     };
-    let frame_offsets = |f: usize| offsets.as_ref().map(|o| o[f * vertices * 3..(f + 1) * vertices * 3].as_chunks::<3>().0);
-    let positions: Vec<Vec<[f32; 3]>> = (0..frames).into_par_iter().map(|f| skin_with_rest_offsets(&stage.rig, f, frame_offsets(f))).collect();
-    let mut animation = MeshAnimation::new(stage.name.clone(), Some(stage.topology.clone()), positions, stage.fps, stage.start_frame)?;
+    let positions = skin_all_with_rest_offsets(&stage.rig, offsets);
+    let mut animation = MeshAnimation::from_flat(stage.name.clone(), Some(stage.topology.clone()), positions, vertices, stage.fps, stage.start_frame)?;
     animation.up_axis = stage.up_axis;
     animation.meters_per_unit = stage.meters_per_unit;
     Ok(Baked { animation, shape_weights: weights, confidence, model: model.map(|m| m.kind().name().to_string()) })

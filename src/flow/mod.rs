@@ -9,7 +9,9 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::formats::{self, gltf, Format, ReadOptions};
-use crate::math::skinning::skin;
+use rayon::prelude::*;
+
+use crate::math::skinning::{skin, skin_in_place};
 use crate::model::{Rig, Skeleton};
 
 /// A skeleton given by the user, with its bind-pose mesh and weights when the file has them.
@@ -49,4 +51,24 @@ pub fn skin_with_rest_offsets(rig: &Rig, f: usize, offsets: Option<&[[f32; 3]]>)
             skin(&rest, &rig.weights, &matrices, rig.method)
         }
     }
+}
+
+/// Every frame of the rig's mesh, one after the other (`frames x V`), with rest-space offsets
+/// (`frames x V`, or none) added before skinning: `skin_with_rest_offsets` for a whole bake,
+/// computed in the offsets' own buffer so that no second frame-sized array is allocated.
+pub fn skin_all_with_rest_offsets(rig: &Rig, offsets: Option<Vec<[f32; 3]>>) -> Vec<[f32; 3]> {
+    let v = rig.rest_positions.len();
+    let mut points = match offsets {
+        Some(mut offsets) => {
+            offsets.par_chunks_mut(v.max(1)).for_each(|frame| {
+                for (p, r) in frame.iter_mut().zip(&rig.rest_positions) {
+                    *p = [p[0] + r[0], p[1] + r[1], p[2] + r[2]];
+                }
+            });
+            offsets
+        }
+        None => rig.rest_positions.repeat(rig.frame_count()),
+    };
+    points.par_chunks_mut(v.max(1)).enumerate().for_each(|(f, frame)| skin_in_place(frame, &rig.weights, &rig.skinning_matrices(f), rig.method));
+    points
 }

@@ -56,15 +56,28 @@ impl MeshAnimation {
                 ));
             }
         }
+        Self::from_flat(name, topology, frames.concat(), vertex_count, fps, start_frame)
+    }
+
+    /// An animation from `positions` holding its frames one after the other, `vertex_count` each;
+    /// checks every invariant.
+    pub fn from_flat(
+        name: impl Into<String>,
+        topology: Option<Topology>,
+        positions: Vec<[f32; 3]>,
+        vertex_count: usize,
+        fps: f64,
+        start_frame: f64,
+    ) -> Result<Self> {
         let anim = MeshAnimation {
             topology,
-            positions: frames.concat(),
+            positions,
             vertex_count,
             fps,
             start_frame,
             up_axis: None,
             meters_per_unit: None,
-            name,
+            name: name.into(),
             pieces: Vec::new(),
         };
         anim.check()?;
@@ -145,10 +158,12 @@ impl MeshAnimation {
 pub fn bounds_of(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
+    // Plain comparisons rather than f32::min/max: they compile to vector min/max (f32::min's NaN
+    // rule does not), and a NaN point is refused long before bounds are asked for.
     for p in points {
         for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
+            lo[k] = if p[k] < lo[k] { p[k] } else { lo[k] };
+            hi[k] = if p[k] > hi[k] { p[k] } else { hi[k] };
         }
     }
     (lo, hi)

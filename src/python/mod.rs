@@ -55,7 +55,7 @@ fn guarded<T>(work: impl FnOnce() -> Result<T>) -> Result<T> {
 
 fn animation_dict<'py>(py: Python<'py>, anim: &MeshAnimation) -> PyResult<Bound<'py, PyDict>> {
     let dict = PyDict::new(py);
-    let flat: Vec<f32> = anim.positions.iter().flatten().copied().collect();
+    let flat: Vec<f32> = anim.positions.as_flattened().to_vec();
     let positions = Array3::from_shape_vec((anim.frame_count(), anim.vertex_count, 3), flat)
         .map_err(|e| SkelcacheError::new_err(format!("{}: positions do not form whole frames: {e}", anim.name)))?;
     dict.set_item("positions", positions.into_pyarray(py))?;
