@@ -337,7 +337,7 @@ fn given_skeleton_reproduces(relative: &str) {
     // Skeleton given: weights and motion.
     let source = SkeletonSource::Skeleton { skeleton: &truth.skeleton, rest: Some(&truth.rest_positions) };
     // No smoothness pull: the ground truth's weights are whatever the artist painted.
-    let fit = fit_rig(&anim, None, &FitOptions { iterations: 6, smoothness: 0.0, ..Default::default() }, source).expect("fit");
+    let fit = fit_rig(&anim, None, &FitOptions { iterations: 8, smoothness: 0.0, ..Default::default() }, source).expect("fit");
     let report = compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None);
     assert!(report.rmse_pct < 0.01, "{relative}, skeleton given: {report:?}");
     assert_rig_invariants_except(&fit.rig, 4, &fit.translating_joints, false);
@@ -369,7 +369,6 @@ fn fox_given_skeleton_within_a_hundredth_of_a_percent() {
 }
 
 #[test]
-#[ignore = "misses the issue's target: measured 0.0100% rmse against < 0.01% (the weights solve converges slowly); run with --ignored"]
 fn cesium_man_given_skeleton_within_a_hundredth_of_a_percent() {
     given_skeleton_reproduces("gltf/CesiumMan.gltf");
 }
@@ -436,4 +435,73 @@ fn dual_quaternion_fit_reproduces_a_dual_quaternion_rig() {
     assert!(dq_report.rmse_pct < 1e-3, "{dq_report:?}");
     assert!(lbs_report.rmse_pct > 10.0 * dq_report.rmse_pct, "linear blending fits a DQS cache as well? {lbs_report:?}");
     assert_rig_invariants(&dq.rig, 4);
+}
+
+/// w^T a w - 2 b^T w of sparse weights.
+fn convex_objective(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DVector<f64>, w: &[(usize, f64)]) -> f64 {
+    w.iter().map(|&(p, wp)| wp * (w.iter().map(|&(q, wq)| a[(p, q)] * wq).sum::<f64>() - 2.0 * b[p])).sum()
+}
+
+/// Brute force over every support of at most `k` candidates: the best convex least-squares weights.
+fn best_sparse_convex(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DVector<f64>, k: usize) -> f64 {
+    let c = a.nrows();
+    let mut best = f64::INFINITY;
+    for mask in 1u32..(1 << c) {
+        let support: Vec<usize> = (0..c).filter(|i| mask & (1 << i) != 0).collect();
+        if support.len() > k {
+            continue;
+        }
+        // Equality-constrained solve on the support; only feasible (non-negative) solutions count.
+        let n = support.len();
+        let mut kkt = nalgebra::DMatrix::<f64>::zeros(n + 1, n + 1);
+        let mut rhs = nalgebra::DVector::<f64>::zeros(n + 1);
+        for (i, &p) in support.iter().enumerate() {
+            for (l, &q) in support.iter().enumerate() {
+                kkt[(i, l)] = a[(p, q)];
+            }
+            kkt[(i, n)] = 1.0;
+            kkt[(n, i)] = 1.0;
+            rhs[i] = b[p];
+        }
+        rhs[n] = 1.0;
+        if let Some(w) = kkt.lu().solve(&rhs) {
+            if (0..n).all(|i| w[i] >= 0.0) {
+                best = best.min(convex_objective(a, b, &support.iter().enumerate().map(|(i, &p)| (p, w[i])).collect::<Vec<_>>()));
+            }
+        }
+    }
+    best
+}
+
+#[test]
+fn sparse_weights_find_the_best_support_where_dropping_the_smallest_does_not() {
+    use skelcache::rig::weights::{simplex_least_squares, sparse_simplex_least_squares};
+    let (mut greedy_misses, mut state) = (0, 12345u64);
+    let mut next = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    for _ in 0..200 {
+        // A vertex seen under 7 candidate bones over 6 frames (18 coordinates), the target a
+        // convex mix of 3 of them plus noise: the normal equations of its weight solve.
+        // Bones moving much alike (a shared motion plus a little of their own) make the greedy
+        // drop ambiguous, as on a real skeleton.
+        let (c, rows) = (7usize, 18usize);
+        let shared: Vec<f64> = (0..rows).map(|_| next()).collect();
+        let m = nalgebra::DMatrix::from_fn(rows, c, |r, _| shared[r] + 0.2 * next());
+        let truth = [0.55, 0.3, 0.1, 0.05];
+        let y = nalgebra::DVector::from_fn(rows, |r, _| 0.01 * next() + (0..4).map(|i| truth[i] * m[(r, i + 1)]).sum::<f64>());
+        let (a, b) = (m.transpose() * &m, m.transpose() * &y);
+        let sparse = sparse_simplex_least_squares(&a, &b, 3);
+        assert!(sparse.len() <= 3 && sparse.iter().all(|p| p.1 >= 0.0));
+        assert!((sparse.iter().map(|p| p.1).sum::<f64>() - 1.0).abs() < 1e-9);
+        let best = best_sparse_convex(&a, &b, 3);
+        let got = convex_objective(&a, &b, &sparse);
+        assert!(got <= best + 1e-9 * best.abs().max(1.0), "sparse {got} vs best support {best}");
+        if convex_objective(&a, &b, &simplex_least_squares(&a, &b, 3)) > best + 1e-9 * best.abs().max(1.0) {
+            greedy_misses += 1;
+        }
+    }
+    // The cases the swaps are for exist in this family: the greedy drop misses some.
+    assert!(greedy_misses > 0, "the greedy solve found every best support; the test exercises nothing");
 }

@@ -166,7 +166,7 @@ pub fn solve_weights(
                     b[i] += lambda * prior[i];
                 }
             }
-            let w = simplex_least_squares(&a, &b, k);
+            let w = sparse_simplex_least_squares(&a, &b, k);
             let mut out: Vec<(u32, f32)> = w.into_iter().filter(|p| p.1 > 0.0).map(|(i, w)| (cands[i], w as f32)).collect();
             out.sort_by(|p, q| q.1.total_cmp(&p.1).then(p.0.cmp(&q.0)));
             out
@@ -213,6 +213,52 @@ pub fn simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Ve
         }
         return active.iter().enumerate().map(|(i, &p)| (p, w[i])).collect();
     }
+}
+
+/// w^T a w - 2 b^T w for the sparse weights `w`: the least-squares error up to a constant.
+fn quadratic_objective(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)]) -> f64 {
+    w.iter().map(|&(p, wp)| wp * (w.iter().map(|&(q, wq)| a[(p, q)] * wq).sum::<f64>() - 2.0 * b[p])).sum()
+}
+
+/// `simplex_least_squares`, then a local search over which `k` candidates are active: dropping
+/// the smallest weight first is greedy and can keep a bone that only stands in for a better one
+/// (a 1 % influence of the wrong joint), so every swap of an active bone for an inactive one is
+/// tried, the best improvement taken, until none improves.
+pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Vec<(usize, f64)> {
+    let c = a.nrows();
+    let mut best = simplex_least_squares(a, b, k);
+    if c <= k || best.len() < k {
+        return best;
+    }
+    let mut best_value = quadratic_objective(a, b, &best);
+    let scale = (0..c).map(|i| a[(i, i)].abs()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    for _round in 0..k {
+        let active: Vec<usize> = best.iter().map(|p| p.0).collect();
+        let mut improved: Option<(Vec<(usize, f64)>, f64)> = None;
+        for incoming in (0..c).filter(|i| !active.contains(i)) {
+            for out in 0..active.len() {
+                let mut subset = active.clone();
+                subset[out] = incoming;
+                let n = subset.len();
+                let sub_a = DMatrix::from_fn(n, n, |i, l| a[(subset[i], subset[l])]);
+                let sub_b = DVector::from_fn(n, |i, _| b[subset[i]]);
+                let w: Vec<(usize, f64)> = simplex_least_squares(&sub_a, &sub_b, k).into_iter().map(|(i, w)| (subset[i], w)).collect();
+                let value = quadratic_objective(a, b, &w);
+                let bar = improved.as_ref().map_or(best_value, |x| x.1);
+                if value < bar - 1e-12 * scale {
+                    improved = Some((w, value));
+                }
+            }
+        }
+        match improved {
+            Some((w, value)) => {
+                best = w;
+                best_value = value;
+            }
+            None => break,
+        }
+    }
+    best
 }
 
 /// Dense `influences` slots per vertex, heaviest first, renormalised to sum to one in f32.
