@@ -29,11 +29,22 @@ pub struct FitArgs {
     /// Alternations of weights and motion.
     #[arg(long, default_value_t = 3)]
     pub iterations: usize,
+    /// Pull of each vertex's weights towards its neighbours' (0: none, as for a given skeleton
+    /// whose painted weights need not be smooth).
+    #[arg(long, default_value_t = 1e-6, value_parser = non_negative)]
+    pub smoothness: f64,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Dual-quaternion skinning instead of linear blend skinning.
     #[arg(long)]
     pub dual_quaternion: bool,
+}
+
+fn non_negative(text: &str) -> std::result::Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err(format!("{text:?} is not a number >= 0")),
+    }
 }
 
 impl FitArgs {
@@ -43,6 +54,7 @@ impl FitArgs {
             target_rmse_pct: self.target_error,
             influences: self.influences,
             iterations: self.iterations,
+            smoothness: self.smoothness,
             seed: self.seed,
             method: if self.dual_quaternion { SkinningMethod::DualQuaternion } else { SkinningMethod::Linear },
             ..FitOptions::default()

@@ -64,3 +64,19 @@ def test_console_script_reads_usd_through_the_registered_reader(skelcache_cli, t
     info = json.loads(result.stdout)
     assert (info["format"], info["frames"], info["vertices"], info["faces"], info["fps"]) == ("usd", 3, 3, 1, 24.0)
     assert info["bbox"]["max"] == [1.0, 1.0, 1.0]
+
+
+def test_evaluate_with_a_given_skeleton_reaches_the_ground_truth(skelcache_cli):
+    """CesiumMan given its own skeleton (weights and motion solved) through the command line: the
+    cache is reproduced within 0.01% of the diagonal (issue 3), and a bad --smoothness is refused."""
+    from conftest import DATA
+
+    gltf = DATA / "gltf" / "CesiumMan.gltf"
+    result = run(skelcache_cli, "--quiet", "evaluate", str(gltf), "--skeleton", str(gltf), "--model", "none",
+                 "--iterations", "8", "--smoothness", "0", "--json")
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report["mode"] == "skeleton" and report["bones"] == 19
+    assert report["coarse"]["rmse_pct"] < 0.01, report["coarse"]
+    bad = run(skelcache_cli, "evaluate", str(gltf), "--smoothness=-1")
+    assert bad.returncode == 2 and "--smoothness" in bad.stderr
