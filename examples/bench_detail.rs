@@ -174,18 +174,16 @@ fn run() -> Result<()> {
             (0..p).map(|j| 0.5 * (z[a + j] + z[b + j])).collect()
         })
         .collect();
+    // As DetailModel::predict does: the coefficients of every frame, then one matrix product.
     let start = Instant::now();
-    let offsets: Vec<Vec<[f32; 3]>> = queries
-        .par_iter()
-        .map(|q| {
-            let (c, _) = model.predict(q);
-            basis.reconstruct(&c).chunks_exact(3).map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]).collect()
-        })
-        .collect();
+    let coefficients: Vec<Vec<f64>> = queries.par_iter().map(|q| model.predict(q).0).collect();
+    let mut offsets = vec![[0.0f32; 3]; queries.len() * args.predict_vertices];
+    basis.reconstruct_all_into(&coefficients, offsets.as_flattened_mut());
     let seconds = start.elapsed().as_secs_f64();
-    let checksum: f64 = offsets.iter().map(|o| o[0][0] as f64).sum();
-    println!("predict_vertices={} predict_frames={} predict_seconds={seconds:.4} (checksum {checksum:.3e})", args.predict_vertices, offsets.len());
-    println!("predict_fps={:.1}", offsets.len() as f64 / seconds);
+    let frames = queries.len();
+    let checksum: f64 = (0..frames).map(|f| offsets[f * args.predict_vertices][0] as f64).sum();
+    println!("predict_vertices={} predict_frames={frames} predict_seconds={seconds:.4} (checksum {checksum:.3e})", args.predict_vertices);
+    println!("predict_fps={:.1}", frames as f64 / seconds);
     Ok(())
 }
 
