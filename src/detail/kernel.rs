@@ -5,7 +5,7 @@
 //! Gradients are contracted with `dL/dK` (an `n x n` matrix the likelihood supplies) instead of
 //! forming the `n x n x q` tensor `dK/dX`: that keeps a gradient evaluation O(n^2 q).
 
-use faer::Mat;
+use faer::{Mat, MatRef};
 use rayon::prelude::*;
 
 fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
@@ -21,6 +21,18 @@ pub struct Rbf {
     pub log_lengthscale: f64,
 }
 
+/// s^2 exp(-d2 / (2 l^2)), exactly 0 where the exponential would leave the normal range: libm's
+/// exp takes its slow path for results near and below the smallest normal number, and far-apart
+/// points (a short lengthscale during the optimisation) made that most of the training time.
+fn rbf_value(variance: f64, half_inv_l2: f64, d2: f64) -> f64 {
+    let exponent = -half_inv_l2 * d2;
+    if exponent < -700.0 {
+        0.0
+    } else {
+        variance * exponent.exp()
+    }
+}
+
 impl Rbf {
     pub fn new(variance: f64, lengthscale: f64) -> Self {
         Rbf { log_variance: variance.ln(), log_lengthscale: lengthscale.ln() }
@@ -34,32 +46,35 @@ impl Rbf {
         self.log_lengthscale.exp()
     }
 
+    /// (s^2, 1 / (2 l^2)): k(a, b) = s^2 exp(-|a - b|^2 / (2 l^2)). Hoisted out of the loops that
+    /// fill matrices: two of the three exponentials per pair were these constants.
+    fn scales(&self) -> (f64, f64) {
+        (self.variance(), 0.5 * (-2.0 * self.log_lengthscale).exp())
+    }
+
     /// k(a, b) for one pair.
     pub fn eval(&self, a: &[f64], b: &[f64]) -> f64 {
-        let l2 = (2.0 * self.log_lengthscale).exp();
-        self.variance() * (-0.5 * squared_distance(a, b) / l2).exp()
+        let (variance, half_inv_l2) = self.scales();
+        rbf_value(variance, half_inv_l2, squared_distance(a, b))
     }
 
     /// The `m x n` matrix k(a_i, x_j) between the points of `a` and of `x` (dimension `q`), rows in
     /// parallel: a batch prediction's cross-covariances.
     pub fn cross_matrix(&self, a: &[f64], x: &[f64], q: usize) -> Mat<f64> {
         let (m, n) = (a.len() / q, x.len() / q);
-        let (variance, half_inv_l2) = (self.variance(), 0.5 * (-2.0 * self.log_lengthscale).exp());
-        let rows: Vec<Vec<f64>> = a
-            .par_chunks_exact(q)
-            .map(|ai| x.chunks_exact(q).map(|xj| variance * (-half_inv_l2 * squared_distance(ai, xj)).exp()).collect())
-            .collect();
+        let rows: Vec<Vec<f64>> = a.par_chunks_exact(q).map(|ai| self.cross(ai, x, q)).collect();
         Mat::from_fn(m, n, |i, j| rows[i][j])
     }
 
     /// The `n x n` matrix over the points of `x` (dimension `q`).
     pub fn matrix(&self, x: &[f64], q: usize) -> Mat<f64> {
         let n = x.len() / q;
+        let (variance, half_inv_l2) = self.scales();
         let mut k = Mat::<f64>::zeros(n, n);
         for i in 0..n {
-            k[(i, i)] = self.variance();
+            k[(i, i)] = variance;
             for j in 0..i {
-                let v = self.eval(&x[i * q..(i + 1) * q], &x[j * q..(j + 1) * q]);
+                let v = rbf_value(variance, half_inv_l2, squared_distance(&x[i * q..(i + 1) * q], &x[j * q..(j + 1) * q]));
                 k[(i, j)] = v;
                 k[(j, i)] = v;
             }
@@ -69,7 +84,8 @@ impl Rbf {
 
     /// The values k(a_i, x_j) for one point `a` against every point of `x`.
     pub fn cross(&self, a: &[f64], x: &[f64], q: usize) -> Vec<f64> {
-        x.chunks_exact(q).map(|xj| self.eval(a, xj)).collect()
+        let (variance, half_inv_l2) = self.scales();
+        x.chunks_exact(q).map(|xj| rbf_value(variance, half_inv_l2, squared_distance(a, xj))).collect()
     }
 
     /// Given `k` (this kernel's matrix over `x`) and `g = dL/dK` (symmetric), adds dL/dx to `dx`
@@ -117,9 +133,13 @@ impl Linear {
         self.variance() * a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>()
     }
 
+    /// c X X^T, one matrix product.
     pub fn matrix(&self, x: &[f64], q: usize) -> Mat<f64> {
         let n = x.len() / q;
-        Mat::from_fn(n, n, |i, j| self.eval(&x[i * q..(i + 1) * q], &x[j * q..(j + 1) * q]))
+        let points = MatRef::from_row_major_slice(x, n, q);
+        let mut k = points * points.transpose();
+        k *= faer::Scale(self.variance());
+        k
     }
 
     /// Adds dL/dx to `dx` for `g = dL/dK` and returns dL/dlog c.
