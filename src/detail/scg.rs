@@ -37,6 +37,7 @@ pub fn scg_minimise<F>(mut objective: F, x0: Vec<f64>, options: &ScgOptions) -> 
 where
     F: FnMut(&[f64]) -> Option<(f64, Vec<f64>)>,
 {
+    let _sequential = SequentialLinearAlgebra::new();
     let n = x0.len();
     let sigma0 = 1e-4;
     let (beta_min, beta_max) = (1e-15, 1e100);
@@ -118,4 +119,24 @@ where
         }
     }
     Some(ScgResult { x, value: f_old, iterations, trace })
+}
+
+/// faer runs single-threaded while it lives, and as before afterwards. The objectives here are
+/// hundreds of small factorisations and products (matrices of a few hundred rows): waking threads
+/// for each cost more than it saved (the sgplvm of the GPy benchmark trained 2.5x faster without).
+/// The setting is process-wide; a concurrent user of faer would only run slower, never differently.
+struct SequentialLinearAlgebra(faer::Par);
+
+impl SequentialLinearAlgebra {
+    fn new() -> Self {
+        let previous = faer::get_global_parallelism();
+        faer::set_global_parallelism(faer::Par::Seq);
+        SequentialLinearAlgebra(previous)
+    }
+}
+
+impl Drop for SequentialLinearAlgebra {
+    fn drop(&mut self) {
+        faer::set_global_parallelism(self.0);
+    }
 }
