@@ -5,7 +5,8 @@ Same input, same bone count, 4 influences. skelcache runs as a process (`skelcac
 timed by its own `seconds` (fit only) and by the wall clock (reading included); Dem Bones runs
 through the py-dem-bones 0.13.1 wheel (`pip install py-dem-bones==0.13.1`) on the positions that
 `skelcache.read` returns. Errors are DESIGN.md section 7's: RMS and largest vertex error over all
-frames, in percent of frame 0's bounding-box diagonal. One row per input, with the ratios.
+frames, in percent of frame 0's bounding-box diagonal. One row per input, with the ratios; each
+side runs --repeat times (default 3) and its fastest time counts.
 
     python bench/rig_vs_dembones.py                      # synthetic character, Fox, CesiumMan
     python bench/rig_vs_dembones.py --bones 20 a.pc2:a.obj b.glb
@@ -119,7 +120,8 @@ def run_dem_bones(positions: np.ndarray, faces: list[list[int]], bones: int, ite
 
 
 def run_skelcache(binary: str, path: Path, topology: Path | None, regions: Path | None, bones: int) -> tuple[dict, float]:
-    cmd = [binary, "evaluate", str(path), "--bones", str(bones), "--influences", "4", "--json"]
+    # --model none: this bench compares the rig; the detail model is the other benches' business.
+    cmd = [binary, "evaluate", str(path), "--bones", str(bones), "--influences", "4", "--model", "none", "--json"]
     if topology:
         cmd += ["--topology", str(topology)]
     if regions:
@@ -140,6 +142,7 @@ def main() -> int:
     parser.add_argument("--skelcache", help="the skelcache binary (default: target/release/skelcache)")
     parser.add_argument("--frames", type=int, default=400, help="frames of the synthetic character")
     parser.add_argument("--no-package", action="store_true", help="read PC2 + OBJ inputs with numpy, not skelcache.read")
+    parser.add_argument("--repeat", type=int, default=3, help="runs of each side per input; the fastest counts")
     args = parser.parse_args()
     binary = find_binary(args.skelcache)
 
@@ -162,8 +165,11 @@ def main() -> int:
     rows = []
     for name, path, topology, regions in inputs:
         positions, faces = read_input(path, topology, not args.no_package)
-        ours, wall = run_skelcache(binary, path, topology, regions, args.bones)
-        approx, db_seconds = run_dem_bones(positions, faces, args.bones, args.iterations)
+        # Both sides are deterministic: the repeats only take the machine's noise out of the times.
+        runs = [run_skelcache(binary, path, topology, regions, args.bones) for _ in range(max(1, args.repeat))]
+        ours, wall = min(runs, key=lambda r: r[0]["seconds"])
+        peer = [run_dem_bones(positions, faces, args.bones, args.iterations) for _ in range(max(1, args.repeat))]
+        approx, db_seconds = min(peer, key=lambda r: r[1])
         db_rmse, db_max = errors(positions, approx)
         row = {
             "input": name,

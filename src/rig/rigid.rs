@@ -52,7 +52,14 @@ impl RigidFitSums {
         self.weight += w;
         self.src += w * s;
         self.dst += w * d;
-        self.cross += w * d * s.transpose();
+        // The outer product written out: nalgebra's w * d * s^T builds two temporaries, and this
+        // is the innermost loop of the motion segmentation.
+        for c in 0..3 {
+            let ws = w * s[c];
+            for r in 0..3 {
+                self.cross[(r, c)] += d[r] * ws;
+            }
+        }
     }
 
     pub fn weight(&self) -> f64 {
