@@ -21,16 +21,9 @@ pub struct Rbf {
     pub log_lengthscale: f64,
 }
 
-/// s^2 exp(-d2 / (2 l^2)), exactly 0 where the exponential would leave the normal range: libm's
-/// exp takes its slow path for results near and below the smallest normal number, and far-apart
-/// points (a short lengthscale during the optimisation) made that most of the training time.
+/// s^2 exp(-d2 / (2 l^2)), from the constants `Rbf::scales` gives once per matrix.
 fn rbf_value(variance: f64, half_inv_l2: f64, d2: f64) -> f64 {
-    let exponent = -half_inv_l2 * d2;
-    if exponent < -700.0 {
-        0.0
-    } else {
-        variance * exponent.exp()
-    }
+    variance * (-half_inv_l2 * d2).exp()
 }
 
 impl Rbf {
@@ -46,8 +39,7 @@ impl Rbf {
         self.log_lengthscale.exp()
     }
 
-    /// (s^2, 1 / (2 l^2)): k(a, b) = s^2 exp(-|a - b|^2 / (2 l^2)). Hoisted out of the loops that
-    /// fill matrices: two of the three exponentials per pair were these constants.
+    /// (s^2, 1 / (2 l^2)): k(a, b) = s^2 exp(-|a - b|^2 / (2 l^2)), taken once per matrix.
     fn scales(&self) -> (f64, f64) {
         (self.variance(), 0.5 * (-2.0 * self.log_lengthscale).exp())
     }
