@@ -5,7 +5,7 @@
 mod rig_common;
 
 use skelcache::math::metrics::compare;
-use skelcache::math::skinning::linear_blend;
+use skelcache::math::skinning::skin_frame;
 use skelcache::rig::{fit_rig, FitOptions, SkeletonSource};
 
 fn main() {
@@ -16,7 +16,7 @@ fn main() {
     let seconds = start.elapsed().as_secs_f64();
     let mut approx = anim.clone();
     for f in 0..anim.frame_count() {
-        let p = linear_blend(&fit.rig.rest_positions, &fit.rig.weights, &fit.rig.skinning_matrices(f));
+        let p = skin_frame(&fit.rig, f);
         approx.frame_mut(f).copy_from_slice(&p);
     }
     let report = compare(&anim, &approx, None);

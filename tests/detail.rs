@@ -15,7 +15,7 @@ use skelcache::detail::residuals::{apply_offsets, frame_residuals, residual_matr
 use skelcache::detail::scg::{scg_minimise, ScgOptions};
 use skelcache::detail::sgplvm::{sgplvm_objective, transitions_of_frames, Sgplvm, SgplvmOptions, SgplvmProblem, SgplvmTerms, HYPER_PARAMETERS};
 use skelcache::detail::{fit_detail_model, DetailOptions, ModelKind};
-use skelcache::math::skinning::linear_blend;
+use skelcache::math::skinning::skin;
 use skelcache::model::{MeshAnimation, Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
 
 /// Deterministic pseudo-random numbers in [-1, 1).
@@ -333,7 +333,7 @@ fn character(frames: usize) -> (MeshAnimation, Rig) {
             .zip(&detail)
             .map(|(p, d)| [p[0] + d[0] as f32, p[1] + d[1] as f32, p[2] + d[2] as f32])
             .collect();
-        out.push(linear_blend(&moved, &rig.weights, &rig.skinning_matrices(f)));
+        out.push(skin(&moved, &rig.weights, &rig.skinning_matrices(f), SkinningMethod::Linear));
     }
     (MeshAnimation::new("tube", None, out, 24.0, 0.0).unwrap(), rig)
 }
@@ -345,7 +345,7 @@ fn rest_space_residuals_reproduce_the_input_through_skinning() {
         let r = frame_residuals(&anim, &rig, f, ResidualSpace::Rest).unwrap();
         // Independent check: the crate's plain LBS of rest + offset.
         let moved: Vec<[f32; 3]> = rig.rest_positions.iter().zip(&r).map(|(p, o)| [p[0] + o[0] as f32, p[1] + o[1] as f32, p[2] + o[2] as f32]).collect();
-        let skinned = linear_blend(&moved, &rig.weights, &rig.skinning_matrices(f));
+        let skinned = skin(&moved, &rig.weights, &rig.skinning_matrices(f), SkinningMethod::Linear);
         for (v, (a, b)) in skinned.iter().zip(anim.frame(f)).enumerate() {
             for k in 0..3 {
                 assert!((a[k] - b[k]).abs() < 2e-5, "frame {f} vertex {v}: {a:?} vs {b:?}");
@@ -359,7 +359,7 @@ fn rest_space_residuals_reproduce_the_input_through_skinning() {
         }
         // World space: plain skinning plus the offset, and apply_offsets inverts both.
         let w = frame_residuals(&anim, &rig, f, ResidualSpace::World).unwrap();
-        let plain = linear_blend(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f));
+        let plain = skin(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f), SkinningMethod::Linear);
         for ((p, o), x) in plain.iter().zip(&w).zip(anim.frame(f)) {
             for k in 0..3 {
                 assert!((p[k] as f64 + o[k] - x[k] as f64).abs() < 2e-5);
@@ -488,7 +488,7 @@ fn sgplvm_fits_a_known_latent_trajectory_and_predicts_held_out_frames() {
         let features: Vec<f64> = (0..z.ncols()).map(|k| z[(t, k)]).collect();
         let (c, v) = model.predict(&features);
         assert!(v < 0.5, "held-out frame {t} inside the trajectory has relative variance {v}");
-        let r = pca.basis.reconstruct(&c);
+        let r = reconstruct_row(&pca.basis, &c);
         for j in 0..y.ncols() {
             err += (r[j] - y[(t, j)]).powi(2);
             spread += (pca.basis.mean[j] - y[(t, j)]).powi(2);
@@ -513,7 +513,7 @@ fn detail_error(kind: ModelKind, space: ResidualSpace) -> (f64, f64, skelcache::
     let (mut hybrid, mut coarse) = (0.0, 0.0);
     for (i, &f) in test.iter().enumerate() {
         let rebuilt = &meshes[i];
-        let skinned = linear_blend(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f));
+        let skinned = skin(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f), SkinningMethod::Linear);
         for ((a, s), x) in rebuilt.iter().zip(&skinned).zip(anim.frame(f)) {
             for k in 0..3 {
                 hybrid += ((a[k] - x[k]) as f64).powi(2);
@@ -635,6 +635,17 @@ fn bad_training_requests_are_refused_with_the_reason() {
     assert!(e.contains("frame 5") && e.contains("joint"), "{e}");
 }
 
+/// mean + sum_k c_k b_k, one row in f64: the reference the library's matrix product is checked against.
+fn reconstruct_row(basis: &skelcache::detail::PcaBasis, coefficients: &[f64]) -> Vec<f64> {
+    let mut y = basis.mean.clone();
+    for (c, b) in coefficients.iter().zip(basis.components.chunks_exact(basis.dimension)) {
+        for (yk, &bk) in y.iter_mut().zip(b) {
+            *yk += c * bk as f64;
+        }
+    }
+    y
+}
+
 #[test]
 fn reconstruct_all_into_equals_row_by_row_reconstruction() {
     use skelcache::detail::PcaBasis;
@@ -651,7 +662,7 @@ fn reconstruct_all_into_equals_row_by_row_reconstruction() {
     let mut all = vec![0.0f32; coefficients.len() * d];
     basis.reconstruct_all_into(&coefficients, &mut all);
     for (row, c) in all.chunks_exact(d).zip(&coefficients) {
-        for (a, b) in row.iter().zip(basis.reconstruct(c)) {
+        for (a, b) in row.iter().zip(reconstruct_row(&basis, c)) {
             assert!((*a as f64 - b).abs() <= 1e-6 * b.abs().max(1.0), "{a} vs {b}");
         }
     }

@@ -7,8 +7,8 @@ mod rig_common;
 use nalgebra::{Rotation3, Vector3};
 use rig_common::{chain_rig, rigid_pieces};
 use skelcache::math::metrics::compare;
-use skelcache::math::skinning::linear_blend;
-use skelcache::model::{MeshAnimation, Rig, Topology};
+use skelcache::math::skinning::skin;
+use skelcache::model::{MeshAnimation, Rig, SkinningMethod, Topology};
 use skelcache::rig::rigid::fit_rigid;
 use skelcache::rig::weights::dominant_bone;
 use skelcache::rig::{fit_rig, solve_motion, FitOptions, SkeletonSource};
@@ -265,7 +265,6 @@ fn bad_requests_are_refused() {
 #[test]
 fn dual_quaternion_skinning_blends_rotations_rigidly() {
     use nalgebra::Matrix4;
-    use skelcache::math::skinning::dual_quaternion;
     use skelcache::model::SkinWeights;
     // Two bones: identity, and a quarter turn about z through (0, 0, 5) plus a lift of 2 along z.
     // Halfway, DQS gives the eighth turn (and half the lift): the point keeps its distance from
@@ -274,7 +273,7 @@ fn dual_quaternion_skinning_blends_rotations_rigidly() {
     let mats = vec![Matrix4::identity(), turn];
     let weights = SkinWeights { influences: 2, joint_indices: vec![0, 1, 0, 1], weights: vec![0.5, 0.5, 0.0, 1.0] };
     let rest = [[1.0f32, 0.0, 0.0], [0.0, 3.0, 1.0]];
-    let dq = dual_quaternion(&rest, &weights, &mats);
+    let dq = skin(&rest, &weights, &mats, SkinningMethod::DualQuaternion);
     let h = std::f32::consts::FRAC_1_SQRT_2;
     let expect = [h, h, 1.0];
     for k in 0..3 {
@@ -285,7 +284,7 @@ fn dual_quaternion_skinning_blends_rotations_rigidly() {
     for k in 0..3 {
         assert!((dq[1][k] as f64 - full[k]).abs() < 1e-5, "{:?} vs {full:?}", dq[1]);
     }
-    let lbs = linear_blend(&rest, &weights, &mats);
+    let lbs = skin(&rest, &weights, &mats, SkinningMethod::Linear);
     let r = (lbs[0][0].powi(2) + lbs[0][1].powi(2)).sqrt();
     assert!((r - h).abs() < 1e-5, "linear blending shrinks to {r}");
 }
@@ -420,7 +419,7 @@ fn synthetic_character_error_is_dominated_by_skirt_and_jiggle() {
 
 #[test]
 fn dual_quaternion_fit_reproduces_a_dual_quaternion_rig() {
-    use skelcache::model::SkinningMethod;
+
     let (_, mut truth) = chain_rig(4, 30, 6, 12);
     truth.method = SkinningMethod::DualQuaternion;
     let frames: Vec<Vec<[f32; 3]>> = (0..truth.frame_count()).map(|f| skelcache::math::skinning::skin_frame(&truth, f)).collect();

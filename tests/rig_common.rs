@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use nalgebra::{Matrix4, Rotation3, Translation3, Vector3};
-use skelcache::math::skinning::linear_blend;
+use skelcache::math::skinning::skin;
 use skelcache::model::{MeshAnimation, Rig, Skeleton, SkinWeights, SkinningMethod, Topology, Transform};
 
 /// A tube along +x made of `segments` bones of length `length`, radius `radius`, `rings_per_segment`
@@ -74,7 +74,7 @@ pub fn chain_rig(segments: usize, frames: usize, rings_per_segment: usize, aroun
 /// The point cache of a rig: linear blend skinning of every frame.
 pub fn bake(rig: &Rig, topology: Option<Topology>, name: &str) -> MeshAnimation {
     let frames: Vec<Vec<[f32; 3]>> =
-        (0..rig.frame_count()).map(|f| linear_blend(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f))).collect();
+        (0..rig.frame_count()).map(|f| skin(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f), SkinningMethod::Linear)).collect();
     MeshAnimation::new(name, topology, frames, 30.0, 0.0).expect("a valid baked cache")
 }
 

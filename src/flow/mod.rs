@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 use crate::formats::{self, gltf, Format, ReadOptions};
 use rayon::prelude::*;
 
-use crate::math::skinning::{skin, skin_in_place};
+use crate::math::skinning::skin_in_place;
 use crate::model::{Rig, Skeleton};
 
 /// A skeleton given by the user, with its bind-pose mesh and weights when the file has them.
@@ -39,36 +39,29 @@ pub fn read_given_skeleton(path: &Path) -> Result<GivenSkeleton> {
     }
 }
 
-/// The rig's mesh at its frame `f` with rest-space `offsets` added before skinning, as UsdSkel
-/// applies blend shapes (linear or dual-quaternion, by the rig's method).
-pub fn skin_with_rest_offsets(rig: &Rig, f: usize, offsets: Option<&[[f32; 3]]>) -> Vec<[f32; 3]> {
-    let matrices = rig.skinning_matrices(f);
-    match offsets {
-        None => skin(&rig.rest_positions, &rig.weights, &matrices, rig.method),
-        Some(offsets) => {
-            let rest: Vec<[f32; 3]> =
-                rig.rest_positions.iter().zip(offsets).map(|(p, o)| [p[0] + o[0], p[1] + o[1], p[2] + o[2]]).collect();
-            skin(&rest, &rig.weights, &matrices, rig.method)
-        }
+/// Frame `f` of the rig's mesh, written over `points`, which hold the frame's rest-space offsets
+/// (added to the rest mesh before skinning, as UsdSkel applies blend shapes; linear or
+/// dual-quaternion by the rig's method).
+fn skin_offsets_in_place(rig: &Rig, f: usize, points: &mut [[f32; 3]]) {
+    for (p, r) in points.iter_mut().zip(&rig.rest_positions) {
+        *p = [p[0] + r[0], p[1] + r[1], p[2] + r[2]];
     }
+    skin_in_place(points, &rig.weights, &rig.skinning_matrices(f), rig.method);
+}
+
+/// The rig's mesh at its frame `f` with rest-space `offsets` (or none) added before skinning.
+pub fn skin_with_rest_offsets(rig: &Rig, f: usize, offsets: Option<&[[f32; 3]]>) -> Vec<[f32; 3]> {
+    let mut points = offsets.map_or_else(|| vec![[0.0; 3]; rig.rest_positions.len()], |o| o.to_vec());
+    skin_offsets_in_place(rig, f, &mut points);
+    points
 }
 
 /// Every frame of the rig's mesh, one after the other (`frames x V`), with rest-space offsets
-/// (`frames x V`, or none) added before skinning: `skin_with_rest_offsets` for a whole bake,
-/// computed in the offsets' own buffer so that no second frame-sized array is allocated.
+/// (`frames x V`, or none): `skin_with_rest_offsets` for a whole bake, computed in the offsets'
+/// own buffer so that no second frame-sized array is allocated.
 pub fn skin_all_with_rest_offsets(rig: &Rig, offsets: Option<Vec<[f32; 3]>>) -> Vec<[f32; 3]> {
     let v = rig.rest_positions.len();
-    let mut points = match offsets {
-        Some(mut offsets) => {
-            offsets.par_chunks_mut(v.max(1)).for_each(|frame| {
-                for (p, r) in frame.iter_mut().zip(&rig.rest_positions) {
-                    *p = [p[0] + r[0], p[1] + r[1], p[2] + r[2]];
-                }
-            });
-            offsets
-        }
-        None => rig.rest_positions.repeat(rig.frame_count()),
-    };
-    points.par_chunks_mut(v.max(1)).enumerate().for_each(|(f, frame)| skin_in_place(frame, &rig.weights, &rig.skinning_matrices(f), rig.method));
+    let mut points = offsets.unwrap_or_else(|| vec![[0.0; 3]; v * rig.frame_count()]);
+    points.par_chunks_mut(v.max(1)).enumerate().for_each(|(f, frame)| skin_offsets_in_place(rig, f, frame));
     points
 }

@@ -7,14 +7,8 @@ use rayon::prelude::*;
 
 use crate::model::{Rig, SkinWeights, SkinningMethod, Transform};
 
-/// Linear blend skinning of `rest` with per-joint `matrices` (world * bind^-1).
-pub fn linear_blend(rest: &[[f32; 3]], weights: &SkinWeights, matrices: &[Transform]) -> Vec<[f32; 3]> {
-    let mut points = rest.to_vec();
-    linear_blend_in_place(&mut points, weights, matrices);
-    points
-}
-
-/// `linear_blend` overwriting the rest positions in `points` with the skinned ones.
+/// Linear blend skinning with per-joint `matrices` (world * bind^-1), overwriting the rest
+/// positions in `points` with the skinned ones.
 pub fn linear_blend_in_place(points: &mut [[f32; 3]], weights: &SkinWeights, matrices: &[Transform]) {
     // The affine rows of each matrix, so the inner loop is 12 multiply-adds per influence, without
     // the homogeneous divide of `Matrix4::transform_point`.
@@ -44,16 +38,10 @@ pub fn dual_quaternion_of(matrix: &Transform) -> (Quaternion<f64>, Quaternion<f6
     (real, dual)
 }
 
-/// Dual-quaternion skinning of `rest` with per-joint rigid `matrices` (world * bind^-1): the
+/// Dual-quaternion skinning with per-joint rigid `matrices` (world * bind^-1): the
 /// vertex's weighted dual quaternions are summed (each flipped into the hemisphere of the heaviest
-/// influence) and normalised into one rigid motion.
-pub fn dual_quaternion(rest: &[[f32; 3]], weights: &SkinWeights, matrices: &[Transform]) -> Vec<[f32; 3]> {
-    let mut points = rest.to_vec();
-    dual_quaternion_in_place(&mut points, weights, matrices);
-    points
-}
-
-/// `dual_quaternion` overwriting the rest positions in `points` with the skinned ones.
+/// influence) and normalised into one rigid motion. Overwrites the rest
+/// positions in `points` with the skinned ones.
 pub fn dual_quaternion_in_place(points: &mut [[f32; 3]], weights: &SkinWeights, matrices: &[Transform]) {
     let dq: Vec<(Quaternion<f64>, Quaternion<f64>)> = matrices.iter().map(dual_quaternion_of).collect();
     points.par_iter_mut().enumerate().for_each(|(v, point)| {

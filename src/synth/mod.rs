@@ -16,7 +16,7 @@ pub mod skeleton;
 use nalgebra::{Point3, Vector3};
 
 use crate::error::{Error, Result};
-use crate::math::skinning::linear_blend;
+use crate::math::skinning::skin;
 use crate::model::{MeshAnimation, Rig, SkinningMethod, UpAxis};
 
 pub use body::{Capsule, LEG_CAPSULES};
@@ -86,7 +86,7 @@ pub fn generate(options: &SynthOptions) -> Result<SynthCharacter> {
     let frames = options.frames;
     let matrices: Vec<_> = (0..frames).map(|f| truth.skinning_matrices(f)).collect();
     let skinning: Vec<Vec<[f32; 3]>> =
-        matrices.iter().map(|m| linear_blend(&truth.rest_positions, &truth.weights, m)).collect();
+        matrices.iter().map(|m| skin(&truth.rest_positions, &truth.weights, m, SkinningMethod::Linear)).collect();
 
     // Belly: the offset rides on the spine in rest space, so it is skinned like the flesh it moves.
     let spine_world: Vec<_> = (0..frames).map(|f| truth.joint_world_of_frame(f)[skeleton::SPINE]).collect();
