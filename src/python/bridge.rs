@@ -5,11 +5,11 @@
 use std::path::Path;
 
 use numpy::ndarray::{Array2, Array3, Array4};
-use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
-use super::{animation_dict, contiguous, exception_message, topology_from, transforms_array};
+use super::{animation_dict, exception_message, topology_from, transforms_array, with_array};
 use crate::error::{Error, Result};
 use crate::formats::bridge::Bridge;
 use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
@@ -72,13 +72,7 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
 
 /// A numpy array (any dtype numpy converts to `dtype`, the name of `T`) as flat values with its shape.
 fn number_array<T: numpy::Element + Copy>(obj: &Bound<'_, PyAny>, dtype: &str, what: &str, context: &Path) -> Result<(Vec<T>, Vec<usize>)> {
-    let bad = |msg: String| Error::format(context, None, format!("{what}: {msg}"));
-    let array = contiguous(obj, dtype).map_err(|e| bad(format!("not a number array: {e}")))?;
-    let array = array.downcast::<PyArrayDyn<T>>().map_err(|e| bad(format!("not a number array: {e}")))?;
-    let shape = array.shape().to_vec();
-    let readonly = array.readonly();
-    let flat = readonly.as_slice().map_err(|e| bad(format!("not contiguous: {e}")))?.to_vec();
-    Ok((flat, shape))
+    with_array(obj, dtype, what, &context.display().to_string(), |flat: &[T], shape| Ok((flat.to_vec(), shape.to_vec())))
 }
 
 fn f64_array(obj: &Bound<'_, PyAny>, what: &str, context: &Path) -> Result<(Vec<f64>, Vec<usize>)> {

@@ -133,38 +133,46 @@ fn contiguous<'py>(obj: &Bound<'py, PyAny>, dtype: &str) -> PyResult<Bound<'py, 
     py.import("numpy")?.getattr("ascontiguousarray")?.call((obj,), Some(&kwargs))
 }
 
-fn positions_from(obj: &Bound<'_, PyAny>, context: &str) -> Result<(Vec<Vec<[f32; 3]>>, usize)> {
-    let bad = |msg: String| Error::invalid(context, msg);
-    let array = contiguous(obj, "float32").map_err(|e| bad(format!("positions are not a float array: {e}")))?;
-    let array = array.downcast::<PyArrayDyn<f32>>().map_err(|e| bad(format!("positions are not a float array: {e}")))?;
+/// `obj` as a contiguous numpy array of `dtype` (the name of `T`), lent to `use_array` as its flat
+/// values and shape: every numpy input goes through here, and only the callers that keep the data
+/// copy it.
+fn with_array<T: numpy::Element, R>(
+    obj: &Bound<'_, PyAny>,
+    dtype: &str,
+    what: &str,
+    context: &str,
+    use_array: impl FnOnce(&[T], &[usize]) -> Result<R>,
+) -> Result<R> {
+    let bad = |msg: String| Error::invalid(context, format!("{what}: {msg}"));
+    let array = contiguous(obj, dtype).map_err(|e| bad(format!("not a {dtype} array: {e}")))?;
+    let array = array.downcast::<PyArrayDyn<T>>().map_err(|e| bad(format!("not a {dtype} array: {e}")))?;
     let shape = array.shape().to_vec();
-    if shape.len() != 3 || shape[2] != 3 {
-        return Err(bad(format!("positions must have shape (frames, vertices, 3), got {shape:?}")));
-    }
     let readonly = array.readonly();
-    let flat = readonly.as_slice().map_err(|e| bad(format!("positions are not contiguous: {e}")))?;
-    let vertices = shape[1];
-    let frames = flat
-        .chunks_exact((vertices * 3).max(1))
-        .take(shape[0])
-        .map(|frame| frame.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect())
-        .collect();
-    Ok((frames, vertices))
+    let flat = readonly.as_slice().map_err(|e| bad(format!("not contiguous: {e}")))?;
+    use_array(flat, &shape)
+}
+
+/// Positions (frames, vertices, 3) as frames of points, with the vertex count.
+fn positions_from(obj: &Bound<'_, PyAny>, context: &str) -> Result<(Vec<Vec<[f32; 3]>>, usize)> {
+    with_array(obj, "float32", "positions", context, |flat: &[f32], shape| {
+        if shape.len() != 3 || shape[2] != 3 {
+            return Err(Error::invalid(context, format!("positions must have shape (frames, vertices, 3), got {shape:?}")));
+        }
+        let frames = flat.as_chunks::<3>().0.chunks_exact(shape[1].max(1)).take(shape[0]).map(|frame| frame.to_vec()).collect();
+        Ok((frames, shape[1]))
+    })
 }
 
 fn indices_from(obj: &Bound<'_, PyAny>, what: &str, context: &str) -> Result<Vec<u32>> {
-    let bad = |msg: String| Error::invalid(context, msg);
-    let array = contiguous(obj, "int64").map_err(|e| bad(format!("{what} is not an integer array: {e}")))?;
-    let array = array.downcast::<PyArrayDyn<i64>>().map_err(|e| bad(format!("{what} is not an integer array: {e}")))?;
-    if array.ndim() != 1 {
-        return Err(bad(format!("{what} must be one-dimensional, got shape {:?}", array.shape())));
-    }
-    let readonly = array.readonly();
-    let flat = readonly.as_slice().map_err(|e| bad(format!("{what} is not contiguous: {e}")))?;
-    flat.iter()
-        .enumerate()
-        .map(|(k, &i)| u32::try_from(i).map_err(|_| bad(format!("{what}[{k}] = {i} is out of range"))))
-        .collect()
+    with_array(obj, "int64", what, context, |flat: &[i64], shape| {
+        if shape.len() != 1 {
+            return Err(Error::invalid(context, format!("{what} must be one-dimensional, got shape {shape:?}")));
+        }
+        flat.iter()
+            .enumerate()
+            .map(|(k, &i)| u32::try_from(i).map_err(|_| Error::invalid(context, format!("{what}[{k}] = {i} is out of range"))))
+            .collect()
+    })
 }
 
 fn topology_from(counts: Option<&Bound<'_, PyAny>>, indices: Option<&Bound<'_, PyAny>>, context: &str) -> Result<Option<Topology>> {
@@ -369,26 +377,24 @@ fn register_reader(format_name: &str, reader: Bound<'_, PyAny>) -> PyResult<()> 
 /// computed in parallel on the array's own buffer.
 #[pyfunction]
 fn frame_bounds<'py>(py: Python<'py>, positions: Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    let array = contiguous(&positions, "float32")?;
-    let array = array.downcast::<PyArrayDyn<f32>>()?;
-    let shape = array.shape().to_vec();
-    if shape.len() != 3 || shape[2] != 3 || shape[1] == 0 {
-        return Err(SkelcacheError::new_err(format!("positions must have shape (frames, vertices >= 1, 3), got {shape:?}")));
-    }
-    let readonly = array.readonly();
-    let flat = readonly.as_slice().map_err(|e| SkelcacheError::new_err(e.to_string()))?;
-    let bounds: Vec<f32> = py.detach(|| {
+    let (frames, bounds) = with_array(&positions, "float32", "positions", "frame_bounds", |flat: &[f32], shape| {
+        if shape.len() != 3 || shape[2] != 3 || shape[1] == 0 {
+            return Err(Error::invalid("frame_bounds", format!("positions must have shape (frames, vertices >= 1, 3), got {shape:?}")));
+        }
         use rayon::prelude::*;
-        flat.as_chunks::<3>()
+        let bounds: Vec<f32> = flat
+            .as_chunks::<3>()
             .0
             .par_chunks_exact(shape[1])
             .flat_map_iter(|frame| {
                 let (lo, hi) = crate::model::bounds_of(frame);
                 lo.into_iter().chain(hi)
             })
-            .collect()
-    });
-    let out = Array3::from_shape_vec((shape[0], 2, 3), bounds).map_err(|e| SkelcacheError::new_err(e.to_string()))?;
+            .collect();
+        Ok((shape[0], bounds))
+    })
+    .map_err(to_py_err)?;
+    let out = Array3::from_shape_vec((frames, 2, 3), bounds).map_err(|e| SkelcacheError::new_err(e.to_string()))?;
     Ok(out.into_pyarray(py).into_any())
 }
 
