@@ -220,12 +220,14 @@ fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], op
                 sum = f64::INFINITY;
                 break;
             };
-            for &i in &test {
-                let mut z = raw[i * p..(i + 1) * p].to_vec();
-                norm.apply(&mut z);
-                let (c, _) = regressor.predict(&z);
-                let r = pca.basis.reconstruct(&c);
-                sum += (0..y.ncols()).map(|j| (y[(i, j)] - r[j]).powi(2)).sum::<f64>();
+            // Predicted and reconstructed the way `DetailModel::predict` does it.
+            let mut z_test: Vec<f64> = test.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
+            norm.apply(&mut z_test);
+            let coefficients: Vec<Vec<f64>> = regressor.predict_all(&z_test, p).into_iter().map(|(c, _)| c).collect();
+            let mut rebuilt = vec![0.0f32; test.len() * y.ncols()];
+            pca.basis.reconstruct_all_into(&coefficients, &mut rebuilt);
+            for (&i, r) in test.iter().zip(rebuilt.chunks_exact(y.ncols().max(1))) {
+                sum += (0..y.ncols()).map(|j| (y[(i, j)] - r[j] as f64).powi(2)).sum::<f64>();
                 count += y.ncols() / 3;
             }
         }

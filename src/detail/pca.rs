@@ -81,19 +81,6 @@ impl PcaBasis {
             matmul(out, Accum::Add, components, c.as_ref(), 1.0, Par::rayon(0));
         }
     }
-
-    /// The row of `dimension` values that `coefficients` stand for.
-    pub fn reconstruct(&self, coefficients: &[f64]) -> Vec<f64> {
-        let mut y = self.mean.clone();
-        for (c, b) in coefficients.iter().zip(self.components.chunks_exact(self.dimension)) {
-            if *c != 0.0 {
-                for (yk, &bk) in y.iter_mut().zip(b) {
-                    *yk += c * bk as f64;
-                }
-            }
-        }
-        y
-    }
 }
 
 /// PCA of the rows of `y`.
