@@ -8,6 +8,7 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 
+use crate::cli::bake::LOW_CONFIDENCE;
 use crate::cli::options::{DetailArgs, FitArgs};
 use crate::cli::{print_json, InputArgs};
 use crate::detail::{apply_offsets, fit_detail_model, DetailModel, ResidualSpace};
@@ -97,6 +98,26 @@ impl From<ErrorReport> for Errors {
     }
 }
 
+/// The detail prediction's per-frame confidence over the measured frames (1 on the training
+/// motion, towards 0 beyond it): under a holdout it says whether the test motion was new.
+#[derive(Serialize)]
+struct ConfidenceSummary {
+    mean: f64,
+    min: f64,
+    /// Frames below the confidence at which `bake` warns.
+    low_frames: usize,
+    per_frame: Vec<f64>,
+}
+
+impl ConfidenceSummary {
+    fn of(per_frame: Vec<f64>) -> Self {
+        let mean = per_frame.iter().sum::<f64>() / per_frame.len().max(1) as f64;
+        let min = per_frame.iter().copied().fold(f64::INFINITY, f64::min);
+        let low_frames = per_frame.iter().filter(|&&c| c < LOW_CONFIDENCE).count();
+        ConfidenceSummary { mean, min: if min.is_finite() { min } else { 1.0 }, low_frames, per_frame }
+    }
+}
+
 #[derive(Serialize)]
 struct Evaluation {
     input: String,
@@ -119,6 +140,8 @@ struct Evaluation {
     hybrid: Errors,
     /// The detail model used (auto's choice when --model auto).
     model: String,
+    /// How far the measured frames' motion lies inside what the detail model was trained on.
+    confidence: ConfidenceSummary,
     /// Errors of each region given with --regions, on the same frames as `coarse`.
     #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     regions: std::collections::BTreeMap<String, RegionErrors>,
@@ -198,7 +221,7 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
     let detail_start = Instant::now();
     bar.set_message("detail");
     let model = fit_detail_model(&anim, &full, &train, &detail_options)?;
-    let (hybrid_anim, _) = hybrid(&anim, &full, &model, coarse_frames)?;
+    let (hybrid_anim, confidence) = hybrid(&anim, &full, &model, coarse_frames)?;
     let hybrid_report = compare(&anim, &hybrid_anim, Some(coarse_frames));
     let detail_seconds = detail_start.elapsed().as_secs_f64();
     bar.inc(1);
@@ -232,6 +255,7 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
         train: train_report.into(),
         hybrid: hybrid_report.into(),
         model: model.kind().name().to_string(),
+        confidence: ConfidenceSummary::of(confidence),
         regions: region_errors,
         hybrid_regions,
         seconds,
@@ -252,6 +276,8 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
         let which = if test.is_empty() { "all frames".to_string() } else { format!("{} test frames", test.len()) };
         println!("  coarse    rmse {:.4}%  max {:.4}% of the diagonal ({which})", evaluation.coarse.rmse_pct, evaluation.coarse.max_pct);
         println!("  hybrid    rmse {:.4}%  max {:.4}% ({} detail model)", evaluation.hybrid.rmse_pct, evaluation.hybrid.max_pct, evaluation.model);
+        let c = &evaluation.confidence;
+        println!("  confidence mean {:.2}, lowest {:.2}, {} frame(s) below {LOW_CONFIDENCE}", c.mean, c.min, c.low_frames);
         if !test.is_empty() {
             println!("  train     rmse {:.4}%  max {:.4}%", evaluation.train.rmse_pct, evaluation.train.max_pct);
         }

@@ -80,3 +80,21 @@ def test_evaluate_with_a_given_skeleton_reaches_the_ground_truth(skelcache_cli):
     assert report["coarse"]["rmse_pct"] < 0.01, report["coarse"]
     bad = run(skelcache_cli, "evaluate", str(gltf), "--smoothness=-1")
     assert bad.returncode == 2 and "--smoothness" in bad.stderr
+
+
+def test_evaluate_reports_the_detail_confidence_of_the_measured_frames(skelcache_cli):
+    """Measured on its own training frames, the detail model is confident (a GP's variance at its
+    training inputs is near its noise); the summary agrees with the per-frame list."""
+    from conftest import DATA
+
+    gltf = DATA / "gltf" / "CesiumMan.gltf"
+    result = run(skelcache_cli, "--quiet", "evaluate", str(gltf), "--bones", "8", "--model", "gp", "--json")
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    confidence = report["confidence"]
+    per_frame = confidence["per_frame"]
+    assert len(per_frame) == report["frames"]
+    assert min(per_frame) > 0.9, per_frame
+    assert confidence["min"] == min(per_frame)
+    assert abs(confidence["mean"] - sum(per_frame) / len(per_frame)) < 1e-12
+    assert confidence["low_frames"] == 0
