@@ -14,6 +14,8 @@ use crate::flow::skin_all_with_rest_offsets;
 use crate::model::{MeshAnimation, RigStage};
 
 pub struct Baked {
+    /// The stage over the baked frames (the history frames dropped).
+    pub stage: RigStage,
     pub animation: MeshAnimation,
     /// Blend-shape weights used per frame (predicted, or the stage's own without a model).
     pub shape_weights: Option<Vec<Vec<f32>>>,
@@ -40,11 +42,29 @@ pub fn stored_model(stage: &RigStage, path: &Path) -> Result<Option<DetailModel>
     Ok(Some(model))
 }
 
-/// Blend-shape weights and confidence the stored model predicts for every frame of the stage.
-pub fn predict_shape_weights(stage: &RigStage, model: &DetailModel) -> Result<(Vec<Vec<f32>>, Vec<f64>)> {
-    let frames: Vec<usize> = (0..stage.frame_count()).collect();
+/// Blend-shape weights and confidence the stored model predicts for the stage's frames from
+/// `history` on: the first `history` frames only feed the features of the frames after them.
+pub fn predict_shape_weights(stage: &RigStage, model: &DetailModel, history: usize) -> Result<(Vec<Vec<f32>>, Vec<f64>)> {
+    let frames: Vec<usize> = (history.min(stage.frame_count())..stage.frame_count()).collect();
     let prediction = model.predict(&stage.rig, &frames)?;
     Ok((detail_shape_weights(&prediction.coefficients), prediction.confidence))
+}
+
+/// How many frames before a range the stored model looks at (its feature history less one), so
+/// that a range's first frame sees the motion before it, as it does in a whole-range bake.
+pub fn history_frames(model: Option<&DetailModel>) -> usize {
+    model.map_or(0, |m| m.features.history.saturating_sub(1))
+}
+
+/// `stage` without its first `count` frames (read only as the model's history).
+pub fn drop_leading_frames(mut stage: RigStage, count: usize) -> RigStage {
+    let joints = stage.rig.skeleton.joint_count();
+    stage.rig.joint_world.drain(..(count * joints).min(stage.rig.joint_world.len()));
+    stage.start_frame += count as f64;
+    if let Some(detail) = stage.detail.as_mut() {
+        detail.shape_weights.drain(..count.min(detail.shape_weights.len()));
+    }
+    stage
 }
 
 /// Writes into `out` the rest-space detail offsets of blend shapes `shapes` at `weights`.
@@ -60,35 +80,42 @@ fn blend_into(out: &mut [[f32; 3]], shapes: &[Vec<[f32; 3]>], weights: &[f32]) {
     }
 }
 
-pub fn bake(stage: &RigStage, path: &Path, with_detail: bool) -> Result<Baked> {
-    let frames = stage.frame_count();
-    if frames == 0 {
+/// Bakes `stage` from frame `history` on (the frames before it are only the model's history; see
+/// `history_frames`), with the detail `model` predicts (its `stored_model`), else with the stage's
+/// authored blend-shape weights when `with_detail`, else skinning only.
+pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_detail: bool, history: usize) -> Result<Baked> {
+    if stage.frame_count() <= history {
         return Err(Error::invalid(path.display().to_string(), "the stage has no frames to bake"));
     }
-    let model = if with_detail { stored_model(stage, path)? } else { None };
+    let (offsets, weights, confidence) = match model {
+        Some(model) => {
+            let frames: Vec<usize> = (history..stage.frame_count()).collect();
+            let prediction = model.predict(&stage.rig, &frames)?;
+            (Some(prediction.offsets), Some(detail_shape_weights(&prediction.coefficients)), Some(prediction.confidence))
+        }
+        None => (None, None, None),
+    };
+    let stage = drop_leading_frames(stage, history);
+    let frames = stage.frame_count();
     // Rest-space detail, frame after frame: the model's own reconstruction (mean + basis .
     // coefficients, the blend shapes at the predicted weights), or the stage's authored weights
     // without a model.
     let vertices = stage.rig.rest_positions.len();
-    let (offsets, weights, confidence) = match (&model, &stage.detail) {
-        (Some(model), _) => {
-            let all: Vec<usize> = (0..frames).collect();
-            let prediction = model.predict(&stage.rig, &all)?;
-            (Some(prediction.offsets), Some(detail_shape_weights(&prediction.coefficients)), Some(prediction.confidence))
-        }
+    let (offsets, weights) = match (offsets, &stage.detail) {
+        (Some(offsets), _) => (Some(offsets), weights),
         (None, Some(detail)) if with_detail => {
             let mut offsets = vec![[0.0f32; 3]; frames * vertices];
             offsets
                 .par_chunks_mut(vertices.max(1))
                 .zip(&detail.shape_weights)
                 .for_each(|(out, w)| blend_into(out, &detail.shape_offsets, w));
-            (Some(offsets), Some(detail.shape_weights.clone()), None)
+            (Some(offsets), Some(detail.shape_weights.clone()))
         }
-        _ => (None, None, None),
+        _ => (None, None),
     };
     let positions = skin_all_with_rest_offsets(&stage.rig, offsets);
     let mut animation = MeshAnimation::from_flat(stage.name.clone(), Some(stage.topology.clone()), positions, vertices, stage.fps, stage.start_frame)?;
     animation.up_axis = stage.up_axis;
     animation.meters_per_unit = stage.meters_per_unit;
-    Ok(Baked { animation, shape_weights: weights, confidence, model: model.map(|m| m.kind().name().to_string()) })
+    Ok(Baked { stage, animation, shape_weights: weights, confidence, model: model.map(|m| m.kind().name().to_string()) })
 }

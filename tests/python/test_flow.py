@@ -156,6 +156,31 @@ def test_resolved_stage_skinned_by_pxr_matches_the_bake(rig, cli, tmp_path):
     assert np.abs(pxr_skinned_points(resolved) - ours).max() / diagonal(ours) < 1e-5
 
 
+def test_a_range_bake_predicts_its_first_frame_from_the_frame_before(rig, cli, tmp_path):
+    """The detail of frame t is predicted from frames t and t-1: a bake of frames 5:12 gives the
+    points (and resolve the weights) that the whole-stage bake gives those frames, frame 5
+    included, so shots can be baked in pieces."""
+    path, _ = rig
+    whole, piece = tmp_path / "whole.pc2", tmp_path / "piece.pc2"
+    ok(run(cli, "bake", str(path), "-o", str(whole)))
+    report = json.loads(ok(run(cli, "bake", str(path), "-o", str(piece), "--frames", "5:12", "--json")).stdout)
+    assert report["frames"] == 8
+    start = int(struct.unpack("<f", whole.read_bytes()[20:24])[0])  # the PC2 header's start frame
+    expected = read_pc2(whole)[5 - start:13 - start]
+    assert np.abs(read_pc2(piece) - expected).max() / diagonal(expected) < 1e-6
+    from pxr import Usd, UsdSkel
+
+    def weights(layer):
+        stage = Usd.Stage.Open(str(layer))
+        anim = next(UsdSkel.Animation(p) for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
+        return {t: np.asarray(anim.GetBlendShapeWeightsAttr().Get(t)) for t in range(5, 13)}
+
+    whole_w = weights(ok(run(cli, "resolve", str(path), "-o", str(tmp_path / "w.usda"))) and tmp_path / "w.usda")
+    piece_w = weights(ok(run(cli, "resolve", str(path), "-o", str(tmp_path / "p.usda"), "--frames", "5:12")) and tmp_path / "p.usda")
+    for t in range(5, 13):
+        assert np.abs(whole_w[t] - piece_w[t]).max() < 1e-5, t
+
+
 def test_every_output_format_reads_back_independently(rig, cli, tmp_path):
     path, _ = rig
     reference = tmp_path / "ref.pc2"
