@@ -29,17 +29,24 @@ fn parse_frames(text: &str) -> std::result::Result<(f64, f64), String> {
     Ok((first, last))
 }
 
+/// The stage that bake and resolve read, and the frames they evaluate.
+#[derive(Args, Debug)]
+pub struct StageFrames {
+    /// The rig stage with any edits composed in (open the top layer).
+    pub stage: PathBuf,
+    /// Time codes to evaluate, FIRST:LAST (default: the stage's range).
+    #[arg(long, value_parser = parse_frames)]
+    pub frames: Option<(f64, f64)>,
+}
+
 #[derive(Args, Debug)]
 pub struct BakeArgs {
-    /// The rig stage (with any override layers composed in: open the top layer).
-    pub stage: PathBuf,
+    #[command(flatten)]
+    pub input: StageFrames,
     /// Point cache to write: .usd/.usda/.usdc, .abc, .pc2, .mdd, .glb, .exr (vertex animation
     /// textures), or a folder for an OBJ sequence.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Time codes to bake, FIRST:LAST (default: the stage's range).
-    #[arg(long, value_parser = parse_frames)]
-    pub frames: Option<(f64, f64)>,
     /// Skinning only: leave the learned detail out.
     #[arg(long)]
     pub no_detail: bool,
@@ -50,6 +57,7 @@ pub struct BakeArgs {
     /// predicted weights) instead of one morph target per baked frame.
     #[arg(long)]
     pub glb_rig: bool,
+    /// Print JSON on stdout instead of text.
     #[arg(long)]
     pub json: bool,
 }
@@ -115,13 +123,13 @@ fn read_with_history(
 }
 
 pub fn run_bake(args: &BakeArgs) -> Result<i32> {
-    atomic::refuse_overwriting_input(&args.output, &[args.stage.as_path()])?;
+    atomic::refuse_overwriting_input(&args.output, &[args.input.stage.as_path()])?;
     let bridge = bridge::get("bake")?;
     let start = Instant::now();
     // The .glb rig carries the blend shapes themselves; every other output only needs the model.
     let shapes = if args.glb_rig { BlendShapeData::Read } else { BlendShapeData::UnlessModelled };
-    let (stage, model, history) = read_with_history(bridge.as_ref(), &args.stage, args.frames, shapes, !args.no_detail)?;
-    let baked = bake(stage, &args.stage, model.as_ref(), !args.no_detail, history)?;
+    let (stage, model, history) = read_with_history(bridge.as_ref(), &args.input.stage, args.input.frames, shapes, !args.no_detail)?;
+    let baked = bake(stage, &args.input.stage, model.as_ref(), !args.no_detail, history)?;
     let stage = &baked.stage;
     let confidence = baked.confidence.as_deref();
     let is_glb = args.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb"));
@@ -138,7 +146,7 @@ pub fn run_bake(args: &BakeArgs) -> Result<i32> {
         formats::write(&baked.animation, &args.output)?;
     }
     let report = BakeReport {
-        stage: args.stage.display().to_string(),
+        stage: args.input.stage.display().to_string(),
         output: args.output.display().to_string(),
         frames: baked.animation.frame_count(),
         vertices: baked.animation.vertex_count,
@@ -170,13 +178,12 @@ pub fn run_bake(args: &BakeArgs) -> Result<i32> {
 
 #[derive(Args, Debug)]
 pub struct ResolveArgs {
-    /// The rig stage with its edits (open the top layer).
-    pub stage: PathBuf,
+    #[command(flatten)]
+    pub input: StageFrames,
     /// The override layer to write (.usda, .usdc): the predicted blend-shape weights only.
     #[arg(short, long)]
     pub output: PathBuf,
-    #[arg(long, value_parser = parse_frames)]
-    pub frames: Option<(f64, f64)>,
+    /// Print JSON on stdout instead of text.
     #[arg(long)]
     pub json: bool,
 }
@@ -191,16 +198,16 @@ struct ResolveReport {
 }
 
 pub fn run_resolve(args: &ResolveArgs) -> Result<i32> {
-    atomic::refuse_overwriting_input(&args.output, &[args.stage.as_path()])?;
+    atomic::refuse_overwriting_input(&args.output, &[args.input.stage.as_path()])?;
     let bridge = bridge::get("resolve")?;
-    let (stage, model, history) = read_with_history(bridge.as_ref(), &args.stage, args.frames, BlendShapeData::UnlessModelled, true)?;
-    let model = model.ok_or_else(|| Error::usage(format!("{}: the stage holds no detail model to resolve (convert it with skelcache convert)", args.stage.display())))?;
+    let (stage, model, history) = read_with_history(bridge.as_ref(), &args.input.stage, args.input.frames, BlendShapeData::UnlessModelled, true)?;
+    let model = model.ok_or_else(|| Error::usage(format!("{}: the stage holds no detail model to resolve (convert it with skelcache convert)", args.input.stage.display())))?;
     let (weights, confidence) = predict_shape_weights(&stage, &model, history)?;
     let stage = drop_leading_frames(stage, history);
     let times: Vec<f64> = (0..stage.frame_count()).map(|f| stage.start_frame + f as f64).collect();
-    bridge.write_shape_weights_layer(&args.stage, &args.output, &times, &weights)?;
+    bridge.write_shape_weights_layer(&args.input.stage, &args.output, &times, &weights)?;
     let report = ResolveReport {
-        stage: args.stage.display().to_string(),
+        stage: args.input.stage.display().to_string(),
         output: args.output.display().to_string(),
         frames: times.len(),
         model: model.kind().name().to_string(),
@@ -224,6 +231,7 @@ pub struct FitPoseArgs {
     /// The layer to write (.usda, .usdc): it sublayers the rig and holds the new joint motion.
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Print JSON on stdout instead of text.
     #[arg(long)]
     pub json: bool,
 }
@@ -296,6 +304,7 @@ pub fn run_fit_pose(args: &FitPoseArgs) -> Result<i32> {
 #[derive(Args, Debug)]
 pub struct ValidateArgs {
     pub stage: PathBuf,
+    /// Print JSON on stdout instead of text.
     #[arg(long)]
     pub json: bool,
 }
