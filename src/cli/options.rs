@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 
 use crate::detail::{BasisSize, DetailOptions, FeatureSpec, ModelKind, ResidualSpace, RotationRepresentation};
+use crate::detail::sgplvm::SgplvmOptions;
 use crate::error::{Error, Result};
 use crate::model::SkinningMethod;
 use crate::rig::FitOptions;
@@ -44,6 +45,13 @@ fn non_negative(text: &str) -> std::result::Result<f64, String> {
     match text.trim().parse::<f64>() {
         Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
         _ => Err(format!("{text:?} is not a number >= 0")),
+    }
+}
+
+fn positive_count(text: &str) -> std::result::Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!("{text:?} is not a whole number >= 1")),
     }
 }
 
@@ -96,11 +104,15 @@ pub struct DetailArgs {
     #[arg(long, value_enum, default_value_t = SpaceArg::Rest)]
     pub space: SpaceArg,
     /// Frames of joint rotations per feature vector (2 = frames t and t-1).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = positive_count)]
     pub history: usize,
     /// Basis size: a fraction of the residual energy (0 < x < 1) or a count of components (x >= 1).
     #[arg(long, default_value_t = 0.999)]
     pub basis: f64,
+    /// Latent dimension of the sgplvm model: the paper's 4 by default; on the synthetic character
+    /// 12-16 predict held-out frames best (docs/ablation.md).
+    #[arg(long, default_value_t = 4, value_parser = positive_count)]
+    pub latent_dimension: usize,
 }
 
 impl DetailArgs {
@@ -112,9 +124,6 @@ impl DetailArgs {
         } else {
             return Err(Error::usage(format!("--basis {}: give an energy fraction in (0, 1) or a whole count >= 1", self.basis)));
         };
-        if self.history == 0 {
-            return Err(Error::usage("--history must be at least 1"));
-        }
         Ok(DetailOptions {
             kind: match self.model {
                 ModelArg::Auto => ModelKind::Auto,
@@ -136,6 +145,7 @@ impl DetailArgs {
                 },
                 history: self.history,
             },
+            sgplvm: SgplvmOptions { latent_dimension: self.latent_dimension, ..SgplvmOptions::default() },
             ..DetailOptions::default()
         })
     }

@@ -98,3 +98,21 @@ def test_evaluate_reports_the_detail_confidence_of_the_measured_frames(skelcache
     assert confidence["min"] == min(per_frame)
     assert abs(confidence["mean"] - sum(per_frame) / len(per_frame)) < 1e-12
     assert confidence["low_frames"] == 0
+
+
+def test_latent_dimension_reaches_the_sgplvm(skelcache_cli):
+    """--latent-dimension is the sgplvm's own: one latent dimension cannot hold the small
+    character's detail on held-out frames, eight can (docs/ablation.md has the sweep); 0 is refused."""
+    from conftest import ROOT
+
+    small = ROOT / "fixtures" / "synth_small"
+    base = ["--quiet", "evaluate", str(small / "character.pc2"), "--topology", str(small / "character.obj"),
+            "--skeleton", str(small / "truth.json"), "--holdout", "every5", "--model", "sgplvm", "--json"]
+    hybrid = {}
+    for q in (1, 8):
+        result = run(skelcache_cli, *base, "--latent-dimension", str(q))
+        assert result.returncode == 0, result.stderr
+        hybrid[q] = json.loads(result.stdout)["hybrid"]["rmse_pct"]
+    assert hybrid[1] > 1.3 * hybrid[8], hybrid
+    bad = run(skelcache_cli, *base, "--latent-dimension", "0")
+    assert bad.returncode == 2 and "--latent-dimension" in bad.stderr
