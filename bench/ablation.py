@@ -7,7 +7,11 @@ as % of frame 0's bounding-box diagonal, their ratio, the skirt region before an
 
     python bench/ablation.py [--skelcache PATH] [--data DIR] [--models sgplvm,gp,linear,none]
                              [--rotations exp,quat,euler] [--spaces rest,world]
-                             [--protocols every5,last20] [--json OUT.json]
+                             [--protocols every5,last20] [--latent 4] [--json OUT.json]
+
+--latent takes a comma-separated list of sgplvm latent dimensions (one sgplvm row per value; the
+paper's 4 by default). The confidence column is the detail model's mean confidence on the test frames
+(1 = inside the training motion, 0 = beyond it).
 
 --data DIR holds character.pc2, character.obj and regions.json (written by `skelcache synth --out DIR`
 when missing). One evaluate at a time (each fits the rig and the model from scratch, deterministic seed).
@@ -28,23 +32,25 @@ def ensure_data(skelcache, data):
         subprocess.run([skelcache, "--quiet", "synth", "--out", data], check=True)
 
 
-def run_one(skelcache, data, protocol, model, rotation, space):
+def run_one(skelcache, data, protocol, model, rotation, space, latent=None):
     cmd = [skelcache, "--quiet", "evaluate", os.path.join(data, "character.pc2"),
            "--topology", os.path.join(data, "character.obj"), "--json",
            "--holdout", protocol, "--model", model, "--rotation", rotation, "--space", space,
            "--regions", os.path.join(data, "regions.json")]
+    if latent is not None:
+        cmd += ["--latent-dimension", str(latent)]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if p.returncode != 0:
-        return {"protocol": protocol, "model": model, "rotation": rotation, "space": space,
+        return {"protocol": protocol, "model": model, "rotation": rotation, "space": space, "latent": latent,
                 "error": (p.stderr or p.stdout).strip()[-400:], "wall": wall}
     d = json.loads(p.stdout)
     coarse = d["coarse"]["rmse_pct"]
     hybrid = d.get("hybrid", {}).get("rmse_pct", coarse)
     return {
-        "protocol": protocol, "model": model, "rotation": rotation, "space": space,
-        "model_reported": d.get("model"),
+        "protocol": protocol, "model": model, "rotation": rotation, "space": space, "latent": latent,
+        "model_reported": d.get("model"), "confidence": d.get("confidence", {}).get("mean"),
         "coarse": coarse, "hybrid": hybrid, "ratio": coarse / hybrid if hybrid > 0 else float("inf"),
         "coarse_max": d["coarse"]["max_pct"], "hybrid_max": d.get("hybrid", d["coarse"])["max_pct"],
         "skirt_coarse": d.get("regions", {}).get("skirt", {}).get("rmse_pct"),
@@ -62,17 +68,18 @@ def f(x, nd=4):
 
 def table(rows):
     out = ["| protocol | model | rotation | space | coarse rmse % | hybrid rmse % | coarse/hybrid | "
-           "skirt coarse % | skirt hybrid % | jiggle coarse % | jiggle hybrid % | hybrid max % | s (evaluate) |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "skirt coarse % | skirt hybrid % | jiggle coarse % | jiggle hybrid % | hybrid max % | confidence | s (evaluate) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
             out.append(f"| {r['protocol']} | {r['model']} | {r['rotation']} | {r['space']} | "
-                       f"FAILED: {r['error'].splitlines()[-1] if r['error'] else '?'} |||||||||")
+                       f"FAILED: {r['error'].splitlines()[-1] if r['error'] else '?'} ||||||||||")
             continue
-        out.append(f"| {r['protocol']} | {r['model']} | {r['rotation']} | {r['space']} | {f(r['coarse'])} | "
+        name = r["model"] if r.get("latent") is None else f"{r['model']} (Q={r['latent']})"
+        out.append(f"| {r['protocol']} | {name} | {r['rotation']} | {r['space']} | {f(r['coarse'])} | "
                    f"{f(r['hybrid'])} | {r['ratio']:.2f}x | {f(r['skirt_coarse'])} | {f(r['skirt_hybrid'])} | "
                    f"{f(r['jiggle_coarse'])} | {f(r['jiggle_hybrid'])} | {f(r['hybrid_max'], 3)} | "
-                   f"{r['seconds']:.2f} |")
+                   f"{f(r['confidence'], 2)} | {r['seconds']:.2f} |")
     return "\n".join(out)
 
 
@@ -84,6 +91,7 @@ def main():
     ap.add_argument("--rotations", default="exp,quat,euler")
     ap.add_argument("--spaces", default="rest,world")
     ap.add_argument("--protocols", default="every5,last20")
+    ap.add_argument("--latent", default="4", help="sgplvm latent dimensions, comma-separated")
     ap.add_argument("--json", help="also write every row as JSON here")
     a = ap.parse_args()
     sk = find_skelcache(a.skelcache)
@@ -97,11 +105,13 @@ def main():
         for model in a.models.split(","):
             for rotation in a.rotations.split(","):
                 for space in a.spaces.split(","):
-                    r = run_one(sk, a.data, protocol, model, rotation, space)
-                    rows.append(r)
-                    msg = r.get("error") or f"coarse {r['coarse']:.4f} hybrid {r['hybrid']:.4f} ({r['ratio']:.2f}x)"
-                    print(f"[{time.perf_counter() - t0:6.0f}s] {protocol} {model} {rotation} {space}: {msg}",
-                          file=sys.stderr, flush=True)
+                    latents = [int(q) for q in a.latent.split(",")] if model == "sgplvm" else [None]
+                    for latent in latents:
+                        r = run_one(sk, a.data, protocol, model, rotation, space, latent)
+                        rows.append(r)
+                        msg = r.get("error") or f"coarse {r['coarse']:.4f} hybrid {r['hybrid']:.4f} ({r['ratio']:.2f}x)"
+                        print(f"[{time.perf_counter() - t0:6.0f}s] {protocol} {model} {rotation} {space} Q={latent}: {msg}",
+                              file=sys.stderr, flush=True)
     print(table(rows))
     print()
     targets = {"every5": 3.0, "last20": 1.5}
