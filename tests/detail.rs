@@ -450,8 +450,20 @@ fn ridge_recovers_a_known_linear_map() {
         assert!((out[j] - e).abs() < 1e-3, "output {j}: {} vs {e}", out[j]);
     }
     assert_eq!(excess, 0.0);
-    let (_, far) = ridge.predict(&[100.0; 5]);
+    // Far outside the training box the prediction is the known map at a point pulled back along
+    // the line from the training mean: on that segment (one fraction s for every output), and no
+    // further out than the training data (inputs in [-1, 1]) instead of 100x beyond it.
+    let far_point = [100.0; 5];
+    let (out, far) = ridge.predict(&far_point);
     assert!(far > 0.9);
+    let mean: Vec<f64> = (0..p).map(|k| (0..n).map(|i| x[i * p + k]).sum::<f64>() / n as f64).collect();
+    let at = |z: &[f64], j: usize| bias[j] + (0..p).map(|k| z[k] * w[k * r + j]).sum::<f64>();
+    let s = (out[0] - at(&mean, 0)) / (at(&far_point, 0) - at(&mean, 0));
+    assert!(s > 0.0 && s * 100.0 < 2.0, "pulled back by s = {s}");
+    for j in 0..r {
+        let expected = at(&mean, j) + s * (at(&far_point, j) - at(&mean, j));
+        assert!((out[j] - expected).abs() < 1e-3, "output {j}: {} is not on the segment ({expected})", out[j]);
+    }
 }
 
 /// Data from a known smooth latent trajectory: features and outputs are two different smooth

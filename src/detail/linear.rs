@@ -74,18 +74,25 @@ impl Ridge {
     }
 
     /// Outputs at `z` and the relative variance: 0 while the leverage stays within the training
-    /// range, rising towards 1 as the point moves beyond it.
+    /// range, rising towards 1 as the point moves beyond it. Beyond that range the point is first
+    /// pulled back along its line from the training mean to the largest training leverage: a
+    /// linear map extrapolated without bound turns a motion the model never saw into an offset
+    /// many times larger than any it was trained on.
     pub fn predict(&self, z: &[f64]) -> (Vec<f64>, f64) {
         let p = self.input_mean.len();
-        let zc: Vec<f64> = (0..p).map(|k| z[k] - self.input_mean[k]).collect();
-        let out = (0..self.weights.ncols())
-            .map(|j| self.output_mean[j] + (0..p).map(|k| zc[k] * self.weights[(k, j)]).sum::<f64>())
-            .collect();
+        let mut zc: Vec<f64> = (0..p).map(|k| z[k] - self.input_mean[k]).collect();
         let mut h = 0.0;
         for j in 0..p {
             h += zc[j] * (0..p).map(|k| self.gram_inverse[(k, j)] * zc[k]).sum::<f64>();
         }
         let excess = if h > self.max_training_leverage { (h - self.max_training_leverage) / h } else { 0.0 };
+        if excess > 0.0 {
+            let pull = (self.max_training_leverage / h).sqrt();
+            zc.iter_mut().for_each(|x| *x *= pull);
+        }
+        let out = (0..self.weights.ncols())
+            .map(|j| self.output_mean[j] + (0..p).map(|k| zc[k] * self.weights[(k, j)]).sum::<f64>())
+            .collect();
         (out, excess)
     }
 }
