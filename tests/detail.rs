@@ -80,6 +80,31 @@ fn rbf_kernel_gradients_match_finite_differences() {
 }
 
 #[test]
+fn rbf_expected_over_a_gaussian_input_matches_monte_carlo() {
+    // E[k(a, b)] for a ~ N(m, v I): the closed form against the average over 200,000 draws.
+    let kernel = Rbf::new(1.7, 0.8);
+    let (m, b, v) = ([0.3, -0.2, 0.5], [-0.4, 0.1, 0.9], 0.35);
+    let expected = kernel.expected_over_input(v, 3).eval(&m, &b);
+    let mut rng = Lcg(5);
+    let draws = 200_000;
+    let mut sum = 0.0;
+    for _ in 0..draws {
+        // Box-Muller from two uniforms in (0, 1).
+        let a: Vec<f64> = (0..3)
+            .map(|k| {
+                let (u1, u2) = (0.5 * (rng.next() + 1.0) + 1e-12, 0.5 * (rng.next() + 1.0));
+                m[k] + v.sqrt() * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+            })
+            .collect();
+        sum += kernel.eval(&a, &b);
+    }
+    let monte_carlo = sum / draws as f64;
+    assert!((expected - monte_carlo).abs() < 0.01 * monte_carlo, "closed form {expected} vs Monte Carlo {monte_carlo}");
+    // No uncertainty: the kernel itself.
+    assert!((kernel.expected_over_input(0.0, 3).eval(&m, &b) - kernel.eval(&m, &b)).abs() < 1e-15);
+}
+
+#[test]
 fn linear_kernel_gradients_match_finite_differences() {
     let mut rng = Lcg(2);
     let (n, q) = (6, 4);
@@ -508,6 +533,16 @@ fn sgplvm_fits_a_known_latent_trajectory_and_predicts_held_out_frames() {
     }
     let relative = (err / spread).sqrt();
     assert!(relative < 0.03, "held-out error is {relative} of predicting the mean");
+    // A motion far from anything trained on: the back-mapped latent point is uncertain, and the
+    // prediction returns to the mean residual (zero coefficients) with a high variance, rather
+    // than to the residual of some training frame.
+    let (c, v) = model.predict(&[5.0; 10]);
+    let norm = |c: &[f64]| c.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let typical = (0..pca.coefficients.nrows()).map(|i| norm(&(0..pca.coefficients.ncols()).map(|j| pca.coefficients[(i, j)]).collect::<Vec<_>>())).sum::<f64>()
+        / pca.coefficients.nrows() as f64;
+    assert!(v > 0.9, "relative variance {v} far from the training motion");
+    // (The residual at the back-mapping's mean latent point alone is at a third of `typical`.)
+    assert!(norm(&c) < 0.2 * typical, "far prediction {} against typical training coefficients {typical}", norm(&c));
 }
 
 fn every5(frames: usize) -> (Vec<usize>, Vec<usize>) {

@@ -39,6 +39,18 @@ impl Rbf {
         self.log_lengthscale.exp()
     }
 
+    /// The kernel averaged over an uncertain first argument: E[k(a, b)] for a ~ N(m, v I) in `q`
+    /// dimensions is again an RBF in m, with l^2 + v for l^2 and s^2 (l^2 / (l^2 + v))^(q/2) for s^2
+    /// (Girard et al. 2003). A GP's mean at an uncertain input uses it in place of k.
+    pub fn expected_over_input(&self, input_variance: f64, q: usize) -> Rbf {
+        let l2 = self.lengthscale().powi(2);
+        let widened = l2 + input_variance.max(0.0);
+        Rbf {
+            log_variance: self.log_variance + 0.5 * q as f64 * (l2 / widened).ln(),
+            log_lengthscale: 0.5 * widened.ln(),
+        }
+    }
+
     /// (s^2, 1 / (2 l^2)): k(a, b) = s^2 exp(-|a - b|^2 / (2 l^2)), taken once per matrix.
     fn scales(&self) -> (f64, f64) {
         (self.variance(), 0.5 * (-2.0 * self.log_lengthscale).exp())

@@ -289,13 +289,6 @@ impl Sgplvm {
         })
     }
 
-    /// The latent point of a feature vector (back-mapping mean) and its relative variance.
-    pub fn latent_of(&self, features: &[f64]) -> (Vec<f64>, f64) {
-        let p = self.backmap.predict(features);
-        let relative = self.backmap.relative_variance(p.variance);
-        (p.mean, relative)
-    }
-
     /// Coefficients at latent point `x` and the residual GP's relative variance there.
     pub fn coefficients_at(&self, x: &[f64]) -> (Vec<f64>, f64) {
         let q = self.latent_dimension;
@@ -306,10 +299,18 @@ impl Sgplvm {
     }
 
     /// Features -> latent -> coefficients; the relative variance is the larger of the two steps'
-    /// (an edit that leaves the trained motion shows up in the back-mapping first).
+    /// (an edit that leaves the trained motion shows up in the back-mapping first). The latent
+    /// point is uncertain (the back-mapping's variance), so the coefficients are the residual
+    /// GP's mean averaged over it: near the training motion that is the mean at the point, far
+    /// from it the prediction returns to the mean residual instead of the residual at whichever
+    /// training point the back-mapping falls back to.
     pub fn predict(&self, features: &[f64]) -> (Vec<f64>, f64) {
-        let (x, v_back) = self.latent_of(features);
-        let (c, v_y) = self.coefficients_at(&x);
+        let latent = self.backmap.predict(features);
+        let v_back = self.backmap.relative_variance(latent.variance);
+        let (_, v_y) = self.coefficients_at(&latent.mean);
+        let q = self.latent_dimension;
+        let k_star = self.residual_kernel.expected_over_input(latent.variance, q).cross(&latent.mean, &self.latent, q);
+        let c = (0..self.alpha.ncols()).map(|j| (0..k_star.len()).map(|i| k_star[i] * self.alpha[(i, j)]).sum()).collect();
         (c, v_back.max(v_y))
     }
 }
