@@ -5,7 +5,8 @@
 //! points start at the PCA of the features, the negative log of the product of the likelihoods is
 //! minimised by SCG over latent points and all hyper-parameters together, and a GP back-mapping
 //! from features to latent points is fitted afterwards so a new frame can be placed in the latent
-//! space from its joint motion alone.
+//! space from its joint motion alone; the placement's variance is carried into the prediction
+//! (the residual GP's mean averaged over the uncertain latent point).
 //!
 //! The residual GP sees the residuals only through the factor of their Gram matrix, so an
 //! iteration costs O(n^3) whatever the vertex count.
