@@ -8,7 +8,7 @@ use skelcache::detail::features::{joint_features, FeatureSpec, RotationRepresent
 use skelcache::detail::gp::{gp_objective, GpRegression};
 use skelcache::detail::gp_likelihood::{gp_negative_log_likelihood, GramTargets};
 use skelcache::detail::io::{model_from_bytes, model_to_bytes, read_model, read_model_for_rig, write_model};
-use skelcache::detail::kernel::{Linear, Rbf};
+use skelcache::detail::kernel::{squared_distances, Linear, Rbf};
 use skelcache::detail::linear::Ridge;
 use skelcache::detail::pca::{fit_pca, BasisSize};
 use skelcache::detail::residuals::{apply_offsets, frame_residuals, residual_matrix, ResidualSpace};
@@ -177,8 +177,9 @@ fn gp_hyper_parameter_gradients_match_finite_differences() {
     let y = Mat::from_fn(n, r, |_, _| rng.next());
     let targets = GramTargets { factor: y, dimension: r as f64 };
     let p = [0.2, -0.3, -2.0];
-    let (_, g) = gp_objective(&p, &x, q, &targets).unwrap();
-    check_gradient("gp hyper", &|p: &[f64]| gp_objective(p, &x, q, &targets).unwrap().0, &p, &g, 1e-5);
+    let d2 = squared_distances(&x, q);
+    let (_, g) = gp_objective(&p, &d2, &targets).unwrap();
+    check_gradient("gp hyper", &|p: &[f64]| gp_objective(p, &d2, &targets).unwrap().0, &p, &g, 1e-5);
 }
 
 fn sgplvm_problem(rng: &mut Lcg, terms: SgplvmTerms) -> (SgplvmProblem, Vec<f64>) {

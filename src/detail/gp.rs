@@ -6,7 +6,7 @@ use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::Mat;
 
 use crate::detail::gp_likelihood::{add_diagonal, cholesky, gp_negative_log_likelihood, trace, GramTargets};
-use crate::detail::kernel::Rbf;
+use crate::detail::kernel::{squared_distances, Rbf};
 use crate::detail::scg::{scg_minimise, ScgOptions};
 use crate::error::{Error, Result};
 
@@ -79,17 +79,17 @@ pub fn median_distance(x: &[f64], q: usize) -> f64 {
     }
 }
 
-/// The regression's objective over [log s^2, log l, log noise]: value and gradient.
-pub fn gp_objective(params: &[f64], inputs: &[f64], q: usize, targets: &GramTargets) -> Result<(f64, Vec<f64>)> {
+/// The regression's objective over [log s^2, log l, log noise]: value and gradient, for inputs
+/// whose pairwise `squared_distances` are `d2`.
+pub fn gp_objective(params: &[f64], d2: &Mat<f64>, targets: &GramTargets) -> Result<(f64, Vec<f64>)> {
     let kernel = Rbf { log_variance: params[0], log_lengthscale: params[1] };
-    let k_rbf = kernel.matrix(inputs, q);
+    let k_rbf = kernel.matrix_of_distances(d2);
     let mut k = k_rbf.clone();
     let noise = params[2].exp();
     add_diagonal(&mut k, noise + JITTER * kernel.variance());
     let term = gp_negative_log_likelihood(&k, targets, true)?;
     let g = term.d_kernel.ok_or_else(|| Error::invalid("GP", "missing gradient"))?;
-    let mut unused = vec![0.0; inputs.len()];
-    let [d_var, d_len] = kernel.gradients(inputs, q, &k_rbf, &g, &mut unused);
+    let [d_var, d_len] = kernel.hyper_gradients(d2, &k_rbf, &g);
     // The jitter scales with the variance, so it belongs to d/dlog s^2 too.
     let d_var = d_var + trace(&g) * JITTER * kernel.variance();
     Ok((term.value, vec![d_var, d_len, trace(&g) * noise]))
@@ -114,7 +114,8 @@ impl GpRegression {
             .max(1e-12);
         let start = vec![variance.ln(), median_distance(inputs, q).ln(), (0.01 * variance).ln()];
         let options = ScgOptions { iterations, ..ScgOptions::default() };
-        let result = scg_minimise(|p| gp_objective(p, inputs, q, &targets).ok(), start, &options)
+        let d2 = squared_distances(inputs, q);
+        let result = scg_minimise(|p| gp_objective(p, &d2, &targets).ok(), start, &options)
             .ok_or_else(|| Error::invalid("GP regression", "the marginal likelihood is undefined at the starting point"))?;
         Self::from_parameters(inputs, q, &centred, output_mean, &result.x)
     }

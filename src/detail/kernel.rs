@@ -12,6 +12,21 @@ fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum()
 }
 
+/// |x_i - x_j|^2 for every pair of the points of `x` (dimension `q`). A GP over fixed inputs
+/// computes them once: each hyper-parameter evaluation then costs O(n^2), not O(n^2 q).
+pub fn squared_distances(x: &[f64], q: usize) -> Mat<f64> {
+    let n = x.len() / q;
+    let mut d2 = Mat::<f64>::zeros(n, n);
+    for i in 0..n {
+        for j in 0..i {
+            let d = squared_distance(&x[i * q..(i + 1) * q], &x[j * q..(j + 1) * q]);
+            d2[(i, j)] = d;
+            d2[(j, i)] = d;
+        }
+    }
+    d2
+}
+
 /// Squared-exponential kernel k(a, b) = s^2 exp(-|a - b|^2 / (2 l^2)).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rbf {
@@ -86,6 +101,27 @@ impl Rbf {
         k
     }
 
+    /// The `n x n` matrix over points whose `squared_distances` are `d2`.
+    pub fn matrix_of_distances(&self, d2: &Mat<f64>) -> Mat<f64> {
+        let (variance, half_inv_l2) = self.scales();
+        Mat::from_fn(d2.nrows(), d2.ncols(), |i, j| rbf_value(variance, half_inv_l2, d2[(i, j)]))
+    }
+
+    /// [dL/dlog s^2, dL/dlog l] for `g = dL/dK`, with `k` this kernel's matrix over points whose
+    /// squared distances are `d2` (dK/dlog s^2 = K, dK/dlog l = K d2 / l^2).
+    pub fn hyper_gradients(&self, d2: &Mat<f64>, k: &Mat<f64>, g: &Mat<f64>) -> [f64; 2] {
+        let inv_l2 = (-2.0 * self.log_lengthscale).exp();
+        let (mut d_var, mut d_len) = (0.0, 0.0);
+        for j in 0..k.ncols() {
+            for i in 0..k.nrows() {
+                let gk = g[(i, j)] * k[(i, j)];
+                d_var += gk;
+                d_len += gk * d2[(i, j)];
+            }
+        }
+        [d_var, d_len * inv_l2]
+    }
+
     /// The values k(a_i, x_j) for one point `a` against every point of `x`.
     pub fn cross(&self, a: &[f64], x: &[f64], q: usize) -> Vec<f64> {
         let (variance, half_inv_l2) = self.scales();
@@ -97,18 +133,13 @@ impl Rbf {
     pub fn gradients(&self, x: &[f64], q: usize, k: &Mat<f64>, g: &Mat<f64>, dx: &mut [f64]) -> [f64; 2] {
         let n = x.len() / q;
         let inv_l2 = (-2.0 * self.log_lengthscale).exp();
-        let (mut d_var, mut d_len) = (0.0, 0.0);
         for i in 0..n {
             let xi = &x[i * q..(i + 1) * q];
-            d_var += g[(i, i)] * k[(i, i)];
             for j in 0..n {
                 if j == i {
                     continue;
                 }
                 let xj = &x[j * q..(j + 1) * q];
-                let gk = g[(i, j)] * k[(i, j)];
-                d_var += gk;
-                d_len += gk * squared_distance(xi, xj) * inv_l2;
                 // dK_ij/dx_i = -K_ij (x_i - x_j) / l^2, and K_ji is the same entry.
                 let c = -(g[(i, j)] + g[(j, i)]) * k[(i, j)] * inv_l2;
                 for d in 0..q {
@@ -116,7 +147,7 @@ impl Rbf {
                 }
             }
         }
-        [d_var, d_len]
+        self.hyper_gradients(&squared_distances(x, q), k, g)
     }
 }
 
