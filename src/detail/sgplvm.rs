@@ -144,49 +144,70 @@ pub fn sgplvm_objective(params: &[f64], problem: &SgplvmProblem) -> Result<(f64,
         return Err(Error::invalid("sgplvm", format!("start point {s} is beyond the {n} latent points")));
     }
     let (x, hyper) = params.split_at(nx);
-    let mut gradient = vec![0.0; params.len()];
-    let (dx, dp) = gradient.split_at_mut(nx);
-    let mut value = 0.0;
-    if problem.terms.residuals {
-        value += shared_term(x, q, hyper, 0, &problem.residuals, dx, dp)?;
-    }
-    if problem.terms.features {
-        value += shared_term(x, q, hyper, 3, &problem.features, dx, dp)?;
-    }
-    if problem.terms.dynamics && !problem.transitions.is_empty() {
-        let m = problem.transitions.len();
-        let x_in: Vec<f64> = problem.transitions.iter().flat_map(|&(a, _)| x[a * q..(a + 1) * q].iter().copied()).collect();
-        let x_out = Mat::from_fn(m, q, |i, d| x[problem.transitions[i].1 * q + d]);
-        let kernel = RbfLinear { rbf: rbf_at(hyper, 6), linear: Linear { log_variance: hyper[8] } };
-        let (k_rbf, k_lin) = kernel.matrices(&x_in, q);
-        let mut k = Mat::from_fn(m, m, |i, j| k_rbf[(i, j)] + k_lin[(i, j)]);
-        let noise = hyper[9].exp();
-        add_diagonal(&mut k, noise + JITTER);
-        let term = gp_negative_log_likelihood(&k, &GramTargets { factor: x_out, dimension: q as f64 }, true)?;
-        let g = term.d_kernel.ok_or_else(|| Error::invalid("sgplvm", "missing gradient"))?;
-        let d_out = term.d_factor.ok_or_else(|| Error::invalid("sgplvm", "missing gradient"))?;
-        let mut dx_in = vec![0.0; m * q];
-        let [d_var, d_len] = kernel.rbf.gradients(&x_in, q, &k_rbf, &g, &mut dx_in);
-        let d_lin = kernel.linear.gradients(&x_in, q, &k_lin, &g, &mut dx_in);
-        for (i, &(a, b)) in problem.transitions.iter().enumerate() {
-            for d in 0..q {
-                dx[a * q + d] += dx_in[i * q + d];
-                dx[b * q + d] += d_out[(i, d)];
-            }
+    // The three terms are independent: the residual GP on one core, the feature GP and the
+    // dynamics on the other (each term's linear algebra runs single-threaded, see scg.rs).
+    let residual_term = || -> Result<(f64, Vec<f64>)> {
+        let mut gradient = vec![0.0; params.len()];
+        let (dx, dp) = gradient.split_at_mut(nx);
+        let value = if problem.terms.residuals { shared_term(x, q, hyper, 0, &problem.residuals, dx, dp)? } else { 0.0 };
+        Ok((value, gradient))
+    };
+    let other_terms = || -> Result<(f64, Vec<f64>)> {
+        let mut gradient = vec![0.0; params.len()];
+        let (dx, dp) = gradient.split_at_mut(nx);
+        let mut value = 0.0;
+        if problem.terms.features {
+            value += shared_term(x, q, hyper, 3, &problem.features, dx, dp)?;
         }
-        dp[6] += d_var;
-        dp[7] += d_len;
-        dp[8] += d_lin;
-        dp[9] += trace(&g) * noise;
-        value += term.value;
-        for &s in &problem.starts {
-            for d in 0..q {
-                value += 0.5 * x[s * q + d].powi(2);
-                dx[s * q + d] += x[s * q + d];
-            }
+        if problem.terms.dynamics && !problem.transitions.is_empty() {
+            value += dynamics_term(x, q, hyper, problem, dx, dp)?;
+        }
+        Ok((value, gradient))
+    };
+    let (residual, other) = rayon::join(residual_term, other_terms);
+    let (value_a, mut gradient) = residual?;
+    let (value_b, gradient_b) = other?;
+    for (g, h) in gradient.iter_mut().zip(&gradient_b) {
+        *g += h;
+    }
+    Ok((value_a + value_b, gradient))
+}
+
+/// The GPDM prior on the latent trajectory: x_t from x_{t-1} through an RBF + linear kernel, and
+/// a unit Gaussian on the points with no predecessor.
+fn dynamics_term(x: &[f64], q: usize, hyper: &[f64], problem: &SgplvmProblem, dx: &mut [f64], dp: &mut [f64]) -> Result<f64> {
+    let m = problem.transitions.len();
+    let x_in: Vec<f64> = problem.transitions.iter().flat_map(|&(a, _)| x[a * q..(a + 1) * q].iter().copied()).collect();
+    let x_out = Mat::from_fn(m, q, |i, d| x[problem.transitions[i].1 * q + d]);
+    let kernel = RbfLinear { rbf: rbf_at(hyper, 6), linear: Linear { log_variance: hyper[8] } };
+    let (k_rbf, k_lin) = kernel.matrices(&x_in, q);
+    let mut k = Mat::from_fn(m, m, |i, j| k_rbf[(i, j)] + k_lin[(i, j)]);
+    let noise = hyper[9].exp();
+    add_diagonal(&mut k, noise + JITTER);
+    let term = gp_negative_log_likelihood(&k, &GramTargets { factor: x_out, dimension: q as f64 }, true)?;
+    let g = term.d_kernel.ok_or_else(|| Error::invalid("sgplvm", "missing gradient"))?;
+    let d_out = term.d_factor.ok_or_else(|| Error::invalid("sgplvm", "missing gradient"))?;
+    let mut dx_in = vec![0.0; m * q];
+    let [d_var, d_len] = kernel.rbf.gradients(&x_in, q, &k_rbf, &g, &mut dx_in);
+    let d_lin = kernel.linear.gradients(&x_in, q, &k_lin, &g, &mut dx_in);
+    for (i, &(a, b)) in problem.transitions.iter().enumerate() {
+        for d in 0..q {
+            dx[a * q + d] += dx_in[i * q + d];
+            dx[b * q + d] += d_out[(i, d)];
         }
     }
-    Ok((value, gradient))
+    dp[6] += d_var;
+    dp[7] += d_len;
+    dp[8] += d_lin;
+    dp[9] += trace(&g) * noise;
+    let mut value = term.value;
+    for &s in &problem.starts {
+        for d in 0..q {
+            value += 0.5 * x[s * q + d].powi(2);
+            dx[s * q + d] += x[s * q + d];
+        }
+    }
+    Ok(value)
 }
 
 /// Latent start: the first `q` principal components of the features, scaled so the first has unit
