@@ -14,7 +14,7 @@ repeated --repeat times and the fastest kept:
   Gf.Interval(start, end)), then the session layer exported to a usdc (the baked points; the minimum a
   file needs) and, reported apart, the flattened stage exported to a usdc (a stand-alone file like ours);
 - both again as fresh processes, timed by the wall clock: `skelcache bake rig.usdc -o out.usdc` (and
-  `--no-detail`) against a `python -c` running pxr's open + BakeSkinning + session export (start-up and
+  `--no-detail`) against `python bench/pxr_bake.py` (the same pxr bake as a process: open + BakeSkinning + session export) (start-up and
   pxr's import included on both sides).
 
 Prints frames/s for each and the ratios ours/pxr; the issue's target is ours >= 2x pxr with the detail.
@@ -39,42 +39,6 @@ def wall(cmd):
     if p.returncode != 0:
         sys.exit(f"failed: {' '.join(cmd)}\n{p.stderr}")
     return dt
-
-
-def pxr_bake(stage_path, out_session, out_flat, Usd, UsdSkel, Gf, Sdf):
-    t0 = time.perf_counter()
-    stage = Usd.Stage.Open(stage_path)
-    root_layer = stage.GetRootLayer()
-    session = stage.GetSessionLayer()
-    session.timeCodesPerSecond = root_layer.timeCodesPerSecond
-    session.framesPerSecond = root_layer.framesPerSecond
-    stage.SetEditTarget(Usd.EditTarget(session))
-    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-    t1 = time.perf_counter()
-    ok = UsdSkel.BakeSkinning(UsdSkel.Root(stage.GetDefaultPrim()), Gf.Interval(start, end))
-    t2 = time.perf_counter()
-    if not ok:
-        sys.exit("UsdSkel.BakeSkinning returned False")
-    session.Export(out_session)
-    t3 = time.perf_counter()
-    stage.Export(out_flat)
-    t4 = time.perf_counter()
-    return {"open": t1 - t0, "bake": t2 - t1, "session_export": t3 - t2, "flat_export": t4 - t3,
-            "start": start, "end": end, "stage": stage}
-
-
-PXR_PROCESS = """
-import sys
-from pxr import Gf, Usd, UsdSkel
-stage = Usd.Stage.Open(sys.argv[1])
-session = stage.GetSessionLayer()
-session.timeCodesPerSecond = stage.GetRootLayer().timeCodesPerSecond
-session.framesPerSecond = stage.GetRootLayer().framesPerSecond
-stage.SetEditTarget(Usd.EditTarget(session))
-if not UsdSkel.BakeSkinning(UsdSkel.Root(stage.GetDefaultPrim()), Gf.Interval(stage.GetStartTimeCode(), stage.GetEndTimeCode())):
-    sys.exit("UsdSkel.BakeSkinning returned False")
-session.Export(sys.argv[2])
-"""
 
 
 def mesh_points(stage, times):
@@ -109,7 +73,8 @@ def main():
             print(f"convert: {dt:.2f} s -> {stage_path}")
 
     t0 = time.perf_counter()
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel
+    from pxr import Usd, UsdGeom
+    from pxr_bake import pxr_bake  # imports pxr: timed as the import
     import_s = time.perf_counter() - t0
 
     probe = Usd.Stage.Open(stage_path)
@@ -141,14 +106,15 @@ def main():
         return time.perf_counter() - t0
 
     t_inproc = min(in_process() for _ in range(a.repeat))
-    runs = [pxr_bake(stage_path, pxr_session, pxr_flat, Usd, UsdSkel, Gf, Sdf) for _ in range(a.repeat)]
+    runs = [pxr_bake(stage_path, pxr_session, pxr_flat) for _ in range(a.repeat)]
     best = min(runs, key=lambda r: r["open"] + r["bake"] + r["session_export"])
     pxr_min = best["open"] + best["bake"] + best["session_export"]
     pxr_flat_total = pxr_min + best["flat_export"]
     t_detail = min(wall([sk, "--quiet", "bake", stage_path, "-o", ours_detail]) for _ in range(a.repeat))
     t_plain = min(wall([sk, "--quiet", "bake", stage_path, "-o", ours_plain, "--no-detail"])
                   for _ in range(a.repeat))
-    t_pxr_process = min(wall([sys.executable, "-c", PXR_PROCESS, stage_path, pxr_session]) for _ in range(a.repeat))
+    pxr_script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "pxr_bake.py")
+    t_pxr_process = min(wall([sys.executable, pxr_script, stage_path, pxr_session]) for _ in range(a.repeat))
 
     build1 = native_build()
     if build0:
@@ -163,7 +129,7 @@ def main():
         ("pxr in-process: BakeSkinning only", best["bake"]),
         ("ours process: skelcache bake (detail)", t_detail),
         ("ours process: skelcache bake --no-detail", t_plain),
-        ("pxr process: python -c open + BakeSkinning + session export", t_pxr_process),
+        ("pxr process: bench/pxr_bake.py, open + BakeSkinning + session export", t_pxr_process),
     ]:
         print(f"| {name} | {sec:.3f} | {frames / sec:.1f} |")
     print(f"\npxr import: {import_s:.2f} s (not in the in-process rows); pxr open {best['open']:.3f} s, "

@@ -437,12 +437,11 @@ fn dual_quaternion_fit_reproduces_a_dual_quaternion_rig() {
 }
 
 /// w^T a w - 2 b^T w of sparse weights.
-fn convex_objective(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DVector<f64>, w: &[(usize, f64)]) -> f64 {
-    w.iter().map(|&(p, wp)| wp * (w.iter().map(|&(q, wq)| a[(p, q)] * wq).sum::<f64>() - 2.0 * b[p])).sum()
-}
-
 /// Brute force over every support of at most `k` candidates: the best convex least-squares weights.
+/// Each support's equality-constrained solve is checked on its own optimality conditions (weights
+/// summing to one, the gradient a w - b the same on every supporting bone) before it counts.
 fn best_sparse_convex(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DVector<f64>, k: usize) -> f64 {
+    use skelcache::rig::weights::{quadratic_objective, sum_to_one_least_squares};
     let c = a.nrows();
     let mut best = f64::INFINITY;
     for mask in 1u32..(1 << c) {
@@ -450,23 +449,14 @@ fn best_sparse_convex(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DVector<f64>, k:
         if support.len() > k {
             continue;
         }
-        // Equality-constrained solve on the support; only feasible (non-negative) solutions count.
-        let n = support.len();
-        let mut kkt = nalgebra::DMatrix::<f64>::zeros(n + 1, n + 1);
-        let mut rhs = nalgebra::DVector::<f64>::zeros(n + 1);
-        for (i, &p) in support.iter().enumerate() {
-            for (l, &q) in support.iter().enumerate() {
-                kkt[(i, l)] = a[(p, q)];
-            }
-            kkt[(i, n)] = 1.0;
-            kkt[(n, i)] = 1.0;
-            rhs[i] = b[p];
-        }
-        rhs[n] = 1.0;
-        if let Some(w) = kkt.lu().solve(&rhs) {
-            if (0..n).all(|i| w[i] >= 0.0) {
-                best = best.min(convex_objective(a, b, &support.iter().enumerate().map(|(i, &p)| (p, w[i])).collect::<Vec<_>>()));
-            }
+        let Some(w) = sum_to_one_least_squares(a, b, &support) else { continue };
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        let gradient: Vec<f64> = support.iter().map(|&p| support.iter().zip(&w).map(|(&q, wq)| a[(p, q)] * wq).sum::<f64>() - b[p]).collect();
+        assert!(gradient.iter().all(|g| (g - gradient[0]).abs() < 1e-8 * (1.0 + gradient[0].abs())), "not optimal on {support:?}");
+        // Only feasible (non-negative) solutions count.
+        if w.iter().all(|&x| x >= 0.0) {
+            let pairs: Vec<(usize, f64)> = support.iter().copied().zip(w).collect();
+            best = best.min(quadratic_objective(a, b, &pairs));
         }
     }
     best
@@ -474,7 +464,7 @@ fn best_sparse_convex(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DVector<f64>, k:
 
 #[test]
 fn sparse_weights_find_the_best_support_where_dropping_the_smallest_does_not() {
-    use skelcache::rig::weights::{simplex_least_squares, sparse_simplex_least_squares};
+    use skelcache::rig::weights::{quadratic_objective, simplex_least_squares, sparse_simplex_least_squares};
     let (mut greedy_misses, mut state) = (0, 12345u64);
     let mut next = || {
         state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -495,9 +485,9 @@ fn sparse_weights_find_the_best_support_where_dropping_the_smallest_does_not() {
         assert!(sparse.len() <= 3 && sparse.iter().all(|p| p.1 >= 0.0));
         assert!((sparse.iter().map(|p| p.1).sum::<f64>() - 1.0).abs() < 1e-9);
         let best = best_sparse_convex(&a, &b, 3);
-        let got = convex_objective(&a, &b, &sparse);
+        let got = quadratic_objective(&a, &b, &sparse);
         assert!(got <= best + 1e-9 * best.abs().max(1.0), "sparse {got} vs best support {best}");
-        if convex_objective(&a, &b, &simplex_least_squares(&a, &b, 3)) > best + 1e-9 * best.abs().max(1.0) {
+        if quadratic_objective(&a, &b, &simplex_least_squares(&a, &b, 3)) > best + 1e-9 * best.abs().max(1.0) {
             greedy_misses += 1;
         }
     }

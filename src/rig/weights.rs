@@ -175,6 +175,25 @@ pub fn solve_weights(
     pack(&per_vertex, k)
 }
 
+/// The weights on `support` minimising w^T a w - 2 b^T w subject to sum w = 1 (signs free): the
+/// KKT system with one Lagrange multiplier. None when it is singular.
+pub fn sum_to_one_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, support: &[usize]) -> Option<Vec<f64>> {
+    let n = support.len();
+    let mut kkt = DMatrix::<f64>::zeros(n + 1, n + 1);
+    let mut rhs = DVector::<f64>::zeros(n + 1);
+    for (i, &p) in support.iter().enumerate() {
+        for (l, &q) in support.iter().enumerate() {
+            kkt[(i, l)] = a[(p, q)];
+        }
+        kkt[(i, n)] = 1.0;
+        kkt[(n, i)] = 1.0;
+        rhs[i] = b[p];
+    }
+    rhs[n] = 1.0;
+    let w = kkt.lu().solve(&rhs).filter(|w| w.iter().all(|x| x.is_finite()))?;
+    Some(w.iter().take(n).copied().collect())
+}
+
 /// Weights `w` minimising w^T a w - 2 b^T w subject to w >= 0, sum w = 1 and at most `k` non-zeros:
 /// equality-constrained solves on a shrinking active set, dropping the most negative weight, then
 /// the smallest while more than `k` remain. Returns (index, weight) pairs of the active set.
@@ -185,19 +204,7 @@ pub fn simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Ve
         if n == 1 {
             return vec![(active[0], 1.0)];
         }
-        let mut kkt = DMatrix::<f64>::zeros(n + 1, n + 1);
-        let mut rhs = DVector::<f64>::zeros(n + 1);
-        for (i, &p) in active.iter().enumerate() {
-            for (l, &q) in active.iter().enumerate() {
-                kkt[(i, l)] = a[(p, q)];
-            }
-            kkt[(i, n)] = 1.0;
-            kkt[(n, i)] = 1.0;
-            rhs[i] = b[p];
-        }
-        rhs[n] = 1.0;
-        let solution = kkt.lu().solve(&rhs);
-        let Some(w) = solution.filter(|w| w.iter().all(|x| x.is_finite())) else {
+        let Some(w) = sum_to_one_least_squares(a, b, &active) else {
             // Singular system: keep the best single bone.
             let best = active
                 .iter()
@@ -216,7 +223,7 @@ pub fn simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Ve
 }
 
 /// w^T a w - 2 b^T w for the sparse weights `w`: the least-squares error up to a constant.
-fn quadratic_objective(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)]) -> f64 {
+pub fn quadratic_objective(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)]) -> f64 {
     w.iter().map(|&(p, wp)| wp * (w.iter().map(|&(q, wq)| a[(p, q)] * wq).sum::<f64>() - 2.0 * b[p])).sum()
 }
 
