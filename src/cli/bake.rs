@@ -9,9 +9,7 @@ use serde::Serialize;
 
 use crate::cli::{print_json, InputArgs};
 use crate::error::{Error, Result};
-use crate::detail::DetailModel;
-use crate::flow::bake::{bake, drop_leading_frames, history_frames, predict_shape_weights, stored_model};
-use crate::model::RigStage;
+use crate::flow::bake::{bake, drop_history_frames, predict_shape_weights, stored_model};
 use crate::formats::{self, atomic, bridge};
 use crate::model::BlendShapeData;
 use crate::rig::solve_motion;
@@ -102,34 +100,15 @@ fn warn_low_confidence(low: &[LowConfidence]) {
     }
 }
 
-/// The stage over `frames` with its stored model (when `with_detail`) and the number of frames
-/// read before the range as the model's history: a range's first frame then has the motion
-/// before it to predict from, as in a bake of the whole stage (UsdSkel holds the first sample
-/// before the stage's start, which is what the whole-stage bake assumes there too).
-fn read_with_history(
-    bridge: &dyn bridge::Bridge,
-    path: &Path,
-    frames: Option<(f64, f64)>,
-    shapes: BlendShapeData,
-    with_detail: bool,
-) -> Result<(RigStage, Option<DetailModel>, usize)> {
-    let stage = bridge.read_rig_stage(path, frames, shapes)?;
-    let model = if with_detail { stored_model(&stage, path)? } else { None };
-    let history = history_frames(model.as_ref());
-    match frames {
-        Some((first, last)) if history > 0 => Ok((bridge.read_rig_stage(path, Some((first - history as f64, last)), shapes)?, model, history)),
-        _ => Ok((stage, model, 0)),
-    }
-}
-
 pub fn run_bake(args: &BakeArgs) -> Result<i32> {
     atomic::refuse_overwriting_input(&args.output, &[args.input.stage.as_path()])?;
     let bridge = bridge::get("bake")?;
     let start = Instant::now();
     // The .glb rig carries the blend shapes themselves; every other output only needs the model.
     let shapes = if args.glb_rig { BlendShapeData::Read } else { BlendShapeData::UnlessModelled };
-    let (stage, model, history) = read_with_history(bridge.as_ref(), &args.input.stage, args.input.frames, shapes, !args.no_detail)?;
-    let baked = bake(stage, &args.input.stage, model.as_ref(), !args.no_detail, history)?;
+    let stage = bridge.read_rig_stage(&args.input.stage, args.input.frames, shapes)?;
+    let model = if args.no_detail { None } else { stored_model(&stage, &args.input.stage)? };
+    let baked = bake(stage, &args.input.stage, model.as_ref(), !args.no_detail)?;
     let stage = &baked.stage;
     let confidence = baked.confidence.as_deref();
     let is_glb = args.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb"));
@@ -200,10 +179,11 @@ struct ResolveReport {
 pub fn run_resolve(args: &ResolveArgs) -> Result<i32> {
     atomic::refuse_overwriting_input(&args.output, &[args.input.stage.as_path()])?;
     let bridge = bridge::get("resolve")?;
-    let (stage, model, history) = read_with_history(bridge.as_ref(), &args.input.stage, args.input.frames, BlendShapeData::UnlessModelled, true)?;
-    let model = model.ok_or_else(|| Error::usage(format!("{}: the stage holds no detail model to resolve (convert it with skelcache convert)", args.input.stage.display())))?;
-    let (weights, confidence) = predict_shape_weights(&stage, &model, history)?;
-    let stage = drop_leading_frames(stage, history);
+    let stage = bridge.read_rig_stage(&args.input.stage, args.input.frames, BlendShapeData::UnlessModelled)?;
+    let model = stored_model(&stage, &args.input.stage)?
+        .ok_or_else(|| Error::usage(format!("{}: the stage holds no detail model to resolve (convert it with skelcache convert)", args.input.stage.display())))?;
+    let (weights, confidence) = predict_shape_weights(&stage, &model)?;
+    let stage = drop_history_frames(stage);
     let times: Vec<f64> = (0..stage.frame_count()).map(|f| stage.start_frame + f as f64).collect();
     bridge.write_shape_weights_layer(&args.input.stage, &args.output, &times, &weights)?;
     let report = ResolveReport {
@@ -272,7 +252,7 @@ pub fn run_fit_pose(args: &FitPoseArgs) -> Result<i32> {
         crate::math::metrics::compare(&anim, &approx, None)
     };
     if let Some(model) = stored_model(&stage, &args.rig)? {
-        let (weights, _) = predict_shape_weights(&stage, &model, 0)?;
+        let (weights, _) = predict_shape_weights(&stage, &model)?;
         if let Some(detail) = stage.detail.as_mut() {
             detail.shape_weights = weights;
         }

@@ -42,28 +42,23 @@ pub fn stored_model(stage: &RigStage, path: &Path) -> Result<Option<DetailModel>
     Ok(Some(model))
 }
 
-/// Blend-shape weights and confidence the stored model predicts for the stage's frames from
-/// `history` on: the first `history` frames only feed the features of the frames after them.
-pub fn predict_shape_weights(stage: &RigStage, model: &DetailModel, history: usize) -> Result<(Vec<Vec<f32>>, Vec<f64>)> {
-    let frames: Vec<usize> = (history.min(stage.frame_count())..stage.frame_count()).collect();
+/// Blend-shape weights and confidence the stored model predicts for the stage's frames after its
+/// `history_frames` (which only feed the features of the frames after them).
+pub fn predict_shape_weights(stage: &RigStage, model: &DetailModel) -> Result<(Vec<Vec<f32>>, Vec<f64>)> {
+    let frames: Vec<usize> = (stage.history_frames.min(stage.frame_count())..stage.frame_count()).collect();
     let prediction = model.predict(&stage.rig, &frames)?;
     Ok((detail_shape_weights(&prediction.coefficients), prediction.confidence))
 }
 
-/// How many frames before a range the stored model looks at (its feature history less one), so
-/// that a range's first frame sees the motion before it, as it does in a whole-range bake.
-pub fn history_frames(model: Option<&DetailModel>) -> usize {
-    model.map_or(0, |m| m.features.history.saturating_sub(1))
-}
-
-/// `stage` without its first `count` frames (read only as the model's history).
-pub fn drop_leading_frames(mut stage: RigStage, count: usize) -> RigStage {
-    let joints = stage.rig.skeleton.joint_count();
+/// `stage` without its `history_frames`: the frames the caller asked for.
+pub fn drop_history_frames(mut stage: RigStage) -> RigStage {
+    let (count, joints) = (stage.history_frames, stage.rig.skeleton.joint_count());
     stage.rig.joint_world.drain(..(count * joints).min(stage.rig.joint_world.len()));
     stage.start_frame += count as f64;
     if let Some(detail) = stage.detail.as_mut() {
         detail.shape_weights.drain(..count.min(detail.shape_weights.len()));
     }
+    stage.history_frames = 0;
     stage
 }
 
@@ -80,22 +75,22 @@ fn blend_into(out: &mut [[f32; 3]], shapes: &[Vec<[f32; 3]>], weights: &[f32]) {
     }
 }
 
-/// Bakes `stage` from frame `history` on (the frames before it are only the model's history; see
-/// `history_frames`), with the detail `model` predicts (its `stored_model`), else with the stage's
-/// authored blend-shape weights when `with_detail`, else skinning only.
-pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_detail: bool, history: usize) -> Result<Baked> {
-    if stage.frame_count() <= history {
+/// Bakes the frames of `stage` after its `history_frames`, with the detail `model` predicts (its
+/// `stored_model`), else with the stage's authored blend-shape weights when `with_detail`, else
+/// skinning only.
+pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_detail: bool) -> Result<Baked> {
+    if stage.frame_count() <= stage.history_frames {
         return Err(Error::invalid(path.display().to_string(), "the stage has no frames to bake"));
     }
     let (offsets, weights, confidence) = match model {
         Some(model) => {
-            let frames: Vec<usize> = (history..stage.frame_count()).collect();
+            let frames: Vec<usize> = (stage.history_frames..stage.frame_count()).collect();
             let prediction = model.predict(&stage.rig, &frames)?;
             (Some(prediction.offsets), Some(detail_shape_weights(&prediction.coefficients)), Some(prediction.confidence))
         }
         None => (None, None, None),
     };
-    let stage = drop_leading_frames(stage, history);
+    let stage = drop_history_frames(stage);
     let frames = stage.frame_count();
     // Rest-space detail, frame after frame: the model's own reconstruction (mean + basis .
     // coefficients, the blend shapes at the predicted weights), or the stage's authored weights

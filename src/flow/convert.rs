@@ -108,6 +108,7 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         topology,
         fps: anim.fps,
         start_frame: anim.start_frame,
+        history_frames: 0,
         up_axis: anim.up_axis,
         meters_per_unit: anim.meters_per_unit,
         name: anim.name.clone(),

@@ -13,7 +13,8 @@ pub trait Bridge: Send + Sync {
     /// Writes a rig stage (usda / usdc by extension).
     fn write_rig_stage(&self, stage: &RigStage, path: &Path) -> Result<()>;
     /// Reads a composed rig stage, its joint motion evaluated by UsdSkel on every whole time code
-    /// of `frames` (first, last), or of the stage's range.
+    /// of `frames` (first, last), or of the stage's range. A range of a stage with a detail model
+    /// starts `history_frames` early, at the frames the model looks back on.
     fn read_rig_stage(&self, path: &Path, frames: Option<(f64, f64)>, shapes: BlendShapeData) -> Result<RigStage>;
     /// Writes a point cache that Rust does not write itself (USD, Alembic), with an optional
     /// per-frame confidence.

@@ -41,6 +41,10 @@ pub struct RigStage {
     pub fps: f64,
     /// Time code of the rig's frame 0.
     pub start_frame: f64,
+    /// Leading frames read only as the detail model's look-back (a range read from a stage with a
+    /// model starts that many frames early, so that its first frame is predicted from the frames
+    /// before it); 0 otherwise.
+    pub history_frames: usize,
     pub up_axis: Option<UpAxis>,
     pub meters_per_unit: Option<f64>,
     pub name: String,

@@ -191,6 +191,7 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
         topology,
         fps: number("fps").unwrap_or(30.0),
         start_frame: number("start_frame").unwrap_or(0.0),
+        history_frames: optional("history_frames").and_then(|x| x.extract::<usize>().ok()).unwrap_or(0),
         up_axis: match optional("up_axis").and_then(|a| a.extract::<String>().ok()).as_deref() {
             Some("Z") | Some("z") => Some(UpAxis::Z),
             Some(_) => Some(UpAxis::Y),

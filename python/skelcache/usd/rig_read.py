@@ -78,6 +78,14 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     if bind is None or len(bind) != len(joints):
         raise UsdInputError(f"{path}: {skeleton.GetPath()} needs one bindTransform per joint")
     anim_query = skel_query.GetAnimQuery()
+    model_prim = next((p for p in Usd.PrimRange(root.GetPrim()) if p.GetTypeName() == "SkelcacheDetailModel"), None)
+    detail_model = read_detail_model(model_prim) if model_prim is not None else None
+    modelled = detail_model is not None and len(detail_model["payload"]) > 0
+    # A range's first frame is predicted from the frames before it (the model's feature history):
+    # those are read too, and counted in "history_frames".
+    history_frames = max(int(detail_model["history"]) - 1, 0) if frames is not None and modelled else 0
+    if history_frames:
+        frames = (frames[0] - history_frames, frames[1])
     times = frame_times(stage, frames, list(anim_query.GetJointTransformTimeSamples()) if anim_query else [])
     world = np.stack([_column_vector(skel_query.ComputeJointSkelTransforms(t)) for t in times])
     indices, weights = skinning.ComputeVaryingJointInfluences(len(mesh.GetPointsAttr().Get()), Usd.TimeCode.Default())
@@ -107,9 +115,8 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
         "mesh_path": str(mesh_prim.GetPath()),
         "skeleton_path": str(skeleton.GetPath()),
     }
-    model_prim = next((p for p in Usd.PrimRange(root.GetPrim()) if p.GetTypeName() == "SkelcacheDetailModel"), None)
-    rig["detail_model"] = read_detail_model(model_prim) if model_prim is not None else None
-    modelled = rig["detail_model"] is not None and len(rig["detail_model"]["payload"]) > 0
+    rig["detail_model"] = detail_model
+    rig["history_frames"] = history_frames
     _read_blend_shapes(stage, rig, skinning, skel_query, times, names_only=modelled and blend_shapes == "unless-model")
     return rig
 
