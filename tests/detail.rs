@@ -7,15 +7,16 @@ use nalgebra::{DMatrix, Rotation3, Translation3, Vector3};
 use skelcache::detail::features::{joint_features, FeatureSpec, RotationRepresentation};
 use skelcache::detail::gp::{gp_objective, GpRegression};
 use skelcache::detail::gp_likelihood::{gp_negative_log_likelihood, GramTargets};
-use skelcache::detail::io::{model_from_bytes, model_to_bytes, read_model, read_model_for_rig, write_model};
+use skelcache::detail::io::{model_from_bytes, model_to_bytes, read_model, read_model_for_rig, write_model, BasisStorage};
 use skelcache::detail::kernel::{squared_distances, Linear, Rbf};
 use skelcache::detail::linear::Ridge;
 use skelcache::detail::pca::{fit_pca, BasisSize};
 use skelcache::detail::residuals::{apply_offsets, frame_residuals, residual_matrix, ResidualSpace};
 use skelcache::detail::scg::{scg_minimise, ScgOptions};
 use skelcache::detail::sgplvm::{sgplvm_objective, transitions_of_frames, Sgplvm, SgplvmOptions, SgplvmProblem, SgplvmTerms, HYPER_PARAMETERS};
-use skelcache::detail::{fit_detail_model, DetailOptions, ModelKind};
-use skelcache::math::skinning::skin;
+use skelcache::detail::shapes::{ShapeBasis, WEIGHT_MARGIN};
+use skelcache::detail::{fit_detail_model, DetailOptions, ModelChoice, ModelKind};
+use skelcache::math::skinning::{skin, skin_with_offsets};
 use skelcache::model::{MeshAnimation, Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
 
 /// Deterministic pseudo-random numbers in [-1, 1).
@@ -551,10 +552,10 @@ fn every5(frames: usize) -> (Vec<usize>, Vec<usize>) {
 }
 
 /// RMS over held-out frames of predicted rest-space detail against the truth.
-fn detail_error(kind: ModelKind, space: ResidualSpace) -> (f64, f64, skelcache::detail::DetailModel) {
+fn detail_error(model: ModelChoice, space: ResidualSpace) -> (f64, f64, skelcache::detail::DetailModel) {
     let (anim, rig) = character(100);
     let (train, test) = every5(100);
-    let options = DetailOptions { kind, space, ..DetailOptions::default() };
+    let options = DetailOptions { model, space, ..DetailOptions::default() };
     let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
     let (meshes, prediction) = model.predict_positions(&rig, &test).unwrap();
     assert_eq!(prediction.offsets.len(), test.len() * rig.rest_positions.len());
@@ -575,18 +576,18 @@ fn detail_error(kind: ModelKind, space: ResidualSpace) -> (f64, f64, skelcache::
 #[test]
 fn every_model_beats_skinning_alone_on_held_out_frames() {
     for (kind, factor) in [(ModelKind::Gp, 1000.0), (ModelKind::Sgplvm, 300.0), (ModelKind::Linear, 20.0)] {
-        let (hybrid, coarse, model) = detail_error(kind, ResidualSpace::Rest);
+        let (hybrid, coarse, model) = detail_error(ModelChoice::Fixed(kind), ResidualSpace::Rest);
         assert_eq!(model.kind(), kind);
         assert!(hybrid * factor < coarse, "{}: hybrid {hybrid} vs skinning only {coarse}", kind.name());
     }
-    let (hybrid, coarse, _) = detail_error(ModelKind::None, ResidualSpace::Rest);
+    let (hybrid, coarse, _) = detail_error(ModelChoice::Fixed(ModelKind::None), ResidualSpace::Rest);
     // `none` predicts the mean residual only.
     assert!(hybrid < coarse && hybrid > 0.3 * coarse);
 }
 
 #[test]
 fn auto_picks_the_candidate_with_the_lowest_validation_error() {
-    let (hybrid, coarse, model) = detail_error(ModelKind::Auto, ResidualSpace::Rest);
+    let (hybrid, coarse, model) = detail_error(ModelChoice::Auto, ResidualSpace::Rest);
     assert_eq!(model.validation.len(), 4);
     let best = model.validation.iter().min_by(|a, b| a.rms_error.total_cmp(&b.rms_error)).unwrap();
     assert_eq!(model.kind(), best.kind);
@@ -597,7 +598,7 @@ fn auto_picks_the_candidate_with_the_lowest_validation_error() {
 fn confidence_drops_when_the_motion_leaves_the_training_range() {
     let (anim, mut rig) = character(60);
     let train: Vec<usize> = (0..60).collect();
-    let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { kind: ModelKind::Gp, ..DetailOptions::default() }).unwrap();
+    let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { model: ModelChoice::Fixed(ModelKind::Gp), ..DetailOptions::default() }).unwrap();
     let inside = model.predict(&rig, &[30]).unwrap().confidence[0];
     // Edit frame 30 (and 29, its history) to bend every joint far beyond the trained angles.
     for f in [29, 30] {
@@ -614,7 +615,7 @@ fn model_files_round_trip_exactly_and_bad_ones_are_refused() {
     let train: Vec<usize> = (0..40).collect();
     let dir = tempfile::tempdir().unwrap();
     for kind in [ModelKind::Sgplvm, ModelKind::Gp, ModelKind::Linear, ModelKind::None] {
-        let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { kind, ..DetailOptions::default() }).unwrap();
+        let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { model: ModelChoice::Fixed(kind), ..DetailOptions::default() }).unwrap();
         let path = dir.path().join(format!("{}.skdetail", kind.name()));
         write_model(&path, &model).unwrap();
         let back = read_model(&path).unwrap();
@@ -622,23 +623,32 @@ fn model_files_round_trip_exactly_and_bad_ones_are_refused() {
         let (a, b) = (model.predict(&rig, &[3, 17]).unwrap(), back.predict(&rig, &[3, 17]).unwrap());
         assert!(a == b, "{}: predictions differ after the round trip", kind.name());
     }
-    let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { kind: ModelKind::Gp, ..DetailOptions::default() }).unwrap();
-    let bytes = model_to_bytes(&model);
+    let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { model: ModelChoice::Fixed(ModelKind::Gp), ..DetailOptions::default() }).unwrap();
+    let bytes = model_to_bytes(&model, BasisStorage::Inline);
     let p = std::path::Path::new("m.skdetail");
+    // Kept in a stage, the basis is the blend shapes: the payload reads back with them only.
+    let shapes = model.basis.shapes();
+    let in_stage = model_to_bytes(&model, BasisStorage::BlendShapes);
+    assert!(in_stage.len() + 4 * shapes.len() * shapes[0].len() * 3 <= bytes.len(), "the stage payload still holds the basis");
+    assert!(model_from_bytes(&in_stage, p, Some(&shapes)).unwrap() == model);
+    let e = model_from_bytes(&in_stage, p, None).unwrap_err().to_string();
+    assert!(e.contains("blend shapes"), "{e}");
+    let e = model_from_bytes(&in_stage, p, Some(&shapes[1..])).unwrap_err().to_string();
+    assert!(e.contains("basis shapes"), "{e}");
     // A flipped byte anywhere in the payload fails the checksum.
     let mut corrupt = bytes.clone();
     corrupt[bytes.len() / 2] ^= 0x40;
-    let e = model_from_bytes(&corrupt, p).unwrap_err().to_string();
+    let e = model_from_bytes(&corrupt, p, None).unwrap_err().to_string();
     assert!(e.contains("m.skdetail") && e.contains("corrupt"), "{e}");
-    let e = model_from_bytes(&bytes[..bytes.len() - 100], p).unwrap_err().to_string();
+    let e = model_from_bytes(&bytes[..bytes.len() - 100], p, None).unwrap_err().to_string();
     assert!(e.contains("truncated"), "{e}");
-    let e = model_from_bytes(b"not a model at all, just text", p).unwrap_err().to_string();
+    let e = model_from_bytes(b"not a model at all, just text", p, None).unwrap_err().to_string();
     assert!(e.contains("SKDETAIL"), "{e}");
-    // Another version is refused by number, version 1 with the way out.
-    for (version, expected) in [(9u32, "version 9"), (1, "convert the input again")] {
+    // Another version is refused by number, versions 1 and 2 with the way out.
+    for (version, expected) in [(9u32, "version 9"), (1, "convert the input again"), (2, "convert the input again")] {
         let mut other = bytes.clone();
         other[8..12].copy_from_slice(&version.to_le_bytes());
-        let e = model_from_bytes(&other, p).unwrap_err().to_string();
+        let e = model_from_bytes(&other, p, None).unwrap_err().to_string();
         assert!(e.contains(expected), "{e}");
     }
     // A rig with another vertex count or joint list is refused.
@@ -659,7 +669,7 @@ fn model_files_round_trip_exactly_and_bad_ones_are_refused() {
 #[test]
 fn bad_training_requests_are_refused_with_the_reason() {
     let (anim, rig) = character(20);
-    let options = DetailOptions { kind: ModelKind::Linear, ..DetailOptions::default() };
+    let options = DetailOptions { model: ModelChoice::Fixed(ModelKind::Linear), ..DetailOptions::default() };
     let frames: Vec<usize> = (0..10).collect();
     let e = fit_detail_model(&anim, &rig, &[1, 2, 25, 3], &options).unwrap_err().to_string();
     assert!(e.contains("frame 25") && e.contains("20 frames"), "{e}");
@@ -714,4 +724,85 @@ fn reconstruct_all_into_equals_row_by_row_reconstruction() {
             assert!((*a as f64 - b).abs() <= 1e-6 * b.abs().max(1.0), "{a} vs {b}");
         }
     }
+}
+
+#[test]
+fn dual_quaternion_residuals_bake_back_to_the_input() {
+    // The residual inverts the transform that dual-quaternion skinning applies, so skinning the
+    // rest mesh plus it gives the input back, as it does under linear blend skinning.
+    let (anim, mut rig) = character(30);
+    for method in [SkinningMethod::Linear, SkinningMethod::DualQuaternion] {
+        rig.method = method;
+        for f in [0, 7, 29] {
+            let offsets: Vec<[f32; 3]> = frame_residuals(&anim, &rig, f, ResidualSpace::Rest).unwrap().iter().map(|o| o.map(|x| x as f32)).collect();
+            let back = skin_with_offsets(&rig, f, Some(&offsets), ResidualSpace::Rest);
+            let worst = back.iter().zip(anim.frame(f)).map(|(a, x)| (0..3).map(|k| (a[k] - x[k]).abs()).fold(0.0f32, f32::max)).fold(0.0, f32::max);
+            assert!(worst < 1e-5, "{method:?} frame {f}: {worst}");
+        }
+    }
+}
+
+#[test]
+fn dual_quaternion_skinning_moves_a_vertex_rigidly_between_two_joints() {
+    // Independent check of the blend: half-way between a joint at rest and one turned by 90
+    // degrees about z, a vertex turns by 45 degrees (linear blend shrinks it instead).
+    let (_, mut rig) = character(2);
+    let v = 0;
+    let turn = Transform::from(Rotation3::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2).to_homogeneous());
+    let matrices = vec![Transform::identity(), turn];
+    rig.weights = SkinWeights { influences: 2, joint_indices: vec![0, 1], weights: vec![0.5, 0.5] };
+    let p = [1.0f32, 0.0, 0.0];
+    let dq = skin(&[p], &rig.weights, &matrices, SkinningMethod::DualQuaternion)[v];
+    let half = std::f32::consts::FRAC_1_SQRT_2;
+    assert!((dq[0] - half).abs() < 1e-6 && (dq[1] - half).abs() < 1e-6 && dq[2].abs() < 1e-6, "{dq:?}");
+    let lbs = skin(&[p], &rig.weights, &matrices, SkinningMethod::Linear)[v];
+    assert!((lbs[0] - 0.5).abs() < 1e-6 && (lbs[1] - 0.5).abs() < 1e-6, "{lbs:?}");
+}
+
+#[test]
+fn blend_shape_weights_lie_inside_the_unit_range_and_rebuild_the_pca() {
+    let (anim, rig) = character(60);
+    let frames: Vec<usize> = (0..60).collect();
+    let y = residual_matrix(&anim, &rig, &frames, ResidualSpace::Rest).unwrap();
+    let pca = fit_pca(y.as_ref(), BasisSize::Count(4)).unwrap();
+    let shapes = ShapeBasis::from_pca(pca.basis.clone(), &pca.coefficients);
+    let scale = y.col_iter().flat_map(|c| c.iter().copied()).fold(0.0f64, |m, x| m.max(x.abs()));
+    for i in 0..frames.len() {
+        let c: Vec<f64> = (0..4).map(|k| pca.coefficients[(i, k)]).collect();
+        let w = shapes.weights_of(&c);
+        for (k, &x) in w.iter().enumerate() {
+            assert!(x >= WEIGHT_MARGIN - 1e-9 && x <= 1.0 - WEIGHT_MARGIN + 1e-9, "frame {i} shape {k}: weight {x}");
+        }
+        let mut rebuilt = vec![0.0f32; y.ncols()];
+        shapes.reconstruct_all_into(&[w], &mut rebuilt);
+        let reference = reconstruct_row(&pca.basis, &c);
+        let worst = rebuilt.iter().zip(&reference).map(|(a, b)| (*a as f64 - b).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-5 * scale, "frame {i}: {worst} against offsets up to {scale}");
+    }
+    // Each component's extreme training weights sit exactly at the margins.
+    for k in 0..4 {
+        let w: Vec<f64> = (0..frames.len()).map(|i| shapes.weights_of(&(0..4).map(|j| pca.coefficients[(i, j)]).collect::<Vec<_>>())[k]).collect();
+        let (lo, hi) = w.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+        assert!((lo - WEIGHT_MARGIN).abs() < 1e-9 && (hi - (1.0 - WEIGHT_MARGIN)).abs() < 1e-9, "shape {k}: {lo}..{hi}");
+    }
+}
+
+#[test]
+fn the_predicted_basis_size_keeps_the_held_out_error_of_the_energy_rule() {
+    let (anim, rig) = character(100);
+    let (train, test) = every5(100);
+    let held_out = |basis: BasisSize, offset_tolerance: f64| {
+        let options = DetailOptions { model: ModelChoice::Fixed(ModelKind::Gp), basis, offset_tolerance, ..DetailOptions::default() };
+        let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
+        let (meshes, _) = model.predict_positions(&rig, &test).unwrap();
+        let e: f64 = test.iter().enumerate().map(|(i, &f)| meshes[i].iter().zip(anim.frame(f)).map(|(a, x)| (0..3).map(|k| ((a[k] - x[k]) as f64).powi(2)).sum::<f64>()).sum::<f64>()).sum();
+        (model.basis.component_count(), e.sqrt())
+    };
+    let (energy_k, energy_error) = held_out(BasisSize::Energy(0.999), 0.0);
+    let (predicted_k, predicted_error) = held_out(BasisSize::Predicted, 0.0);
+    assert!(predicted_k <= energy_k, "predicted {predicted_k} components, the energy rule {energy_k}");
+    assert!(predicted_error <= 1.05 * energy_error, "held-out error {predicted_error} against {energy_error}");
+    // Dropping the offsets shorter than a millionth of the diagonal does not move the result.
+    let (_, sparse_error) = held_out(BasisSize::Predicted, 1e-6);
+    assert!((sparse_error - predicted_error).abs() < 1e-3 * predicted_error.max(1e-9) + 1e-6 * anim.diagonal(), "{sparse_error} vs {predicted_error}");
 }

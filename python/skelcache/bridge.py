@@ -15,10 +15,10 @@ import numpy as np
 
 
 class Bridge:
-    def write_rig_stage(self, path: str, rig: dict) -> None:
-        from .usd import write_rig_stage
+    def write_rig_stage(self, path: str, rig: dict) -> dict:
+        from .usd.rig_stage import write_rig_stage_parts
 
-        write_rig_stage(path, rig)
+        return write_rig_stage_parts(path, rig)
 
     def read_rig_stage(self, path: str, frames, blend_shapes: str = "always") -> dict:
         from .usd.rig_read import read_rig_stage

@@ -4,9 +4,12 @@
 mod bake;
 mod convert;
 mod evaluate;
+mod fit_pose;
 mod info;
 pub(crate) mod options;
+mod resolve;
 mod synth;
+mod validate;
 
 use std::ffi::OsString;
 use std::path::PathBuf;
@@ -14,6 +17,8 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 use crate::error::{Error, Result};
+use crate::flow::bake::StageFrames;
+use crate::flow::InputSpec;
 use crate::formats::ReadOptions;
 
 #[derive(Parser, Debug)]
@@ -39,11 +44,11 @@ enum Command {
     /// Bake a (possibly edited) rig stage, detail included, into a point cache.
     Bake(bake::BakeArgs),
     /// Write the blend-shape weights predicted for an edited motion as an override layer.
-    Resolve(bake::ResolveArgs),
+    Resolve(resolve::ResolveArgs),
     /// Solve the joint motion of a new performance of the same mesh, as a layer over the rig.
-    FitPose(bake::FitPoseArgs),
+    FitPose(fit_pose::FitPoseArgs),
     /// Validate a stage: pxr's UsdValidation plus skelcache's rig checks (exit 0 clean, 1 problems, 2 unreadable).
-    Validate(bake::ValidateArgs),
+    Validate(validate::ValidateArgs),
 }
 
 /// How an input point cache is read; shared by every subcommand that takes one.
@@ -68,6 +73,36 @@ pub struct InputArgs {
 impl InputArgs {
     pub fn read_options(&self) -> ReadOptions {
         ReadOptions { topology: self.topology.clone(), fps: self.fps, clip: self.clip.clone(), prim: self.prim.clone() }
+    }
+
+    pub fn spec(&self) -> InputSpec {
+        InputSpec { path: self.input.clone(), read: self.read_options() }
+    }
+}
+
+fn parse_frames(text: &str) -> std::result::Result<(f64, f64), String> {
+    let (a, b) = text.split_once(':').ok_or_else(|| format!("{text:?}: give the range as FIRST:LAST"))?;
+    let first: f64 = a.trim().parse().map_err(|_| format!("{a:?} is not a frame number"))?;
+    let last: f64 = b.trim().parse().map_err(|_| format!("{b:?} is not a frame number"))?;
+    if !(first.is_finite() && last.is_finite() && last >= first) {
+        return Err(format!("{text:?}: the last frame must not come before the first"));
+    }
+    Ok((first, last))
+}
+
+/// The stage that bake and resolve read, and the frames they evaluate.
+#[derive(Args, Debug)]
+pub struct StageFramesArgs {
+    /// The rig stage with any edits composed in (open the top layer).
+    pub stage: PathBuf,
+    /// Time codes to evaluate, FIRST:LAST (default: the stage's range).
+    #[arg(long, value_parser = parse_frames)]
+    pub frames: Option<(f64, f64)>,
+}
+
+impl StageFramesArgs {
+    pub fn request(&self) -> StageFrames {
+        StageFrames { stage: self.stage.clone(), frames: self.frames }
     }
 }
 
@@ -109,11 +144,11 @@ fn dispatch(cli: Cli) -> Result<i32> {
         }
         Command::Bake(args) => {
             crate::progress::set_quiet(cli.quiet || args.json);
-            bake::run_bake(&args)
+            bake::run(&args)
         }
-        Command::Resolve(args) => bake::run_resolve(&args),
-        Command::FitPose(args) => bake::run_fit_pose(&args),
-        Command::Validate(args) => bake::run_validate(&args),
+        Command::Resolve(args) => resolve::run(&args),
+        Command::FitPose(args) => fit_pose::run(&args),
+        Command::Validate(args) => validate::run(&args),
     }
 }
 

@@ -4,9 +4,9 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use crate::detail::{BasisSize, DetailOptions, FeatureSpec, ModelKind, ResidualSpace, RotationRepresentation};
+use crate::detail::{BasisSize, DetailOptions, FeatureSpec, ModelChoice, ModelKind, ResidualSpace, RotationRepresentation};
 use crate::detail::sgplvm::SgplvmOptions;
-use crate::error::{Error, Result};
+use crate::flow::convert::ConvertOptions;
 use crate::model::SkinningMethod;
 use crate::rig::FitOptions;
 
@@ -48,6 +48,18 @@ fn non_negative(text: &str) -> std::result::Result<f64, String> {
     }
 }
 
+fn basis_size(text: &str) -> std::result::Result<BasisSize, String> {
+    let text = text.trim();
+    if text == "predicted" {
+        return Ok(BasisSize::Predicted);
+    }
+    match text.parse::<f64>() {
+        Ok(x) if x > 0.0 && x < 1.0 => Ok(BasisSize::Energy(x)),
+        Ok(x) if x >= 1.0 && x.fract() == 0.0 => Ok(BasisSize::Count(x as usize)),
+        _ => Err(format!("{text:?}: give predicted, an energy fraction in (0, 1) or a whole count >= 1")),
+    }
+}
+
 fn positive_count(text: &str) -> std::result::Result<usize, String> {
     match text.trim().parse::<usize>() {
         Ok(n) if n >= 1 => Ok(n),
@@ -56,6 +68,11 @@ fn positive_count(text: &str) -> std::result::Result<usize, String> {
 }
 
 impl FitArgs {
+    /// The options of a conversion (rig fit and detail training) these flags and `detail` ask for.
+    pub fn convert_options(&self, detail: &DetailArgs) -> ConvertOptions {
+        ConvertOptions { fit: self.fit_options(), detail: detail.detail_options(), keep_weights: self.keep_weights }
+    }
+
     pub fn fit_options(&self) -> FitOptions {
         FitOptions {
             bones: self.bones,
@@ -106,9 +123,10 @@ pub struct DetailArgs {
     /// Frames of joint rotations per feature vector (2 = frames t and t-1).
     #[arg(long, default_value_t = 2, value_parser = positive_count)]
     pub history: usize,
-    /// Basis size: a fraction of the residual energy (0 < x < 1) or a count of components (x >= 1).
-    #[arg(long, default_value_t = 0.999)]
-    pub basis: f64,
+    /// Basis size: "predicted" (the fewest components whose error on held-out training frames is
+    /// within 1 % of the best), a fraction of the residual energy (0 < x < 1), or a count (x >= 1).
+    #[arg(long, default_value = "predicted", value_parser = basis_size)]
+    pub basis: BasisSize,
     /// Latent dimension of the sgplvm model: the paper's 4 by default; on the synthetic character
     /// 12-16 predict held-out frames best (docs/ablation.md).
     #[arg(long, default_value_t = 4, value_parser = positive_count)]
@@ -116,27 +134,20 @@ pub struct DetailArgs {
 }
 
 impl DetailArgs {
-    pub fn detail_options(&self) -> Result<DetailOptions> {
-        let basis = if self.basis > 0.0 && self.basis < 1.0 {
-            BasisSize::Energy(self.basis)
-        } else if self.basis >= 1.0 && self.basis.fract() == 0.0 {
-            BasisSize::Count(self.basis as usize)
-        } else {
-            return Err(Error::usage(format!("--basis {}: give an energy fraction in (0, 1) or a whole count >= 1", self.basis)));
-        };
-        Ok(DetailOptions {
-            kind: match self.model {
-                ModelArg::Auto => ModelKind::Auto,
-                ModelArg::Sgplvm => ModelKind::Sgplvm,
-                ModelArg::Gp => ModelKind::Gp,
-                ModelArg::Linear => ModelKind::Linear,
-                ModelArg::None => ModelKind::None,
+    pub fn detail_options(&self) -> DetailOptions {
+        DetailOptions {
+            model: match self.model {
+                ModelArg::Auto => ModelChoice::Auto,
+                ModelArg::Sgplvm => ModelChoice::Fixed(ModelKind::Sgplvm),
+                ModelArg::Gp => ModelChoice::Fixed(ModelKind::Gp),
+                ModelArg::Linear => ModelChoice::Fixed(ModelKind::Linear),
+                ModelArg::None => ModelChoice::Fixed(ModelKind::None),
             },
             space: match self.space {
                 SpaceArg::Rest => ResidualSpace::Rest,
                 SpaceArg::World => ResidualSpace::World,
             },
-            basis,
+            basis: self.basis,
             features: FeatureSpec {
                 rotation: match self.rotation {
                     RotationArg::Exp => RotationRepresentation::ExpMap,
@@ -147,6 +158,6 @@ impl DetailArgs {
             },
             sgplvm: SgplvmOptions { latent_dimension: self.latent_dimension, ..SgplvmOptions::default() },
             ..DetailOptions::default()
-        })
+        }
     }
 }

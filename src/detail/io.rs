@@ -2,6 +2,10 @@
 //!
 //!   "SKDETAIL" (8 bytes), u32 version, u64 payload length, payload, u64 checksum of the payload
 //!
+//! Inside a rig stage (the `skelcache:payload` of the model prim) the basis is not in the payload:
+//! the stage's blend shapes are the basis, and the payload holds the rest (the regressor, the
+//! feature normalisation, the map from coefficients to shape weights). A model file on its own
+//! holds its basis inline (`BasisStorage`).
 //! The checksum is FNV-1a over the payload's little-endian u64 words, then its last bytes one by
 //! one: a stage's model is tens of MB, and a byte-wise hash was a tenth of a bake. Version 1
 //! (f64 basis, byte-wise hash) is refused with the way out: convert again.
@@ -20,13 +24,23 @@ use crate::detail::kernel::{Linear, Rbf, RbfLinear};
 use crate::detail::linear::Ridge;
 use crate::detail::model::{DetailModel, ModelKind, Regressor, Validation};
 use crate::detail::pca::PcaBasis;
+use crate::detail::shapes::ShapeBasis;
 use crate::detail::residuals::ResidualSpace;
 use crate::detail::sgplvm::Sgplvm;
 use crate::error::{Error, Result};
 use crate::formats::atomic::write_file_atomic;
 
 const MAGIC: &[u8; 8] = b"SKDETAIL";
-const VERSION: u32 = 2;
+const VERSION: u32 = 3;
+
+/// Where a model's basis is kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BasisStorage {
+    /// In the payload (a model file of its own).
+    Inline,
+    /// In the rig stage's detail blend shapes, beside the payload.
+    BlendShapes,
+}
 const HEADER: usize = 8 + 4 + 8;
 
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
@@ -208,16 +222,15 @@ fn kind_code(k: ModelKind) -> u8 {
         ModelKind::Linear => 1,
         ModelKind::Gp => 2,
         ModelKind::Sgplvm => 3,
-        ModelKind::Auto => 4,
     }
 }
 
 fn kind_of_code(c: u8) -> Option<ModelKind> {
-    [ModelKind::None, ModelKind::Linear, ModelKind::Gp, ModelKind::Sgplvm, ModelKind::Auto].get(c as usize).copied()
+    [ModelKind::None, ModelKind::Linear, ModelKind::Gp, ModelKind::Sgplvm].get(c as usize).copied()
 }
 
-/// The model as the bytes of a model file.
-pub fn model_to_bytes(model: &DetailModel) -> Vec<u8> {
+/// The model as the bytes of a model file, its basis kept as `storage` says.
+pub fn model_to_bytes(model: &DetailModel, storage: BasisStorage) -> Vec<u8> {
     let mut w = Writer(Vec::new());
     w.u64(model.vertex_count);
     w.u64(model.joint_names.len());
@@ -227,12 +240,20 @@ pub fn model_to_bytes(model: &DetailModel) -> Vec<u8> {
     w.u64(model.features.history);
     w.f64s(&model.normalisation.mean);
     w.f64s(&model.normalisation.scale);
-    let b = &model.basis;
+    let b = &model.basis.basis;
     w.u64(b.dimension);
-    w.f64s(&b.mean);
-    w.f32s(&b.components);
     w.f64s(&b.singular_values);
     w.f64(b.energy_kept);
+    w.f64s(&model.basis.weight_offset);
+    w.f64s(&model.basis.weight_scale);
+    match storage {
+        BasisStorage::Inline => {
+            w.u8(1);
+            w.f64s(&b.mean);
+            w.f32s(&b.components);
+        }
+        BasisStorage::BlendShapes => w.u8(0),
+    }
     w.usizes(&model.training_frames);
     w.u64(model.validation.len());
     for v in &model.validation {
@@ -278,14 +299,19 @@ pub fn model_to_bytes(model: &DetailModel) -> Vec<u8> {
     out
 }
 
-/// Parses model-file bytes; `path` only names the source in messages.
-pub fn model_from_bytes(bytes: &[u8], path: &Path) -> Result<DetailModel> {
+/// Parses model-file bytes; `path` only names the source in messages. A payload whose basis is
+/// kept in blend shapes takes them from `shapes` (shape 0 first, as the stage orders them).
+pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]>]>) -> Result<DetailModel> {
     if bytes.len() < HEADER + 8 || &bytes[..8] != MAGIC {
         return Err(Error::format(path, Some(0), "not a skelcache detail model (the file does not start with SKDETAIL)"));
     }
     let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
-    if version == 1 {
-        return Err(Error::format(path, Some(8), "a version-1 detail model (from skelcache before its f32 basis): convert the input again"));
+    if version == 1 || version == 2 {
+        return Err(Error::format(
+            path,
+            Some(8),
+            format!("a version-{version} detail model (from skelcache before its basis became the stage's blend shapes, with weights in [0, 1]): convert the input again"),
+        ));
     }
     if version != VERSION {
         return Err(Error::format(path, Some(8), format!("detail model version {version}; this build reads version {VERSION}")));
@@ -331,16 +357,36 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path) -> Result<DetailModel> {
     }
     let at_basis = r.at;
     let dimension = r.u64("basis dimension")?;
-    let mean = r.f64s("basis mean")?;
-    let components = r.f32s("basis components")?;
     let singular_values = r.f64s("basis singular values")?;
     let energy_kept = r.f64("basis energy")?;
+    let weight_offset = r.f64s("shape weight offsets")?;
+    let weight_scale = r.f64s("shape weight scales")?;
     let k = singular_values.len();
-    if dimension != 3 * vertex_count || mean.len() != dimension || components.len() != k * dimension {
+    if dimension != 3 * vertex_count || weight_offset.len() != k || weight_scale.len() != k || weight_scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
         r.at = at_basis;
-        return r.fail(format!("basis sizes disagree with {vertex_count} vertices and {k} components"));
+        return r.fail(format!("basis sizes disagree with {vertex_count} vertices and {k} components, or a weight scale is not positive"));
     }
-    let basis = PcaBasis { dimension, mean, components, singular_values, energy_kept };
+    let basis = match r.u8("basis storage")? {
+        1 => {
+            let at_inline = r.at;
+            let mean = r.f64s("basis mean")?;
+            let components = r.f32s("basis components")?;
+            if mean.len() != dimension || components.len() != k * dimension {
+                r.at = at_inline;
+                return r.fail(format!("the inline basis does not hold {k} components of {vertex_count} vertices"));
+            }
+            ShapeBasis { basis: PcaBasis { dimension, mean, components, singular_values, energy_kept }, weight_offset, weight_scale }
+        }
+        0 => {
+            let shapes = shapes.ok_or_else(|| Error::format(path, None, "the model's basis is kept in a rig stage's blend shapes: read the model with its stage"))?;
+            let basis = ShapeBasis::from_shapes(shapes, weight_offset, weight_scale, singular_values, energy_kept).map_err(|e| Error::format(path, None, e.to_string()))?;
+            if basis.basis.dimension != dimension {
+                return Err(Error::format(path, None, format!("the blend shapes have {} offsets each, the model was trained for {vertex_count} vertices", basis.basis.dimension / 3)));
+            }
+            basis
+        }
+        c => return r.fail(format!("unknown basis storage code {c}")),
+    };
     let training_frames = r.usizes("training frames")?;
     let candidates = r.count(9, "validation count")?;
     let mut validation = Vec::with_capacity(candidates);
@@ -428,16 +474,16 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path) -> Result<DetailModel> {
     })
 }
 
-/// Writes `model` to `path` atomically.
+/// Writes `model` to `path` atomically, its basis inline.
 pub fn write_model(path: &Path, model: &DetailModel) -> Result<()> {
-    let bytes = model_to_bytes(model);
+    let bytes = model_to_bytes(model, BasisStorage::Inline);
     write_file_atomic(path, |w| std::io::Write::write_all(w, &bytes).map_err(|e| Error::io(path, e)))
 }
 
 /// Reads a model file.
 pub fn read_model(path: &Path) -> Result<DetailModel> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    model_from_bytes(&bytes, path)
+    model_from_bytes(&bytes, path, None)
 }
 
 /// Reads a model file and refuses it unless it was trained for `rig` (vertex count, joint list).

@@ -1,7 +1,7 @@
 //! The fine half of the hybrid representation (MCA_F): what skinning cannot reproduce, learned as
-//! a function of the skeleton's motion so that it follows an edit (DESIGN.md section 6).
+//! a function of the skeleton's motion so that it follows an edit (docs/DESIGN.md, "Detail").
 //!
-//! residuals (input minus skinning) -> pca (the blend-shape basis) ; features (joint rotations)
+//! residuals (input minus skinning) -> pca (the basis) -> shapes (the basis as blend shapes, weights in [0, 1]) ; features (joint rotations)
 //! -> a regressor (sgplvm | gp | linear | none) -> model (one interface) -> io (model files).
 
 pub mod features;
@@ -15,8 +15,10 @@ pub mod pca;
 pub mod residuals;
 pub mod scg;
 pub mod sgplvm;
+pub mod shapes;
 
 pub use features::{FeatureNormalisation, FeatureSpec, RotationRepresentation};
-pub use model::{fit_detail_model, DetailModel, DetailOptions, DetailPrediction, ModelKind, Regressor};
+pub use model::{fit_detail_model, DetailModel, DetailOptions, DetailPrediction, ModelChoice, ModelKind, Regressor};
+pub use shapes::ShapeBasis;
 pub use pca::{BasisSize, PcaBasis};
 pub use residuals::{apply_offsets, residual_matrix, ResidualSpace};

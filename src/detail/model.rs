@@ -9,7 +9,8 @@ use crate::detail::features::{feature_dimension, joint_features, FeatureNormalis
 use crate::detail::gp::GpRegression;
 use crate::detail::gp_likelihood::GramTargets;
 use crate::detail::linear::Ridge;
-use crate::detail::pca::{fit_pca, BasisSize, PcaBasis, PcaFit};
+use crate::detail::pca::{fit_pca, BasisSize, PcaFit};
+use crate::detail::shapes::ShapeBasis;
 use crate::detail::residuals::{apply_offsets, check_rig, residual_matrix, ResidualSpace};
 use crate::detail::sgplvm::{Sgplvm, SgplvmOptions};
 use crate::error::{Error, Result};
@@ -21,8 +22,23 @@ pub enum ModelKind {
     Gp,
     Linear,
     None,
-    /// Picks one of the above by held-out error inside the training frames.
+}
+
+/// Which regressor to train: one by name, or the best of them by held-out error inside the
+/// training frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelChoice {
     Auto,
+    Fixed(ModelKind),
+}
+
+impl ModelChoice {
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelChoice::Auto => "auto",
+            ModelChoice::Fixed(kind) => kind.name(),
+        }
+    }
 }
 
 impl ModelKind {
@@ -32,42 +48,35 @@ impl ModelKind {
             ModelKind::Gp => "gp",
             ModelKind::Linear => "linear",
             ModelKind::None => "none",
-            ModelKind::Auto => "auto",
         }
     }
 
-    pub fn from_name(name: &str) -> Result<Self> {
-        match name {
-            "sgplvm" => Ok(ModelKind::Sgplvm),
-            "gp" => Ok(ModelKind::Gp),
-            "linear" => Ok(ModelKind::Linear),
-            "none" => Ok(ModelKind::None),
-            "auto" => Ok(ModelKind::Auto),
-            other => Err(Error::usage(format!("unknown detail model '{other}' (sgplvm, gp, linear, none, auto)"))),
-        }
-    }
+    pub const ALL: [ModelKind; 4] = [ModelKind::Sgplvm, ModelKind::Gp, ModelKind::Linear, ModelKind::None];
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetailOptions {
-    pub kind: ModelKind,
+    pub model: ModelChoice,
     pub space: ResidualSpace,
     pub basis: BasisSize,
     pub features: FeatureSpec,
     pub sgplvm: SgplvmOptions,
     /// SCG iterations for the `gp` model's hyper-parameters.
     pub gp_iterations: usize,
+    /// Blend-shape offsets shorter than this fraction of the diagonal are left out (sparse shapes).
+    pub offset_tolerance: f64,
 }
 
 impl Default for DetailOptions {
     fn default() -> Self {
         DetailOptions {
-            kind: ModelKind::Auto,
+            model: ModelChoice::Auto,
             space: ResidualSpace::Rest,
             basis: BasisSize::default(),
             features: FeatureSpec::default(),
             sgplvm: SgplvmOptions::default(),
             gp_iterations: 100,
+            offset_tolerance: 1e-5,
         }
     }
 }
@@ -117,7 +126,7 @@ impl Regressor {
         }
     }
 
-    /// Trains `kind` (not Auto) on normalised `features` (`n x p` row-major) against the PCA fit.
+    /// Trains `kind` on normalised `features` (`n x p` row-major) against the PCA fit.
     pub fn train(kind: ModelKind, features: &[f64], p: usize, pca: &PcaFit, frames: &[usize], options: &DetailOptions) -> Result<Self> {
         let coefficients = &pca.coefficients;
         match kind {
@@ -130,16 +139,16 @@ impl Regressor {
                 let targets = GramTargets { factor: pca.gram_factor.clone(), dimension: pca.basis.dimension as f64 };
                 Ok(Regressor::Sgplvm(Box::new(Sgplvm::train(&z, &targets, coefficients, frames, &options.sgplvm)?)))
             }
-            ModelKind::Auto => Err(Error::usage("auto is a choice among models, not a model to train")),
         }
     }
 }
 
-/// Held-out error of one candidate in `auto`.
+/// Held-out error of one candidate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Validation {
     pub kind: ModelKind,
-    /// RMS residual error per vertex (model units) on the held-out training frames.
+    /// RMS residual error per vertex (model units) on the held-out training frames, with the
+    /// whole basis.
     pub rms_error: f64,
 }
 
@@ -148,12 +157,15 @@ pub struct DetailModel {
     pub vertex_count: usize,
     pub joint_names: Vec<String>,
     pub space: ResidualSpace,
-    pub basis: PcaBasis,
+    /// The basis as the stage's blend shapes, with the map from the regressor's coefficients to
+    /// their weights.
+    pub basis: ShapeBasis,
     pub features: FeatureSpec,
     pub normalisation: FeatureNormalisation,
     pub regressor: Regressor,
     pub training_frames: Vec<usize>,
-    /// The candidates `auto` compared (empty when a model was asked for by name).
+    /// The candidates compared on held-out training frames (empty when there were too few
+    /// frames to hold any out).
     pub validation: Vec<Validation>,
 }
 
@@ -165,8 +177,9 @@ pub struct DetailPrediction {
     /// Offsets per frame and vertex, frame after frame (see `frame_offsets`), in `space` (rest
     /// space: add to the rest mesh before skinning).
     pub offsets: Vec<[f32; 3]>,
-    /// Basis coefficients per frame (the blend-shape weights).
-    pub coefficients: Vec<Vec<f64>>,
+    /// Blend-shape weights per frame, one per basis component (shape 0, at weight 1, not listed);
+    /// inside [0, 1] over the training motion.
+    pub weights: Vec<Vec<f64>>,
     /// Relative predictive variance per frame (0 on the training motion, 1 as uncertain as the prior).
     pub variance: Vec<f64>,
     /// 1 - variance: how far the frame's motion is inside what the model was trained on.
@@ -197,87 +210,155 @@ fn rows(y: &Mat<f64>, pick: &[usize]) -> Mat<f64> {
     Mat::from_fn(pick.len(), y.ncols(), |i, j| y[(pick[i], j)])
 }
 
-/// Trains every candidate on part of the training frames and measures it on the rest, over two
-/// splits like DESIGN.md section 7's protocols (every fifth frame; the last fifth).
-fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], options: &DetailOptions) -> Result<Vec<Validation>> {
+/// Held-out squared residual error of one candidate as a function of the basis size, per
+/// validation split: `splits[s][k]` with the first k components (0: the mean alone), summed over
+/// `counts[s]` vertices.
+struct ErrorCurve {
+    kind: ModelKind,
+    splits: Vec<Vec<f64>>,
+    counts: Vec<usize>,
+}
+
+impl ErrorCurve {
+    /// RMS over every split with each split's whole basis (infinite when a split failed to train).
+    fn full_rms(&self) -> f64 {
+        if self.splits.is_empty() {
+            return f64::INFINITY;
+        }
+        let sum: f64 = self.splits.iter().map(|e| e.last().copied().unwrap_or(f64::INFINITY)).sum();
+        (sum / self.counts.iter().sum::<usize>().max(1) as f64).sqrt()
+    }
+
+    /// The fewest components that bring every split within `tolerance` (relative, on RMS) of its
+    /// best: a split the regressor cannot extrapolate into must not hide what the others gain.
+    fn smallest_near_best(&self, tolerance: f64) -> usize {
+        let threshold = (1.0 + tolerance).powi(2);
+        self.splits
+            .iter()
+            .map(|e| {
+                let best = e.iter().copied().fold(f64::INFINITY, f64::min);
+                e.iter().position(|&x| x <= best * threshold).unwrap_or(0)
+            })
+            .max()
+            .unwrap_or(0)
+    }
+}
+
+/// The largest basis the validation considers: what the energy rule of wave 1 kept.
+const VALIDATION_BASIS: BasisSize = BasisSize::Energy(0.999);
+
+/// A basis size is chosen as the fewest components whose held-out error is within this of the best.
+const BASIS_TOLERANCE: f64 = 0.01;
+
+/// Fewest training frames for a held-out validation (each split leaves at least 2 test frames).
+const MINIMUM_VALIDATION_FRAMES: usize = 10;
+
+/// Trains each of `kinds` on part of the training frames and measures it on the rest, over two
+/// splits like the evaluation protocols (every fifth frame; the last fifth), for every basis size.
+fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], kinds: &[ModelKind], options: &DetailOptions) -> Result<Vec<ErrorCurve>> {
     let n = frames.len();
     let every5: Vec<bool> = (0..n).map(|i| i % 5 == 4).collect();
     let last: Vec<bool> = (0..n).map(|i| i >= n - (n / 5).max(1)).collect();
+    let basis_cap = match options.basis {
+        BasisSize::Predicted => VALIDATION_BASIS,
+        fixed => fixed,
+    };
     let mut out = Vec::new();
-    for kind in [ModelKind::Sgplvm, ModelKind::Gp, ModelKind::Linear, ModelKind::None] {
-        let (mut sum, mut count) = (0.0, 0usize);
+    for &kind in kinds {
+        let mut curve = ErrorCurve { kind, splits: Vec::new(), counts: Vec::new() };
         for held in [&every5, &last] {
             let train: Vec<usize> = (0..n).filter(|&i| !held[i]).collect();
             let test: Vec<usize> = (0..n).filter(|&i| held[i]).collect();
             let train_frames: Vec<usize> = train.iter().map(|&i| frames[i]).collect();
-            let pca = fit_pca(rows(y, &train).as_ref(), options.basis)?;
+            let pca = fit_pca(rows(y, &train).as_ref(), basis_cap)?;
             let mut z_train: Vec<f64> = train.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
             let norm = FeatureNormalisation::fit(&z_train, p);
             norm.apply(&mut z_train);
             // A candidate that cannot be trained on this split (a covariance that is not positive
-            // definite, say) is out of the running rather than a failure of `auto`.
+            // definite, say) is out of the running rather than a failure of the validation.
             let Ok(regressor) = Regressor::train(kind, &z_train, p, &pca, &train_frames, options) else {
-                sum = f64::INFINITY;
+                curve.splits.clear();
                 break;
             };
-            // Predicted and reconstructed the way `DetailModel::predict` does it.
             let mut z_test: Vec<f64> = test.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
             norm.apply(&mut z_test);
-            let coefficients: Vec<Vec<f64>> = regressor.predict_all(&z_test, p).into_iter().map(|(c, _)| c).collect();
-            let mut rebuilt = vec![0.0f32; test.len() * y.ncols()];
-            pca.basis.reconstruct_all_into(&coefficients, &mut rebuilt);
-            for (&i, r) in test.iter().zip(rebuilt.chunks_exact(y.ncols().max(1))) {
-                sum += (0..y.ncols()).map(|j| (y[(i, j)] - r[j] as f64).powi(2)).sum::<f64>();
-                count += y.ncols() / 3;
+            let predicted: Vec<Vec<f64>> = regressor.predict_all(&z_test, p).into_iter().map(|(c, _)| c).collect();
+            // With an orthonormal basis, the error with k components follows from the true
+            // coefficients a and the predicted c: |y - m|^2 - sum_{j<k} (2 a_j c_j - c_j^2).
+            let k_max = pca.basis.component_count();
+            let mut split = vec![0.0; k_max + 1];
+            for (&i, c) in test.iter().zip(&predicted) {
+                let row: Vec<f64> = (0..y.ncols()).map(|j| y[(i, j)]).collect();
+                let a = pca.basis.project(&row);
+                let mut e = row.iter().zip(&pca.basis.mean).map(|(y, m)| (y - m).powi(2)).sum::<f64>();
+                split[0] += e;
+                for k in 0..k_max {
+                    e -= 2.0 * a[k] * c[k] - c[k] * c[k];
+                    split[k + 1] += e.max(0.0);
+                }
             }
+            curve.splits.push(split);
+            curve.counts.push(test.len() * y.ncols() / 3);
         }
-        out.push(Validation { kind, rms_error: (sum / count.max(1) as f64).sqrt() });
+        out.push(curve);
     }
     Ok(out)
 }
 
 /// Fits a detail model to the residuals of `animation` against `rig` on the `frames` listed.
+/// Offsets of the blend shapes shorter than `offset_tolerance` (model units) are dropped.
 pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], options: &DetailOptions) -> Result<DetailModel> {
     check_rig(rig, Some(animation))?;
     check_frames(frames, animation.frame_count().min(rig.frame_count()), &animation.name)?;
-    let minimum = if options.kind == ModelKind::Auto { 10 } else { 3 };
+    let minimum = if options.model == ModelChoice::Auto { MINIMUM_VALIDATION_FRAMES } else { 3 };
     if frames.len() < minimum {
         return Err(Error::invalid(
             &animation.name,
-            format!("{} training frames; the {} detail model needs at least {minimum}", frames.len(), options.kind.name()),
+            format!("{} training frames; the {} detail model needs at least {minimum}", frames.len(), options.model.name()),
         ));
     }
     let y = residual_matrix(animation, rig, frames, options.space)?;
     let p = feature_dimension(&rig.skeleton, &options.features);
     let raw = joint_features(rig, frames, &options.features)?;
-    let (kind, validation) = if options.kind == ModelKind::Auto {
-        let validation = validate_candidates(&y, &raw, p, frames, options)?;
-        let best = validation
-            .iter()
-            .filter(|v| v.rms_error.is_finite())
-            .min_by(|a, b| a.rms_error.total_cmp(&b.rms_error))
-            .map_or(ModelKind::None, |v| v.kind);
-        (best, validation)
-    } else {
-        (options.kind, Vec::new())
+    let candidates: &[ModelKind] = match &options.model {
+        ModelChoice::Auto => &ModelKind::ALL,
+        ModelChoice::Fixed(kind) => std::slice::from_ref(kind),
     };
-    let pca = fit_pca(y.as_ref(), options.basis)?;
-    // Residuals that do not vary leave nothing to regress: the mean offset is the whole model.
+    let validate = frames.len() >= MINIMUM_VALIDATION_FRAMES && (options.model == ModelChoice::Auto || options.basis == BasisSize::Predicted);
+    let curves = if validate { validate_candidates(&y, &raw, p, frames, candidates, options)? } else { Vec::new() };
+    let chosen = curves.iter().filter(|c| c.full_rms().is_finite()).min_by(|a, b| a.full_rms().total_cmp(&b.full_rms()));
+    let kind = match options.model {
+        ModelChoice::Auto => chosen.map_or(ModelKind::None, |c| c.kind),
+        ModelChoice::Fixed(kind) => kind,
+    };
+    let size = match (options.basis, chosen) {
+        (BasisSize::Predicted, Some(curve)) => BasisSize::Count(curve.smallest_near_best(BASIS_TOLERANCE)),
+        (BasisSize::Predicted, None) => VALIDATION_BASIS,
+        (fixed, _) => fixed,
+    };
+    let pca = match size {
+        BasisSize::Count(0) => fit_pca(y.as_ref(), BasisSize::Energy(0.0))?,
+        size => fit_pca(y.as_ref(), size)?,
+    };
+    // Residuals that do not vary, or vary unpredictably, leave nothing to regress: the mean
+    // offset is the whole model.
     let kind = if pca.basis.component_count() == 0 { ModelKind::None } else { kind };
     let normalisation = FeatureNormalisation::fit(&raw, p);
     let mut z = raw;
     normalisation.apply(&mut z);
     let regressor = Regressor::train(kind, &z, p, &pca, frames, options)?;
+    let mut basis = ShapeBasis::from_pca(pca.basis, &pca.coefficients);
+    basis.drop_offsets_below(options.offset_tolerance * animation.diagonal());
     Ok(DetailModel {
         vertex_count: animation.vertex_count,
         joint_names: rig.skeleton.joint_names.clone(),
         space: options.space,
-        basis: pca.basis,
+        basis,
         features: options.features,
         normalisation,
         regressor,
         training_frames: frames.to_vec(),
-        validation,
+        validation: curves.iter().map(|c| Validation { kind: c.kind, rms_error: c.full_rms() }).collect(),
     })
 }
 
@@ -319,8 +400,9 @@ impl DetailModel {
         self.regressor.predict_all(normalised_features, p)
     }
 
-    /// Detail offsets (in `self.space`) and confidence for the joint motion of `frames` of `rig`
-    /// (any rig with the same vertices and joints: the one trained on, or an edit of it).
+    /// Detail offsets (in `self.space`), blend-shape weights and confidence for the joint motion
+    /// of `frames` of `rig` (any rig with the same vertices and joints: the one trained on, or an
+    /// edit of it).
     pub fn predict(&self, rig: &Rig, frames: &[usize]) -> Result<DetailPrediction> {
         self.check_rig(rig)?;
         check_frames(frames, rig.frame_count(), "rig")?;
@@ -333,16 +415,15 @@ impl DetailModel {
             ));
         }
         self.normalisation.apply(&mut z);
-        let predicted = self.predict_coefficients(&z);
-        let coefficients: Vec<Vec<f64>> = predicted.iter().map(|(c, _)| c.clone()).collect();
+        let (coefficients, variance): (Vec<Vec<f64>>, Vec<f64>) = self.predict_coefficients(&z).into_iter().unzip();
+        let weights: Vec<Vec<f64>> = coefficients.iter().map(|c| self.basis.weights_of(c)).collect();
         let mut offsets = vec![[0.0f32; 3]; frames.len() * self.vertex_count];
-        self.basis.reconstruct_all_into(&coefficients, offsets.as_flattened_mut());
-        let variance: Vec<f64> = predicted.iter().map(|(_, v)| *v).collect();
+        self.basis.reconstruct_all_into(&weights, offsets.as_flattened_mut());
         Ok(DetailPrediction {
             frames: frames.to_vec(),
             space: self.space,
             offsets,
-            coefficients: predicted.into_iter().map(|(c, _)| c).collect(),
+            weights,
             confidence: variance.iter().map(|v| 1.0 - v).collect(),
             variance,
         })

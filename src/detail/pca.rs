@@ -14,6 +14,9 @@ use crate::error::{Error, Result};
 /// How many basis vectors to keep.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BasisSize {
+    /// As many as the regressor predicts on held-out training frames: the fewest whose held-out
+    /// error is within 1 % of the best (chosen by `detail::model`; `fit_pca` itself refuses it).
+    Predicted,
     /// The fewest vectors whose eigenvalues carry at least this fraction of the energy (0..=1).
     Energy(f64),
     /// Exactly this many (fewer when the data has lower rank).
@@ -22,7 +25,7 @@ pub enum BasisSize {
 
 impl Default for BasisSize {
     fn default() -> Self {
-        BasisSize::Energy(0.999)
+        BasisSize::Predicted
     }
 }
 
@@ -103,6 +106,7 @@ pub fn fit_pca(y: MatRef<'_, f64>, size: BasisSize) -> Result<PcaFit> {
     let floor = values[0] * 1e-12;
     let rank = values.iter().take_while(|&&l| l > floor && l > 0.0).count();
     let kept = match size {
+        BasisSize::Predicted => return Err(Error::usage("a predicted basis size is chosen by the detail model, not by the PCA")),
         BasisSize::Count(0) => return Err(Error::usage("a detail basis needs at least 1 component")),
         BasisSize::Count(k) => k.min(rank),
         BasisSize::Energy(fraction) => {

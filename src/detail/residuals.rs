@@ -1,38 +1,18 @@
 //! Residuals: the input minus what skinning reproduces. In rest space (default) the offset r of a
-//! vertex solves A (p + r) = x for its blended transform A = sum_j w_j M_j, so that skinning the
-//! rest mesh plus the offset gives the input back exactly and the detail turns with the character
-//! (a native UsdSkel blend shape). In world space (the paper's choice) r = x - A p.
+//! vertex solves T (p + r) = x for the transform T that skinning applies to it
+//! (`math::skinning::VertexTransform`: the blended matrix under linear blend skinning, the blended
+//! rigid motion under dual-quaternion skinning), so that skinning the rest mesh plus the offset
+//! gives the input back exactly, by either method, and the detail turns with the character (a
+//! native UsdSkel blend shape). In world space (the paper's choice) r = x - T p.
 
 use faer::Mat;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::model::{MeshAnimation, Rig, Transform};
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum ResidualSpace {
-    #[default]
-    Rest,
-    World,
-}
-
-impl ResidualSpace {
-    pub fn name(self) -> &'static str {
-        match self {
-            ResidualSpace::Rest => "rest",
-            ResidualSpace::World => "world",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Result<Self> {
-        match name {
-            "rest" => Ok(ResidualSpace::Rest),
-            "world" => Ok(ResidualSpace::World),
-            other => Err(Error::usage(format!("unknown residual space '{other}' (rest, world)"))),
-        }
-    }
-}
+pub use crate::math::skinning::ResidualSpace;
+use crate::math::skinning::{skin_with_offsets, JointSkinning};
+use crate::model::{MeshAnimation, Rig};
 
 /// Checks that the rig's mesh, weights and joints fit together and, when given, the animation.
 pub fn check_rig(rig: &Rig, animation: Option<&MeshAnimation>) -> Result<()> {
@@ -59,17 +39,6 @@ pub fn check_rig(rig: &Rig, animation: Option<&MeshAnimation>) -> Result<()> {
     Ok(())
 }
 
-/// The blended affine transform sum_j w_j M_j of vertex `v` (linear part, translation).
-fn blended_transform(rig: &Rig, matrices: &[Transform], v: usize) -> (Matrix3<f64>, Vector3<f64>) {
-    let mut a = Transform::zeros();
-    for (j, w) in rig.weights.of_vertex(v) {
-        if w != 0.0 {
-            a += matrices[j] * w as f64;
-        }
-    }
-    (a.fixed_view::<3, 3>(0, 0).into_owned(), Vector3::new(a[(0, 3)], a[(1, 3)], a[(2, 3)]))
-}
-
 fn check_frame(rig: &Rig, frame: usize) -> Result<()> {
     if frame >= rig.frame_count() {
         return Err(Error::invalid("rig", format!("frame {frame} requested but the rig has {} frames", rig.frame_count())));
@@ -83,26 +52,25 @@ pub fn frame_residuals(animation: &MeshAnimation, rig: &Rig, frame: usize, space
     if frame >= animation.frame_count() {
         return Err(Error::invalid(&animation.name, format!("frame {frame} requested but the animation has {} frames", animation.frame_count())));
     }
-    let matrices = rig.skinning_matrices(frame);
+    let joints = JointSkinning::of_frame(rig, frame);
     let input = animation.frame(frame);
     input
         .par_iter()
         .enumerate()
         .map(|(v, x)| {
-            let (linear, translation) = blended_transform(rig, &matrices, v);
+            let transform = joints.vertex_transform(&rig.weights, v);
             let p = rig.rest_positions[v];
             let p = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
             let x = Vector3::new(x[0] as f64, x[1] as f64, x[2] as f64);
             let r = match space {
-                ResidualSpace::World => x - (linear * p + translation),
+                ResidualSpace::World => x - transform.apply(p),
                 ResidualSpace::Rest => {
-                    let inverse = linear.try_inverse().filter(|m| m.iter().all(|c| c.is_finite())).ok_or_else(|| {
+                    transform.solve(x).ok_or_else(|| {
                         Error::invalid(
                             &animation.name,
                             format!("frame {frame}, vertex {v}: the blended skinning transform is singular, so there is no rest-space offset"),
                         )
-                    })?;
-                    inverse * (x - translation) - p
+                    })? - p
                 }
             };
             Ok([r.x, r.y, r.z])
@@ -126,27 +94,13 @@ pub fn residual_matrix(animation: &MeshAnimation, rig: &Rig, frames: &[usize], s
     Ok(y)
 }
 
-/// The mesh of frame `frame` of `rig` with `offsets` added: skinning of rest + offset in rest
-/// space, skinning plus offset in world space.
+/// The mesh of frame `frame` of `rig` with `offsets` added in `space`
+/// (`math::skinning::skin_with_offsets`, checked).
 pub fn apply_offsets(rig: &Rig, frame: usize, offsets: &[[f32; 3]], space: ResidualSpace) -> Result<Vec<[f32; 3]>> {
     check_rig(rig, None)?;
     check_frame(rig, frame)?;
     if offsets.len() != rig.rest_positions.len() {
         return Err(Error::invalid("detail offsets", format!("{} offsets for a rig of {} vertices", offsets.len(), rig.rest_positions.len())));
     }
-    let matrices = rig.skinning_matrices(frame);
-    Ok((0..offsets.len())
-        .into_par_iter()
-        .map(|v| {
-            let (linear, translation) = blended_transform(rig, &matrices, v);
-            let p = rig.rest_positions[v];
-            let o = Vector3::new(offsets[v][0] as f64, offsets[v][1] as f64, offsets[v][2] as f64);
-            let p = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            let x = match space {
-                ResidualSpace::Rest => linear * (p + o) + translation,
-                ResidualSpace::World => linear * p + translation + o,
-            };
-            [x.x as f32, x.y as f32, x.z as f32]
-        })
-        .collect())
+    Ok(skin_with_offsets(rig, frame, Some(offsets), space))
 }

@@ -3,15 +3,21 @@
 //! the rest mesh plus the detail gives the points, exactly as UsdSkel evaluates the stage with
 //! those weights.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use rayon::prelude::*;
+use serde::Serialize;
 
 use crate::detail::{io as model_io, DetailModel};
 use crate::error::{Error, Result};
 use crate::flow::convert::detail_shape_weights;
-use crate::flow::skin_all_with_rest_offsets;
-use crate::model::{MeshAnimation, RigStage};
+use crate::math::skinning::{skin_all_with_offsets, ResidualSpace};
+use crate::formats::{self, atomic, bridge};
+use crate::model::{BlendShapeData, MeshAnimation, RigStage};
+
+/// Frames whose confidence is below this are reported: the motion has left what the model saw.
+pub const LOW_CONFIDENCE: f64 = 0.5;
 
 pub struct Baked {
     /// The stage over the baked frames (the history frames dropped).
@@ -31,14 +37,11 @@ pub fn stored_model(stage: &RigStage, path: &Path) -> Result<Option<DetailModel>
     if detail.model_payload.is_empty() {
         return Ok(None);
     }
-    let model = model_io::model_from_bytes(&detail.model_payload, path)?;
-    model.check_rig(&stage.rig).map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
-    if model.basis.component_count() + 1 != detail.shape_count {
-        return Err(Error::invalid(
-            path.display().to_string(),
-            format!("the detail model has {} basis shapes but the mesh has {} detail blend shapes", model.basis.component_count() + 1, detail.shape_count),
-        ));
+    if detail.shape_offsets.len() != detail.shape_count {
+        return Err(Error::invalid(path.display().to_string(), "the detail model's basis (the mesh's detail blend shapes) was not read"));
     }
+    let model = model_io::model_from_bytes(&detail.model_payload, path, Some(&detail.shape_offsets))?;
+    model.check_rig(&stage.rig).map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
     Ok(Some(model))
 }
 
@@ -47,7 +50,7 @@ pub fn stored_model(stage: &RigStage, path: &Path) -> Result<Option<DetailModel>
 pub fn predict_shape_weights(stage: &RigStage, model: &DetailModel) -> Result<(Vec<Vec<f32>>, Vec<f64>)> {
     let frames: Vec<usize> = (stage.history_frames.min(stage.frame_count())..stage.frame_count()).collect();
     let prediction = model.predict(&stage.rig, &frames)?;
-    Ok((detail_shape_weights(&prediction.coefficients), prediction.confidence))
+    Ok((detail_shape_weights(&prediction.weights), prediction.confidence))
 }
 
 /// `stage` without its `history_frames`: the frames the caller asked for.
@@ -86,7 +89,7 @@ pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_deta
         Some(model) => {
             let frames: Vec<usize> = (stage.history_frames..stage.frame_count()).collect();
             let prediction = model.predict(&stage.rig, &frames)?;
-            (Some(prediction.offsets), Some(detail_shape_weights(&prediction.coefficients)), Some(prediction.confidence))
+            (Some(prediction.offsets), Some(detail_shape_weights(&prediction.weights)), Some(prediction.confidence))
         }
         None => (None, None, None),
     };
@@ -108,9 +111,110 @@ pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_deta
         }
         _ => (None, None),
     };
-    let positions = skin_all_with_rest_offsets(&stage.rig, offsets);
+    let positions = skin_all_with_offsets(&stage.rig, offsets, ResidualSpace::Rest);
     let mut animation = MeshAnimation::from_flat(stage.name.clone(), Some(stage.topology.clone()), positions, vertices, stage.fps, stage.start_frame)?;
     animation.up_axis = stage.up_axis;
     animation.meters_per_unit = stage.meters_per_unit;
     Ok(Baked { stage, animation, shape_weights: weights, confidence, model: model.map(|m| m.kind().name().to_string()) })
+}
+
+/// The stage a bake or a resolve reads, and the frames it evaluates.
+#[derive(Debug, Clone, Default)]
+pub struct StageFrames {
+    /// The rig stage with any edits composed in (the top layer).
+    pub stage: PathBuf,
+    /// Time codes to evaluate, (first, last); None: the stage's range.
+    pub frames: Option<(f64, f64)>,
+}
+
+/// A whole bake: read the composed stage, bake it, write the point cache.
+#[derive(Debug, Clone, Default)]
+pub struct BakeRequest {
+    pub input: StageFrames,
+    /// Point cache to write: .usd/.usda/.usdc, .abc, .pc2, .mdd, .glb, .exr, or a folder for OBJs.
+    pub output: PathBuf,
+    /// Skinning only: leave the learned detail out.
+    pub no_detail: bool,
+    /// USD output: write the per-frame confidence as the primvar skelcache:confidence.
+    pub confidence_primvar: bool,
+    /// .glb output: write the rig itself instead of one morph target per baked frame.
+    pub glb_rig: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LowConfidence {
+    pub frame: f64,
+    pub confidence: f64,
+}
+
+/// The frames (time codes from `start`) whose confidence is below `LOW_CONFIDENCE`.
+pub fn low_confidence(confidence: Option<&[f64]>, start: f64) -> Vec<LowConfidence> {
+    confidence
+        .unwrap_or(&[])
+        .iter()
+        .enumerate()
+        .filter(|(_, &c)| c < LOW_CONFIDENCE)
+        .map(|(f, &c)| LowConfidence { frame: start + f as f64, confidence: c })
+        .collect()
+}
+
+/// The warning a bake or a resolve prints for `low` frames, or None.
+pub fn low_confidence_warning(low: &[LowConfidence]) -> Option<String> {
+    let (first, last) = (low.first()?, low.last()?);
+    let worst = low.iter().map(|l| l.confidence).fold(f64::INFINITY, f64::min);
+    Some(format!(
+        "{} frame(s) between {} and {} move beyond the training motion (confidence below {LOW_CONFIDENCE}, lowest {worst:.2}): their detail is extrapolated",
+        low.len(),
+        first.frame,
+        last.frame
+    ))
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BakeReport {
+    pub stage: String,
+    pub output: String,
+    pub frames: usize,
+    pub vertices: usize,
+    pub detail: bool,
+    pub model: Option<String>,
+    pub low_confidence: Vec<LowConfidence>,
+    pub seconds: f64,
+}
+
+pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
+    let path = request.input.stage.as_path();
+    atomic::refuse_overwriting_input(&request.output, &[path])?;
+    let is_glb = request.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb"));
+    if request.glb_rig && !is_glb {
+        return Err(Error::usage("--glb-rig needs a .glb output"));
+    }
+    if request.confidence_primvar && !bridge::writes(&request.output) {
+        return Err(Error::usage("--confidence-primvar needs a USD output (.usd, .usda, .usdc)"));
+    }
+    let bridge = bridge::get("bake")?;
+    let start = Instant::now();
+    // The .glb rig carries the blend shapes themselves; every other output only needs the model.
+    let shapes = if request.glb_rig { BlendShapeData::Read } else { BlendShapeData::UnlessModelled };
+    let stage = bridge.read_rig_stage(path, request.input.frames, shapes)?;
+    let model = if request.no_detail { None } else { stored_model(&stage, path)? };
+    let baked = bake(stage, path, model.as_ref(), !request.no_detail)?;
+    let confidence = baked.confidence.as_deref();
+    if request.glb_rig {
+        formats::glb_write::write_rig(&baked.stage, baked.shape_weights.as_deref(), &request.output)?;
+    } else if request.confidence_primvar {
+        bridge.write_point_cache(&baked.animation, &request.output, confidence)?;
+    } else {
+        formats::write(&baked.animation, &request.output)?;
+    }
+    Ok(BakeReport {
+        stage: path.display().to_string(),
+        output: request.output.display().to_string(),
+        frames: baked.animation.frame_count(),
+        vertices: baked.animation.vertex_count,
+        detail: !request.no_detail,
+        model: baked.model.clone(),
+        low_confidence: low_confidence(confidence, baked.stage.start_frame),
+        seconds: start.elapsed().as_secs_f64(),
+    })
 }

@@ -1,12 +1,20 @@
 //! Convert: a point cache to a rig stage. Fit the rig (coarse), learn the detail from the residual
-//! (fine), and express the detail as UsdSkel blend shapes: shape 0 is the mean residual (weight 1
-//! on every frame), shapes 1..k the PCA basis, weighted by the predicted coefficients.
+//! (fine), and express the detail as UsdSkel blend shapes (`detail::shapes`): shape 0 is the mean
+//! residual (weight 1 on every frame), shapes 1..k the basis, weighted in [0, 1] by the model's
+//! predictions over the training motion.
 
+use std::path::PathBuf;
 use std::time::Instant;
 
-use crate::detail::{fit_detail_model, io as model_io, DetailModel, DetailOptions, ResidualSpace, RotationRepresentation};
+use serde::Serialize;
+
+use crate::detail::io::{self as model_io, BasisStorage};
+use crate::detail::{fit_detail_model, DetailModel, DetailOptions, ResidualSpace, RotationRepresentation};
 use crate::error::{Error, Result};
-use crate::flow::{skin_with_rest_offsets, GivenSkeleton};
+use crate::flow::{read_given_skeleton, GivenSkeleton, InputSpec};
+use crate::formats::bridge::StageBytes;
+use crate::formats::{self, atomic, bridge};
+use crate::math::skinning::skin_with_offsets;
 use crate::math::metrics::{compare, ErrorReport};
 use crate::model::rig_stage::usd_joint_names;
 use crate::model::{DetailLayer, MeshAnimation, Rig, RigStage};
@@ -53,17 +61,9 @@ pub fn skeleton_source<'a>(given: Option<&'a GivenSkeleton>, keep_weights: bool,
     }
 }
 
-/// The detail's blend shapes: the basis mean first, then the basis components.
-pub fn detail_shapes(model: &DetailModel) -> Vec<Vec<[f32; 3]>> {
-    let basis = &model.basis;
-    let mut shapes = vec![basis.mean.chunks_exact(3).map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]).collect()];
-    shapes.extend(basis.components.chunks_exact(basis.dimension.max(1)).map(|b| b.as_chunks::<3>().0.to_vec()));
-    shapes
-}
-
-/// The blend-shape weights per frame for predicted basis coefficients: the mean always at 1.
-pub fn detail_shape_weights(coefficients: &[Vec<f64>]) -> Vec<Vec<f32>> {
-    coefficients.iter().map(|c| std::iter::once(1.0f32).chain(c.iter().map(|&x| x as f32)).collect()).collect()
+/// The weights of every detail blend shape per frame for predicted ones: shape 0 always at 1.
+pub fn detail_shape_weights(weights: &[Vec<f64>]) -> Vec<Vec<f32>> {
+    weights.iter().map(|c| std::iter::once(1.0f32).chain(c.iter().map(|&x| x as f32)).collect()).collect()
 }
 
 pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &ConvertOptions) -> Result<Conversion> {
@@ -75,25 +75,27 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
     let fit = fit_rig(anim, None, &options.fit, source)?;
     let mut rig: Rig = fit.rig;
     // The stage spells joints as USD identifiers; the model must know them by the same names.
-    rig.skeleton.joint_names = usd_joint_names(&rig.skeleton.joint_names, &rig.skeleton.parents);
+    rig.skeleton.joint_names = usd_joint_names(&rig.skeleton.joint_names);
     let frames: Vec<usize> = (0..anim.frame_count()).collect();
     let model = fit_detail_model(anim, &rig, &frames, &options.detail)?;
     let prediction = model.predict(&rig, &frames)?;
     let mut coarse_anim = anim.clone();
     let mut hybrid_anim = anim.clone();
     for (i, &f) in frames.iter().enumerate() {
-        coarse_anim.frame_mut(f).copy_from_slice(&skin_with_rest_offsets(&rig, f, None));
-        hybrid_anim.frame_mut(f).copy_from_slice(&skin_with_rest_offsets(&rig, f, Some(prediction.frame_offsets(i))));
+        coarse_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, None, ResidualSpace::Rest));
+        hybrid_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, Some(prediction.frame_offsets(i)), ResidualSpace::Rest));
     }
     let coarse = compare(anim, &coarse_anim, None);
     let hybrid = compare(anim, &hybrid_anim, None);
-    let (shape_offsets, shape_weights) = (detail_shapes(&model), detail_shape_weights(&prediction.coefficients));
+    let (shape_offsets, shape_weights) = (model.basis.shapes(), detail_shape_weights(&prediction.weights));
     let detail = DetailLayer {
         shape_count: shape_offsets.len(),
         shape_offsets,
         shape_weights,
-        model_payload: model_io::model_to_bytes(&model),
+        model_payload: model_io::model_to_bytes(&model, BasisStorage::BlendShapes),
         model_kind: model.kind().name().to_string(),
+        weight_offset: model.basis.weight_offset.clone(),
+        weight_scale: model.basis.weight_scale.clone(),
         rotation_feature: rotation_token(model.features.rotation).to_string(),
         history: model.features.history,
         residual_space: "rest".to_string(),
@@ -115,4 +117,87 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         detail: Some(detail),
     };
     Ok(Conversion { stage, coarse, hybrid, model, warnings: fit.warnings, seconds: start.elapsed().as_secs_f64() })
+}
+
+/// A whole conversion: read the cache, convert it, write the rig stage.
+#[derive(Debug, Clone, Default)]
+pub struct ConvertRequest {
+    pub input: InputSpec,
+    /// The rig stage to write (.usd, .usda, .usdc).
+    pub output: PathBuf,
+    /// Skeleton file (glTF skin, BVH, rig JSON) instead of finding one.
+    pub skeleton: Option<PathBuf>,
+    pub options: ConvertOptions,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Figures {
+    pub rmse_pct: f64,
+    pub max_pct: f64,
+}
+
+impl From<&ErrorReport> for Figures {
+    fn from(r: &ErrorReport) -> Self {
+        Figures { rmse_pct: r.rmse_pct, max_pct: r.max_pct }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ConvertReport {
+    pub input: String,
+    pub output: String,
+    pub frames: usize,
+    pub vertices: usize,
+    pub bones: usize,
+    pub depth: usize,
+    pub model: String,
+    pub blend_shapes: usize,
+    /// The stage's bytes, per part.
+    pub stage_bytes: StageBytes,
+    /// The input's frames as a float32 point cache (a PC2 file: 32-byte header, 12 bytes per
+    /// point and frame), what the stage replaces.
+    pub point_cache_bytes: u64,
+    /// stage_bytes.stage / point_cache_bytes.
+    pub size_ratio: f64,
+    pub coarse: Figures,
+    pub hybrid: Figures,
+    pub seconds: f64,
+    pub warnings: Vec<String>,
+}
+
+pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
+    let ext = request.output.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if !matches!(ext.as_str(), "usd" | "usda" | "usdc") {
+        return Err(Error::usage(format!("{}: the rig stage must be .usd, .usda or .usdc", request.output.display())));
+    }
+    let mut inputs = request.input.files();
+    inputs.extend(request.skeleton.as_deref());
+    atomic::refuse_overwriting_input(&request.output, &inputs)?;
+    let bridge = bridge::get("convert")?;
+    let anim = formats::read(&request.input.path, &request.input.read)?;
+    let given = request.skeleton.as_deref().map(read_given_skeleton).transpose()?;
+    let bar = crate::progress::bar(2, "convert");
+    let conversion = convert(&anim, given.as_ref(), &request.options)?;
+    bar.inc(1);
+    let stage_bytes = bridge.write_rig_stage(&conversion.stage, &request.output)?;
+    bar.finish_and_clear();
+    let rig = &conversion.stage.rig;
+    let point_cache_bytes = 32 + 12 * (anim.vertex_count * anim.frame_count()) as u64;
+    Ok(ConvertReport {
+        input: request.input.path.display().to_string(),
+        output: request.output.display().to_string(),
+        frames: anim.frame_count(),
+        vertices: anim.vertex_count,
+        bones: rig.skeleton.joint_count(),
+        depth: rig.skeleton.depth(),
+        model: conversion.model.kind().name().to_string(),
+        blend_shapes: conversion.stage.detail.as_ref().map_or(0, |d| d.shape_offsets.len()),
+        stage_bytes,
+        point_cache_bytes,
+        size_ratio: stage_bytes.stage as f64 / point_cache_bytes as f64,
+        coarse: (&conversion.coarse).into(),
+        hybrid: (&conversion.hybrid).into(),
+        seconds: conversion.seconds,
+        warnings: conversion.warnings,
+    })
 }

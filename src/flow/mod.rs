@@ -4,15 +4,29 @@
 
 pub mod bake;
 pub mod convert;
+pub mod evaluate;
+pub mod fit_pose;
+pub mod resolve;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::formats::{self, gltf, Format, ReadOptions};
-use rayon::prelude::*;
-
-use crate::math::skinning::skin_in_place;
 use crate::model::{Rig, Skeleton};
+
+/// A point cache on disk and how to read it.
+#[derive(Debug, Clone, Default)]
+pub struct InputSpec {
+    pub path: PathBuf,
+    pub read: ReadOptions,
+}
+
+impl InputSpec {
+    /// The files this input reads (the cache, and its topology mesh when given).
+    pub fn files(&self) -> Vec<&Path> {
+        std::iter::once(self.path.as_path()).chain(self.read.topology.as_deref()).collect()
+    }
+}
 
 /// A skeleton given by the user, with its bind-pose mesh and weights when the file has them.
 pub struct GivenSkeleton {
@@ -37,31 +51,4 @@ pub fn read_given_skeleton(path: &Path) -> Result<GivenSkeleton> {
         }
         _ => Err(Error::usage(format!("{}: a skeleton is read from a glTF skin (.gltf, .glb), a BVH file (.bvh) or a rig JSON (.json)", path.display()))),
     }
-}
-
-/// Frame `f` of the rig's mesh, written over `points`, which hold the frame's rest-space offsets
-/// (added to the rest mesh before skinning, as UsdSkel applies blend shapes; linear or
-/// dual-quaternion by the rig's method).
-fn skin_offsets_in_place(rig: &Rig, f: usize, points: &mut [[f32; 3]]) {
-    for (p, r) in points.iter_mut().zip(&rig.rest_positions) {
-        *p = [p[0] + r[0], p[1] + r[1], p[2] + r[2]];
-    }
-    skin_in_place(points, &rig.weights, &rig.skinning_matrices(f), rig.method);
-}
-
-/// The rig's mesh at its frame `f` with rest-space `offsets` (or none) added before skinning.
-pub fn skin_with_rest_offsets(rig: &Rig, f: usize, offsets: Option<&[[f32; 3]]>) -> Vec<[f32; 3]> {
-    let mut points = offsets.map_or_else(|| vec![[0.0; 3]; rig.rest_positions.len()], |o| o.to_vec());
-    skin_offsets_in_place(rig, f, &mut points);
-    points
-}
-
-/// Every frame of the rig's mesh, one after the other (`frames x V`), with rest-space offsets
-/// (`frames x V`, or none): `skin_with_rest_offsets` for a whole bake, computed in the offsets'
-/// own buffer so that no second frame-sized array is allocated.
-pub fn skin_all_with_rest_offsets(rig: &Rig, offsets: Option<Vec<[f32; 3]>>) -> Vec<[f32; 3]> {
-    let v = rig.rest_positions.len();
-    let mut points = offsets.unwrap_or_else(|| vec![[0.0; 3]; v * rig.frame_count()]);
-    points.par_chunks_mut(v.max(1)).enumerate().for_each(|(f, frame)| skin_offsets_in_place(rig, f, frame));
-    points
 }

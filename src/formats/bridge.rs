@@ -9,9 +9,24 @@ use std::sync::{Arc, Mutex, OnceLock};
 use crate::error::{Error, Result};
 use crate::model::{BlendShapeData, MeshAnimation, RigStage};
 
+/// Bytes of the values a rig stage holds, per part, and of the whole file.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct StageBytes {
+    /// The file on disk.
+    pub stage: u64,
+    /// Joints, bind and rest transforms, per-frame translations, rotations and scales.
+    pub skeleton_animation: u64,
+    /// Rest points, faces, joint indices and weights.
+    pub mesh_weights: u64,
+    /// Detail blend-shape offsets (and point indices where sparse) and their per-frame weights.
+    pub blend_shapes: u64,
+    /// The detail model's payload.
+    pub model: u64,
+}
+
 pub trait Bridge: Send + Sync {
-    /// Writes a rig stage (usda / usdc by extension).
-    fn write_rig_stage(&self, stage: &RigStage, path: &Path) -> Result<()>;
+    /// Writes a rig stage (usda / usdc by extension); returns its size per part.
+    fn write_rig_stage(&self, stage: &RigStage, path: &Path) -> Result<StageBytes>;
     /// Reads a composed rig stage, its joint motion evaluated by UsdSkel on every whole time code
     /// of `frames` (first, last), or of the stage's range. A range of a stage with a detail model
     /// starts `history_frames` early, at the frames the model looks back on.

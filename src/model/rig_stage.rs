@@ -9,15 +9,18 @@ pub struct DetailLayer {
     /// How many detail blend shapes the mesh has (also when their data was not read).
     pub shape_count: usize,
     /// Rest-space blend-shape offsets, one `Vec` of V offsets per shape. Shape 0 is the mean detail
-    /// (weight 1 on every frame); the others are the basis components. Empty when the stage was
-    /// read with `BlendShapeData::UnlessModelled` and holds a model.
+    /// (weight 1 on every frame); the others are the basis components, the detail model's basis.
     pub shape_offsets: Vec<Vec<[f32; 3]>>,
-    /// Blend-shape weights per frame, one `Vec` of `shape_count` weights per frame (empty as above).
+    /// Blend-shape weights per frame, one `Vec` of `shape_count` weights per frame. Empty when
+    /// the stage was read with `BlendShapeData::UnlessModelled` and holds a model.
     pub shape_weights: Vec<Vec<f32>>,
     /// The trained model as the exact bytes of a model file (detail::io), when there is one.
     pub model_payload: Vec<u8>,
     /// Descriptive attributes of the model (also inside the payload), for tools and validation.
     pub model_kind: String,
+    /// Per predicted shape: the model's coefficient is offset + scale * weight.
+    pub weight_offset: Vec<f64>,
+    pub weight_scale: Vec<f64>,
     pub rotation_feature: String,
     pub history: usize,
     pub residual_space: String,
@@ -25,12 +28,13 @@ pub struct DetailLayer {
     pub training_rmse_pct: f64,
 }
 
-/// Whether reading a rig stage fetches the blend shapes' offsets and weights.
+/// Whether reading a rig stage fetches the blend shapes' per-frame weights (their offsets are
+/// always read: they are the detail model's basis).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BlendShapeData {
     Read,
-    /// Not when the stage holds a detail model: a bake predicts the weights and reconstructs the
-    /// offsets from the model's basis, so reading them would only cost time.
+    /// Not the weights when the stage holds a detail model: a bake predicts them, so reading them
+    /// would only cost time.
     UnlessModelled,
 }
 
@@ -71,22 +75,37 @@ pub fn usd_identifier(name: &str) -> String {
         .collect()
 }
 
-/// Joint names made USD identifiers and unique among their siblings (suffix _1, _2, ...), the names
-/// the rig stage's joint paths are made of.
-pub fn usd_joint_names(names: &[String], parents: &[Option<usize>]) -> Vec<String> {
+/// Joint names made USD identifiers and unique across the whole skeleton (suffix _1, _2, ...),
+/// the names the rig stage's joint paths are made of. Unique leaf names, not only unique paths:
+/// Blender's importer keys vertex groups by a joint's leaf name and drops a repeated one.
+pub fn usd_joint_names(names: &[String]) -> Vec<String> {
     let mut taken = std::collections::HashSet::new();
     let mut out = Vec::with_capacity(names.len());
-    for (j, name) in names.iter().enumerate() {
+    for name in names {
         let base = usd_identifier(name);
         let mut candidate = base.clone();
         let mut k = 1;
-        while !taken.insert((parents[j], candidate.clone())) {
+        while !taken.insert(candidate.clone()) {
             candidate = format!("{base}_{k}");
             k += 1;
         }
         out.push(candidate);
     }
     out
+}
+
+/// UsdSkel joint paths (the hierarchy spelled as paths: "root/spine/neck") of joints named
+/// `names` (as `usd_joint_names` makes them) with `parents` (a parent before its children).
+pub fn usd_joint_paths(names: &[String], parents: &[Option<usize>]) -> Vec<String> {
+    let mut paths: Vec<String> = Vec::with_capacity(names.len());
+    for (name, parent) in names.iter().zip(parents) {
+        let path = match parent {
+            Some(p) => format!("{}/{name}", paths[*p]),
+            None => name.clone(),
+        };
+        paths.push(path);
+    }
+    paths
 }
 
 #[cfg(test)]
@@ -102,9 +121,11 @@ mod tests {
     }
 
     #[test]
-    fn sibling_names_are_made_unique() {
-        let names: Vec<String> = ["root", "a b", "a-b", "a_b"].iter().map(|s| s.to_string()).collect();
-        let parents = [None, Some(0), Some(0), Some(1)];
-        assert_eq!(usd_joint_names(&names, &parents), ["root", "a_b", "a_b_1", "a_b"]);
+    fn names_are_made_unique_across_the_skeleton() {
+        let names: Vec<String> = ["root", "a b", "a-b", "a_b", "a_b_1"].iter().map(|s| s.to_string()).collect();
+        let parents = [None, Some(0), Some(0), Some(1), Some(0)];
+        let unique = usd_joint_names(&names);
+        assert_eq!(unique, ["root", "a_b", "a_b_1", "a_b_2", "a_b_1_1"]);
+        assert_eq!(usd_joint_paths(&unique, &parents), ["root", "root/a_b", "root/a_b_1", "root/a_b/a_b_2", "root/a_b_1_1"]);
     }
 }

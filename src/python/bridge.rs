@@ -11,7 +11,8 @@ use pyo3::types::{PyBytes, PyDict};
 
 use super::{animation_dict, exception_message, topology_from, transforms_array, with_array};
 use crate::error::{Error, Result};
-use crate::formats::bridge::Bridge;
+use crate::formats::bridge::{Bridge, StageBytes};
+use crate::model::rig_stage::usd_joint_paths;
 use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
 
 pub(super) struct PyBridge(pub Py<PyAny>);
@@ -38,6 +39,7 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
     d.set_item("face_vertex_counts", stage.topology.face_vertex_counts.iter().map(|&n| n as i32).collect::<Vec<i32>>().into_pyarray(py))?;
     d.set_item("face_vertex_indices", stage.topology.face_vertex_indices.iter().map(|&n| n as i32).collect::<Vec<i32>>().into_pyarray(py))?;
     d.set_item("joint_names", rig.skeleton.joint_names.clone())?;
+    d.set_item("joint_paths", usd_joint_paths(&rig.skeleton.joint_names, &rig.skeleton.parents))?;
     d.set_item("parents", rig.skeleton.parents.iter().map(|p| p.map_or(-1, |p| p as i64)).collect::<Vec<i64>>())?;
     d.set_item("bind_transforms", shaped(py, &[j, 4, 4], transforms_array(&rig.skeleton.bind_transforms))?)?;
     d.set_item("joint_world", shaped(py, &[rig.frame_count(), j, 4, 4], transforms_array(&rig.joint_world))?)?;
@@ -58,6 +60,8 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
             m.set_item("model_type", &detail.model_kind)?;
             m.set_item("vertex_count", v)?;
             m.set_item("basis_size", shapes)?;
+            m.set_item("weight_offset", detail.weight_offset.clone())?;
+            m.set_item("weight_scale", detail.weight_scale.clone())?;
             m.set_item("rotation_feature", &detail.rotation_feature)?;
             m.set_item("history", detail.history)?;
             m.set_item("residual_space", &detail.residual_space)?;
@@ -139,8 +143,8 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
     let topology = topology_from(optional("face_vertex_counts").as_ref(), optional("face_vertex_indices").as_ref(), &path.display().to_string())?
         .unwrap_or_default();
     let number = |key: &str| optional(key).and_then(|x| x.extract::<f64>().ok());
-    // Blend shapes come with their data, or (read `unless-model` from a stage with a model) by
-    // name only.
+    // Blend shapes come with their offsets and weights, or (read `unless-model` from a stage with
+    // a model) with their offsets only.
     let names: Vec<String> = match optional("blend_shape_names") {
         Some(n) => n.extract().map_err(|_| bad("blend_shape_names is not a list of strings".into()))?,
         None => Vec::new(),
@@ -149,10 +153,16 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
         Some(offsets) => {
             let (offsets, shape) = f32_array(&offsets, "blend_shape_offsets", path)?;
             expect_shape(&shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
-            let (weights, wshape) = f32_array(&item("blend_shape_weights")?, "blend_shape_weights", path)?;
-            expect_shape(&wshape, &[Some(world_shape[0]), Some(shape[0])], "blend_shape_weights", path)?;
             let offsets: Vec<Vec<[f32; 3]>> = offsets.chunks_exact(v * 3).map(|s| s.as_chunks::<3>().0.to_vec()).collect();
-            Some((shape[0], offsets, weights.chunks_exact(shape[0].max(1)).map(|w| w.to_vec()).collect()))
+            let weights = match optional("blend_shape_weights") {
+                Some(weights) => {
+                    let (weights, wshape) = f32_array(&weights, "blend_shape_weights", path)?;
+                    expect_shape(&wshape, &[Some(world_shape[0]), Some(shape[0])], "blend_shape_weights", path)?;
+                    weights.chunks_exact(shape[0].max(1)).map(|w| w.to_vec()).collect()
+                }
+                None => Vec::new(),
+            };
+            Some((shape[0], offsets, weights))
         }
         None if !names.is_empty() => Some((names.len(), Vec::new(), Vec::new())),
         None => None,
@@ -172,12 +182,17 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
             let history = model.as_ref().and_then(|m| m.get_item("history").ok()).and_then(|x| x.extract::<usize>().ok()).unwrap_or(1);
             let range = model.as_ref().and_then(|m| m.get_item("training_range").ok()).and_then(|x| x.extract::<(f64, f64)>().ok()).unwrap_or((0.0, 0.0));
             let rmse = model.as_ref().and_then(|m| m.get_item("training_rmse_pct").ok()).and_then(|x| x.extract::<f64>().ok()).unwrap_or(0.0);
+            let doubles = |key: &str| -> Vec<f64> {
+                model.as_ref().and_then(|m| m.get_item(key).ok()).and_then(|x| x.extract::<Vec<f64>>().ok()).unwrap_or_default()
+            };
             Some(DetailLayer {
                 shape_count,
                 shape_offsets,
                 shape_weights,
                 model_payload: payload,
                 model_kind: text("model_type", "none"),
+                weight_offset: doubles("weight_offset"),
+                weight_scale: doubles("weight_scale"),
                 rotation_feature: text("rotation_feature", "expMap"),
                 history,
                 residual_space: text("residual_space", "rest"),
@@ -208,10 +223,20 @@ fn to_py(py: Python<'_>, path: &Path, e: PyErr) -> Error {
 }
 
 impl Bridge for PyBridge {
-    fn write_rig_stage(&self, stage: &RigStage, path: &Path) -> Result<()> {
+    fn write_rig_stage(&self, stage: &RigStage, path: &Path) -> Result<StageBytes> {
         Python::attach(|py| {
             let d = rig_stage_dict(py, stage).map_err(|e| to_py(py, path, e))?;
-            call(py, &self.0, "write_rig_stage", path, (path.display().to_string(), d)).map(|_| ())
+            let parts = call(py, &self.0, "write_rig_stage", path, (path.display().to_string(), d))?;
+            let part = |key: &str| -> Result<u64> {
+                parts.get_item(key).and_then(|v| v.extract::<u64>()).map_err(|_| Error::format(path, None, format!("the stage writer did not report the bytes of {key}")))
+            };
+            Ok(StageBytes {
+                stage: part("stage")?,
+                skeleton_animation: part("skeleton_animation")?,
+                mesh_weights: part("mesh_weights")?,
+                blend_shapes: part("blend_shapes")?,
+                model: part("model")?,
+            })
         })
     }
 

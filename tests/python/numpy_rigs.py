@@ -62,6 +62,7 @@ def chain_rig(frames=10, joints=3, influences=2, seed=0, blend_shapes=0) -> dict
         "face_vertex_counts": counts,
         "face_vertex_indices": indices,
         "joint_names": [f"j{j}" for j in range(joints)],
+        "joint_paths": ["/".join(f"j{k}" for k in range(j + 1)) for j in range(joints)],
         "parents": parents,
         "bind_transforms": bind,
         "joint_world": world,
@@ -74,7 +75,7 @@ def chain_rig(frames=10, joints=3, influences=2, seed=0, blend_shapes=0) -> dict
     }
     if blend_shapes:
         rig["blend_shape_offsets"] = rng.normal(scale=0.05, size=(blend_shapes, len(points), 3)).astype(np.float32)
-        rig["blend_shape_weights"] = rng.normal(size=(frames, blend_shapes)).astype(np.float32)
+        rig["blend_shape_weights"] = rng.uniform(size=(frames, blend_shapes)).astype(np.float32)
     return rig
 
 

@@ -53,7 +53,8 @@ def test_detail_model_prim_is_typed_and_round_trips(tmp_path):
 
     rig = chain_rig(frames=5, blend_shapes=2)
     payload = bytes(range(256)) * 3
-    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 2, "payload": payload}
+    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 2, "payload": payload,
+                           "weight_offset": [-0.5, 0.25], "weight_scale": [2.0, 0.5]}
     stage = Usd.Stage.Open(str(write_rig_stage(tmp_path / "rig.usda", rig)))
     prim = stage.GetPrimAtPath("/Character/DetailModel")
     assert prim.IsA(Tf.Type.FindByName("SkelcacheSchemaDetailModel"))
@@ -61,11 +62,12 @@ def test_detail_model_prim_is_typed_and_round_trips(tmp_path):
     assert model["model_type"] == "gp" and model["basis_size"] == 2
     assert model["joints"] == ["j0", "j0/j1", "j0/j1/j2"]
     assert model["payload"] == payload
+    assert model["weight_offset"] == [-0.5, 0.25] and model["weight_scale"] == [2.0, 0.5] and model["format_version"] == 2
 
 
 def test_detail_model_reads_without_the_plugin(tmp_path):
     rig = chain_rig(frames=5)
-    rig["detail_model"] = {"model_type": "linear", "vertex_count": 96, "payload": b"SKDETAIL-test"}
+    rig["detail_model"] = {"model_type": "linear", "vertex_count": 96, "basis_size": 0, "payload": b"SKDETAIL-test", "weight_offset": [], "weight_scale": []}
     path = write_rig_stage(tmp_path / "rig.usda", rig)
     # A fresh interpreter with pxr alone, as another tool would open the stage: no plugin registered.
     code = (

@@ -27,15 +27,25 @@ def test_rig_reads_back_as_written(tmp_path):
     np.testing.assert_allclose(plain["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
 
 
-def test_blend_shape_data_is_skipped_only_when_a_model_predicts_it(tmp_path):
+def test_blend_shape_weights_are_skipped_only_when_a_model_predicts_them(tmp_path):
     rig = chain_rig(frames=4, joints=3, influences=2, blend_shapes=3, seed=9)
-    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 3, "payload": b"SKDETAIL-test"}
+    # Sparse offsets too: shape 1 moves two points only, and is read back in place.
+    rig["blend_shape_offsets"][1, 2:] = 0.0
+    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 3, "payload": b"SKDETAIL-test",
+                           "weight_offset": [0.0] * 2, "weight_scale": [1.0] * 2}
     path = write_rig_stage(tmp_path / "rig.usdc", rig)
     full = read_rig_stage(path)
     lean = read_rig_stage(path, blend_shapes="unless-model")
     assert len(full["blend_shape_names"]) == 3 and lean["blend_shape_names"] == full["blend_shape_names"]
     np.testing.assert_allclose(full["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
-    assert lean["blend_shape_offsets"] is None and lean["blend_shape_weights"] is None
+    np.testing.assert_allclose(full["blend_shape_weights"], rig["blend_shape_weights"], atol=1e-7)
+    # The offsets are the model's basis and always read; the weights are what the model predicts.
+    np.testing.assert_array_equal(lean["blend_shape_offsets"], full["blend_shape_offsets"])
+    assert lean["blend_shape_weights"] is None
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(path))
+    assert list(stage.GetPrimAtPath("/Character/Body/Detail_1").GetAttribute("pointIndices").Get()) == [0, 1]
     assert lean["detail_model"]["payload"] == b"SKDETAIL-test"
     np.testing.assert_allclose(lean["joint_world"], full["joint_world"])
 

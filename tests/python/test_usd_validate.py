@@ -12,7 +12,8 @@ from skelcache.usd.validate import validate_stage
 @pytest.fixture
 def clean_rig(tmp_path):
     rig = chain_rig(frames=5, joints=3, influences=2, blend_shapes=2)
-    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 2, "payload": b"SKDETAIL-test"}
+    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 2, "payload": b"SKDETAIL-test",
+                           "weight_offset": [0.0, 0.0], "weight_scale": [1.0, 1.0]}
     return write_rig_stage(tmp_path / "rig.usda", rig)
 
 
@@ -114,6 +115,23 @@ def _nan_translation(stage):
     attr.Set(value, 3)
 
 
+def _old_model(stage):
+    stage.GetPrimAtPath("/Character/DetailModel").GetAttribute("skelcache:formatVersion").Set(1)
+
+
+def _shape_weight_beyond_one(stage):
+    attr = stage.GetPrimAtPath("/Character/Skeleton/Anim").GetAttribute("blendShapeWeights")
+    value = list(attr.Get(3))
+    value[1] = -0.4
+    attr.Set(value, 3)
+
+
+def _dual_quaternion(stage):
+    from pxr import UsdSkel
+
+    UsdSkel.BindingAPI(stage.GetPrimAtPath("/Character/Body")).CreateSkinningMethodAttr().Set("dualQuaternion")
+
+
 def _no_skeleton_rel(stage):
     stage.GetPrimAtPath("/Character/Body").GetRelationship("skel:skeleton").ClearTargets(True)
 
@@ -133,7 +151,22 @@ BROKEN = {
     "time-range": (_short_samples, "/Character/Skeleton/Anim", "time-range"),
     "nan": (_nan_translation, "/Character/Skeleton/Anim", "nan"),
     "no-skeleton": (_no_skeleton_rel, "/Character/Body", "missing-skeleton"),
+    "old-model": (_old_model, "/Character/DetailModel", "detail-model-version"),
 }
+
+# Stages that open, but not the same everywhere: a warning on the prim, exit code 0.
+WARNED = {
+    "shape-weight": (_shape_weight_beyond_one, "/Character/Skeleton/Anim", "blend-shape-weight-range"),
+    "dual-quaternion": (_dual_quaternion, "/Character/Body", "dcc-skinning-method"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(WARNED))
+def test_dcc_pitfall_is_a_warning_on_its_prim(clean_rig, name):
+    edit, prim, check = WARNED[name]
+    report = validate_stage(_edit(clean_rig, edit))
+    assert report.exit_code == 0 and not report.errors, [p.as_dict() for p in report.problems]
+    assert [(p.prim, p.check, p.severity) for p in report.problems] == [(prim, check, "warning")]
 
 
 def test_clean_rig_is_clean(clean_rig):

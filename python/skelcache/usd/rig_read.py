@@ -48,7 +48,8 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     """The rig dict (keys as write_rig_stage takes them) of the first skinned Mesh of the stage,
     joint motion evaluated per time code by UsdSkel, plus "times", "mesh_path", "skeleton_path" and
     "blend_shape_names". With blend_shapes="unless-model", a stage holding a detail model gives the
-    blend shapes' names only (offsets and weights None): what a bake needs, at a fraction of the cost."""
+    blend shapes' offsets (the model's basis) without their per-frame weights (None): the model
+    predicts those, and reading them would cost a bake more than the bake itself."""
     if blend_shapes not in ("always", "unless-model"):
         raise ValueError(f"blend_shapes={blend_shapes!r}: give 'always' or 'unless-model'")
     from pxr import Usd, UsdGeom, UsdSkel
@@ -117,19 +118,19 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     }
     rig["detail_model"] = detail_model
     rig["history_frames"] = history_frames
-    _read_blend_shapes(stage, rig, skinning, skel_query, times, names_only=modelled and blend_shapes == "unless-model")
+    _read_blend_shapes(stage, rig, skinning, skel_query, times, with_weights=not (modelled and blend_shapes == "unless-model"))
     return rig
 
 
-def _read_blend_shapes(stage, rig, skinning, skel_query, times, names_only: bool) -> None:
+def _read_blend_shapes(stage, rig, skinning, skel_query, times, with_weights: bool) -> None:
     from pxr import UsdSkel
 
     binding = UsdSkel.BindingAPI(skinning.GetPrim())
     names = [str(n) for n in binding.GetBlendShapesAttr().Get() or []]
     targets = binding.GetBlendShapeTargetsRel().GetTargets() if names else []
     rig["blend_shape_names"] = names
-    if not names or names_only:
-        rig["blend_shape_offsets"], rig["blend_shape_weights"] = None, None
+    rig["blend_shape_offsets"], rig["blend_shape_weights"] = None, None
+    if not names:
         return
     point_count = len(rig["rest_positions"])
     offsets = np.zeros((len(names), point_count, 3), dtype=np.float32)
@@ -141,6 +142,9 @@ def _read_blend_shapes(stage, rig, skinning, skel_query, times, names_only: bool
             offsets[k, np.asarray(point_indices)] = values
         else:
             offsets[k] = values
+    rig["blend_shape_offsets"] = offsets
+    if not with_weights:
+        return
     anim_query = skel_query.GetAnimQuery()
     anim_names = [str(n) for n in anim_query.GetBlendShapeOrder()] if anim_query else []
     weights = np.zeros((len(times), len(names)), dtype=np.float32)
@@ -148,5 +152,4 @@ def _read_blend_shapes(stage, rig, skinning, skel_query, times, names_only: bool
         values = anim_query.ComputeBlendShapeWeights(t) if anim_query else []
         by_name = dict(zip(anim_names, values))
         weights[f] = [by_name.get(n, 0.0) for n in names]
-    rig["blend_shape_offsets"] = offsets
     rig["blend_shape_weights"] = weights

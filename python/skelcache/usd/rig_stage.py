@@ -1,6 +1,8 @@
-"""Writing the rig stage (DESIGN.md section 4): SkelRoot, Skeleton, SkelAnimation, the bound Mesh with
-its detail blend shapes, and the detail-model prim. Matrices come in the core's column-vector
-convention (translation in the last column) and are transposed into Gf's row-vector one."""
+"""Writing the rig stage (docs/DESIGN.md, "The rig stage"): SkelRoot, Skeleton, SkelAnimation, the
+bound Mesh with its detail blend shapes (sparse where a shape moves few points), and the
+detail-model prim. Matrices come in the core's column-vector convention (translation in the last
+column) and are transposed into Gf's row-vector one. Joint paths come from the core
+(`model::rig_stage::usd_joint_paths`), which names joints once for both sides."""
 
 from __future__ import annotations
 
@@ -17,24 +19,6 @@ SKELETON = CHARACTER + "/Skeleton"
 ANIMATION = SKELETON + "/Anim"
 BODY = CHARACTER + "/Body"
 DETAIL_MODEL = CHARACTER + "/DetailModel"
-
-
-def joint_paths(joint_names, parents) -> list[str]:
-    """UsdSkel joint paths (the hierarchy spelled as paths) from names and parent indices; names are
-    made valid identifiers and unique among siblings."""
-    from pxr import Tf
-
-    paths: list[str] = []
-    taken: set[str] = set()
-    for j, (name, parent) in enumerate(zip(joint_names, parents)):
-        base = Tf.MakeValidIdentifier(str(name) or f"joint{j}")
-        prefix = paths[parent] + "/" if parent >= 0 else ""
-        candidate, k = prefix + base, 1
-        while candidate in taken:
-            candidate, k = f"{prefix}{base}_{k}", k + 1
-        taken.add(candidate)
-        paths.append(candidate)
-    return paths
 
 
 def local_transforms(world: np.ndarray, parents) -> np.ndarray:
@@ -66,7 +50,15 @@ def _check_rig(rig: dict) -> None:
 def write_rig_stage(path: str | Path, rig: dict) -> Path:
     """Writes `rig` (see python/skelcache/usd/__init__.py for the keys) as a UsdSkel stage at `path`,
     usda or usdc by extension, through a temporary file renamed at the end."""
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+    write_rig_stage_parts(path, rig)
+    return Path(path)
+
+
+def write_rig_stage_parts(path: str | Path, rig: dict) -> dict:
+    """`write_rig_stage`, returning the bytes of the values authored per part of the stage:
+    skeleton_animation, mesh_weights, blend_shapes (offsets, point indices, weights) and model
+    (the payload), and the file's own size as stage."""
+    from pxr import Usd
 
     path = Path(path)
     if path.suffix not in (".usd", ".usda", ".usdc"):
@@ -74,12 +66,13 @@ def write_rig_stage(path: str | Path, rig: dict) -> Path:
     _check_rig(rig)
     with replacing(path) as tmp:
         stage = Usd.Stage.CreateNew(str(tmp))
-        _author(stage, rig)
+        parts = _author(stage, rig)
         stage.GetRootLayer().Save()
-    return path
+    parts["stage"] = path.stat().st_size
+    return parts
 
 
-def _author(stage, rig: dict) -> None:
+def _author(stage, rig: dict) -> dict:
     from pxr import Gf, Sdf, UsdGeom, UsdSkel, Vt
 
     fps = float(rig.get("fps", 30.0))
@@ -88,7 +81,9 @@ def _author(stage, rig: dict) -> None:
     frames = world.shape[0]
     parents = [int(p) for p in rig["parents"]]
     bind = np.asarray(rig["bind_transforms"], dtype=np.float64)
-    paths = joint_paths(rig["joint_names"], parents)
+    paths = [str(p) for p in rig["joint_paths"]]
+    if len(paths) != len(parents):
+        raise UsdInputError(f"rig: {len(paths)} joint paths for {len(parents)} joints")
     joints = Vt.TokenArray(paths)
 
     stage.SetTimeCodesPerSecond(fps)
@@ -109,6 +104,7 @@ def _author(stage, rig: dict) -> None:
     anim = UsdSkel.Animation.Define(stage, ANIMATION)
     anim.CreateJointsAttr(joints)
     translations = anim.CreateTranslationsAttr()
+    parts = {"skeleton_animation": 2 * bind.nbytes, "mesh_weights": 0, "blend_shapes": 0, "model": 0}
     rotations = anim.CreateRotationsAttr()
     scales = anim.CreateScalesAttr()
     local = local_transforms(world, parents)
@@ -118,6 +114,8 @@ def _author(stage, rig: dict) -> None:
         translations.Set(t, time)
         rotations.Set(r, time)
         scales.Set(s, time)
+    # float3 translations, quatf rotations, half3 scales per joint and frame.
+    parts["skeleton_animation"] += frames * len(paths) * (12 + 16 + 6)
     binding = UsdSkel.BindingAPI.Apply(skeleton.GetPrim())
     binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
 
@@ -139,24 +137,28 @@ def _author(stage, rig: dict) -> None:
     if rig.get("skinning_method", "linear") == "dualQuaternion":
         mesh_binding.CreateSkinningMethodAttr(UsdSkel.Tokens.dualQuaternion)
 
-    _author_blend_shapes(stage, rig, mesh_binding, anim, start)
+    parts["mesh_weights"] = 12 * len(rest) + 4 * (len(rig["face_vertex_counts"]) + len(rig["face_vertex_indices"])) + indices.nbytes + weights.nbytes
+    parts["blend_shapes"] = _author_blend_shapes(stage, rig, mesh_binding, anim, start)
     if rig.get("detail_model") is not None:
-        _author_detail_model(stage, rig["detail_model"], skeleton, mesh, paths, start, frames)
+        parts["model"] = _author_detail_model(stage, rig["detail_model"], skeleton, mesh, paths, start, frames)
+    return parts
 
 
-def _author_blend_shapes(stage, rig, mesh_binding, anim, start) -> None:
+def _author_blend_shapes(stage, rig, mesh_binding, anim, start) -> int:
+    """The detail blend shapes and their weights; returns the bytes authored."""
     from pxr import Vt, UsdSkel
 
     offsets = rig.get("blend_shape_offsets")
     if offsets is None or len(offsets) == 0:
-        return
+        return 0
     offsets = np.asarray(offsets, dtype=np.float32)
     weights = np.asarray(rig["blend_shape_weights"], dtype=np.float32)
     names = [f"Detail_{k}" for k in range(len(offsets))]
     targets = []
+    authored = weights.nbytes
     for name, offset in zip(names, offsets):
         shape = UsdSkel.BlendShape.Define(stage, f"{BODY}/{name}")
-        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(offset))
+        authored += _author_offsets(shape, offset)
         targets.append(shape.GetPath())
     mesh_binding.CreateBlendShapesAttr(Vt.TokenArray(names))
     mesh_binding.CreateBlendShapeTargetsRel().SetTargets(targets)
@@ -164,9 +166,29 @@ def _author_blend_shapes(stage, rig, mesh_binding, anim, start) -> None:
     attr = anim.CreateBlendShapeWeightsAttr()
     for f, w in enumerate(weights):
         attr.Set(Vt.FloatArray.FromNumpy(w), start + f)
+    return authored
 
 
-def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frames) -> None:
+def _author_offsets(shape, offset: np.ndarray) -> int:
+    """A shape's offsets, sparse (pointIndices) when that is smaller: an index and an offset cost
+    16 bytes against 12 for a dense offset, so sparse pays below three quarters of the points.
+    The core has already set the offsets it drops to exactly zero."""
+    from pxr import Vt
+
+    moved = np.flatnonzero(np.any(offset != 0.0, axis=1))
+    if 4 * len(moved) >= 3 * len(offset):
+        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(offset))
+        return 12 * len(offset)
+    if len(moved) == 0:
+        # An empty pointIndices means "every point"; one zero offset says "none".
+        moved = np.zeros(1, dtype=np.int64)
+    shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(offset[moved])))
+    shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(moved.astype(np.int32)))
+    return 16 * len(moved)
+
+
+def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frames) -> int:
+    """The detail-model prim; returns the payload's bytes."""
     from pxr import Sdf, Vt, Gf
 
     prim = stage.DefinePrim(DETAIL_MODEL, DETAIL_MODEL_TYPE)
@@ -175,10 +197,12 @@ def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frame
         prim.CreateAttribute(name, type_name, custom=False, variability=Sdf.VariabilityUniform).Set(value)
 
     uniform("skelcache:modelType", Sdf.ValueTypeNames.Token, str(model.get("model_type", "none")))
-    uniform("skelcache:formatVersion", Sdf.ValueTypeNames.Int, 1)
+    uniform("skelcache:formatVersion", Sdf.ValueTypeNames.Int, 2)
     uniform("skelcache:vertexCount", Sdf.ValueTypeNames.Int, int(model["vertex_count"]))
     uniform("skelcache:joints", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(paths))
-    uniform("skelcache:basisSize", Sdf.ValueTypeNames.Int, int(model.get("basis_size", 0)))
+    uniform("skelcache:basisSize", Sdf.ValueTypeNames.Int, int(model["basis_size"]))
+    uniform("skelcache:weightOffset", Sdf.ValueTypeNames.DoubleArray, Vt.DoubleArray(list(map(float, model["weight_offset"]))))
+    uniform("skelcache:weightScale", Sdf.ValueTypeNames.DoubleArray, Vt.DoubleArray(list(map(float, model["weight_scale"]))))
     uniform("skelcache:rotationFeature", Sdf.ValueTypeNames.Token, str(model.get("rotation_feature", "expMap")))
     uniform("skelcache:history", Sdf.ValueTypeNames.Int, int(model.get("history", 1)))
     uniform("skelcache:residualSpace", Sdf.ValueTypeNames.Token, str(model.get("residual_space", "rest")))
@@ -189,6 +213,7 @@ def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frame
     prim.CreateRelationship("skelcache:mesh", custom=False).SetTargets([mesh.GetPath()])
     payload = np.frombuffer(bytes(model.get("payload", b"")), dtype=np.uint8)
     uniform("skelcache:payload", Sdf.ValueTypeNames.UCharArray, Vt.UCharArray.FromNumpy(payload))
+    return len(payload)
 
 
 def read_detail_model(prim) -> dict:
@@ -204,6 +229,9 @@ def read_detail_model(prim) -> dict:
         "vertex_count": int(get("skelcache:vertexCount", 0)),
         "joints": [str(j) for j in get("skelcache:joints", [])],
         "basis_size": int(get("skelcache:basisSize", 0)),
+        "format_version": int(get("skelcache:formatVersion", 1)),
+        "weight_offset": [float(x) for x in get("skelcache:weightOffset", [])],
+        "weight_scale": [float(x) for x in get("skelcache:weightScale", [])],
         "rotation_feature": str(get("skelcache:rotationFeature", "expMap")),
         "history": int(get("skelcache:history", 1)),
         "residual_space": str(get("skelcache:residualSpace", "rest")),

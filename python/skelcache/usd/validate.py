@@ -1,4 +1,4 @@
-"""Stage validation: pxr's UsdValidation plus the checks it lets pass (DESIGN.md section 4).
+"""Stage validation: pxr's UsdValidation plus the checks it lets pass (docs/DESIGN.md, "The rig stage").
 
 Each problem names its prim and says how to fix it. `validate_stage` never raises for a bad stage;
 an unreadable one gives a single problem of kind "unreadable" (exit code 2)."""
@@ -187,7 +187,27 @@ def _animation_problems(stage, anim, skeleton_joints) -> list:
                                     "author one weight per blend shape"))
             break
     _sample_coverage(stage, weights_attr, path, problems)
+    problems += _weight_range_problems(weights_attr, path)
     return problems
+
+
+def _weight_range_problems(weights_attr, path) -> list:
+    """Blend-shape weights outside [0, 1]: a DCC clamps a shape weight to its slider range (Blender:
+    0..1), so it would show other detail than UsdSkel computes."""
+    outside, first = 0, None
+    for t in weights_attr.GetTimeSamples() or []:
+        w = np.asarray(weights_attr.Get(t) or [], dtype=np.float64)
+        bad = np.flatnonzero((w < 0.0) | (w > 1.0))
+        if len(bad):
+            outside += 1
+            if first is None:
+                first = (t, int(bad[0]), float(w[bad[0]]))
+    if not outside:
+        return []
+    t, k, value = first
+    return [Problem(path, "blend-shape-weight-range",
+                    f"blendShapeWeights leave [0, 1] at {outside} time sample(s) (first: time {t}, shape {k} = {value:.3f}); DCCs clamp shape weights to their slider range (Blender: 0..1) and would show other detail",
+                    "convert the cache again with this skelcache (its weights stay inside [0, 1] over the training motion), or widen the sliders in the DCC", "warning")]
 
 
 def _bound_mesh_problems(stage, mesh) -> list:
@@ -231,6 +251,11 @@ def _bound_mesh_problems(stage, mesh) -> list:
                 if len(bad):
                     problems.append(Problem(path, "joint-index-range", f"{len(bad)} joint indices are outside 0..{joint_count - 1} (first: value {indices[bad[0]]} of point {bad[0] // size_i})",
                                             "index the Skeleton's joints only"))
+    method = binding.GetSkinningMethodAttr().Get() if binding.GetSkinningMethodAttr() else None
+    if str(method) == "dualQuaternion":
+        problems.append(Problem(path, "dcc-skinning-method",
+                                "the Mesh is skinned by dual quaternions; Blender's USD importer does not read skel:skinningMethod and deforms it by linear blend skinning",
+                                "convert without --dual-quaternion for a rig that opens the same in Blender", "warning"))
     problems += _blend_shape_problems(stage, mesh, binding, point_count)
     return problems
 
@@ -296,6 +321,10 @@ def _detail_model_problems(stage, prim) -> list:
                                     "re-run skelcache convert, or restore the Skeleton's joint list"))
     if not model["payload"]:
         problems.append(Problem(path, "detail-model-payload", "skelcache:payload is empty: there is no trained model", "re-run skelcache convert"))
+    if model["format_version"] < 2:
+        problems.append(Problem(path, "detail-model-version",
+                                f"format version {model['format_version']}: the model of an older skelcache (its basis stored beside the blend shapes, weights unbounded), which this one does not read",
+                                "re-run skelcache convert"))
     return problems
 
 

@@ -1,0 +1,47 @@
+//! Resolve: the blend-shape weights the stage's detail model predicts for its (edited) motion,
+//! written as an override layer, so that any UsdSkel client shows the detail of the edit.
+
+use serde::Serialize;
+
+use std::path::PathBuf;
+
+use crate::error::{Error, Result};
+use crate::flow::bake::{drop_history_frames, low_confidence, predict_shape_weights, stored_model, LowConfidence, StageFrames};
+use crate::formats::{atomic, bridge};
+use crate::model::BlendShapeData;
+
+#[derive(Debug, Clone, Default)]
+pub struct ResolveRequest {
+    pub input: StageFrames,
+    /// The override layer to write (.usda, .usdc): the predicted blend-shape weights only.
+    pub output: PathBuf,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ResolveReport {
+    pub stage: String,
+    pub output: String,
+    pub frames: usize,
+    pub model: String,
+    pub low_confidence: Vec<LowConfidence>,
+}
+
+pub fn resolve_file(request: &ResolveRequest) -> Result<ResolveReport> {
+    let path = request.input.stage.as_path();
+    atomic::refuse_overwriting_input(&request.output, &[path])?;
+    let bridge = bridge::get("resolve")?;
+    let stage = bridge.read_rig_stage(path, request.input.frames, BlendShapeData::UnlessModelled)?;
+    let model = stored_model(&stage, path)?
+        .ok_or_else(|| Error::usage(format!("{}: the stage holds no detail model to resolve (convert it with skelcache convert)", path.display())))?;
+    let (weights, confidence) = predict_shape_weights(&stage, &model)?;
+    let stage = drop_history_frames(stage);
+    let times: Vec<f64> = (0..stage.frame_count()).map(|f| stage.start_frame + f as f64).collect();
+    bridge.write_shape_weights_layer(path, &request.output, &times, &weights)?;
+    Ok(ResolveReport {
+        stage: path.display().to_string(),
+        output: request.output.display().to_string(),
+        frames: times.len(),
+        model: model.kind().name().to_string(),
+        low_confidence: low_confidence(Some(&confidence), stage.start_frame),
+    })
+}
