@@ -1,7 +1,7 @@
 # skelcache: one-command setup, the main job on the built-in character, every test, every bench.
 #
 #   make demo    set everything up from scratch, then run the main job on the built-in character
-#   make test    set everything up, then run every test (Rust and Python)
+#   make test    set everything up, then run every test (Rust, Python, and Blender importing rigs)
 #
 # Setup is a project-local Python environment (.venv, from PyPI: requirements-dev.txt), the Rust
 # binary (cargo build --release) and the Python package with its native module built into .venv
@@ -10,18 +10,28 @@
 PYTHON ?= python3
 VENV := .venv
 VENV_ABS := $(abspath $(VENV))
+BLENDER_VENV := .venv-blender
 PY := $(VENV)/bin/python
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 BIN := $(TARGET_DIR)/release/skelcache
 SKELCACHE := $(VENV)/bin/skelcache
 DEMO := out/demo
 
-.PHONY: setup venv build demo test bench clean-venv
+.PHONY: setup venv blender-venv build demo test bench clean-venv
 
 setup: venv build
 
 # The environment is rebuilt when the requirements change.
 venv: $(VENV)/.requirements-installed
+
+# Blender (the bpy wheel) in its own environment, for the tests that import rig stages into it.
+blender-venv: $(BLENDER_VENV)/.requirements-installed
+
+$(BLENDER_VENV)/.requirements-installed: requirements-blender.txt
+	$(PYTHON) -m venv $(BLENDER_VENV)
+	$(BLENDER_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(BLENDER_VENV)/bin/python -m pip install --quiet -r requirements-blender.txt
+	touch $@
 
 $(VENV)/.requirements-installed: requirements-dev.txt
 	$(PYTHON) -m venv $(VENV)
@@ -47,9 +57,10 @@ demo: setup
 	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted)"
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
-test: setup
+test: setup blender-venv
 	cargo test --release
-	SKELCACHE_BIN=$(abspath $(BIN)) $(PY) -m pytest tests/python -q; status=$$?; \
+	SKELCACHE_BIN=$(abspath $(BIN)) SKELCACHE_BLENDER_PYTHON=$(abspath $(BLENDER_VENV))/bin/python \
+	  $(PY) -m pytest tests/python -q; status=$$?; \
 	  if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; status=0; fi; \
 	  exit $$status
 
@@ -65,4 +76,4 @@ bench: setup
 	  CARGO_TARGET_DIR=$(abspath $(TARGET_DIR)) $(PY) $$s || exit $$?; done
 
 clean-venv:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(BLENDER_VENV)

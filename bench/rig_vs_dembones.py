@@ -4,7 +4,7 @@
 Same input, same bone count, 4 influences. skelcache runs as a process (`skelcache evaluate --json`),
 timed by its own `seconds` (fit only) and by the wall clock (reading included); Dem Bones runs
 through the py-dem-bones 0.13.1 wheel (`pip install py-dem-bones==0.13.1`) on the positions that
-`skelcache.read` returns. Errors are DESIGN.md section 7's: RMS and largest vertex error over all
+`skelcache.read` returns. Errors are docs/DESIGN.md "Protocols"'s: RMS and largest vertex error over all
 frames, in percent of frame 0's bounding-box diagonal. One row per input, with the ratios; each
 side runs --repeat times (default 3) and its fastest time counts.
 
@@ -56,7 +56,7 @@ def find_binary(explicit: str | None) -> str:
 
 
 def read_pc2(path: Path) -> np.ndarray:
-    """PC2 positions (F, V, 3), for when the Python package is not built (DESIGN.md section 8)."""
+    """PC2 positions (F, V, 3), for when the Python package is not built (docs/DESIGN.md, "Formats")."""
     data = path.read_bytes()
     if len(data) < 32 or data[:12] != b"POINTCACHE2\0":
         raise SystemExit(f"{path}: not a PC2 file")

@@ -1,8 +1,12 @@
 //! skelcache: point-cached mesh animation to a UsdSkel rig plus a learned detail model, and back.
 //!
-//! Layout: `model` (data types), `math` (skinning, metrics, fitting), `formats` (readers and
-//! writers at the edges), `synth` (the built-in benchmark character), `cli` (the command surface),
-//! `python` (the pyo3 bindings, behind the `python` feature).
+//! Layout, in the order the data flows (docs/DESIGN.md, "Data flow"): `formats` (readers and
+//! writers at the edges) -> `model` (the data types: animation, rig, rig stage) and `math`
+//! (skinning, metrics, keyframes) -> `rig` (the coarse fit: bones, hierarchy, weights, motion) ->
+//! `detail` (the fine part: residuals, blend-shape basis, regressors, model files) -> `flow`
+//! (convert, evaluate, bake, resolve, fit-pose: typed requests to typed reports) -> `cli` (the
+//! command line, one thin file per subcommand) and `python` (the pyo3 bindings, behind the
+//! `python` feature). `synth` writes the built-in benchmark character; `progress` draws bars.
 
 pub mod cli;
 pub mod detail;

@@ -788,7 +788,7 @@ fn blend_shape_weights_lie_inside_the_unit_range_and_rebuild_the_pca() {
 }
 
 #[test]
-fn the_predicted_basis_size_keeps_the_held_out_error_of_the_energy_rule() {
+fn the_predicted_regional_basis_is_no_bigger_and_as_good_on_held_out_frames() {
     let (anim, rig) = character(100);
     let (train, test) = every5(100);
     let held_out = |basis: BasisSize, offset_tolerance: f64| {
@@ -796,12 +796,21 @@ fn the_predicted_basis_size_keeps_the_held_out_error_of_the_energy_rule() {
         let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
         let (meshes, _) = model.predict_positions(&rig, &test).unwrap();
         let e: f64 = test.iter().enumerate().map(|(i, &f)| meshes[i].iter().zip(anim.frame(f)).map(|(a, x)| (0..3).map(|k| ((a[k] - x[k]) as f64).powi(2)).sum::<f64>()).sum::<f64>()).sum();
-        (model.basis.component_count(), e.sqrt())
+        // What a stage stores: the (shape, vertex) offsets that are not zero.
+        let stored = model.basis.shapes().iter().flatten().filter(|o| o.iter().any(|&x| x != 0.0)).count();
+        (stored, e.sqrt())
     };
-    let (energy_k, energy_error) = held_out(BasisSize::Energy(0.999), 0.0);
-    let (predicted_k, predicted_error) = held_out(BasisSize::Predicted, 0.0);
-    assert!(predicted_k <= energy_k, "predicted {predicted_k} components, the energy rule {energy_k}");
-    assert!(predicted_error <= 1.05 * energy_error, "held-out error {predicted_error} against {energy_error}");
+    let (energy_stored, energy_error) = held_out(BasisSize::Energy(0.999), 0.0);
+    let (predicted_stored, predicted_error) = held_out(BasisSize::Predicted, 0.0);
+    assert!(predicted_stored < energy_stored, "predicted: {predicted_stored} offsets stored, the energy rule {energy_stored}");
+    // This character's residual is exactly rank 8 and noise-free: the global basis predicts it to
+    // 1e-5 of skinning's error, and the regional one, which leaves out each region's last 1e-5 of
+    // energy, to below 1e-3 of it (on the built-in character both land within 1 %: BENCHMARKS.md).
+    let coarse = {
+        let skinned: f64 = test.iter().map(|&f| skin(&rig.rest_positions, &rig.weights, &rig.skinning_matrices(f), SkinningMethod::Linear).iter().zip(anim.frame(f)).map(|(a, x)| (0..3).map(|k| ((a[k] - x[k]) as f64).powi(2)).sum::<f64>()).sum::<f64>()).sum();
+        skinned.sqrt()
+    };
+    assert!(energy_error < 1e-4 * coarse && predicted_error < 1e-3 * coarse, "held-out error {predicted_error} (energy rule {energy_error}) against skinning's {coarse}");
     // Dropping the offsets shorter than a millionth of the diagonal does not move the result.
     let (_, sparse_error) = held_out(BasisSize::Predicted, 1e-6);
     assert!((sparse_error - predicted_error).abs() < 1e-3 * predicted_error.max(1e-9) + 1e-6 * anim.diagonal(), "{sparse_error} vs {predicted_error}");

@@ -436,7 +436,7 @@ fn the_fixture_is_what_the_generator_makes() {
     assert_eq!(points, ch.truth.rest_positions);
     let topo = ch.animation.topology.as_ref().expect("topology");
     assert_eq!(faces, topo.faces().map(|f| f.to_vec()).collect::<Vec<_>>());
-    // The point caches, parsed here from the PC2 layout (DESIGN.md section 8).
+    // The point caches, parsed here from the PC2 layout (docs/DESIGN.md, "Formats").
     for (file, anim) in [(output::CACHE_FILE, &ch.animation), (output::SKINNING_FILE, &ch.skinning)] {
         let frames = read_pc2(&dir.join(file));
         assert_eq!(frames.len(), anim.frame_count(), "{file}");

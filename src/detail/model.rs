@@ -9,7 +9,7 @@ use crate::detail::features::{feature_dimension, joint_features, FeatureNormalis
 use crate::detail::gp::GpRegression;
 use crate::detail::gp_likelihood::GramTargets;
 use crate::detail::linear::Ridge;
-use crate::detail::pca::{fit_pca, BasisSize, PcaFit};
+use crate::detail::pca::{fit_regional_pca, BasisSize, PcaFit};
 use crate::detail::shapes::ShapeBasis;
 use crate::detail::residuals::{apply_offsets, check_rig, residual_matrix, ResidualSpace};
 use crate::detail::sgplvm::{Sgplvm, SgplvmOptions};
@@ -210,103 +210,184 @@ fn rows(y: &Mat<f64>, pick: &[usize]) -> Mat<f64> {
     Mat::from_fn(pick.len(), y.ncols(), |i, j| y[(pick[i], j)])
 }
 
-/// Held-out squared residual error of one candidate as a function of the basis size, per
-/// validation split: `splits[s][k]` with the first k components (0: the mean alone), summed over
-/// `counts[s]` vertices.
-struct ErrorCurve {
-    kind: ModelKind,
-    splits: Vec<Vec<f64>>,
-    counts: Vec<usize>,
+/// One candidate's held-out residual error on one validation split, per region of the basis:
+/// with the first k components of region r kept, the squared error summed over the test frames
+/// is `base[r] - gains[r][..k].sum()`.
+struct SplitErrors {
+    base: Vec<f64>,
+    gains: Vec<Vec<f64>>,
+    /// Vertices x test frames the errors are summed over.
+    count: usize,
 }
 
-impl ErrorCurve {
-    /// RMS over every split with each split's whole basis (infinite when a split failed to train).
+impl SplitErrors {
+    fn with(&self, kept: &[usize]) -> f64 {
+        self.base.iter().zip(&self.gains).zip(kept).map(|((b, g), &k)| b - g[..k].iter().sum::<f64>()).sum()
+    }
+
+    fn full(&self) -> f64 {
+        self.with(&self.gains.iter().map(|g| g.len()).collect::<Vec<_>>())
+    }
+}
+
+/// Held-out errors of one candidate on every validation split (empty when a split failed to train).
+struct Candidate {
+    kind: ModelKind,
+    splits: Vec<SplitErrors>,
+}
+
+impl Candidate {
+    /// RMS over every split with the whole basis.
     fn full_rms(&self) -> f64 {
         if self.splits.is_empty() {
             return f64::INFINITY;
         }
-        let sum: f64 = self.splits.iter().map(|e| e.last().copied().unwrap_or(f64::INFINITY)).sum();
-        (sum / self.counts.iter().sum::<usize>().max(1) as f64).sqrt()
+        let sum: f64 = self.splits.iter().map(|s| s.full()).sum();
+        (sum / self.splits.iter().map(|s| s.count).sum::<usize>().max(1) as f64).sqrt()
     }
 
-    /// The fewest components that bring every split within `tolerance` (relative, on RMS) of its
-    /// best: a split the regressor cannot extrapolate into must not hide what the others gain.
-    fn smallest_near_best(&self, tolerance: f64) -> usize {
-        let threshold = (1.0 + tolerance).powi(2);
-        self.splits
-            .iter()
-            .map(|e| {
-                let best = e.iter().copied().fold(f64::INFINITY, f64::min);
-                e.iter().position(|&x| x <= best * threshold).unwrap_or(0)
-            })
-            .max()
-            .unwrap_or(0)
+    /// Components to keep per region: from the whole basis, components are dropped from the
+    /// tails of the regions (the least variance first), cheapest error per byte saved first,
+    /// while every split's held-out RMS stays within `tolerance` (relative) of its whole-basis
+    /// RMS. Every split must hold: the one the regressor cannot extrapolate into must not hide
+    /// what the others gain.
+    fn sizes(&self, region_vertices: &[usize], tolerance: f64) -> Vec<usize> {
+        let mut kept: Vec<usize> = self.splits.first().map_or_else(Vec::new, |s| s.gains.iter().map(|g| g.len()).collect());
+        let budget: Vec<f64> = self.splits.iter().map(|s| s.full().max(0.0) * ((1.0 + tolerance).powi(2) - 1.0)).collect();
+        let mut excess = vec![0.0; self.splits.len()];
+        loop {
+            // The cost of dropping each region's last component, relative to the budgets, per vertex saved.
+            let best = (0..kept.len())
+                .filter(|&r| kept[r] > 0)
+                .filter_map(|r| {
+                    let rise: Vec<f64> = self.splits.iter().map(|s| s.gains[r][kept[r] - 1]).collect();
+                    let fits = rise.iter().zip(&excess).zip(&budget).all(|((d, e), b)| e + d <= *b);
+                    let cost = rise.iter().zip(&budget).map(|(d, b)| d / b.max(f64::MIN_POSITIVE)).fold(f64::NEG_INFINITY, f64::max);
+                    fits.then_some((r, cost / region_vertices[r].max(1) as f64, rise))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let Some((r, _, rise)) = best else { break };
+            kept[r] -= 1;
+            excess.iter_mut().zip(&rise).for_each(|(e, d)| *e += d);
+        }
+        kept
     }
 }
 
-/// The largest basis the validation considers: what the energy rule of wave 1 kept.
-const VALIDATION_BASIS: BasisSize = BasisSize::Energy(0.999);
+/// The largest basis the validation considers: per region, every component but the last 1e-5 of
+/// the region's residual energy (the prediction then sizes it).
+const VALIDATION_BASIS: BasisSize = BasisSize::Energy(0.99999);
 
-/// A basis size is chosen as the fewest components whose held-out error is within this of the best.
-const BASIS_TOLERANCE: f64 = 0.01;
+/// The held-out RMS a predicted basis may lose against the whole validation basis.
+const BASIS_TOLERANCE: f64 = 0.005;
 
 /// Fewest training frames for a held-out validation (each split leaves at least 2 test frames).
 const MINIMUM_VALIDATION_FRAMES: usize = 10;
 
+/// The regions of a detail basis: vertices grouped by the joint that moves them most (regions
+/// without vertices left out).
+pub fn joint_regions(rig: &Rig) -> Vec<Vec<usize>> {
+    let joints = rig.skeleton.joint_count().max(1);
+    let mut regions = vec![Vec::new(); joints];
+    for v in 0..rig.rest_positions.len() {
+        let heaviest = rig.weights.of_vertex(v).max_by(|a, b| a.1.total_cmp(&b.1)).map_or(0, |(j, _)| j);
+        regions[heaviest.min(joints - 1)].push(v);
+    }
+    regions.retain(|r| !r.is_empty());
+    regions
+}
+
+/// One validation split's data, shared by every candidate.
+struct Split {
+    train_frames: Vec<usize>,
+    pca: PcaFit,
+    z_train: Vec<f64>,
+    z_test: Vec<f64>,
+    /// The test rows' true coefficients, one `Vec` per row.
+    truth: Vec<Vec<f64>>,
+    /// Squared test residual about the training mean, per region.
+    base: Vec<f64>,
+    /// Each component's place in its region's list.
+    slot: Vec<usize>,
+    count: usize,
+}
+
+fn split_data(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], held: &[bool], regions: &[Vec<usize>], caps: &[BasisSize]) -> Result<Split> {
+    let n = frames.len();
+    let train: Vec<usize> = (0..n).filter(|&i| !held[i]).collect();
+    let test: Vec<usize> = (0..n).filter(|&i| held[i]).collect();
+    let pca = fit_regional_pca(rows(y, &train).as_ref(), regions, caps)?;
+    let mut z_train: Vec<f64> = train.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
+    let norm = FeatureNormalisation::fit(&z_train, p);
+    norm.apply(&mut z_train);
+    let mut z_test: Vec<f64> = test.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
+    norm.apply(&mut z_test);
+    let (d, basis) = (y.ncols(), &pca.basis);
+    // A component is zero outside its region: project over the region's values only.
+    let columns: Vec<Vec<usize>> = regions.iter().map(|r| r.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect()).collect();
+    let mut base = vec![0.0; regions.len()];
+    let truth = test
+        .iter()
+        .map(|&i| {
+            for (r, cols) in columns.iter().enumerate() {
+                base[r] += cols.iter().map(|&j| (y[(i, j)] - basis.mean[j]).powi(2)).sum::<f64>();
+            }
+            pca.component_regions
+                .iter()
+                .enumerate()
+                .map(|(k, &r)| columns[r].iter().map(|&j| basis.components[k * d + j] as f64 * (y[(i, j)] - basis.mean[j])).sum())
+                .collect()
+        })
+        .collect();
+    let mut seen = vec![0; regions.len()];
+    let slot = pca.component_regions.iter().map(|&r| { seen[r] += 1; seen[r] - 1 }).collect();
+    Ok(Split { train_frames: train.iter().map(|&i| frames[i]).collect(), pca, z_train, z_test, truth, base, slot, count: test.len() * d / 3 })
+}
+
 /// Trains each of `kinds` on part of the training frames and measures it on the rest, over two
-/// splits like the evaluation protocols (every fifth frame; the last fifth), for every basis size.
-fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], kinds: &[ModelKind], options: &DetailOptions) -> Result<Vec<ErrorCurve>> {
+/// splits like the evaluation protocols (every fifth frame; the last fifth), with the basis of
+/// `regions` at `caps`, per component.
+fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], kinds: &[ModelKind], regions: &[Vec<usize>], caps: &[BasisSize], options: &DetailOptions) -> Result<Vec<Candidate>> {
     let n = frames.len();
     let every5: Vec<bool> = (0..n).map(|i| i % 5 == 4).collect();
     let last: Vec<bool> = (0..n).map(|i| i >= n - (n / 5).max(1)).collect();
-    let basis_cap = match options.basis {
-        BasisSize::Predicted => VALIDATION_BASIS,
-        fixed => fixed,
-    };
+    let splits = [split_data(y, raw, p, frames, &every5, regions, caps)?, split_data(y, raw, p, frames, &last, regions, caps)?];
     let mut out = Vec::new();
     for &kind in kinds {
-        let mut curve = ErrorCurve { kind, splits: Vec::new(), counts: Vec::new() };
-        for held in [&every5, &last] {
-            let train: Vec<usize> = (0..n).filter(|&i| !held[i]).collect();
-            let test: Vec<usize> = (0..n).filter(|&i| held[i]).collect();
-            let train_frames: Vec<usize> = train.iter().map(|&i| frames[i]).collect();
-            let pca = fit_pca(rows(y, &train).as_ref(), basis_cap)?;
-            let mut z_train: Vec<f64> = train.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
-            let norm = FeatureNormalisation::fit(&z_train, p);
-            norm.apply(&mut z_train);
+        let mut candidate = Candidate { kind, splits: Vec::new() };
+        for split in &splits {
             // A candidate that cannot be trained on this split (a covariance that is not positive
             // definite, say) is out of the running rather than a failure of the validation.
-            let Ok(regressor) = Regressor::train(kind, &z_train, p, &pca, &train_frames, options) else {
-                curve.splits.clear();
+            let Ok(regressor) = Regressor::train(kind, &split.z_train, p, &split.pca, &split.train_frames, options) else {
+                candidate.splits.clear();
                 break;
             };
-            let mut z_test: Vec<f64> = test.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
-            norm.apply(&mut z_test);
-            let predicted: Vec<Vec<f64>> = regressor.predict_all(&z_test, p).into_iter().map(|(c, _)| c).collect();
-            // With an orthonormal basis, the error with k components follows from the true
-            // coefficients a and the predicted c: |y - m|^2 - sum_{j<k} (2 a_j c_j - c_j^2).
-            let k_max = pca.basis.component_count();
-            let mut split = vec![0.0; k_max + 1];
-            for (&i, c) in test.iter().zip(&predicted) {
-                let row: Vec<f64> = (0..y.ncols()).map(|j| y[(i, j)]).collect();
-                let a = pca.basis.project(&row);
-                let mut e = row.iter().zip(&pca.basis.mean).map(|(y, m)| (y - m).powi(2)).sum::<f64>();
-                split[0] += e;
-                for k in 0..k_max {
-                    e -= 2.0 * a[k] * c[k] - c[k] * c[k];
-                    split[k + 1] += e.max(0.0);
+            let predicted: Vec<Vec<f64>> = regressor.predict_all(&split.z_test, p).into_iter().map(|(c, _)| c).collect();
+            // With an orthonormal basis, keeping component k lowers the squared error of a row by
+            // 2 a_k c_k - c_k^2 (a: the row's true coefficient, c: the predicted one).
+            let mut errors = SplitErrors { base: split.base.clone(), gains: vec![Vec::new(); regions.len()], count: split.count };
+            for &r in &split.pca.component_regions {
+                errors.gains[r].push(0.0);
+            }
+            for (a, c) in split.truth.iter().zip(&predicted) {
+                for (k, (&r, &s)) in split.pca.component_regions.iter().zip(&split.slot).enumerate() {
+                    errors.gains[r][s] += 2.0 * a[k] * c[k] - c[k] * c[k];
                 }
             }
-            curve.splits.push(split);
-            curve.counts.push(test.len() * y.ncols() / 3);
+            candidate.splits.push(errors);
         }
-        out.push(curve);
+        // A region may keep fewer components on one split than on the other: there, the missing
+        // ones change nothing.
+        for r in 0..regions.len() {
+            let longest = candidate.splits.iter().map(|s| s.gains[r].len()).max().unwrap_or(0);
+            candidate.splits.iter_mut().for_each(|s| s.gains[r].resize(longest, 0.0));
+        }
+        out.push(candidate);
     }
     Ok(out)
 }
 
 /// Fits a detail model to the residuals of `animation` against `rig` on the `frames` listed.
-/// Offsets of the blend shapes shorter than `offset_tolerance` (model units) are dropped.
 pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], options: &DetailOptions) -> Result<DetailModel> {
     check_rig(rig, Some(animation))?;
     check_frames(frames, animation.frame_count().min(rig.frame_count()), &animation.name)?;
@@ -324,22 +405,28 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         ModelChoice::Auto => &ModelKind::ALL,
         ModelChoice::Fixed(kind) => std::slice::from_ref(kind),
     };
+    // A predicted basis is regional (a basis per joint region, sized by what the regressor
+    // predicts); a basis sized by energy or count is the plain PCA of wave 1.
+    let regions = match options.basis {
+        BasisSize::Predicted => joint_regions(rig),
+        _ => vec![(0..animation.vertex_count).collect()],
+    };
+    let caps = vec![if options.basis == BasisSize::Predicted { VALIDATION_BASIS } else { options.basis }; regions.len()];
     let validate = frames.len() >= MINIMUM_VALIDATION_FRAMES && (options.model == ModelChoice::Auto || options.basis == BasisSize::Predicted);
-    let curves = if validate { validate_candidates(&y, &raw, p, frames, candidates, options)? } else { Vec::new() };
-    let chosen = curves.iter().filter(|c| c.full_rms().is_finite()).min_by(|a, b| a.full_rms().total_cmp(&b.full_rms()));
+    let tested = if validate { validate_candidates(&y, &raw, p, frames, candidates, &regions, &caps, options)? } else { Vec::new() };
+    let chosen = tested.iter().filter(|c| c.full_rms().is_finite()).min_by(|a, b| a.full_rms().total_cmp(&b.full_rms()));
     let kind = match options.model {
         ModelChoice::Auto => chosen.map_or(ModelKind::None, |c| c.kind),
         ModelChoice::Fixed(kind) => kind,
     };
-    let size = match (options.basis, chosen) {
-        (BasisSize::Predicted, Some(curve)) => BasisSize::Count(curve.smallest_near_best(BASIS_TOLERANCE)),
-        (BasisSize::Predicted, None) => VALIDATION_BASIS,
-        (fixed, _) => fixed,
+    let sizes = match (options.basis, chosen) {
+        (BasisSize::Predicted, Some(candidate)) => {
+            let vertices: Vec<usize> = regions.iter().map(|r| r.len()).collect();
+            candidate.sizes(&vertices, BASIS_TOLERANCE).into_iter().map(|k| if k == 0 { BasisSize::Energy(0.0) } else { BasisSize::Count(k) }).collect()
+        }
+        _ => caps,
     };
-    let pca = match size {
-        BasisSize::Count(0) => fit_pca(y.as_ref(), BasisSize::Energy(0.0))?,
-        size => fit_pca(y.as_ref(), size)?,
-    };
+    let pca = fit_regional_pca(y.as_ref(), &regions, &sizes)?;
     // Residuals that do not vary, or vary unpredictably, leave nothing to regress: the mean
     // offset is the whole model.
     let kind = if pca.basis.component_count() == 0 { ModelKind::None } else { kind };
@@ -358,7 +445,7 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         normalisation,
         regressor,
         training_frames: frames.to_vec(),
-        validation: curves.iter().map(|c| Validation { kind: c.kind, rms_error: c.full_rms() }).collect(),
+        validation: tested.iter().map(|c| Validation { kind: c.kind, rms_error: c.full_rms() }).collect(),
     })
 }
 

@@ -15,7 +15,8 @@ use crate::error::{Error, Result};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BasisSize {
     /// As many as the regressor predicts on held-out training frames: the fewest whose held-out
-    /// error is within 1 % of the best (chosen by `detail::model`; `fit_pca` itself refuses it).
+    /// error is within 0.5 % of the best, one basis per joint region (chosen by `detail::model`;
+    /// `fit_pca` itself refuses it).
     Predicted,
     /// The fewest vectors whose eigenvalues carry at least this fraction of the energy (0..=1).
     Energy(f64),
@@ -52,6 +53,8 @@ pub struct PcaFit {
     /// `n x r` with `gram_factor gram_factor^T = Yc Yc^T` exactly (every non-zero eigenvalue, so
     /// a likelihood over it is the likelihood over the full residual matrix).
     pub gram_factor: Mat<f64>,
+    /// The region (`fit_regional_pca`) each component belongs to.
+    pub component_regions: Vec<usize>,
 }
 
 impl PcaBasis {
@@ -86,52 +89,110 @@ impl PcaBasis {
     }
 }
 
-/// PCA of the rows of `y`.
-pub fn fit_pca(y: MatRef<'_, f64>, size: BasisSize) -> Result<PcaFit> {
-    let (n, d) = (y.nrows(), y.ncols());
-    if n < 2 || d == 0 {
-        return Err(Error::invalid("PCA", format!("a {n} x {d} matrix has no principal components")));
-    }
-    let mean: Vec<f64> = (0..d).map(|j| y.col(j).iter().sum::<f64>() / n as f64).collect();
-    let centred = Mat::from_fn(n, d, |i, j| y[(i, j)] - mean[j]);
-    let gram = centred.as_ref() * centred.transpose();
+/// The eigendecomposition of a centred block's Gram matrix, largest eigenvalue first.
+struct GramEigen {
+    /// Eigenvalues, decreasing, clamped at 0.
+    values: Vec<f64>,
+    /// `n x n`, column k the eigenvector of `values[k]`.
+    vectors: Mat<f64>,
+    /// Eigenvalues above the numerical floor.
+    rank: usize,
+}
+
+fn gram_eigen(centred: MatRef<'_, f64>) -> Result<GramEigen> {
+    let n = centred.nrows();
+    let gram = centred * centred.transpose();
     let eigen = gram
         .self_adjoint_eigen(Side::Lower)
         .map_err(|_| Error::invalid("PCA", "the eigendecomposition of the Gram matrix did not converge"))?;
     let (u, s) = (eigen.U(), eigen.S().column_vector());
     // faer sorts eigenvalues increasing; walk them from the largest.
-    let order: Vec<usize> = (0..n).rev().collect();
-    let values: Vec<f64> = order.iter().map(|&i| s[i].max(0.0)).collect();
-    let total: f64 = values.iter().sum();
+    let values: Vec<f64> = (0..n).rev().map(|i| s[i].max(0.0)).collect();
+    let vectors = Mat::from_fn(n, n, |i, k| u[(i, n - 1 - k)]);
     let floor = values[0] * 1e-12;
     let rank = values.iter().take_while(|&&l| l > floor && l > 0.0).count();
-    let kept = match size {
-        BasisSize::Predicted => return Err(Error::usage("a predicted basis size is chosen by the detail model, not by the PCA")),
-        BasisSize::Count(0) => return Err(Error::usage("a detail basis needs at least 1 component")),
-        BasisSize::Count(k) => k.min(rank),
+    Ok(GramEigen { values, vectors, rank })
+}
+
+/// How many of `eigen`'s components `size` keeps.
+fn kept_count(eigen: &GramEigen, size: BasisSize) -> Result<usize> {
+    match size {
+        BasisSize::Predicted => Err(Error::usage("a predicted basis size is chosen by the detail model, not by the PCA")),
+        BasisSize::Count(0) => Err(Error::usage("a detail basis needs at least 1 component")),
+        BasisSize::Count(k) => Ok(k.min(eigen.rank)),
         BasisSize::Energy(fraction) => {
             if !(0.0..=1.0).contains(&fraction) {
                 return Err(Error::usage(format!("basis energy {fraction} is not between 0 and 1")));
             }
-            let mut sum = 0.0;
-            let mut k = 0;
-            while k < rank && sum < fraction * total {
-                sum += values[k];
+            let total: f64 = eigen.values.iter().sum();
+            let (mut sum, mut k) = (0.0, 0);
+            while k < eigen.rank && sum < fraction * total {
+                sum += eigen.values[k];
                 k += 1;
             }
-            k
+            Ok(k)
         }
-    };
-    let gram_factor = Mat::from_fn(n, rank, |i, k| u[(i, order[k])] * values[k].sqrt());
-    let coefficients = Mat::from_fn(n, kept, |i, k| gram_factor[(i, k)]);
-    // b_k = Yc^T u_k / sqrt(l_k), all k at once: (U_k / sqrt(L_k))^T Yc.
-    let scaled = Mat::from_fn(n, kept, |i, k| u[(i, order[k])] / values[k].sqrt());
-    let components_mat = scaled.transpose() * centred.as_ref();
-    let mut components = Vec::with_capacity(kept * d);
-    for k in 0..kept {
-        components.extend((0..d).map(|j| components_mat[(k, j)] as f32));
     }
-    let energy_kept = if total > 0.0 { values[..kept].iter().sum::<f64>() / total } else { 1.0 };
-    let singular_values = values[..kept].iter().map(|l| l.sqrt()).collect();
-    Ok(PcaFit { basis: PcaBasis { dimension: d, mean, components, singular_values, energy_kept }, coefficients, gram_factor })
+}
+
+/// PCA of the rows of `y`.
+pub fn fit_pca(y: MatRef<'_, f64>, size: BasisSize) -> Result<PcaFit> {
+    let every: Vec<usize> = (0..y.ncols() / 3).collect();
+    fit_regional_pca(y, &[every], &[size])
+}
+
+/// PCA of the rows of `y` (3 values per vertex) in which each region of vertices has a basis of
+/// its own, of `sizes[r]` components: a component moves the vertices of one region only, so a
+/// motion local to a region (a skirt's swing) costs its region's vertices, not the mesh's. The
+/// components of all regions are orthonormal together (disjoint supports) and ordered by
+/// singular value; one region holding every vertex is the plain PCA. Every vertex must be in
+/// exactly one region.
+pub fn fit_regional_pca(y: MatRef<'_, f64>, regions: &[Vec<usize>], sizes: &[BasisSize]) -> Result<PcaFit> {
+    let (n, d) = (y.nrows(), y.ncols());
+    if n < 2 || d == 0 {
+        return Err(Error::invalid("PCA", format!("a {n} x {d} matrix has no principal components")));
+    }
+    if regions.len() != sizes.len() || regions.iter().map(|r| 3 * r.len()).sum::<usize>() != d {
+        return Err(Error::invalid("PCA", format!("{} regions of {} vertices with {} sizes for {} vertices", regions.len(), regions.iter().map(|r| r.len()).sum::<usize>(), sizes.len(), d / 3)));
+    }
+    let mean: Vec<f64> = (0..d).map(|j| y.col(j).iter().sum::<f64>() / n as f64).collect();
+    let centred = Mat::from_fn(n, d, |i, j| y[(i, j)] - mean[j]);
+    let whole = gram_eigen(centred.as_ref())?;
+    let total: f64 = whole.values.iter().sum();
+    // (singular value, region, component over the region's values, coefficients over the rows)
+    let mut found: Vec<(f64, usize, Vec<f32>, Vec<f64>)> = Vec::new();
+    for (r, (region, &size)) in regions.iter().zip(sizes).enumerate() {
+        let columns: Vec<usize> = region.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect();
+        let block = if regions.len() == 1 { None } else { Some(Mat::from_fn(n, columns.len(), |i, j| centred[(i, columns[j])])) };
+        let block_ref = block.as_ref().map_or(centred.as_ref(), |b| b.as_ref());
+        let eigen = if block.is_some() { gram_eigen(block_ref)? } else { GramEigen { values: whole.values.clone(), vectors: whole.vectors.clone(), rank: whole.rank } };
+        let kept = kept_count(&eigen, size)?;
+        if kept == 0 {
+            continue;
+        }
+        // b_k = Yc^T u_k / sqrt(l_k), all k at once: (U_k / sqrt(L_k))^T Yc; coefficients sqrt(l_k) u_k.
+        let scaled = Mat::from_fn(n, kept, |i, k| eigen.vectors[(i, k)] / eigen.values[k].sqrt());
+        let components = scaled.transpose() * block_ref;
+        for k in 0..kept {
+            let coefficients = (0..n).map(|i| eigen.vectors[(i, k)] * eigen.values[k].sqrt()).collect();
+            found.push((eigen.values[k].sqrt(), r, (0..columns.len()).map(|j| components[(k, j)] as f32).collect(), coefficients));
+        }
+    }
+    found.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let kept = found.len();
+    let mut components = vec![0.0f32; kept * d];
+    for (k, (_, r, values, _)) in found.iter().enumerate() {
+        for (j, &v) in regions[*r].iter().enumerate() {
+            components[k * d + 3 * v..k * d + 3 * v + 3].copy_from_slice(&values[3 * j..3 * j + 3]);
+        }
+    }
+    let coefficients = Mat::from_fn(n, kept, |i, k| found[k].3[i]);
+    let gram_factor = Mat::from_fn(n, whole.rank, |i, k| whole.vectors[(i, k)] * whole.values[k].sqrt());
+    let energy_kept = if total > 0.0 { found.iter().map(|f| f.0 * f.0).sum::<f64>() / total } else { 1.0 };
+    Ok(PcaFit {
+        basis: PcaBasis { dimension: d, mean, components, singular_values: found.iter().map(|f| f.0).collect(), energy_kept },
+        coefficients,
+        gram_factor,
+        component_regions: found.iter().map(|f| f.1).collect(),
+    })
 }

@@ -1,4 +1,4 @@
-//! Error figures relative to the bounding-box diagonal of frame 0 (DESIGN.md section 7).
+//! Error figures relative to the bounding-box diagonal of frame 0 (docs/DESIGN.md, "Protocols").
 
 use serde::Serialize;
 

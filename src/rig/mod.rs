@@ -1,5 +1,5 @@
 //! Rig extraction (the coarse half, MCA_C): bones found from the motion, a joint hierarchy, sparse
-//! skin weights and skeleton-constrained per-frame joint motion (DESIGN.md section 5).
+//! skin weights and skeleton-constrained per-frame joint motion (docs/DESIGN.md, "Rig fit").
 //!
 //! One file per concept: `rigid` (weighted Kabsch), `mesh_graph` (vertex neighbours), `cluster`
 //! (motion segmentation), `weights` (sparse convex skin weights), `hierarchy` (bone tree and joint

@@ -18,7 +18,7 @@ CACHE, MESH, TRUTH = SMALL / "character.pc2", SMALL / "character.obj", SMALL / "
 
 
 def read_pc2(path):
-    """PC2 by DESIGN.md section 8, in numpy: no skelcache code involved."""
+    """PC2 by docs/DESIGN.md, "Formats", in numpy: no skelcache code involved."""
     data = path.read_bytes()
     assert data[:12] == b"POINTCACHE2\0"
     _, points, _, _, samples = struct.unpack("<iiffi", data[12:32])

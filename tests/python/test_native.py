@@ -53,7 +53,7 @@ def test_obj_sequence_round_trip_keeps_quads(tmp_path):
 
 
 def test_pc2_bytes_follow_the_documented_layout(tmp_path):
-    # Independent of the reader: the header and the first point decoded by hand (DESIGN.md section 8).
+    # Independent of the reader: the header and the first point decoded by hand (docs/DESIGN.md, "Formats").
     positions, _, _ = wavy_grid(frames=3)
     path = tmp_path / "grid.pc2"
     skelcache.write(path, positions, fps=30.0, start_frame=2.0)
