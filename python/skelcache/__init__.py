@@ -175,56 +175,10 @@ def read_gltf(path: PathLike, *, fps: Optional[float] = None, clip: Optional[str
 
 
 
-# The flow: the same subcommands as the command line, with keyword flags (bones=12 is --bones 12,
-# dual_quaternion=True is --dual-quaternion), returning the subcommand's JSON report as a dict.
-
-
-def _flags(options: dict[str, Any]) -> list[str]:
-    args: list[str] = []
-    for key, value in options.items():
-        flag = "--" + key.replace("_", "-")
-        if value is None or value is False:
-            continue
-        if value is True:
-            args.append(flag)
-        elif isinstance(value, (tuple, list)) and key == "frames":
-            args += [flag, f"{value[0]}:{value[1]}"]
-        else:
-            args += [flag, os.fspath(value) if isinstance(value, os.PathLike) else str(value)]
-    return args
-
-
-def _run(*args: Any, **options: Any) -> dict[str, Any]:
-    import json
-
-    argv = [os.fspath(a) if isinstance(a, os.PathLike) else str(a) for a in args] + _flags(options) + ["--json", "--quiet"]
-    return json.loads(_native.run_json(argv))
-
-
-def evaluate(input: PathLike, **options: Any) -> dict[str, Any]:
-    """Fits the rig and the detail model and measures them (``skelcache evaluate``): coarse and
-    hybrid errors, under ``holdout="every5"`` or ``"last20"`` on held-out frames."""
-    return _run("evaluate", input, **options)
-
-
-def convert(input: PathLike, output: PathLike, **options: Any) -> dict[str, Any]:
-    """Fits the rig, trains the detail model and writes the rig stage (``skelcache convert``)."""
-    return _run("convert", input, "-o", output, **options)
-
-
-def bake(stage: PathLike, output: PathLike, **options: Any) -> dict[str, Any]:
-    """Bakes a composed (possibly edited) rig stage, detail included, into a point cache."""
-    return _run("bake", stage, "-o", output, **options)
-
-
-def resolve(stage: PathLike, output: PathLike, **options: Any) -> dict[str, Any]:
-    """Writes the blend-shape weights predicted for the stage's motion as an override layer."""
-    return _run("resolve", stage, "-o", output, **options)
-
-
-def fit_pose(rig: PathLike, input: PathLike, output: PathLike, **options: Any) -> dict[str, Any]:
-    """Solves a new performance of the rig's mesh onto the fixed rig, as a layer over it."""
-    return _run("fit-pose", rig, input, "-o", output, **options)
+# The flows: typed functions of the native module over the core's own request structs (keyword
+# options spelled as the command line's flags, bones=12 for --bones 12; defaults those of the
+# core), returning the report structs as dicts. Their signatures are in _native.pyi.
+from ._native import bake, convert, evaluate, fit_pose, resolve  # noqa: E402
 
 
 def validate(stage: PathLike) -> dict[str, Any]:

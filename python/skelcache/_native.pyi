@@ -1,6 +1,7 @@
-"""Type stubs of the native module built from the Rust crate (src/python.rs)."""
+"""Type stubs of the native module built from the Rust crate (src/python/mod.rs)."""
 
-from typing import Any, Callable, Optional
+import os
+from typing import Any, Callable, Literal, Optional
 
 import numpy as np
 import numpy.typing as npt
@@ -40,9 +41,54 @@ def register_reader(format_name: str, reader: Callable[[str, dict[str, Any]], di
 def run_cli(argv: list[str]) -> int:
     """Runs the skelcache command line (argv[0] is the program name); returns the exit code."""
 
-def run_json(argv: list[str]) -> str:
-    """Runs a subcommand given with --json (argv without the program name); returns its JSON report.
-    Raises SkelcacheError with the one-line message on failure."""
+PathLike = str | os.PathLike[str]
+Model = Literal["auto", "sgplvm", "gp", "linear", "none"]
+Rotation = Literal["exp", "quat", "euler"]
+Space = Literal["rest", "world"]
+Holdout = Literal["none", "every5", "last20"]
+
+# The flows (src/python/flows.rs). Every option is keyword-only and spelled as the command line's
+# flag; an unknown one raises SkelcacheError naming it. Reports are the flows' report structs as
+# dicts (the JSON of `skelcache ... --json`). quiet=False shows progress bars on a terminal.
+
+def convert(
+    input: PathLike, output: PathLike, *,
+    topology: Optional[PathLike] = None, fps: Optional[float] = None, clip: Optional[str] = None, prim: Optional[str] = None,
+    skeleton: Optional[PathLike] = None, keep_weights: bool = False,
+    bones: int = 20, target_error: Optional[float] = None, influences: int = 4, iterations: int = 3,
+    smoothness: float = 1e-6, seed: int = 1, dual_quaternion: bool = False,
+    model: Model = "auto", rotation: Rotation = "exp", space: Space = "rest", history: int = 2,
+    basis: str | float = "predicted", latent_dimension: int = 4, quiet: bool = True,
+) -> dict[str, Any]:
+    """Fits the rig, trains the detail model and writes the rig stage (`skelcache convert`)."""
+
+def evaluate(
+    input: PathLike, *,
+    topology: Optional[PathLike] = None, fps: Optional[float] = None, clip: Optional[str] = None, prim: Optional[str] = None,
+    skeleton: Optional[PathLike] = None, keep_weights: bool = False,
+    bones: int = 20, target_error: Optional[float] = None, influences: int = 4, iterations: int = 3,
+    smoothness: float = 1e-6, seed: int = 1, dual_quaternion: bool = False,
+    model: Model = "auto", rotation: Rotation = "exp", space: Space = "rest", history: int = 2,
+    basis: str | float = "predicted", latent_dimension: int = 4,
+    holdout: Holdout = "none", regions: Optional[PathLike] = None, quiet: bool = True,
+) -> dict[str, Any]:
+    """Fits the rig and the detail model and measures them (`skelcache evaluate`)."""
+
+def bake(
+    stage: PathLike, output: PathLike, *, frames: Optional[tuple[float, float]] = None,
+    no_detail: bool = False, confidence_primvar: bool = False, glb_rig: bool = False, quiet: bool = True,
+) -> dict[str, Any]:
+    """Bakes a composed (possibly edited) rig stage, detail included, into a point cache."""
+
+def resolve(stage: PathLike, output: PathLike, *, frames: Optional[tuple[float, float]] = None, quiet: bool = True) -> dict[str, Any]:
+    """Writes the blend-shape weights predicted for the stage's motion as an override layer."""
+
+def fit_pose(
+    rig: PathLike, input: PathLike, output: PathLike, *,
+    topology: Optional[PathLike] = None, fps: Optional[float] = None, clip: Optional[str] = None, prim: Optional[str] = None,
+    quiet: bool = True,
+) -> dict[str, Any]:
+    """Solves a new performance of the rig's mesh onto the fixed rig, as a layer over it."""
 
 def register_bridge(bridge: Any) -> None:
     """Registers the object through which the core reaches pxr and alembic3d (skelcache.bridge.Bridge)."""

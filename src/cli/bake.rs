@@ -6,7 +6,7 @@ use clap::Args;
 
 use crate::cli::{print_json, StageFramesArgs};
 use crate::error::Result;
-use crate::flow::bake::{bake_file, low_confidence_warning, BakeRequest};
+use crate::flow::bake::{bake_file, low_confidence_warning, weights_outside_warning, BakeRequest};
 
 #[derive(Args, Debug)]
 pub struct BakeArgs {
@@ -43,7 +43,7 @@ pub fn run(args: &BakeArgs) -> Result<i32> {
     if args.json {
         return print_json(&report).map(|_| 0);
     }
-    if let Some(warning) = low_confidence_warning(&report.low_confidence) {
+    for warning in [low_confidence_warning(&report.low_confidence), weights_outside_warning(&report.weights_outside)].into_iter().flatten() {
         eprintln!("skelcache: warning: {warning}");
     }
     let detail = match &report.model {

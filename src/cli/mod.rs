@@ -152,41 +152,9 @@ fn dispatch(cli: Cli) -> Result<i32> {
     }
 }
 
-thread_local! {
-    /// Where `print_json` puts its value instead of stdout while `run_json` runs.
-    static CAPTURED: std::cell::RefCell<Option<serde_json::Value>> = const { std::cell::RefCell::new(None) };
-    static CAPTURING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-
-/// Prints a value as pretty JSON on stdout (or hands it to `run_json`).
+/// Prints a value as pretty JSON on stdout: a report struct, serialised as it is.
 pub(crate) fn print_json<T: serde::Serialize>(value: &T) -> Result<()> {
-    if CAPTURING.with(|c| c.get()) {
-        let value = serde_json::to_value(value).map_err(|e| Error::usage(format!("cannot encode JSON: {e}")))?;
-        CAPTURED.with(|c| *c.borrow_mut() = Some(value));
-        return Ok(());
-    }
     let text = serde_json::to_string_pretty(value).map_err(|e| Error::usage(format!("cannot encode JSON: {e}")))?;
     println!("{text}");
     Ok(())
-}
-
-/// Runs a subcommand given with `--json` and returns its JSON report instead of printing it: the
-/// Python API's entry to the command surface. Errors (a malformed command line included) come back
-/// as their one-line message.
-pub fn run_json<I, T>(args: I) -> std::result::Result<serde_json::Value, String>
-where
-    I: IntoIterator<Item = T>,
-    T: Into<OsString> + Clone,
-{
-    let cli = Cli::try_parse_from(args).map_err(|e| e.to_string().trim().lines().next().unwrap_or("bad arguments").to_string())?;
-    CAPTURING.with(|c| c.set(true));
-    CAPTURED.with(|c| *c.borrow_mut() = None);
-    let result = dispatch(cli);
-    CAPTURING.with(|c| c.set(false));
-    let value = CAPTURED.with(|c| c.borrow_mut().take());
-    match result {
-        Ok(0) => value.ok_or_else(|| "the subcommand printed no report (pass --json)".to_string()),
-        Ok(code) => Err(format!("the subcommand exited with code {code}")),
-        Err(e) => Err(e.to_string()),
-    }
 }

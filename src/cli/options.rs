@@ -13,13 +13,13 @@ use crate::rig::FitOptions;
 #[derive(Args, Debug, Clone)]
 pub struct FitArgs {
     /// Bones to find in auto mode (the maximum with --target-error).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = FitOptions::default().bones)]
     pub bones: usize,
     /// Add bones until the RMS error is this percentage of the diagonal (at most --bones).
     #[arg(long)]
     pub target_error: Option<f64>,
     /// Most influences per vertex.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = FitOptions::default().influences)]
     pub influences: usize,
     /// Use this file's skeleton (glTF skin, BVH, rig JSON) instead of finding one.
     #[arg(long)]
@@ -28,13 +28,13 @@ pub struct FitArgs {
     #[arg(long)]
     pub keep_weights: bool,
     /// Alternations of weights and motion.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = FitOptions::default().iterations)]
     pub iterations: usize,
     /// Pull of each vertex's weights towards its neighbours' (0: none, as for a given skeleton
     /// whose painted weights need not be smooth).
-    #[arg(long, default_value_t = 1e-6, value_parser = non_negative)]
+    #[arg(long, default_value_t = FitOptions::default().smoothness, value_parser = non_negative)]
     pub smoothness: f64,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = FitOptions::default().seed)]
     pub seed: u64,
     /// Dual-quaternion skinning instead of linear blend skinning.
     #[arg(long)]
@@ -48,7 +48,7 @@ fn non_negative(text: &str) -> std::result::Result<f64, String> {
     }
 }
 
-fn basis_size(text: &str) -> std::result::Result<BasisSize, String> {
+pub(crate) fn basis_size(text: &str) -> std::result::Result<BasisSize, String> {
     let text = text.trim();
     if text == "predicted" {
         return Ok(BasisSize::Predicted);
@@ -109,6 +109,39 @@ pub enum SpaceArg {
     World,
 }
 
+// The command line's spellings of the detail options, mapped once (the Python API parses the
+// same spellings through these).
+impl ModelArg {
+    pub fn choice(self) -> ModelChoice {
+        match self {
+            ModelArg::Auto => ModelChoice::Auto,
+            ModelArg::Sgplvm => ModelChoice::Fixed(ModelKind::Sgplvm),
+            ModelArg::Gp => ModelChoice::Fixed(ModelKind::Gp),
+            ModelArg::Linear => ModelChoice::Fixed(ModelKind::Linear),
+            ModelArg::None => ModelChoice::Fixed(ModelKind::None),
+        }
+    }
+}
+
+impl RotationArg {
+    pub fn representation(self) -> RotationRepresentation {
+        match self {
+            RotationArg::Exp => RotationRepresentation::ExpMap,
+            RotationArg::Quat => RotationRepresentation::Quaternion,
+            RotationArg::Euler => RotationRepresentation::Euler,
+        }
+    }
+}
+
+impl SpaceArg {
+    pub fn space(self) -> ResidualSpace {
+        match self {
+            SpaceArg::Rest => ResidualSpace::Rest,
+            SpaceArg::World => ResidualSpace::World,
+        }
+    }
+}
+
 #[derive(Args, Debug, Clone)]
 pub struct DetailArgs {
     /// Detail model learning the residual from the joint motion.
@@ -121,41 +154,25 @@ pub struct DetailArgs {
     #[arg(long, value_enum, default_value_t = SpaceArg::Rest)]
     pub space: SpaceArg,
     /// Frames of joint rotations per feature vector (2 = frames t and t-1).
-    #[arg(long, default_value_t = 2, value_parser = positive_count)]
+    #[arg(long, default_value_t = FeatureSpec::default().history, value_parser = positive_count)]
     pub history: usize,
     /// Basis size: "predicted" (the fewest components whose error on held-out training frames is
-    /// within 1 % of the best), a fraction of the residual energy (0 < x < 1), or a count (x >= 1).
+    /// within 0.5 % of the best on every validation split; one basis per joint region), a fraction of the residual energy (0 < x < 1), or a count (x >= 1).
     #[arg(long, default_value = "predicted", value_parser = basis_size)]
     pub basis: BasisSize,
     /// Latent dimension of the sgplvm model: the paper's 4 by default; on the synthetic character
     /// 12-16 predict held-out frames best (docs/ablation.md).
-    #[arg(long, default_value_t = 4, value_parser = positive_count)]
+    #[arg(long, default_value_t = SgplvmOptions::default().latent_dimension, value_parser = positive_count)]
     pub latent_dimension: usize,
 }
 
 impl DetailArgs {
     pub fn detail_options(&self) -> DetailOptions {
         DetailOptions {
-            model: match self.model {
-                ModelArg::Auto => ModelChoice::Auto,
-                ModelArg::Sgplvm => ModelChoice::Fixed(ModelKind::Sgplvm),
-                ModelArg::Gp => ModelChoice::Fixed(ModelKind::Gp),
-                ModelArg::Linear => ModelChoice::Fixed(ModelKind::Linear),
-                ModelArg::None => ModelChoice::Fixed(ModelKind::None),
-            },
-            space: match self.space {
-                SpaceArg::Rest => ResidualSpace::Rest,
-                SpaceArg::World => ResidualSpace::World,
-            },
+            model: self.model.choice(),
+            space: self.space.space(),
             basis: self.basis,
-            features: FeatureSpec {
-                rotation: match self.rotation {
-                    RotationArg::Exp => RotationRepresentation::ExpMap,
-                    RotationArg::Quat => RotationRepresentation::Quaternion,
-                    RotationArg::Euler => RotationRepresentation::Euler,
-                },
-                history: self.history,
-            },
+            features: FeatureSpec { rotation: self.rotation.representation(), history: self.history },
             sgplvm: SgplvmOptions { latent_dimension: self.latent_dimension, ..SgplvmOptions::default() },
             ..DetailOptions::default()
         }

@@ -6,7 +6,7 @@ use clap::Args;
 
 use crate::cli::{print_json, StageFramesArgs};
 use crate::error::Result;
-use crate::flow::bake::low_confidence_warning;
+use crate::flow::bake::{low_confidence_warning, weights_outside_warning};
 use crate::flow::resolve::{resolve_file, ResolveRequest};
 
 #[derive(Args, Debug)]
@@ -26,7 +26,7 @@ pub fn run(args: &ResolveArgs) -> Result<i32> {
     if args.json {
         return print_json(&report).map(|_| 0);
     }
-    if let Some(warning) = low_confidence_warning(&report.low_confidence) {
+    for warning in [low_confidence_warning(&report.low_confidence), weights_outside_warning(&report.weights_outside)].into_iter().flatten() {
         eprintln!("skelcache: warning: {warning}");
     }
     println!("{} -> {}: blend-shape weights of {} frames from the {} model", report.stage, report.output, report.frames, report.model);

@@ -170,6 +170,41 @@ pub fn low_confidence_warning(low: &[LowConfidence]) -> Option<String> {
     ))
 }
 
+/// A frame whose blend-shape weights leave [0, 1]: DCCs that clamp a shape weight to its slider
+/// (Blender: 0..1) show other detail there than UsdSkel and this bake.
+#[derive(Debug, Clone, Serialize)]
+pub struct WeightsOutside {
+    pub frame: f64,
+    pub lowest: f64,
+    pub highest: f64,
+}
+
+/// The frames (time codes from `start`) whose weights leave [0, 1].
+pub fn weights_outside(weights: Option<&[Vec<f32>]>, start: f64) -> Vec<WeightsOutside> {
+    weights
+        .unwrap_or(&[])
+        .iter()
+        .enumerate()
+        .filter_map(|(f, w)| {
+            let (lowest, highest) = w.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x as f64), hi.max(x as f64)));
+            (lowest < 0.0 || highest > 1.0).then_some(WeightsOutside { frame: start + f as f64, lowest, highest })
+        })
+        .collect()
+}
+
+/// The warning a bake or a resolve prints for `outside` frames, or None.
+pub fn weights_outside_warning(outside: &[WeightsOutside]) -> Option<String> {
+    let (first, last) = (outside.first()?, outside.last()?);
+    let lowest = outside.iter().map(|o| o.lowest).fold(f64::INFINITY, f64::min);
+    let highest = outside.iter().map(|o| o.highest).fold(f64::NEG_INFINITY, f64::max);
+    Some(format!(
+        "{} frame(s) between {} and {} have blend-shape weights outside [0, 1] (lowest {lowest:.2}, highest {highest:.2}): a DCC that clamps shape weights (Blender: 0..1) shows less detail there than this bake",
+        outside.len(),
+        first.frame,
+        last.frame
+    ))
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct BakeReport {
     pub stage: String,
@@ -179,6 +214,7 @@ pub struct BakeReport {
     pub detail: bool,
     pub model: Option<String>,
     pub low_confidence: Vec<LowConfidence>,
+    pub weights_outside: Vec<WeightsOutside>,
     pub seconds: f64,
 }
 
@@ -215,6 +251,7 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
         detail: !request.no_detail,
         model: baked.model.clone(),
         low_confidence: low_confidence(confidence, baked.stage.start_frame),
+        weights_outside: weights_outside(baked.shape_weights.as_deref(), baked.stage.start_frame),
         seconds: start.elapsed().as_secs_f64(),
     })
 }

@@ -6,7 +6,7 @@ use serde::Serialize;
 use std::path::PathBuf;
 
 use crate::error::{Error, Result};
-use crate::flow::bake::{drop_history_frames, low_confidence, predict_shape_weights, stored_model, LowConfidence, StageFrames};
+use crate::flow::bake::{drop_history_frames, low_confidence, predict_shape_weights, stored_model, weights_outside, LowConfidence, StageFrames, WeightsOutside};
 use crate::formats::{atomic, bridge};
 use crate::model::BlendShapeData;
 
@@ -24,6 +24,7 @@ pub struct ResolveReport {
     pub frames: usize,
     pub model: String,
     pub low_confidence: Vec<LowConfidence>,
+    pub weights_outside: Vec<WeightsOutside>,
 }
 
 pub fn resolve_file(request: &ResolveRequest) -> Result<ResolveReport> {
@@ -43,5 +44,6 @@ pub fn resolve_file(request: &ResolveRequest) -> Result<ResolveReport> {
         frames: times.len(),
         model: model.kind().name().to_string(),
         low_confidence: low_confidence(Some(&confidence), stage.start_frame),
+        weights_outside: weights_outside(Some(&weights), stage.start_frame),
     })
 }

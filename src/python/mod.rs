@@ -7,6 +7,7 @@
 //! vectors (`p' = m @ p`, translation in the last column), as in glTF and nalgebra.
 
 mod bridge;
+mod flows;
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
@@ -404,20 +405,6 @@ fn register_bridge(bridge: Bound<'_, PyAny>) -> PyResult<()> {
     Ok(())
 }
 
-/// Runs a subcommand with `--json` (argv without the program name) and returns its report as a
-/// JSON string; a failure raises SkelcacheError with its one-line message.
-#[pyfunction]
-fn run_json(py: Python<'_>, argv: Vec<String>) -> PyResult<String> {
-    let result = py.detach(|| {
-        catch_unwind(AssertUnwindSafe(|| crate::cli::run_json(std::iter::once("skelcache".to_string()).chain(argv))))
-            .unwrap_or_else(|_| Err("internal error (please report)".to_string()))
-    });
-    match result {
-        Ok(value) => Ok(value.to_string()),
-        Err(message) => Err(SkelcacheError::new_err(message)),
-    }
-}
-
 /// Runs the skelcache command line (`argv[0]` is the program name) and returns its exit code.
 #[pyfunction]
 fn run_cli(py: Python<'_>, argv: Vec<String>) -> i32 {
@@ -446,6 +433,10 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(register_bridge, m)?)?;
     m.add_function(wrap_pyfunction!(frame_bounds, m)?)?;
     m.add_function(wrap_pyfunction!(run_cli, m)?)?;
-    m.add_function(wrap_pyfunction!(run_json, m)?)?;
+    m.add_function(wrap_pyfunction!(flows::convert, m)?)?;
+    m.add_function(wrap_pyfunction!(flows::evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(flows::bake, m)?)?;
+    m.add_function(wrap_pyfunction!(flows::resolve, m)?)?;
+    m.add_function(wrap_pyfunction!(flows::fit_pose, m)?)?;
     Ok(())
 }

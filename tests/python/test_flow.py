@@ -156,6 +156,47 @@ def test_resolved_stage_skinned_by_pxr_matches_the_bake(rig, cli, tmp_path):
     assert np.abs(pxr_skinned_points(resolved) - ours).max() / diagonal(ours) < 1e-5
 
 
+def test_weights_the_unedited_rig_keeps_inside_the_unit_range_and_an_extreme_edit_leaves_are_reported(rig, cli, tmp_path):
+    """Over its own motion a rig's detail weights stay inside [0, 1], where every DCC shows them as
+    they are; an edit far outside the training motion may leave it, and bake and resolve then
+    list exactly the frames whose resolved weights (read back by pxr) do."""
+    from pxr import Usd
+
+    path, _ = rig
+
+    def authored(layer):
+        stage = Usd.Stage.Open(str(layer))
+        attr = stage.GetPrimAtPath("/Character/Skeleton/Anim").GetAttribute("blendShapeWeights")
+        return {t: np.asarray(attr.Get(t)) for t in attr.GetTimeSamples()}
+
+    plain = json.loads(ok(run(cli, "bake", str(path), "-o", str(tmp_path / "plain.pc2"), "--json")).stdout)
+    assert plain["weights_outside"] == []
+    assert all(w.min() >= 0.0 and w.max() <= 1.0 for w in authored(path).values())
+    edited = _edit_layer(path, path.parent / "edit_extreme.usda", joint="l_hip", degrees=150.0)
+    resolved = tmp_path / "extreme_weights.usda"
+    report = json.loads(ok(run(cli, "resolve", str(edited), "-o", str(resolved), "--json")).stdout)
+    outside = {t for t, w in authored(resolved).items() if w.min() < 0.0 or w.max() > 1.0}
+    assert {o["frame"] for o in report["weights_outside"]} == outside
+    baked = json.loads(ok(run(cli, "bake", str(edited), "-o", str(tmp_path / "extreme.pc2"), "--json")).stdout)
+    assert [o["frame"] for o in baked["weights_outside"]] == sorted(outside)
+    # Without a model, a bake uses the stage's own weights: one keyed by hand to 1.4 is reported.
+    from pxr import Sdf
+
+    keyed = Usd.Stage.CreateNew(str(path.parent / "keyed_by_hand.usda"))
+    keyed.GetRootLayer().subLayerPaths.append(path.name)
+    keyed.OverridePrim("/Character/DetailModel").SetActive(False)
+    weights = authored(path)
+    attr = keyed.OverridePrim("/Character/Skeleton/Anim").CreateAttribute("blendShapeWeights", Sdf.ValueTypeNames.FloatArray)
+    for t, w in weights.items():
+        w = w.copy()
+        if t == 3.0:
+            w[1] = 1.4
+        attr.Set(w.tolist(), t)
+    keyed.GetRootLayer().Save()
+    by_hand = run(cli, "bake", str(path.parent / "keyed_by_hand.usda"), "-o", str(tmp_path / "by_hand.pc2"))
+    assert by_hand.returncode == 0 and "outside [0, 1]" in by_hand.stderr and "highest 1.40" in by_hand.stderr, by_hand.stderr
+
+
 def test_a_range_bake_predicts_its_first_frame_from_the_frame_before(rig, cli, tmp_path):
     """The detail of frame t is predicted from frames t and t-1: a bake of frames 5:12 gives the
     points (and resolve the weights) that the whole-stage bake gives those frames, frame 5
@@ -349,8 +390,26 @@ def test_python_api_runs_the_same_flow(tmp_path):
     assert read_pc2(tmp_path / "out.pc2").shape == (8, 530, 3)
     with pytest.raises(skelcache.SkelcacheError, match="refusing to write"):
         skelcache.bake(rig_path, rig_path)
-    with pytest.raises(skelcache.SkelcacheError, match="unexpected argument|--no-such"):
+    with pytest.raises(skelcache.SkelcacheError, match="unknown option.*no_such_flag"):
         skelcache.evaluate(CACHE, no_such_flag=True)
+    with pytest.raises(skelcache.SkelcacheError, match='model="gpx"; give one of auto, sgplvm, gp, linear, none'):
+        skelcache.evaluate(CACHE, topology=MESH, model="gpx")
+    with pytest.raises(skelcache.SkelcacheError, match="bones=.*not a"):
+        skelcache.evaluate(CACHE, topology=MESH, bones="many")
+
+
+def test_python_api_options_mean_what_the_flags_mean(cli, tmp_path):
+    """The typed API and the command line are one surface: the same options give the same report
+    (quiet=True, once refused as a repeated --quiet, is the API's default and accepted)."""
+    import skelcache
+
+    flags = ["--bones", "6", "--model", "linear", "--rotation", "quat", "--holdout", "every5", "--basis", "3", "--influences", "3"]
+    by_cli = json.loads(ok(run(cli, "evaluate", str(CACHE), "--topology", str(MESH), *flags, "--json")).stdout)
+    by_api = skelcache.evaluate(CACHE, topology=MESH, bones=6, model="linear", rotation="quat", holdout="every5", basis=3, influences=3, quiet=True)
+    for key in ("bones", "influences", "model", "holdout", "train_frames", "test_frames"):
+        assert by_api[key] == by_cli[key], key
+    for key in ("coarse", "hybrid", "train"):
+        assert by_api[key]["rmse_pct"] == pytest.approx(by_cli[key]["rmse_pct"], rel=1e-9), key
 
 
 def test_glb_rig_option_replays_the_bake(rig, cli, tmp_path):
