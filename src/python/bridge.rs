@@ -119,8 +119,12 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
     expect_shape(&bind_shape, &[Some(j), Some(4), Some(4)], "bind_transforms", path)?;
     let (world, world_shape) = f64_array(&item("joint_world")?, "joint_world", path)?;
     expect_shape(&world_shape, &[None, Some(j), Some(4), Some(4)], "joint_world", path)?;
-    let (indices, indices_shape) = f64_array(&item("joint_indices")?, "joint_indices", path)?;
+    // Integers stay integers: through float64 a -1 index would become joint 0.
+    let (indices, indices_shape) = number_array::<i64>(&item("joint_indices")?, "int64", "joint_indices", path)?;
     expect_shape(&indices_shape, &[Some(v), None], "joint_indices", path)?;
+    if let Some(k) = indices.iter().position(|&i| i < 0 || i as usize >= j) {
+        return Err(bad(format!("vertex {} names joint {}, but the skeleton has {j} joints", k / indices_shape[1].max(1), indices[k])));
+    }
     let (weights, weights_shape) = f32_array(&item("joint_weights")?, "joint_weights", path)?;
     expect_shape(&weights_shape, &indices_shape.iter().map(|&s| Some(s)).collect::<Vec<_>>(), "joint_weights", path)?;
     let skeleton = Skeleton { joint_names: names, parents, bind_transforms: transforms(&bind) };
@@ -204,8 +208,8 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
     Ok(RigStage {
         rig,
         topology,
-        fps: number("fps").unwrap_or(30.0),
-        start_frame: number("start_frame").unwrap_or(0.0),
+        fps: number("fps").filter(|f| f.is_finite() && *f > 0.0).ok_or_else(|| bad("the rig has no frame rate (fps > 0)".into()))?,
+        start_frame: number("start_frame").filter(|f| f.is_finite()).ok_or_else(|| bad("the rig has no start_frame".into()))?,
         history_frames: optional("history_frames").and_then(|x| x.extract::<usize>().ok()).unwrap_or(0),
         up_axis: match optional("up_axis").and_then(|a| a.extract::<String>().ok()).as_deref() {
             Some("Z") | Some("z") => Some(UpAxis::Z),

@@ -273,26 +273,15 @@ impl PoseSolver {
                 hess.rows_mut(row, 3).copy_from(&qj.rows(slot, 3));
                 grad.rows_mut(row, 3).copy_from(&residual.rows(slot, 3));
             }
-            let mean_diag = (hess.trace() / nt as f64).max(f64::MIN_POSITIVE);
-            let mut improved = false;
-            for _ in 0..8 {
-                let Some(step) = damped_step(&hess, &grad, lambda, mean_diag) else {
-                    lambda *= 10.0;
-                    continue;
-                };
-                let trial = self.rotation_step(&r, &step, &roots);
+            let accepted = levenberg_marquardt_step(&hess, &grad, &mut lambda, energy, |step| {
+                let trial = self.rotation_step(&r, step, &roots);
                 let e = self.energy(&trial, &b, yy);
-                if e <= energy {
-                    let gain = energy - e;
-                    r = trial;
-                    energy = e;
-                    lambda = (lambda / 3.0).max(1e-9);
-                    improved = gain > 1e-12 * (yy + 1.0);
-                    break;
-                }
-                lambda *= 4.0;
-            }
-            if !improved {
+                (e, trial)
+            });
+            let Some((e, trial)) = accepted else { break };
+            let gain = energy - e;
+            (r, energy) = (trial, e);
+            if gain <= 1e-12 * (yy + 1.0) {
                 break;
             }
         }
@@ -395,27 +384,15 @@ impl PoseSolver {
             }
             let jtj = jac.tr_mul(&jac);
             let grad = jac.tr_mul(&res);
-            let mean_diag = (jtj.trace() / nt as f64).max(f64::MIN_POSITIVE);
-            let mut improved = false;
-            for _ in 0..6 {
-                let Some(step) = damped_step(&jtj, &grad, lambda, mean_diag) else {
-                    lambda *= 10.0;
-                    continue;
-                };
-                let trial = self.rotation_step(&r, &step, &roots);
+            let accepted = levenberg_marquardt_step(&jtj, &grad, &mut lambda, energy, |step| {
+                let trial = self.rotation_step(&r, step, &roots);
                 let trial_res = self.dq_residuals(&trial, frame, sample);
-                let e = trial_res.norm_squared();
-                if e < energy {
-                    improved = energy - e > 1e-10 * energy;
-                    r = trial;
-                    res = trial_res;
-                    energy = e;
-                    lambda = (lambda / 3.0).max(1e-9);
-                    break;
-                }
-                lambda *= 4.0;
-            }
-            if !improved {
+                (trial_res.norm_squared(), (trial, trial_res))
+            });
+            let Some((e, (trial, trial_res))) = accepted else { break };
+            let gain = energy - e;
+            (r, res, energy) = (trial, trial_res, e);
+            if gain <= 1e-10 * energy {
                 break;
             }
         }
@@ -434,6 +411,30 @@ impl PoseSolver {
             .flat_map_iter(|(f, frame)| self.solve_frame_dual_quaternion(frame, &init[f * b..(f + 1) * b], &sample, 8))
             .collect()
     }
+}
+
+/// Damped steps a Levenberg-Marquardt iteration tries before it gives up.
+const LM_TRIES: usize = 8;
+
+/// One Levenberg-Marquardt iteration: damped steps of the normal equations, tried until one does
+/// not raise `energy` (`evaluate` gives a step's energy and whatever the caller keeps of it),
+/// the damping `lambda` relaxed after a success and raised after a failure. None when no step
+/// of `LM_TRIES` was accepted.
+fn levenberg_marquardt_step<T>(normal: &DMatrix<f64>, grad: &DVector<f64>, lambda: &mut f64, energy: f64, mut evaluate: impl FnMut(&DVector<f64>) -> (f64, T)) -> Option<(f64, T)> {
+    let mean_diag = (normal.trace() / normal.nrows().max(1) as f64).max(f64::MIN_POSITIVE);
+    for _ in 0..LM_TRIES {
+        let Some(step) = damped_step(normal, grad, *lambda, mean_diag) else {
+            *lambda *= 10.0;
+            continue;
+        };
+        let (e, kept) = evaluate(&step);
+        if e <= energy {
+            *lambda = (*lambda / 3.0).max(1e-9);
+            return Some((e, kept));
+        }
+        *lambda *= 4.0;
+    }
+    None
 }
 
 /// The Levenberg-Marquardt step of normal equations `normal * step = -grad`, damped by `lambda`

@@ -1,0 +1,192 @@
+//! Container and buffers: the .glb header and chunks, buffers, accessor checks.
+
+use super::*;
+
+pub(super) const GLB_MAGIC: &[u8; 4] = b"glTF";
+pub(super) const GLB_CHUNK_JSON: u32 = 0x4E4F_534A;
+
+/// Parses the document and loads its buffers (GLB binary chunk, data URIs, files beside it).
+pub(super) fn load_document(path: &Path, bytes: &[u8]) -> Result<(gltf::Document, Vec<Vec<u8>>)> {
+    let is_glb = bytes.starts_with(GLB_MAGIC);
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if is_glb {
+        check_glb_container(path, bytes)?;
+    } else if ext == "glb" {
+        return Err(Error::format(path, Some(0), "not a binary glTF: the file does not start with the magic \"glTF\""));
+    } else if bytes.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
+        return Err(Error::format(path, Some(0), "not a glTF: the file is neither a JSON object nor a binary glTF"));
+    }
+    let gltf::Gltf { document, mut blob } = gltf::Gltf::from_slice(bytes)
+        .map_err(|e| Error::format(path, None, format!("not a valid glTF 2.0 file: {e}")))?;
+
+    let base = path.parent().unwrap_or(Path::new("."));
+    let mut buffers = Vec::new();
+    for buffer in document.buffers() {
+        let i = buffer.index();
+        let data = match buffer.source() {
+            gltf::buffer::Source::Bin => blob
+                .take()
+                .ok_or_else(|| Error::format(path, None, format!("buffer {i} refers to the binary chunk, which the file does not have")))?,
+            gltf::buffer::Source::Uri(uri) if uri.starts_with("data:") => {
+                let data = gltf::buffer::Data::from_source(buffer.source(), None)
+                    .map_err(|e| Error::format(path, None, format!("buffer {i}: its data URI does not decode: {e}")))?;
+                data.0
+            }
+            gltf::buffer::Source::Uri(uri) => {
+                let relative = uri.strip_prefix("file://").or_else(|| uri.strip_prefix("file:")).unwrap_or(uri);
+                if relative.contains("://") {
+                    return Err(Error::format(path, None, format!("buffer {i}: unsupported URI '{uri}' (only relative files and data URIs)")));
+                }
+                let file = base.join(percent_decode(relative));
+                std::fs::read(&file).map_err(|e| {
+                    Error::format(path, None, format!("buffer {i}: cannot read its file '{uri}' ({}): {e}", file.display()))
+                })?
+            }
+        };
+        if data.len() < buffer.length() {
+            return Err(Error::format(
+                path,
+                None,
+                format!("buffer {i} has {} bytes but the document declares {}", data.len(), buffer.length()),
+            ));
+        }
+        buffers.push(data);
+    }
+    Ok((document, buffers))
+}
+
+/// Checks the GLB header and chunk table against the file size, naming the offset of what is cut.
+pub(super) fn check_glb_container(path: &Path, bytes: &[u8]) -> Result<()> {
+    let len = bytes.len();
+    let u32_at = |o: usize| u32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]);
+    if len < 12 {
+        return Err(Error::format(path, Some(len as u64), "truncated binary glTF: the file ends inside the 12-byte header"));
+    }
+    let version = u32_at(4);
+    if version != 2 {
+        return Err(Error::format(path, Some(4), format!("binary glTF version {version}; only version 2 is supported")));
+    }
+    let declared = u32_at(8) as usize;
+    if declared > len {
+        return Err(Error::format(
+            path,
+            Some(len as u64),
+            format!("truncated binary glTF: the header declares {declared} bytes but the file ends after {len}"),
+        ));
+    }
+    let mut offset = 12usize;
+    let mut chunk = 0;
+    while offset < declared {
+        if offset + 8 > declared {
+            return Err(Error::format(path, Some(offset as u64), "truncated binary glTF: the file ends inside a chunk header"));
+        }
+        let chunk_len = u32_at(offset) as usize;
+        let chunk_type = u32_at(offset + 4);
+        if chunk == 0 && chunk_type != GLB_CHUNK_JSON {
+            return Err(Error::format(path, Some(offset as u64 + 4), "binary glTF: the first chunk is not JSON"));
+        }
+        if offset + 8 + chunk_len > declared {
+            return Err(Error::format(
+                path,
+                Some(offset as u64),
+                format!("truncated binary glTF: chunk {chunk} declares {chunk_len} bytes but the file ends after {}", declared - offset - 8),
+            ));
+        }
+        offset += 8 + chunk_len;
+        chunk += 1;
+    }
+    if chunk == 0 {
+        return Err(Error::format(path, Some(12), "binary glTF without a JSON chunk"));
+    }
+    Ok(())
+}
+
+/// URI percent-decoding of a relative buffer path ("my%20mesh.bin").
+pub(super) fn percent_decode(s: &str) -> String {
+    let bytes = s.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        if bytes[i] == b'%' && i + 2 < bytes.len() {
+            if let Some(v) = s.get(i + 1..i + 3).and_then(|h| u8::from_str_radix(h, 16).ok()) {
+                out.push(v);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(bytes[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// Checks that every accessor lies inside its buffer view and every view inside its buffer, so
+/// that reading them later cannot run off the data (the `gltf` crate assumes it).
+pub(super) fn check_accessors(path: &Path, document: &gltf::Document, buffers: &[Vec<u8>]) -> Result<()> {
+    let view_range = |view: &gltf::buffer::View, offset: usize, count: usize, elem: usize, what: &str| -> Result<()> {
+        let fail = |msg: String| Err(Error::format(path, None, format!("{what}: {msg}")));
+        let buffer_len = buffers.get(view.buffer().index()).map_or(0, |b| b.len());
+        match view.offset().checked_add(view.length()) {
+            Some(end) if end <= buffer_len => {}
+            _ => return fail(format!("buffer view {} runs past the end of buffer {}", view.index(), view.buffer().index())),
+        }
+        let stride = view.stride().unwrap_or(elem);
+        if stride < elem {
+            return fail(format!("buffer view {} has stride {stride}, smaller than an element ({elem} bytes)", view.index()));
+        }
+        if count == 0 {
+            return fail("count is 0".into());
+        }
+        let end = stride.checked_mul(count - 1).and_then(|x| x.checked_add(elem)).and_then(|x| x.checked_add(offset));
+        match end {
+            Some(end) if end <= view.length() => Ok(()),
+            _ => fail(format!("{count} elements of {elem} bytes run past the end of buffer view {}", view.index())),
+        }
+    };
+    for accessor in document.accessors() {
+        let what = format!("accessor {}", accessor.index());
+        if accessor.count() == 0 {
+            return Err(Error::format(path, None, format!("{what}: count is 0")));
+        }
+        if let Some(view) = accessor.view() {
+            view_range(&view, accessor.offset(), accessor.count(), accessor.size(), &what)?;
+        }
+        if let Some(sparse) = accessor.sparse() {
+            let indices = sparse.indices();
+            view_range(&indices.view(), indices.offset(), sparse.count(), indices.index_type().size(), &format!("{what} sparse indices"))?;
+            let values = sparse.values();
+            view_range(&values.view(), values.offset(), sparse.count(), accessor.size(), &format!("{what} sparse values"))?;
+        }
+    }
+    Ok(())
+}
+
+/// Refuses an accessor of the wrong shape for its role before the `gltf` crate reads it.
+pub(super) fn expect_accessor(
+    path: &Path,
+    accessor: &gltf::Accessor,
+    dimensions: Dimensions,
+    types: &[DataType],
+    role: &str,
+) -> Result<()> {
+    if accessor.dimensions() != dimensions || !types.contains(&accessor.data_type()) {
+        return Err(Error::format(
+            path,
+            None,
+            format!(
+                "accessor {} ({role}) is {:?} of {:?}; expected {dimensions:?} of one of {types:?}",
+                accessor.index(),
+                accessor.dimensions(),
+                accessor.data_type()
+            ),
+        ));
+    }
+    if accessor.view().is_none() && accessor.sparse().is_none() {
+        return Err(Error::format(path, None, format!("accessor {} ({role}) has no data", accessor.index())));
+    }
+    Ok(())
+}
+
+pub(super) fn missing(path: &Path, what: String) -> Error {
+    Error::format(path, None, format!("{what}: the data cannot be read"))
+}
