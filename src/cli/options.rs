@@ -157,7 +157,8 @@ pub struct DetailArgs {
     #[arg(long, default_value_t = FeatureSpec::default().history, value_parser = positive_count)]
     pub history: usize,
     /// Basis size: "predicted" (the fewest components whose error on held-out training frames is
-    /// within 0.5 % of the best on every validation split; one basis per joint region), a fraction of the residual energy (0 < x < 1), or a count (x >= 1).
+    /// within 0.25 % of the best on every validation split; one basis per joint region), a fraction
+    /// of the residual energy (0 < x < 1), or a count (x >= 1).
     #[arg(long, default_value = "predicted", value_parser = basis_size)]
     pub basis: BasisSize,
     /// Latent dimension of the sgplvm model: the paper's 4 by default; on the synthetic character

@@ -279,7 +279,7 @@ impl Candidate {
 const VALIDATION_BASIS: BasisSize = BasisSize::Energy(0.99999);
 
 /// The held-out RMS a predicted basis may lose against the whole validation basis.
-const BASIS_TOLERANCE: f64 = 0.005;
+const BASIS_TOLERANCE: f64 = 0.0025;
 
 /// Fewest training frames for a held-out validation (each split leaves at least 2 test frames).
 const MINIMUM_VALIDATION_FRAMES: usize = 10;

@@ -15,7 +15,7 @@ use crate::error::{Error, Result};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BasisSize {
     /// As many as the regressor predicts on held-out training frames: the fewest whose held-out
-    /// error is within 0.5 % of the best, one basis per joint region (chosen by `detail::model`;
+    /// error is within 0.25 % of the best, one basis per joint region (chosen by `detail::model`;
     /// `fit_pca` itself refuses it).
     Predicted,
     /// The fewest vectors whose eigenvalues carry at least this fraction of the energy (0..=1).
