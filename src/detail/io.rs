@@ -299,9 +299,9 @@ pub fn model_to_bytes(model: &DetailModel, storage: BasisStorage) -> Vec<u8> {
     out
 }
 
-/// Parses model-file bytes; `path` only names the source in messages. A payload whose basis is
-/// kept in blend shapes takes them from `shapes` (shape 0 first, as the stage orders them).
-pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]>]>) -> Result<DetailModel> {
+/// The payload of model-file bytes, after the magic, the version, the length and the checksum
+/// are checked.
+fn checked_payload<'a>(bytes: &'a [u8], path: &Path) -> Result<&'a [u8]> {
     if bytes.len() < HEADER + 8 || &bytes[..8] != MAGIC {
         return Err(Error::format(path, Some(0), "not a skelcache detail model (the file does not start with SKDETAIL)"));
     }
@@ -332,29 +332,12 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]
     if checksum(payload) != u64::from_le_bytes(sum) {
         return Err(Error::format(path, Some((bytes.len() - 8) as u64), "checksum mismatch: the model file is corrupt"));
     }
-    let mut r = Reader { bytes: payload, at: 0, base: HEADER, path };
-    let vertex_count = r.u64("vertex count")?;
-    let joints = r.count(8, "joint count")?;
-    let joint_names = (0..joints).map(|_| r.str("joint name")).collect::<Result<Vec<_>>>()?;
-    let space = match r.u8("residual space")? {
-        0 => ResidualSpace::Rest,
-        1 => ResidualSpace::World,
-        c => return r.fail(format!("unknown residual space code {c}")),
-    };
-    let rotation = match r.u8("rotation representation")? {
-        0 => RotationRepresentation::ExpMap,
-        1 => RotationRepresentation::Quaternion,
-        2 => RotationRepresentation::Euler,
-        c => return r.fail(format!("unknown rotation representation code {c}")),
-    };
-    let history = r.u64("feature history")?;
-    let at_features = r.at;
-    let normalisation = FeatureNormalisation { mean: r.f64s("feature mean")?, scale: r.f64s("feature scale")? };
-    let p = normalisation.mean.len();
-    if normalisation.scale.len() != p || p == 0 || history == 0 {
-        r.at = at_features;
-        return r.fail("feature normalisation: mean and scale differ in length, or the feature spec is empty");
-    }
+    Ok(payload)
+}
+
+/// The basis: its sizes and weight map from the payload, its shapes inline or from `shapes`.
+fn read_basis(r: &mut Reader<'_>, vertex_count: usize, shapes: Option<&[Vec<[f32; 3]>]>) -> Result<ShapeBasis> {
+    let path = r.path;
     let at_basis = r.at;
     let dimension = r.u64("basis dimension")?;
     let singular_values = r.f64s("basis singular values")?;
@@ -387,13 +370,11 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]
         }
         c => return r.fail(format!("unknown basis storage code {c}")),
     };
-    let training_frames = r.usizes("training frames")?;
-    let candidates = r.count(9, "validation count")?;
-    let mut validation = Vec::with_capacity(candidates);
-    for _ in 0..candidates {
-        let Some(kind) = kind_of_code(r.u8("validation model")?) else { return r.fail("unknown model code in the validation list") };
-        validation.push(Validation { kind, rms_error: r.f64("validation error")? });
-    }
+    Ok(basis)
+}
+
+/// The regressor, after its kind code.
+fn read_regressor(r: &mut Reader<'_>) -> Result<Regressor> {
     let at_regressor = r.at;
     let regressor = match kind_of_code(r.u8("model kind")?) {
         Some(ModelKind::None) => Regressor::None { components: r.u64("component count")? },
@@ -444,6 +425,47 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]
         }
         _ => return r.fail("unknown model kind code"),
     };
+    Ok(regressor)
+}
+
+/// Parses model-file bytes; `path` only names the source in messages. A payload whose basis is
+/// kept in blend shapes takes them from `shapes` (shape 0 first, as the stage orders them).
+pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]>]>) -> Result<DetailModel> {
+    let payload = checked_payload(bytes, path)?;
+    let mut r = Reader { bytes: payload, at: 0, base: HEADER, path };
+    let vertex_count = r.u64("vertex count")?;
+    let joints = r.count(8, "joint count")?;
+    let joint_names = (0..joints).map(|_| r.str("joint name")).collect::<Result<Vec<_>>>()?;
+    let space = match r.u8("residual space")? {
+        0 => ResidualSpace::Rest,
+        1 => ResidualSpace::World,
+        c => return r.fail(format!("unknown residual space code {c}")),
+    };
+    let rotation = match r.u8("rotation representation")? {
+        0 => RotationRepresentation::ExpMap,
+        1 => RotationRepresentation::Quaternion,
+        2 => RotationRepresentation::Euler,
+        c => return r.fail(format!("unknown rotation representation code {c}")),
+    };
+    let history = r.u64("feature history")?;
+    let at_features = r.at;
+    let normalisation = FeatureNormalisation { mean: r.f64s("feature mean")?, scale: r.f64s("feature scale")? };
+    let p = normalisation.mean.len();
+    if normalisation.scale.len() != p || p == 0 || history == 0 {
+        r.at = at_features;
+        return r.fail("feature normalisation: mean and scale differ in length, or the feature spec is empty");
+    }
+    let basis = read_basis(&mut r, vertex_count, shapes)?;
+    let k = basis.component_count();
+    let training_frames = r.usizes("training frames")?;
+    let candidates = r.count(9, "validation count")?;
+    let mut validation = Vec::with_capacity(candidates);
+    for _ in 0..candidates {
+        let Some(kind) = kind_of_code(r.u8("validation model")?) else { return r.fail("unknown model code in the validation list") };
+        validation.push(Validation { kind, rms_error: r.f64("validation error")? });
+    }
+    let at_regressor = r.at;
+    let regressor = read_regressor(&mut r)?;
     // The regressor must read p features and give k coefficients.
     let (inputs, outputs) = match &regressor {
         Regressor::None { components } => (p, *components),

@@ -14,7 +14,7 @@ use crate::detail::shapes::ShapeBasis;
 use crate::detail::residuals::{apply_offsets, check_rig, residual_matrix, ResidualSpace};
 use crate::detail::sgplvm::{Sgplvm, SgplvmOptions};
 use crate::error::{Error, Result};
-use crate::model::{MeshAnimation, Rig};
+use crate::model::{check_frames, MeshAnimation, Rig};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ModelKind {
@@ -192,18 +192,6 @@ impl DetailPrediction {
         let v = self.offsets.len() / self.frames.len().max(1);
         &self.offsets[i * v..(i + 1) * v]
     }
-}
-
-fn check_frames(frames: &[usize], count: usize, what: &str) -> Result<()> {
-    if let Some(&f) = frames.iter().find(|&&f| f >= count) {
-        return Err(Error::invalid(what, format!("frame {f} requested but there are {count} frames")));
-    }
-    let mut sorted = frames.to_vec();
-    sorted.sort_unstable();
-    if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
-        return Err(Error::invalid(what, format!("frame {} is listed twice", w[0])));
-    }
-    Ok(())
 }
 
 fn rows(y: &Mat<f64>, pick: &[usize]) -> Mat<f64> {

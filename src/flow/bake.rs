@@ -221,7 +221,7 @@ pub struct BakeReport {
 pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
     let path = request.input.stage.as_path();
     atomic::refuse_overwriting_input(&request.output, &[path])?;
-    let is_glb = request.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb"));
+    let is_glb = crate::formats::extension(&request.output) == "glb";
     if request.glb_rig && !is_glb {
         return Err(Error::usage("--glb-rig needs a .glb output"));
     }

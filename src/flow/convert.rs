@@ -93,7 +93,7 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         shape_offsets,
         shape_weights,
         model_payload: model_io::model_to_bytes(&model, BasisStorage::BlendShapes),
-        model_kind: model.kind().name().to_string(),
+        model_type: model.kind().name().to_string(),
         weight_offset: model.basis.weight_offset.clone(),
         weight_scale: model.basis.weight_scale.clone(),
         rotation_feature: rotation_token(model.features.rotation).to_string(),
@@ -166,8 +166,7 @@ pub struct ConvertReport {
 }
 
 pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
-    let ext = request.output.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-    if !matches!(ext.as_str(), "usd" | "usda" | "usdc") {
+    if !formats::is_usd_layer(&request.output) {
         return Err(Error::usage(format!("{}: the rig stage must be .usd, .usda or .usdc", request.output.display())));
     }
     let mut inputs = request.input.files();

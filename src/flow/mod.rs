@@ -37,7 +37,7 @@ pub struct GivenSkeleton {
 /// Reads a skeleton from a glTF skin (.gltf, .glb), a BVH file, or a rig JSON (the synthetic
 /// character's truth.json).
 pub fn read_given_skeleton(path: &Path) -> Result<GivenSkeleton> {
-    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let ext = crate::formats::extension(path);
     match ext.as_str() {
         "bvh" => Ok(GivenSkeleton { skeleton: formats::bvh::read_skeleton(path)?, rig: None }),
         "json" => {

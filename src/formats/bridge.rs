@@ -63,6 +63,5 @@ pub fn get(what: &str) -> Result<Arc<dyn Bridge>> {
 
 /// True when a path is written through the bridge rather than by a Rust writer.
 pub fn writes(path: &Path) -> bool {
-    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-    matches!(ext.as_str(), "usd" | "usda" | "usdc" | "abc")
+    crate::formats::is_usd_layer(path) || crate::formats::extension(path) == "abc"
 }

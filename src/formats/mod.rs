@@ -55,7 +55,7 @@ impl Format {
         if path.is_dir() || text.contains('*') || text.contains('?') {
             return Ok(Format::ObjSequence);
         }
-        let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+        let ext = extension(path);
         match ext.as_str() {
             "obj" => Ok(Format::ObjSequence),
             "pc2" => Ok(Format::Pc2),
@@ -70,6 +70,16 @@ impl Format {
             ))),
         }
     }
+}
+
+/// The lower-case extension of `path` ("" without one): the one place extensions are read.
+pub fn extension(path: &Path) -> String {
+    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
+}
+
+/// A USD layer skelcache writes (rig stages, override layers): .usd, .usda or .usdc.
+pub fn is_usd_layer(path: &Path) -> bool {
+    matches!(extension(path).as_str(), "usd" | "usda" | "usdc")
 }
 
 /// What a reader may need beyond the path.
@@ -148,7 +158,7 @@ pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
         Format::ObjSequence => obj::write_sequence(anim, path),
         Format::Pc2 => pc2::write(anim, path),
         Format::Mdd => mdd::write(anim, path),
-        Format::Gltf if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb")) => glb_write::write_morph_animation(anim, path),
+        Format::Gltf if extension(path) == "glb" => glb_write::write_morph_animation(anim, path),
         Format::Vat => vat::write(anim, path),
         Format::Usd | Format::Alembic => bridge::get(&format!("writing {}", path.display()))?.write_point_cache(anim, path, None),
         other => Err(Error::usage(format!(

@@ -66,7 +66,7 @@ pub fn read_mesh(path: &Path) -> Result<(Vec<[f32; 3]>, Topology)> {
 /// The faces of the mesh `mesh`, given as `--topology` for the points-only cache `cache`, whose
 /// frames hold `vertex_count` points.
 pub fn topology_for_cache(mesh: &Path, cache: &Path, vertex_count: usize) -> Result<Topology> {
-    let ext = mesh.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let ext = crate::formats::extension(mesh);
     if ext != "obj" {
         return Err(Error::usage(format!("--topology {}: expected a Wavefront .obj mesh", mesh.display())));
     }
@@ -97,7 +97,7 @@ pub fn write_sequence(anim: &MeshAnimation, path: &Path) -> Result<()> {
     if text.contains('*') || text.contains('?') {
         return Err(Error::usage(format!("{}: an OBJ sequence is written to a folder, not a glob", path.display())));
     }
-    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")) {
+    if crate::formats::extension(path) == "obj" {
         return Err(Error::usage(format!(
             "{}: an OBJ sequence is written to a folder; give a folder name without .obj",
             path.display()
@@ -175,7 +175,7 @@ fn refuse_replacing_foreign_folder(path: &Path) -> Result<()> {
 }
 
 fn is_obj(path: &Path) -> bool {
-    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj"))
+    crate::formats::extension(path) == "obj"
 }
 
 /// The files of a sequence with their frame numbers, in frame order.

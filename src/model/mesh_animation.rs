@@ -168,3 +168,21 @@ pub fn bounds_of(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
     }
     (lo, hi)
 }
+
+/// Refuses a frame list that names a frame beyond `count` or a frame twice, or is empty; `what`
+/// names the animation or rig in the message. One check, one error kind (invalid data) for every
+/// stage that takes frame lists.
+pub fn check_frames(frames: &[usize], count: usize, what: &str) -> Result<()> {
+    if frames.is_empty() {
+        return Err(Error::invalid(what, "no frames given"));
+    }
+    if let Some(&f) = frames.iter().find(|&&f| f >= count) {
+        return Err(Error::invalid(what, format!("frame {f} requested but there are {count} frames")));
+    }
+    let mut sorted = frames.to_vec();
+    sorted.sort_unstable();
+    if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+        return Err(Error::invalid(what, format!("frame {} is listed twice", w[0])));
+    }
+    Ok(())
+}

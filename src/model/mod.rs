@@ -5,7 +5,7 @@ pub mod rig;
 pub mod rig_stage;
 pub mod topology;
 
-pub use mesh_animation::{bounds_of, MeshAnimation, MeshPiece, UpAxis};
+pub use mesh_animation::{bounds_of, check_frames, MeshAnimation, MeshPiece, UpAxis};
 pub use rig::{Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
 pub use rig_stage::{BlendShapeData, DetailLayer, RigStage};
 pub use topology::Topology;

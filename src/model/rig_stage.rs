@@ -17,7 +17,7 @@ pub struct DetailLayer {
     /// The trained model as the exact bytes of a model file (detail::io), when there is one.
     pub model_payload: Vec<u8>,
     /// Descriptive attributes of the model (also inside the payload), for tools and validation.
-    pub model_kind: String,
+    pub model_type: String,
     /// Per predicted shape: the model's coefficient is offset + scale * weight.
     pub weight_offset: Vec<f64>,
     pub weight_scale: Vec<f64>,

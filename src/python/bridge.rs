@@ -57,7 +57,7 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
         d.set_item("blend_shape_weights", shaped(py, &[detail.shape_weights.len(), shapes], detail.shape_weights.iter().flatten().copied().collect::<Vec<f32>>())?)?;
         if !detail.model_payload.is_empty() {
             let m = PyDict::new(py);
-            m.set_item("model_type", &detail.model_kind)?;
+            m.set_item("model_type", &detail.model_type)?;
             m.set_item("vertex_count", v)?;
             m.set_item("basis_size", shapes)?;
             m.set_item("weight_offset", detail.weight_offset.clone())?;
@@ -194,7 +194,7 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
                 shape_offsets,
                 shape_weights,
                 model_payload: payload,
-                model_kind: text("model_type", "none"),
+                model_type: text("model_type", "none"),
                 weight_offset: doubles("weight_offset"),
                 weight_scale: doubles("weight_scale"),
                 rotation_feature: text("rotation_feature", "expMap"),

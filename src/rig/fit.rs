@@ -5,7 +5,7 @@
 use nalgebra::{Matrix3x4, Matrix4, Vector3};
 
 use crate::error::{Error, Result};
-use crate::model::{MeshAnimation, Rig, Skeleton, SkinWeights, SkinningMethod, Transform};
+use crate::model::{check_frames, MeshAnimation, Rig, Skeleton, SkinWeights, SkinningMethod, Transform};
 use crate::rig::cluster::{self, ClusterOptions};
 use crate::rig::hierarchy;
 use crate::rig::mesh_graph::vertex_neighbours;
@@ -76,7 +76,7 @@ pub struct RigFit {
 pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOptions, source: SkeletonSource) -> Result<RigFit> {
     anim.check()?;
     let frames: Vec<usize> = frames.map_or_else(|| (0..anim.frame_count()).collect(), |f| f.to_vec());
-    check_frames(anim, &frames)?;
+    check_frames(&frames, anim.frame_count(), &anim.name)?;
     if options.influences == 0 {
         return Err(Error::usage("influences must be at least 1"));
     }
@@ -200,7 +200,7 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
 /// Pose solve for new frames with the rig held fixed (joint motion only): the world transform of
 /// every joint for each of `frames` of `anim`, entry `i * joint_count + j`.
 pub fn solve_motion(rig: &Rig, anim: &MeshAnimation, frames: &[usize]) -> Result<Vec<Transform>> {
-    check_frames(anim, frames)?;
+    check_frames(frames, anim.frame_count(), &anim.name)?;
     if rig.rest_positions.len() != anim.vertex_count || rig.weights.vertex_count() != anim.vertex_count {
         return Err(Error::invalid(
             &anim.name,
@@ -247,16 +247,6 @@ const DQ_SAMPLE: usize = 600;
 /// translating joints) its own skinning matrices `motions` show.
 fn solve_skeleton(skeleton: &Skeleton, motions: &[Matrix3x4<f64>], frames: usize, diagonal: f64) -> PivotSkeleton {
     fit_offsets(&pivot_skeleton(skeleton), motions, frames, 1e-4 * diagonal).0
-}
-
-fn check_frames(anim: &MeshAnimation, frames: &[usize]) -> Result<()> {
-    if frames.is_empty() {
-        return Err(Error::usage(format!("{}: no frames to fit", anim.name)));
-    }
-    if let Some(&f) = frames.iter().find(|&&f| f >= anim.frame_count()) {
-        return Err(Error::usage(format!("{}: frame {f} asked for, but the animation has {} frames", anim.name, anim.frame_count())));
-    }
-    Ok(())
 }
 
 fn check_weights(weights: &SkinWeights, skeleton: &Skeleton, anim: &MeshAnimation) -> Result<()> {

@@ -1,16 +1,62 @@
 """USD interchange through pxr: point-cache reading, rig-stage writing, validation.
 
-A rig dict (what the native core hands over) has the keys
-  rest_positions (V,3), face_vertex_counts, face_vertex_indices,
-  joint_names (J), parents (J, -1 for roots), bind_transforms (J,4,4) and joint_world (F,J,4,4) as
-  world-space matrices in column-vector convention, joint_indices / joint_weights (V,K),
-  fps, start_frame, up_axis ("Y"/"Z"), meters_per_unit, skinning_method ("linear"/"dualQuaternion"),
-  optionally blend_shape_offsets (B,V,3) and blend_shape_weights (F,B) for the detail basis (read
-  back with blend_shape_names; by name only when read with blend_shapes="unless-model" from a stage
-  whose model predicts them), and
-  detail_model (a dict: model_type, vertex_count, basis_size, rotation_feature, history,
-  residual_space, training_range, training_rmse_pct, payload: the model file's bytes).
+`RigDict` is the rig as it crosses between the native core and pxr: built by
+`src/python/bridge.rs::rig_stage_dict` for the writers, returned by `rig_read.read_rig_stage` and
+read back by `rig_stage_from_dict`, which refuses a missing or mistyped key by name.
 """
+
+from __future__ import annotations
+
+from typing import Optional, TypedDict
+
+import numpy as np
+import numpy.typing as npt
+
+
+class DetailModelDict(TypedDict):
+    """The detail-model prim's attributes (`skelcache:<camelCase>` on the prim)."""
+
+    model_type: str  # "none" | "linear" | "gp" | "sgplvm"
+    vertex_count: int
+    basis_size: int  # detail blend shapes, shape 0 included
+    weight_offset: list[float]  # per shape 1..k: coefficient = offset + scale * weight
+    weight_scale: list[float]
+    rotation_feature: str  # "expMap" | "quaternion" | "euler"
+    history: int  # frames of rotations per feature vector
+    residual_space: str  # "rest" | "world"
+    training_range: tuple[float, float]
+    training_rmse_pct: float
+    payload: bytes  # the model file without its basis (the blend shapes are the basis)
+
+
+class RigDict(TypedDict, total=False):
+    """Matrices are 4x4 in the core's column-vector convention (translation in the last column)."""
+
+    rest_positions: npt.NDArray[np.float64]  # (V, 3)
+    face_vertex_counts: npt.NDArray[np.int32]
+    face_vertex_indices: npt.NDArray[np.int32]
+    joint_names: list[str]  # (J) unique across the skeleton
+    joint_paths: list[str]  # (J) "root/spine/neck": the hierarchy as UsdSkel spells it
+    parents: list[int]  # (J) -1 for roots, a parent before its children
+    bind_transforms: npt.NDArray[np.float64]  # (J, 4, 4) world bind pose
+    joint_world: npt.NDArray[np.float64]  # (F, J, 4, 4) world joint transforms per frame
+    joint_indices: npt.NDArray[np.int32]  # (V, K)
+    joint_weights: npt.NDArray[np.float32]  # (V, K)
+    fps: float
+    start_frame: float
+    up_axis: str  # "Y" | "Z"
+    meters_per_unit: Optional[float]
+    skinning_method: str  # "linear" | "dualQuaternion"
+    name: str
+    blend_shape_offsets: Optional[npt.NDArray[np.float32]]  # (B, V, 3), shape 0 the mean detail
+    blend_shape_weights: Optional[npt.NDArray[np.float32]]  # (F, B); None when a model predicts them
+    blend_shape_names: list[str]  # read back only
+    detail_model: Optional[DetailModelDict]
+    history_frames: int  # read back only: leading frames read as the model's look-back
+    times: npt.NDArray[np.float64]  # read back only
+    mesh_path: str  # read back only
+    skeleton_path: str  # read back only
+
 
 from .errors import UsdInputError
 from .plugin import register
@@ -20,4 +66,4 @@ register()
 from .point_cache import read_point_cache  # noqa: E402
 from .rig_stage import read_detail_model, write_rig_stage  # noqa: E402
 
-__all__ = ["UsdInputError", "read_point_cache", "write_rig_stage", "read_detail_model", "register"]
+__all__ = ["DetailModelDict", "RigDict", "UsdInputError", "read_point_cache", "write_rig_stage", "read_detail_model", "register"]

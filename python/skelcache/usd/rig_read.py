@@ -4,12 +4,16 @@ wrote): joint motion as pxr's UsdSkel computes it, weights, the detail basis and
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import UsdInputError
 from .point_cache import _open_stage
 from .rig_stage import read_detail_model
+
+if TYPE_CHECKING:
+    from . import RigDict
 
 
 def _column_vector(matrices) -> np.ndarray:
@@ -44,7 +48,7 @@ def frame_times(stage, frames: tuple[float, float] | None, sampled: list[float])
     return [start + k for k in range(int(np.floor(end - start + 1e-9)) + 1)]
 
 
-def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, blend_shapes: str = "always") -> dict:
+def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, blend_shapes: str = "always") -> RigDict:
     """The rig dict (keys as write_rig_stage takes them) of the first skinned Mesh of the stage,
     joint motion evaluated per time code by UsdSkel, plus "times", "mesh_path", "skeleton_path" and
     "blend_shape_names". With blend_shapes="unless-model", a stage holding a detail model gives the

@@ -7,12 +7,16 @@ column) and are transposed into Gf's row-vector one. Joint paths come from the c
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .._atomic import replacing
 from .errors import UsdInputError
 from .plugin import DETAIL_MODEL_TYPE
+
+if TYPE_CHECKING:
+    from . import DetailModelDict, RigDict
 
 CHARACTER = "/Character"
 SKELETON = CHARACTER + "/Skeleton"
@@ -47,14 +51,14 @@ def _check_rig(rig: dict) -> None:
         raise UsdInputError(f"rig: joint_world must be (frames, {j}, 4, 4)")
 
 
-def write_rig_stage(path: str | Path, rig: dict) -> Path:
-    """Writes `rig` (see python/skelcache/usd/__init__.py for the keys) as a UsdSkel stage at `path`,
+def write_rig_stage(path: str | Path, rig: RigDict) -> Path:
+    """Writes `rig` (a `RigDict`) as a UsdSkel stage at `path`,
     usda or usdc by extension, through a temporary file renamed at the end."""
     write_rig_stage_parts(path, rig)
     return Path(path)
 
 
-def write_rig_stage_parts(path: str | Path, rig: dict) -> dict:
+def write_rig_stage_parts(path: str | Path, rig: RigDict) -> dict[str, int]:
     """`write_rig_stage`, returning the bytes of the values authored per part of the stage:
     skeleton_animation, mesh_weights, blend_shapes (offsets, point indices, weights) and model
     (the payload), and the file's own size as stage."""
@@ -216,7 +220,7 @@ def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frame
     return len(payload)
 
 
-def read_detail_model(prim) -> dict:
+def read_detail_model(prim) -> DetailModelDict:
     """The detail-model prim's attributes as a dict, read by name so it works without the plugin."""
     def get(name, default=None):
         attr = prim.GetAttribute(name)

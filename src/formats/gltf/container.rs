@@ -8,7 +8,7 @@ pub(super) const GLB_CHUNK_JSON: u32 = 0x4E4F_534A;
 /// Parses the document and loads its buffers (GLB binary chunk, data URIs, files beside it).
 pub(super) fn load_document(path: &Path, bytes: &[u8]) -> Result<(gltf::Document, Vec<Vec<u8>>)> {
     let is_glb = bytes.starts_with(GLB_MAGIC);
-    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let ext = crate::formats::extension(path);
     if is_glb {
         check_glb_container(path, bytes)?;
     } else if ext == "glb" {
