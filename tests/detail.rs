@@ -815,3 +815,26 @@ fn the_predicted_regional_basis_is_no_bigger_and_as_good_on_held_out_frames() {
     let (_, sparse_error) = held_out(BasisSize::Predicted, 1e-6);
     assert!((sparse_error - predicted_error).abs() < 1e-3 * predicted_error.max(1e-9) + 1e-6 * anim.diagonal(), "{sparse_error} vs {predicted_error}");
 }
+
+#[test]
+fn a_regional_basis_is_rebuilt_point_by_point_as_the_dense_product_would() {
+    // Regional components move their region's points only: the reconstruction takes the sparse
+    // path, checked here against the plain f64 sum mean + sum_k w_k shape_k.
+    let (anim, rig) = character(60);
+    let frames: Vec<usize> = (0..60).collect();
+    let y = residual_matrix(&anim, &rig, &frames, ResidualSpace::Rest).unwrap();
+    let regions = skelcache::detail::model::joint_regions(&rig);
+    assert!(regions.len() >= 3);
+    let pca = skelcache::detail::pca::fit_regional_pca(y.as_ref(), &regions, &vec![BasisSize::Count(2); regions.len()]).unwrap();
+    let shapes = ShapeBasis::from_pca(pca.basis.clone(), &pca.coefficients);
+    let k = shapes.component_count();
+    let weights: Vec<Vec<f64>> = (0..5).map(|f| (0..k).map(|c| 0.1 + 0.8 * (((f * 7 + c * 3) % 11) as f64 / 10.0)).collect()).collect();
+    let mut rebuilt = vec![0.0f32; weights.len() * y.ncols()];
+    shapes.reconstruct_all_into(&weights, &mut rebuilt);
+    let scale = shapes.basis.mean.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-12);
+    for (f, w) in weights.iter().enumerate() {
+        let reference = reconstruct_row(&shapes.basis, w);
+        let worst = rebuilt[f * y.ncols()..(f + 1) * y.ncols()].iter().zip(&reference).map(|(a, b)| (*a as f64 - b).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-5 * scale, "frame {f}: {worst}");
+    }
+}

@@ -13,13 +13,21 @@
 //! Offsets below a tolerance are then dropped (exactly zero here, left out of the stage's sparse
 //! blend shapes), so what is predicted in memory is what the stage and every client evaluate.
 
-use faer::Mat;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par};
+use rayon::prelude::*;
 
 use crate::detail::pca::PcaBasis;
 use crate::error::{Error, Result};
 
 /// Fraction of the weight range [0, 1] left free below and above the training weights.
 pub const WEIGHT_MARGIN: f64 = 0.15;
+
+/// Shapes that move the same points, and those points.
+struct PointGroup {
+    shapes: Vec<usize>,
+    points: Vec<usize>,
+}
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ShapeBasis {
@@ -73,8 +81,9 @@ impl ShapeBasis {
                 format!("{k} basis shapes, but the model maps {} weights ({} singular values)", weight_offset.len(), singular_values.len()),
             ));
         }
-        let mean = first.iter().flatten().map(|&x| x as f64).collect();
-        let components = shapes[1..].iter().flatten().flatten().copied().collect();
+        let mean = first.as_flattened().iter().map(|&x| x as f64).collect();
+        let mut components = Vec::with_capacity(k * d);
+        shapes[1..].iter().for_each(|s| components.extend_from_slice(s.as_flattened()));
         Ok(ShapeBasis { basis: PcaBasis { dimension: d, mean, components, singular_values, energy_kept }, weight_offset, weight_scale })
     }
 
@@ -89,8 +98,77 @@ impl ShapeBasis {
 
     /// The rest-space offsets of `n` frames of blend-shape `weights`, frame after frame
     /// (`n x dimension`), as UsdSkel evaluates the shapes: shape 0 plus the weighted others.
+    /// Shapes that move few points (a regional basis, dropped offsets) are applied over the points
+    /// they move only: shapes that share points form a group, and each group is one matrix
+    /// product over its points; a basis of mostly dense shapes is one product over the mesh.
     pub fn reconstruct_all_into(&self, weights: &[Vec<f64>], rows: &mut [f32]) {
-        self.basis.reconstruct_all_into(weights, rows);
+        let (d, basis) = (self.basis.dimension, &self.basis);
+        let groups = self.point_groups();
+        let stored: usize = groups.iter().map(|g| g.points.len() * g.shapes.len()).sum();
+        if 2 * 3 * stored >= basis.components.len() {
+            return basis.reconstruct_all_into(weights, rows);
+        }
+        let n = weights.len();
+        assert_eq!(rows.len(), n * d, "reconstruct_all_into: {n} rows of {d} values need a buffer of {}", n * d);
+        let mean: Vec<f32> = basis.mean.iter().map(|&m| m as f32).collect();
+        rows.par_chunks_mut(d.max(1)).for_each(|row| row.copy_from_slice(&mean));
+        for group in &groups {
+            let values: Vec<usize> = group.points.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect();
+            let shapes = Mat::from_fn(values.len(), group.shapes.len(), |i, k| basis.components[group.shapes[k] * d + values[i]]);
+            let w = Mat::from_fn(group.shapes.len(), n, |k, f| weights[f].get(group.shapes[k]).copied().unwrap_or(0.0) as f32);
+            let mut out = Mat::<f32>::zeros(values.len(), n);
+            matmul(out.as_mut(), Accum::Replace, shapes.as_ref(), w.as_ref(), 1.0, Par::rayon(0));
+            rows.par_chunks_mut(d.max(1)).enumerate().for_each(|(f, row)| {
+                for (i, &j) in values.iter().enumerate() {
+                    row[j] += out[(i, f)];
+                }
+            });
+        }
+    }
+
+    /// The components grouped by the points they move: two shapes that move a common point are
+    /// in one group (the shapes of one region of a regional basis), with every point any of them
+    /// moves.
+    fn point_groups(&self) -> Vec<PointGroup> {
+        let (d, k) = (self.basis.dimension, self.component_count());
+        let moved: Vec<Vec<usize>> = self
+            .basis
+            .components
+            .par_chunks_exact(d.max(1))
+            .map(|c| c.chunks_exact(3).enumerate().filter(|(_, o)| o.iter().any(|&x| x != 0.0)).map(|(v, _)| v).collect())
+            .collect();
+        // Union-find over the shapes, joined through the points they share.
+        let mut parent: Vec<usize> = (0..k).collect();
+        fn root(parent: &mut [usize], mut x: usize) -> usize {
+            while parent[x] != x {
+                parent[x] = parent[parent[x]];
+                x = parent[x];
+            }
+            x
+        }
+        let mut first_at = vec![usize::MAX; d / 3];
+        for (c, points) in moved.iter().enumerate() {
+            for &v in points {
+                if first_at[v] == usize::MAX {
+                    first_at[v] = c;
+                } else {
+                    let (a, b) = (root(&mut parent, first_at[v]), root(&mut parent, c));
+                    parent[a.max(b)] = a.min(b);
+                }
+            }
+        }
+        let mut by_root: std::collections::BTreeMap<usize, PointGroup> = std::collections::BTreeMap::new();
+        for c in 0..k {
+            let r = root(&mut parent, c);
+            by_root.entry(r).or_insert_with(|| PointGroup { shapes: Vec::new(), points: Vec::new() }).shapes.push(c);
+        }
+        for group in by_root.values_mut() {
+            let mut points: Vec<usize> = group.shapes.iter().flat_map(|&c| moved[c].iter().copied()).collect();
+            points.sort_unstable();
+            points.dedup();
+            group.points = points;
+        }
+        by_root.into_values().filter(|g| !g.points.is_empty()).collect()
     }
 
     /// Sets to exactly zero every vertex offset (of shape 0 or a component) shorter than

@@ -155,9 +155,11 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
     };
     let shape_data = match optional("blend_shape_offsets") {
         Some(offsets) => {
-            let (offsets, shape) = f32_array(&offsets, "blend_shape_offsets", path)?;
-            expect_shape(&shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
-            let offsets: Vec<Vec<[f32; 3]>> = offsets.chunks_exact(v * 3).map(|s| s.as_chunks::<3>().0.to_vec()).collect();
+            // Straight from numpy's buffer into one Vec per shape: the basis of a stage is tens of MB.
+            let (offsets, shape) = with_array(&offsets, "float32", "blend_shape_offsets", &path.display().to_string(), |flat: &[f32], shape| {
+                expect_shape(shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
+                Ok((flat.chunks_exact((v * 3).max(1)).map(|s| s.as_chunks::<3>().0.to_vec()).collect::<Vec<Vec<[f32; 3]>>>(), shape.to_vec()))
+            })?;
             let weights = match optional("blend_shape_weights") {
                 Some(weights) => {
                     let (weights, wshape) = f32_array(&weights, "blend_shape_weights", path)?;

@@ -74,114 +74,20 @@ pub struct RigFit {
 
 /// Fits a rig to the frames `frames` of `anim` (every frame when None).
 pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOptions, source: SkeletonSource) -> Result<RigFit> {
-    anim.check()?;
     let frames: Vec<usize> = frames.map_or_else(|| (0..anim.frame_count()).collect(), |f| f.to_vec());
-    check_frames(&frames, anim.frame_count(), &anim.name)?;
-    if options.influences == 0 {
-        return Err(Error::usage("influences must be at least 1"));
-    }
-    let diagonal = anim.diagonal();
-    if !(diagonal > 0.0) {
-        return Err(Error::invalid(&anim.name, "degenerate mesh: frame 0's bounding box has zero size (every vertex at one point)"));
-    }
     let mut warnings = Vec::new();
-    if let SkeletonSource::Skeleton { skeleton, .. } | SkeletonSource::SkeletonAndWeights { skeleton, .. } = source {
-        if skeleton.joint_count() == 0 {
-            return Err(Error::invalid(&anim.name, "the given skeleton has no joints"));
-        }
-    }
-    let rest_given = match source {
-        SkeletonSource::Auto => None,
-        SkeletonSource::Skeleton { rest, .. } | SkeletonSource::SkeletonAndWeights { rest, .. } => rest,
+    let fit = FitInputs::new(anim, &frames, options, source, &mut warnings)?;
+    let found = match source {
+        SkeletonSource::Auto => fit.auto_skeleton(&mut warnings),
+        SkeletonSource::Skeleton { skeleton, .. } => fit.given_skeleton(skeleton, &mut warnings)?,
+        SkeletonSource::SkeletonAndWeights { skeleton, weights, .. } => fit.given_weights(skeleton, weights, &mut warnings)?,
     };
-    let rest: Vec<Vector3<f64>> = match rest_given {
-        Some(rest) if rest.len() == anim.vertex_count => rest.iter().map(point).collect(),
-        Some(rest) => {
-            return Err(Error::invalid(
-                &anim.name,
-                format!("the skeleton's rest mesh has {} vertices but the animation has {}", rest.len(), anim.vertex_count),
-            ))
-        }
-        None => anim.frame(frames[0]).iter().map(point).collect(),
-    };
-    let samples = Samples { rest, frames: frames.iter().map(|&f| anim.frame(f)).collect() };
-    let neighbours = vertex_neighbours(anim.topology.as_ref(), anim.vertex_count);
-    let moving = max_displacement(&samples) > 1e-7 * diagonal;
-    if !moving {
-        warnings.push(format!("{}: the animation does not move over the fitted frames; the rig has a single bone", anim.name));
-    }
-    let weight_options =
-        WeightOptions { influences: options.influences, max_candidates: (3 * options.influences).max(8), smoothness: options.smoothness };
-
-    let mut translating_joints = Vec::new();
-    let (skeleton, weights, motions) = match source {
-        SkeletonSource::Auto => {
-            let bones = if moving { options.bones.max(1) } else { 1 };
-            let (pivots, initial, free) = auto_skeleton(&samples, anim, &neighbours, bones, options, diagonal, &weight_options);
-            if pivots.parents.len() < bones {
-                warnings.push(format!(
-                    "{}: the motion supports only {} near-rigid bones of the {} asked for",
-                    anim.name,
-                    pivots.parents.len(),
-                    bones
-                ));
-            }
-            let (w, m) =
-                alternate(&samples, &neighbours, &pivots, &pivots.parents, &initial, &free, options.iterations, &weight_options);
-            let skeleton = Skeleton {
-                joint_names: (0..pivots.parents.len()).map(|j| format!("bone_{j}")).collect(),
-                parents: pivots.parents.clone(),
-                bind_transforms: pivots.pivots.iter().map(Matrix4::new_translation).collect(),
-            };
-            (skeleton, w, m)
-        }
-        SkeletonSource::Skeleton { skeleton, .. } => {
-            skeleton.check()?;
-            let pivots = pivot_skeleton(skeleton);
-            let labels = nearest_bone_labels(&samples.rest, &pivots);
-            report_unused(&labels, skeleton, &mut warnings);
-            let init = init_motions(&samples, &labels, &pivots.parents);
-            // Free bones first (weights and motion), then the skeleton fitted to them.
-            let (w, free) = alternate(
-                &samples,
-                &neighbours,
-                &PivotSkeleton::free(pivots.parents.len()),
-                &pivots.parents,
-                &hard_weights(&labels, options.influences),
-                &init,
-                options.iterations,
-                &weight_options,
-            );
-            let (solve, _) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * diagonal);
-            let (mut w, mut m) = alternate(&samples, &neighbours, &solve, &pivots.parents, &w, &free, options.iterations, &weight_options);
-            // The first bone vectors came from the free bones of hard-initialised weights; with
-            // the solved weights, free bones are closer to the truth: measure the vectors again.
-            let free_skeleton = PivotSkeleton::free(pivots.parents.len());
-            let (free, _) = PoseSolver::new(&samples.rest, &w, &free_skeleton).solve_frames(&samples.frames, &m);
-            let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * diagonal);
-            (w, m) = alternate(&samples, &neighbours, &solve, &pivots.parents, &w, &m, options.iterations, &weight_options);
-            report_translating(&translating, skeleton, &mut warnings);
-            translating_joints = translating;
-            (skeleton.clone(), w, m)
-        }
-        SkeletonSource::SkeletonAndWeights { skeleton, weights, .. } => {
-            skeleton.check()?;
-            check_weights(weights, skeleton, anim)?;
-            let pivots = pivot_skeleton(skeleton);
-            let labels = weights::dominant_bone(weights);
-            let init = init_motions(&samples, &labels, &pivots.parents);
-            let (free, _) = PoseSolver::new(&samples.rest, weights, &PivotSkeleton::free(pivots.parents.len())).solve_frames(&samples.frames, &init);
-            let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * diagonal);
-            report_translating(&translating, skeleton, &mut warnings);
-            translating_joints = translating;
-            let (m, _) = PoseSolver::new(&samples.rest, weights, &solve).solve_frames(&samples.frames, &free);
-            (skeleton.clone(), weights.clone(), m)
-        }
-    };
+    let Found { skeleton, weights, motions, translating } = found;
     // Dual-quaternion skinning: the linear-blend fit's weights and skeleton, the motion re-solved
     // for dual-quaternion blending.
+    let samples = &fit.samples;
     let motions = if options.method == SkinningMethod::DualQuaternion {
-        let solve = solve_skeleton(&skeleton, &motions, samples.frames.len(), diagonal);
+        let solve = solve_skeleton(&skeleton, &motions, samples.frames.len(), fit.diagonal);
         PoseSolver::new(&samples.rest, &weights, &solve).solve_frames_dual_quaternion(&samples.frames, &motions, DQ_SAMPLE)
     } else {
         motions
@@ -194,7 +100,126 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
         joint_world,
         method: options.method,
     };
-    Ok(RigFit { rig, frames, warnings, translating_joints })
+    Ok(RigFit { rig, frames, warnings, translating_joints: translating })
+}
+
+/// What a fit found before the motion is turned into joint transforms.
+struct Found {
+    skeleton: Skeleton,
+    weights: SkinWeights,
+    /// Per frame, one skinning matrix per bone.
+    motions: Vec<Matrix3x4<f64>>,
+    /// Joints whose distance to their parent is solved per frame.
+    translating: Vec<usize>,
+}
+
+/// The checked inputs of a fit, shared by its three sources.
+struct FitInputs<'a> {
+    anim: &'a MeshAnimation,
+    options: &'a FitOptions,
+    samples: Samples<'a>,
+    neighbours: Vec<Vec<u32>>,
+    diagonal: f64,
+    moving: bool,
+    weight_options: WeightOptions,
+}
+
+impl<'a> FitInputs<'a> {
+    fn new(anim: &'a MeshAnimation, frames: &[usize], options: &'a FitOptions, source: SkeletonSource, warnings: &mut Vec<String>) -> Result<Self> {
+        anim.check()?;
+        check_frames(frames, anim.frame_count(), &anim.name)?;
+        if options.influences == 0 {
+            return Err(Error::usage("influences must be at least 1"));
+        }
+        let diagonal = anim.diagonal();
+        if !(diagonal > 0.0) {
+            return Err(Error::invalid(&anim.name, "degenerate mesh: frame 0's bounding box has zero size (every vertex at one point)"));
+        }
+        let rest_given = match source {
+            SkeletonSource::Auto => None,
+            SkeletonSource::Skeleton { skeleton, rest } | SkeletonSource::SkeletonAndWeights { skeleton, rest, .. } => {
+                if skeleton.joint_count() == 0 {
+                    return Err(Error::invalid(&anim.name, "the given skeleton has no joints"));
+                }
+                rest
+            }
+        };
+        let rest: Vec<Vector3<f64>> = match rest_given {
+            Some(rest) if rest.len() == anim.vertex_count => rest.iter().map(point).collect(),
+            Some(rest) => {
+                return Err(Error::invalid(
+                    &anim.name,
+                    format!("the skeleton's rest mesh has {} vertices but the animation has {}", rest.len(), anim.vertex_count),
+                ))
+            }
+            None => anim.frame(frames[0]).iter().map(point).collect(),
+        };
+        let samples = Samples { rest, frames: frames.iter().map(|&f| anim.frame(f)).collect() };
+        let neighbours = vertex_neighbours(anim.topology.as_ref(), anim.vertex_count);
+        let moving = max_displacement(&samples) > 1e-7 * diagonal;
+        if !moving {
+            warnings.push(format!("{}: the animation does not move over the fitted frames; the rig has a single bone", anim.name));
+        }
+        let weight_options =
+            WeightOptions { influences: options.influences, max_candidates: (3 * options.influences).max(8), smoothness: options.smoothness };
+        Ok(FitInputs { anim, options, samples, neighbours, diagonal, moving, weight_options })
+    }
+
+    /// Bones, hierarchy, weights and motion found from the motion itself.
+    fn auto_skeleton(&self, warnings: &mut Vec<String>) -> Found {
+        let (anim, options) = (self.anim, self.options);
+        let bones = if self.moving { options.bones.max(1) } else { 1 };
+        let (pivots, initial, free) = auto_skeleton(&self.samples, anim, &self.neighbours, bones, options, self.diagonal, &self.weight_options);
+        if pivots.parents.len() < bones {
+            warnings.push(format!("{}: the motion supports only {} near-rigid bones of the {} asked for", anim.name, pivots.parents.len(), bones));
+        }
+        let (weights, motions) =
+            alternate(&self.samples, &self.neighbours, &pivots, &pivots.parents, &initial, &free, options.iterations, &self.weight_options);
+        let skeleton = Skeleton {
+            joint_names: (0..pivots.parents.len()).map(|j| format!("bone_{j}")).collect(),
+            parents: pivots.parents.clone(),
+            bind_transforms: pivots.pivots.iter().map(Matrix4::new_translation).collect(),
+        };
+        Found { skeleton, weights, motions, translating: Vec::new() }
+    }
+
+    /// Weights and motion for a given skeleton.
+    fn given_skeleton(&self, skeleton: &Skeleton, warnings: &mut Vec<String>) -> Result<Found> {
+        skeleton.check()?;
+        let (samples, options, wo) = (&self.samples, self.options, &self.weight_options);
+        let pivots = pivot_skeleton(skeleton);
+        let labels = nearest_bone_labels(&samples.rest, &pivots);
+        report_unused(&labels, skeleton, warnings);
+        let init = init_motions(samples, &labels, &pivots.parents);
+        // Free bones first (weights and motion), then the skeleton fitted to them.
+        let free_skeleton = PivotSkeleton::free(pivots.parents.len());
+        let hard = hard_weights(&labels, options.influences);
+        let (w, free) = alternate(samples, &self.neighbours, &free_skeleton, &pivots.parents, &hard, &init, options.iterations, wo);
+        let (solve, _) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * self.diagonal);
+        let (w, m) = alternate(samples, &self.neighbours, &solve, &pivots.parents, &w, &free, options.iterations, wo);
+        // The first bone vectors came from the free bones of hard-initialised weights; with
+        // the solved weights, free bones are closer to the truth: measure the vectors again.
+        let (free, _) = PoseSolver::new(&samples.rest, &w, &free_skeleton).solve_frames(&samples.frames, &m);
+        let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * self.diagonal);
+        let (weights, motions) = alternate(samples, &self.neighbours, &solve, &pivots.parents, &w, &m, options.iterations, wo);
+        report_translating(&translating, skeleton, warnings);
+        Ok(Found { skeleton: skeleton.clone(), weights, motions, translating })
+    }
+
+    /// The motion only, for a given skeleton and weights.
+    fn given_weights(&self, skeleton: &Skeleton, weights: &SkinWeights, warnings: &mut Vec<String>) -> Result<Found> {
+        skeleton.check()?;
+        check_weights(weights, skeleton, self.anim)?;
+        let samples = &self.samples;
+        let pivots = pivot_skeleton(skeleton);
+        let labels = weights::dominant_bone(weights);
+        let init = init_motions(samples, &labels, &pivots.parents);
+        let (free, _) = PoseSolver::new(&samples.rest, weights, &PivotSkeleton::free(pivots.parents.len())).solve_frames(&samples.frames, &init);
+        let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * self.diagonal);
+        report_translating(&translating, skeleton, warnings);
+        let (motions, _) = PoseSolver::new(&samples.rest, weights, &solve).solve_frames(&samples.frames, &free);
+        Ok(Found { skeleton: skeleton.clone(), weights: weights.clone(), motions, translating })
+    }
 }
 
 /// Pose solve for new frames with the rig held fixed (joint motion only): the world transform of
