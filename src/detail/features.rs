@@ -26,6 +26,19 @@ impl RotationRepresentation {
         }
     }
 
+    /// The token of the detail-model prim's `skelcache:rotationFeature`.
+    pub fn usd_token(self) -> &'static str {
+        match self {
+            RotationRepresentation::ExpMap => "expMap",
+            RotationRepresentation::Quaternion => "quaternion",
+            RotationRepresentation::Euler => "euler",
+        }
+    }
+
+    pub fn from_usd_token(token: &str) -> Option<Self> {
+        [RotationRepresentation::ExpMap, RotationRepresentation::Quaternion, RotationRepresentation::Euler].into_iter().find(|r| r.usd_token() == token)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             RotationRepresentation::ExpMap => "expmap",

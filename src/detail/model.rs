@@ -52,6 +52,11 @@ impl ModelKind {
     }
 
     pub const ALL: [ModelKind; 4] = [ModelKind::Sgplvm, ModelKind::Gp, ModelKind::Linear, ModelKind::None];
+
+    /// The kind named `name` (the prim's `skelcache:modelType` spells kinds by `name`).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -9,7 +9,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::detail::io::{self as model_io, BasisStorage};
-use crate::detail::{fit_detail_model, DetailModel, DetailOptions, ResidualSpace, RotationRepresentation};
+use crate::detail::{fit_detail_model, DetailModel, DetailOptions, ResidualSpace};
 use crate::error::{Error, Result};
 use crate::flow::{read_given_skeleton, GivenSkeleton, InputSpec};
 use crate::formats::bridge::StageBytes;
@@ -37,14 +37,6 @@ pub struct Conversion {
     pub model: DetailModel,
     pub warnings: Vec<String>,
     pub seconds: f64,
-}
-
-pub fn rotation_token(r: RotationRepresentation) -> &'static str {
-    match r {
-        RotationRepresentation::ExpMap => "expMap",
-        RotationRepresentation::Quaternion => "quaternion",
-        RotationRepresentation::Euler => "euler",
-    }
 }
 
 /// The skeleton source for `given` (None: auto), checking that a kept rig fits `anim`.
@@ -93,12 +85,12 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         shape_offsets,
         shape_weights,
         model_payload: model_io::model_to_bytes(&model, BasisStorage::BlendShapes),
-        model_type: model.kind().name().to_string(),
+        model_type: model.kind(),
         weight_offset: model.basis.weight_offset.clone(),
         weight_scale: model.basis.weight_scale.clone(),
-        rotation_feature: rotation_token(model.features.rotation).to_string(),
+        rotation_feature: model.features.rotation,
         history: model.features.history,
-        residual_space: "rest".to_string(),
+        residual_space: model.space,
         training_range: (anim.start_frame, anim.start_frame + (anim.frame_count() - 1) as f64),
         training_rmse_pct: hybrid.rmse_pct,
     };

@@ -2,6 +2,9 @@
 //! over the stage's frames), the mesh topology, timing and units, and the detail layer (basis as
 //! blend shapes, their weights per frame, the trained detail model).
 
+// The detail layer names the detail model's kind, features and space by the detail module's own
+// enums: the one place below `flow` where `model` looks up at `detail`.
+use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
 use crate::model::{Rig, Topology, UpAxis};
 
 #[derive(Debug, Clone, PartialEq)]
@@ -17,13 +20,13 @@ pub struct DetailLayer {
     /// The trained model as the exact bytes of a model file (detail::io), when there is one.
     pub model_payload: Vec<u8>,
     /// Descriptive attributes of the model (also inside the payload), for tools and validation.
-    pub model_type: String,
+    pub model_type: ModelKind,
     /// Per predicted shape: the model's coefficient is offset + scale * weight.
     pub weight_offset: Vec<f64>,
     pub weight_scale: Vec<f64>,
-    pub rotation_feature: String,
+    pub rotation_feature: RotationRepresentation,
     pub history: usize,
-    pub residual_space: String,
+    pub residual_space: ResidualSpace,
     pub training_range: (f64, f64),
     pub training_rmse_pct: f64,
 }

@@ -11,6 +11,7 @@ use pyo3::types::{PyBytes, PyDict};
 
 use super::{animation_dict, exception_message, topology_from, transforms_array, with_array};
 use crate::error::{Error, Result};
+use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
 use crate::formats::bridge::{Bridge, StageBytes};
 use crate::model::rig_stage::usd_joint_paths;
 use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
@@ -57,14 +58,14 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
         d.set_item("blend_shape_weights", shaped(py, &[detail.shape_weights.len(), shapes], detail.shape_weights.iter().flatten().copied().collect::<Vec<f32>>())?)?;
         if !detail.model_payload.is_empty() {
             let m = PyDict::new(py);
-            m.set_item("model_type", &detail.model_type)?;
+            m.set_item("model_type", detail.model_type.name())?;
             m.set_item("vertex_count", v)?;
             m.set_item("basis_size", shapes)?;
             m.set_item("weight_offset", detail.weight_offset.clone())?;
             m.set_item("weight_scale", detail.weight_scale.clone())?;
-            m.set_item("rotation_feature", &detail.rotation_feature)?;
+            m.set_item("rotation_feature", detail.rotation_feature.usd_token())?;
             m.set_item("history", detail.history)?;
-            m.set_item("residual_space", &detail.residual_space)?;
+            m.set_item("residual_space", detail.residual_space.name())?;
             m.set_item("training_range", detail.training_range)?;
             m.set_item("training_rmse_pct", detail.training_rmse_pct)?;
             m.set_item("payload", PyBytes::new(py, &detail.model_payload))?;
@@ -99,6 +100,77 @@ fn expect_shape(shape: &[usize], expected: &[Option<usize>], what: &str, context
 
 fn transforms(flat: &[f64]) -> Vec<Transform> {
     flat.chunks_exact(16).map(|m| Transform::from_row_slice(m)).collect()
+}
+
+/// The detail layer of a rig dict: the blend shapes (offsets, and weights unless a model predicts
+/// them) and the model prim's attributes; None without detail blend shapes.
+fn detail_from_dict(dict: &Bound<'_, PyDict>, v: usize, frames: usize, path: &Path) -> Result<Option<DetailLayer>> {
+    let bad = |msg: String| Error::format(path, None, msg);
+    let optional = |key: &str| dict.get_item(key).ok().flatten().filter(|v| !v.is_none());
+    // Blend shapes come with their offsets and weights, or (read `unless-model` from a stage with
+    // a model) with their offsets only.
+    let names: Vec<String> = match optional("blend_shape_names") {
+        Some(n) => n.extract().map_err(|_| bad("blend_shape_names is not a list of strings".into()))?,
+        None => Vec::new(),
+    };
+    let shape_data = match optional("blend_shape_offsets") {
+        Some(offsets) => {
+            // Straight from numpy's buffer into one Vec per shape: the basis of a stage is tens of MB.
+            let (offsets, shape) = with_array(&offsets, "float32", "blend_shape_offsets", &path.display().to_string(), |flat: &[f32], shape| {
+                expect_shape(shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
+                Ok((flat.chunks_exact((v * 3).max(1)).map(|s| s.as_chunks::<3>().0.to_vec()).collect::<Vec<Vec<[f32; 3]>>>(), shape.to_vec()))
+            })?;
+            let weights = match optional("blend_shape_weights") {
+                Some(weights) => {
+                    let (weights, wshape) = f32_array(&weights, "blend_shape_weights", path)?;
+                    expect_shape(&wshape, &[Some(frames), Some(shape[0])], "blend_shape_weights", path)?;
+                    weights.chunks_exact(shape[0].max(1)).map(|w| w.to_vec()).collect()
+                }
+                None => Vec::new(),
+            };
+            Some((shape[0], offsets, weights))
+        }
+        None if !names.is_empty() => Some((names.len(), Vec::new(), Vec::new())),
+        None => None,
+    };
+    let detail = match shape_data {
+        None => None,
+        Some((shape_count, shape_offsets, shape_weights)) => {
+            let model = optional("detail_model");
+            let text = |key: &str| -> String { model.as_ref().and_then(|m| m.get_item(key).ok()).and_then(|x| x.extract().ok()).unwrap_or_default() };
+            // Copied from the bytes' buffer: extracting a Vec<u8> would convert byte by byte.
+            let payload: Vec<u8> = match model.as_ref().and_then(|m| m.get_item("payload").ok()) {
+                None => Vec::new(),
+                Some(p) => p.downcast::<PyBytes>().map_err(|_| bad("detail_model.payload is not bytes".into()))?.as_bytes().to_vec(),
+            };
+            let history = model.as_ref().and_then(|m| m.get_item("history").ok()).and_then(|x| x.extract::<usize>().ok()).unwrap_or(1);
+            let range = model.as_ref().and_then(|m| m.get_item("training_range").ok()).and_then(|x| x.extract::<(f64, f64)>().ok()).unwrap_or((0.0, 0.0));
+            let rmse = model.as_ref().and_then(|m| m.get_item("training_rmse_pct").ok()).and_then(|x| x.extract::<f64>().ok()).unwrap_or(0.0);
+            let doubles = |key: &str| -> Vec<f64> {
+                model.as_ref().and_then(|m| m.get_item(key).ok()).and_then(|x| x.extract::<Vec<f64>>().ok()).unwrap_or_default()
+            };
+            Some(DetailLayer {
+                shape_count,
+                shape_offsets,
+                shape_weights,
+                model_payload: payload,
+                model_type: if model.is_some() { known_token("model_type", &text("model_type"), ModelKind::from_name, path)? } else { ModelKind::None },
+                weight_offset: doubles("weight_offset"),
+                weight_scale: doubles("weight_scale"),
+                rotation_feature: if model.is_some() { known_token("rotation_feature", &text("rotation_feature"), RotationRepresentation::from_usd_token, path)? } else { RotationRepresentation::default() },
+                history,
+                residual_space: if model.is_some() { known_token("residual_space", &text("residual_space"), ResidualSpace::from_name, path)? } else { ResidualSpace::default() },
+                training_range: range,
+                training_rmse_pct: rmse,
+            })
+        }
+    };
+    Ok(detail)
+}
+
+/// A token of the detail-model prim, refused by name when it is not one skelcache writes.
+fn known_token<T>(key: &str, text: &str, parse: impl Fn(&str) -> Option<T>, path: &Path) -> Result<T> {
+    parse(text).ok_or_else(|| Error::format(path, None, format!("the detail model prim's {key} is {text:?}, which this skelcache does not know")))
 }
 
 fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage> {
@@ -147,66 +219,7 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
     let topology = topology_from(optional("face_vertex_counts").as_ref(), optional("face_vertex_indices").as_ref(), &path.display().to_string())?
         .unwrap_or_default();
     let number = |key: &str| optional(key).and_then(|x| x.extract::<f64>().ok());
-    // Blend shapes come with their offsets and weights, or (read `unless-model` from a stage with
-    // a model) with their offsets only.
-    let names: Vec<String> = match optional("blend_shape_names") {
-        Some(n) => n.extract().map_err(|_| bad("blend_shape_names is not a list of strings".into()))?,
-        None => Vec::new(),
-    };
-    let shape_data = match optional("blend_shape_offsets") {
-        Some(offsets) => {
-            // Straight from numpy's buffer into one Vec per shape: the basis of a stage is tens of MB.
-            let (offsets, shape) = with_array(&offsets, "float32", "blend_shape_offsets", &path.display().to_string(), |flat: &[f32], shape| {
-                expect_shape(shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
-                Ok((flat.chunks_exact((v * 3).max(1)).map(|s| s.as_chunks::<3>().0.to_vec()).collect::<Vec<Vec<[f32; 3]>>>(), shape.to_vec()))
-            })?;
-            let weights = match optional("blend_shape_weights") {
-                Some(weights) => {
-                    let (weights, wshape) = f32_array(&weights, "blend_shape_weights", path)?;
-                    expect_shape(&wshape, &[Some(world_shape[0]), Some(shape[0])], "blend_shape_weights", path)?;
-                    weights.chunks_exact(shape[0].max(1)).map(|w| w.to_vec()).collect()
-                }
-                None => Vec::new(),
-            };
-            Some((shape[0], offsets, weights))
-        }
-        None if !names.is_empty() => Some((names.len(), Vec::new(), Vec::new())),
-        None => None,
-    };
-    let detail = match shape_data {
-        None => None,
-        Some((shape_count, shape_offsets, shape_weights)) => {
-            let model = optional("detail_model");
-            let text = |key: &str, default: &str| -> String {
-                model.as_ref().and_then(|m| m.get_item(key).ok()).and_then(|x| x.extract::<String>().ok()).unwrap_or_else(|| default.to_string())
-            };
-            // Copied from the bytes' buffer: extracting a Vec<u8> would convert byte by byte.
-            let payload: Vec<u8> = match model.as_ref().and_then(|m| m.get_item("payload").ok()) {
-                None => Vec::new(),
-                Some(p) => p.downcast::<PyBytes>().map_err(|_| bad("detail_model.payload is not bytes".into()))?.as_bytes().to_vec(),
-            };
-            let history = model.as_ref().and_then(|m| m.get_item("history").ok()).and_then(|x| x.extract::<usize>().ok()).unwrap_or(1);
-            let range = model.as_ref().and_then(|m| m.get_item("training_range").ok()).and_then(|x| x.extract::<(f64, f64)>().ok()).unwrap_or((0.0, 0.0));
-            let rmse = model.as_ref().and_then(|m| m.get_item("training_rmse_pct").ok()).and_then(|x| x.extract::<f64>().ok()).unwrap_or(0.0);
-            let doubles = |key: &str| -> Vec<f64> {
-                model.as_ref().and_then(|m| m.get_item(key).ok()).and_then(|x| x.extract::<Vec<f64>>().ok()).unwrap_or_default()
-            };
-            Some(DetailLayer {
-                shape_count,
-                shape_offsets,
-                shape_weights,
-                model_payload: payload,
-                model_type: text("model_type", "none"),
-                weight_offset: doubles("weight_offset"),
-                weight_scale: doubles("weight_scale"),
-                rotation_feature: text("rotation_feature", "expMap"),
-                history,
-                residual_space: text("residual_space", "rest"),
-                training_range: range,
-                training_rmse_pct: rmse,
-            })
-        }
-    };
+    let detail = detail_from_dict(dict, v, world_shape[0], path)?;
     Ok(RigStage {
         rig,
         topology,

@@ -53,101 +53,25 @@ pub(super) fn read_primitives(path: &Path, document: &gltf::Document, graph: &Sc
         for primitive in mesh.primitives() {
             let name = format!("{}/{}/{}", node_name(node), mesh_name, primitive.index());
             let what = |s: &str| format!("{name} {s}");
-            let reader = primitive.reader(get);
             let positions = primitive
                 .get(&gltf::Semantic::Positions)
                 .ok_or_else(|| Error::format(path, None, format!("{name}: the primitive has no POSITION")))?;
             expect_accessor(path, &positions, Dimensions::Vec3, &[DataType::F32], &what("POSITION"))?;
             let base: Vec<[f64; 3]> =
-                reader.read_positions().ok_or_else(|| missing(path, what("POSITION")))?.map(|p| p.map(f64::from)).collect();
+                primitive.reader(get).read_positions().ok_or_else(|| missing(path, what("POSITION")))?.map(|p| p.map(f64::from)).collect();
             let v = base.len();
-
-            let mut targets: Vec<Vec<[f64; 3]>> = Vec::new();
-            for (k, target) in primitive.morph_targets().enumerate() {
-                let mut displacement = vec![[0.0f64; 3]; v];
-                if let Some(acc) = target.positions() {
-                    expect_accessor(path, &acc, Dimensions::Vec3, &[DataType::F32], &what(&format!("morph target {k}")))?;
-                    if acc.count() != v {
-                        return Err(Error::format(path, None, format!("{name}: morph target {k} has {} positions for {v} vertices", acc.count())));
-                    }
-                    // Only the position displacements: the target's normals and tangents are not read
-                    // (the crate's morph-target reader would also open those, unchecked).
-                    let read = gltf::accessor::Iter::<[f32; 3]>::new(acc, get)
-                        .ok_or_else(|| missing(path, what(&format!("morph target {k}"))))?;
-                    for (d, p) in displacement.iter_mut().zip(read) {
-                        *d = p.map(f64::from);
-                    }
-                }
-                targets.push(displacement);
-            }
+            let targets = read_morph_targets(path, &primitive, buffers, v, &name)?;
             let mut default_weights: Vec<f64> =
                 node.weights().or(mesh.weights()).map(|w| w.iter().map(|&x| x as f64).collect()).unwrap_or_default();
             default_weights.resize(targets.len(), 0.0);
-
-            let skin = node.skin().map(|s| s.index());
-            let mut sets = 0;
-            while primitive.get(&gltf::Semantic::Joints(sets)).is_some() && primitive.get(&gltf::Semantic::Weights(sets)).is_some() {
-                sets += 1;
-            }
-            let (skin, influences, joints, weights) = if skin.is_some() && sets > 0 {
-                let k = 4 * sets as usize;
-                let mut joints = vec![0u16; v * k];
-                let mut weights = vec![0f32; v * k];
-                for set in 0..sets {
-                    let ja = primitive.get(&gltf::Semantic::Joints(set)).ok_or_else(|| missing(path, what("JOINTS")))?;
-                    let wa = primitive.get(&gltf::Semantic::Weights(set)).ok_or_else(|| missing(path, what("WEIGHTS")))?;
-                    expect_accessor(path, &ja, Dimensions::Vec4, &[DataType::U8, DataType::U16], &what(&format!("JOINTS_{set}")))?;
-                    expect_accessor(path, &wa, Dimensions::Vec4, &[DataType::F32, DataType::U8, DataType::U16], &what(&format!("WEIGHTS_{set}")))?;
-                    if ja.count() != v || wa.count() != v {
-                        return Err(Error::format(path, None, format!("{name}: JOINTS_{set} / WEIGHTS_{set} do not have one entry per vertex ({v})")));
-                    }
-                    let js = reader.read_joints(set).ok_or_else(|| missing(path, what("JOINTS")))?.into_u16();
-                    let ws = reader.read_weights(set).ok_or_else(|| missing(path, what("WEIGHTS")))?.into_f32();
-                    let s = 4 * set as usize;
-                    for (i, (j, w)) in js.zip(ws).enumerate() {
-                        joints[i * k + s..i * k + s + 4].copy_from_slice(&j);
-                        weights[i * k + s..i * k + s + 4].copy_from_slice(&w);
-                    }
-                }
-                if let Some(i) = weights.iter().position(|w| !w.is_finite() || *w < 0.0) {
-                    return Err(Error::invalid(
-                        format!("{}: {name}", path.display()),
-                        format!("vertex {} has a negative or non-finite skin weight {}", i / k, weights[i]),
-                    ));
-                }
-                normalize_weights(&mut weights, k);
-                (skin, k, joints, weights)
-            } else {
-                (None, 0, Vec::new(), Vec::new())
+            let (skin, influences, joints, weights) = match node.skin() {
+                Some(skin) => match read_skin_weights(path, &primitive, buffers, v, &name)? {
+                    Some((k, joints, weights)) => (Some(skin.index()), k, joints, weights),
+                    None => (None, 0, Vec::new(), Vec::new()),
+                },
+                None => (None, 0, Vec::new(), Vec::new()),
             };
-
-            let indices: Vec<u32> = match primitive.indices() {
-                Some(acc) => {
-                    expect_accessor(path, &acc, Dimensions::Scalar, &[DataType::U8, DataType::U16, DataType::U32], &what("indices"))?;
-                    reader.read_indices().ok_or_else(|| missing(path, what("indices")))?.into_u32().collect()
-                }
-                // No indices: the vertices in order are the corners.
-                None => (0..v as u32).collect(),
-            };
-            let triangles: Vec<[u32; 3]> = match primitive.mode() {
-                Mode::Triangles => indices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-                Mode::TriangleStrip => (0..indices.len().saturating_sub(2))
-                    .map(|i| {
-                        // Every other triangle of a strip is flipped to keep one winding.
-                        if i % 2 == 0 {
-                            [indices[i], indices[i + 1], indices[i + 2]]
-                        } else {
-                            [indices[i + 1], indices[i], indices[i + 2]]
-                        }
-                    })
-                    .collect(),
-                Mode::TriangleFan => (1..indices.len().saturating_sub(1)).map(|i| [indices[0], indices[i], indices[i + 1]]).collect(),
-                // Points and lines have no faces; their vertices still move with the animation.
-                _ => Vec::new(),
-            };
-            if let Some(i) = triangles.iter().flatten().find(|&&i| i as usize >= v) {
-                return Err(Error::invalid(format!("{}: {name}", path.display()), format!("index {i} refers past the {v} vertices")));
-            }
+            let triangles = read_triangles(path, &primitive, buffers, v, &name)?;
             out.push(Primitive {
                 name,
                 node: n,
@@ -163,6 +87,104 @@ pub(super) fn read_primitives(path: &Path, document: &gltf::Document, graph: &Sc
         }
     }
     Ok(out)
+}
+
+/// A primitive's morph targets: the position displacement of each of its `v` vertices.
+fn read_morph_targets(path: &Path, primitive: &gltf::Primitive, buffers: &[Vec<u8>], v: usize, name: &str) -> Result<Vec<Vec<[f64; 3]>>> {
+    let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| d.as_slice());
+    let what = |s: &str| format!("{name} {s}");
+    let mut targets = Vec::new();
+    for (k, target) in primitive.morph_targets().enumerate() {
+        let mut displacement = vec![[0.0f64; 3]; v];
+        if let Some(acc) = target.positions() {
+            expect_accessor(path, &acc, Dimensions::Vec3, &[DataType::F32], &what(&format!("morph target {k}")))?;
+            if acc.count() != v {
+                return Err(Error::format(path, None, format!("{name}: morph target {k} has {} positions for {v} vertices", acc.count())));
+            }
+            // Only the position displacements: the target's normals and tangents are not read
+            // (the crate's morph-target reader would also open those, unchecked).
+            let read = gltf::accessor::Iter::<[f32; 3]>::new(acc, get).ok_or_else(|| missing(path, what(&format!("morph target {k}"))))?;
+            for (d, p) in displacement.iter_mut().zip(read) {
+                *d = p.map(f64::from);
+            }
+        }
+        targets.push(displacement);
+    }
+    Ok(targets)
+}
+
+/// A skinned primitive's influences per vertex, joint indices and normalised weights (every
+/// JOINTS_n / WEIGHTS_n pair); None when it has none.
+fn read_skin_weights(path: &Path, primitive: &gltf::Primitive, buffers: &[Vec<u8>], v: usize, name: &str) -> Result<Option<(usize, Vec<u16>, Vec<f32>)>> {
+    let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| d.as_slice());
+    let what = |s: &str| format!("{name} {s}");
+    let reader = primitive.reader(get);
+    let mut sets = 0;
+    while primitive.get(&gltf::Semantic::Joints(sets)).is_some() && primitive.get(&gltf::Semantic::Weights(sets)).is_some() {
+        sets += 1;
+    }
+    if sets == 0 {
+        return Ok(None);
+    }
+    let k = 4 * sets as usize;
+    let mut joints = vec![0u16; v * k];
+    let mut weights = vec![0f32; v * k];
+    for set in 0..sets {
+        let ja = primitive.get(&gltf::Semantic::Joints(set)).ok_or_else(|| missing(path, what("JOINTS")))?;
+        let wa = primitive.get(&gltf::Semantic::Weights(set)).ok_or_else(|| missing(path, what("WEIGHTS")))?;
+        expect_accessor(path, &ja, Dimensions::Vec4, &[DataType::U8, DataType::U16], &what(&format!("JOINTS_{set}")))?;
+        expect_accessor(path, &wa, Dimensions::Vec4, &[DataType::F32, DataType::U8, DataType::U16], &what(&format!("WEIGHTS_{set}")))?;
+        if ja.count() != v || wa.count() != v {
+            return Err(Error::format(path, None, format!("{name}: JOINTS_{set} / WEIGHTS_{set} do not have one entry per vertex ({v})")));
+        }
+        let js = reader.read_joints(set).ok_or_else(|| missing(path, what("JOINTS")))?.into_u16();
+        let ws = reader.read_weights(set).ok_or_else(|| missing(path, what("WEIGHTS")))?.into_f32();
+        let s = 4 * set as usize;
+        for (i, (j, w)) in js.zip(ws).enumerate() {
+            joints[i * k + s..i * k + s + 4].copy_from_slice(&j);
+            weights[i * k + s..i * k + s + 4].copy_from_slice(&w);
+        }
+    }
+    if let Some(i) = weights.iter().position(|w| !w.is_finite() || *w < 0.0) {
+        return Err(Error::invalid(format!("{}: {name}", path.display()), format!("vertex {} has a negative or non-finite skin weight {}", i / k, weights[i])));
+    }
+    normalize_weights(&mut weights, k);
+    Ok(Some((k, joints, weights)))
+}
+
+/// A primitive's faces as triangles (strips and fans unrolled, one winding), checked against its
+/// `v` vertices; points and lines give none.
+fn read_triangles(path: &Path, primitive: &gltf::Primitive, buffers: &[Vec<u8>], v: usize, name: &str) -> Result<Vec<[u32; 3]>> {
+    let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| d.as_slice());
+    let what = |s: &str| format!("{name} {s}");
+    let indices: Vec<u32> = match primitive.indices() {
+        Some(acc) => {
+            expect_accessor(path, &acc, Dimensions::Scalar, &[DataType::U8, DataType::U16, DataType::U32], &what("indices"))?;
+            primitive.reader(get).read_indices().ok_or_else(|| missing(path, what("indices")))?.into_u32().collect()
+        }
+        // No indices: the vertices in order are the corners.
+        None => (0..v as u32).collect(),
+    };
+    let triangles: Vec<[u32; 3]> = match primitive.mode() {
+        Mode::Triangles => indices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        Mode::TriangleStrip => (0..indices.len().saturating_sub(2))
+            .map(|i| {
+                // Every other triangle of a strip is flipped to keep one winding.
+                if i % 2 == 0 {
+                    [indices[i], indices[i + 1], indices[i + 2]]
+                } else {
+                    [indices[i + 1], indices[i], indices[i + 2]]
+                }
+            })
+            .collect(),
+        Mode::TriangleFan => (1..indices.len().saturating_sub(1)).map(|i| [indices[0], indices[i], indices[i + 1]]).collect(),
+        // Points and lines have no faces; their vertices still move with the animation.
+        _ => Vec::new(),
+    };
+    if let Some(i) = triangles.iter().flatten().find(|&&i| i as usize >= v) {
+        return Err(Error::invalid(format!("{}: {name}", path.display()), format!("index {i} refers past the {v} vertices")));
+    }
+    Ok(triangles)
 }
 
 /// Scales each vertex's `k` weights to sum to one, as viewers do (the spec requires it, yet files such
