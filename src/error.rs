@@ -25,6 +25,10 @@ pub enum Error {
     /// The request itself is wrong (unknown extension, missing --topology, output equals input...).
     #[error("{0}")]
     Usage(String),
+    /// A fault of skelcache itself, not of the input (an unexpected exception in the Python side
+    /// of the bridge): said as such, so that nobody looks for a fault in their file.
+    #[error("internal error ({0}); please report it")]
+    Internal(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;

@@ -9,7 +9,7 @@ use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
-use super::{animation_dict, exception_message, topology_from, transforms_array, with_array};
+use super::{animation_dict, python_error, topology_from, transforms_array, with_array};
 use crate::error::{Error, Result};
 use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
 use crate::formats::bridge::{Bridge, StageBytes};
@@ -19,7 +19,7 @@ use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage, Sk
 pub(super) struct PyBridge(pub Py<PyAny>);
 
 fn call<'py>(py: Python<'py>, bridge: &Py<PyAny>, method: &str, path: &Path, args: impl pyo3::call::PyCallArgs<'py>) -> Result<Bound<'py, PyAny>> {
-    bridge.bind(py).call_method1(method, args).map_err(|e| Error::format(path, None, exception_message(py, &e, path)))
+    bridge.bind(py).call_method1(method, args).map_err(|e| python_error(py, &e, path))
 }
 
 fn shaped<'py, T: numpy::Element>(py: Python<'py>, shape: &[usize], data: Vec<T>) -> PyResult<Bound<'py, PyAny>> {
@@ -238,7 +238,7 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
 }
 
 fn to_py(py: Python<'_>, path: &Path, e: PyErr) -> Error {
-    Error::format(path, None, exception_message(py, &e, path))
+    python_error(py, &e, path)
 }
 
 impl Bridge for PyBridge {

@@ -264,6 +264,24 @@ fn exception_message(py: Python<'_>, err: &PyErr, path: &Path) -> String {
     text.lines().next().unwrap_or_default().to_string()
 }
 
+/// The error a Python exception raised by the bridge (skelcache's own Python side) on `path`
+/// stands for: bad input when it says so (SkelcacheError and its UsdInputError, pxr's
+/// Tf.ErrorException, an OSError), naming the file; any other exception is a fault of skelcache.
+fn python_error(py: Python<'_>, err: &PyErr, path: &Path) -> Error {
+    let message = exception_message(py, err, path);
+    let value = err.value(py);
+    let type_name = value.get_type().name().map(|n| n.to_string()).unwrap_or_default();
+    let is_input = err.is_instance_of::<SkelcacheError>(py)
+        || err.is_instance_of::<pyo3::exceptions::PyOSError>(py)
+        || type_name == "ErrorException"
+        || err.is_instance_of::<pyo3::exceptions::PyMemoryError>(py);
+    if is_input {
+        Error::format(path, None, message)
+    } else {
+        Error::Internal(format!("{}: {type_name}: {message}", path.display()))
+    }
+}
+
 fn read_options(topology: Option<PathBuf>, fps: Option<f64>, clip: Option<String>, prim: Option<String>) -> ReadOptions {
     ReadOptions { topology, fps, clip, prim }
 }
@@ -360,11 +378,10 @@ fn register_reader(format_name: &str, reader: Bound<'_, PyAny>) -> PyResult<()> 
         format,
         Arc::new(move |path: &Path, options: &ReadOptions| {
             Python::attach(|py| {
-                let options = options_dict(py, options).map_err(|e| Error::format(path, None, exception_message(py, &e, path)))?;
-                let value = reader
-                    .bind(py)
-                    .call1((path.display().to_string(), options))
-                    .map_err(|e| Error::format(path, None, exception_message(py, &e, path)))?;
+                // A registered reader says what is wrong with the file by whatever it raises.
+                let as_input = |e: PyErr| Error::format(path, None, exception_message(py, &e, path));
+                let options = options_dict(py, options).map_err(as_input)?;
+                let value = reader.bind(py).call1((path.display().to_string(), options)).map_err(as_input)?;
                 animation_from_dict(&value, path)
             })
         }),

@@ -243,3 +243,38 @@ def test_frame_bounds_match_numpy():
     np.testing.assert_array_equal(bounds[:, 1], positions.max(axis=1))
     with pytest.raises(_native.SkelcacheError, match="shape"):
         _native.frame_bounds(np.zeros((3, 4), dtype=np.float32))
+
+
+def test_bridge_faults_are_told_apart_from_bad_input(tmp_path):
+    """An exception of skelcache's own Python side that is not about the input (a TypeError, say)
+    is reported as an internal error, not as a fault of the user's file; a UsdInputError names
+    the file as it is."""
+    script = f"""
+        import skelcache
+        from skelcache import _native
+        from skelcache.bridge import Bridge
+        from skelcache.usd.errors import UsdInputError
+
+        class Broken(Bridge):
+            def read_rig_stage(self, path, frames, blend_shapes="always"):
+                raise TypeError("cannot unpack non-iterable NoneType object")
+
+        class Refusing(Bridge):
+            def read_rig_stage(self, path, frames, blend_shapes="always"):
+                raise UsdInputError(path + ": no SkelRoot: this is not a rig stage")
+
+        stage = {str(tmp_path / 'rig.usda')!r}
+        for bridge, expected in [(Broken(), "internal error"), (Refusing(), "no SkelRoot")]:
+            _native.register_bridge(bridge)
+            try:
+                skelcache.bake(stage, {str(tmp_path / 'out.pc2')!r})
+            except skelcache.SkelcacheError as e:
+                assert expected in str(e) and ("internal" in str(e)) == (expected == "internal error"), str(e)
+                assert "rig.usda" in str(e), str(e)
+            else:
+                raise SystemExit("no error")
+        print("faults ok")
+    """
+    result = run_python(script)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "faults ok"
