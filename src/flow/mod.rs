@@ -1,6 +1,9 @@
-//! The flows a user runs, built from the model, math and formats below them and knowing nothing
-//! of the command line: convert (point cache to rig stage), bake (rig stage to point cache), and
-//! the pieces they share.
+//! The flows a user runs, built from the model, math, rig, detail and formats below them and
+//! knowing nothing of the command line: each takes a typed request and returns a typed report
+//! (serialised as it is by `--json` and handed to Python as a dict). convert (point cache to rig
+//! stage), evaluate (fit and measure, on held-out frames too), bake (rig stage to point cache),
+//! resolve (the detail weights of an edit as a layer), fit-pose (a new performance onto the rig),
+//! and the pieces they share.
 
 pub mod bake;
 pub mod convert;

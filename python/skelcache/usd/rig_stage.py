@@ -79,8 +79,8 @@ def write_rig_stage_parts(path: str | Path, rig: RigDict) -> dict[str, int]:
 def _author(stage, rig: dict) -> dict:
     from pxr import Gf, Sdf, UsdGeom, UsdSkel, Vt
 
-    fps = float(rig.get("fps", 30.0))
-    start = float(rig.get("start_frame", 0.0))
+    fps = float(rig["fps"])
+    start = float(rig["start_frame"])
     world = np.asarray(rig["joint_world"], dtype=np.float64)
     frames = world.shape[0]
     parents = [int(p) for p in rig["parents"]]
@@ -94,7 +94,7 @@ def _author(stage, rig: dict) -> dict:
     stage.SetFramesPerSecond(fps)
     stage.SetStartTimeCode(start)
     stage.SetEndTimeCode(start + frames - 1)
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if str(rig.get("up_axis", "Y")).upper() == "Z" else UsdGeom.Tokens.y)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if str(rig["up_axis"]).upper() == "Z" else UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, float(rig.get("meters_per_unit") or 1.0))
 
     root = UsdSkel.Root.Define(stage, CHARACTER)
@@ -138,7 +138,7 @@ def _author(stage, rig: dict) -> dict:
     mesh_binding.CreateJointIndicesPrimvar(False, influences).Set(Vt.IntArray.FromNumpy(indices.reshape(-1)))
     mesh_binding.CreateJointWeightsPrimvar(False, influences).Set(Vt.FloatArray.FromNumpy(weights.reshape(-1)))
     mesh_binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
-    if rig.get("skinning_method", "linear") == "dualQuaternion":
+    if rig.get("skinning_method") == "dualQuaternion":
         mesh_binding.CreateSkinningMethodAttr(UsdSkel.Tokens.dualQuaternion)
 
     parts["mesh_weights"] = 12 * len(rest) + 4 * (len(rig["face_vertex_counts"]) + len(rig["face_vertex_indices"])) + indices.nbytes + weights.nbytes
