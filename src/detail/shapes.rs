@@ -21,7 +21,7 @@ use crate::detail::pca::PcaBasis;
 use crate::error::{Error, Result};
 
 /// Fraction of the weight range [0, 1] left free below and above the training weights.
-pub const WEIGHT_MARGIN: f64 = 0.15;
+pub const WEIGHT_MARGIN: f64 = 0.3;
 
 /// Shapes that move the same points, and those points.
 struct PointGroup {
