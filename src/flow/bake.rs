@@ -230,8 +230,13 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
     }
     let bridge = bridge::get("bake")?;
     let start = Instant::now();
-    // The .glb rig carries the blend shapes themselves; every other output only needs the model.
-    let shapes = if request.glb_rig { BlendShapeData::Read } else { BlendShapeData::UnlessModelled };
+    // The .glb rig carries the blend shapes themselves; every other output needs the model's
+    // basis (the shapes' offsets) only, and a bake without detail nothing of them.
+    let shapes = match (request.glb_rig, request.no_detail) {
+        (true, _) => BlendShapeData::Read,
+        (false, true) => BlendShapeData::NamesOnly,
+        (false, false) => BlendShapeData::UnlessModelled,
+    };
     let stage = bridge.read_rig_stage(path, request.input.frames, shapes)?;
     let model = if request.no_detail { None } else { stored_model(&stage, path)? };
     let baked = bake(stage, path, model.as_ref(), !request.no_detail)?;

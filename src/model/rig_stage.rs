@@ -31,14 +31,16 @@ pub struct DetailLayer {
     pub training_rmse_pct: f64,
 }
 
-/// Whether reading a rig stage fetches the blend shapes' per-frame weights (their offsets are
-/// always read: they are the detail model's basis).
+/// What reading a rig stage fetches of its blend shapes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BlendShapeData {
+    /// Offsets and per-frame weights.
     Read,
-    /// Not the weights when the stage holds a detail model: a bake predicts them, so reading them
-    /// would only cost time.
+    /// The offsets (the detail model's basis), and the weights unless the stage holds a model: a
+    /// bake predicts them, so reading them would only cost time.
     UnlessModelled,
+    /// Their names only: a bake without detail.
+    NamesOnly,
 }
 
 #[derive(Debug, Clone, PartialEq)]

@@ -264,6 +264,7 @@ impl Bridge for PyBridge {
             let shapes = match shapes {
                 BlendShapeData::Read => "always",
                 BlendShapeData::UnlessModelled => "unless-model",
+                BlendShapeData::NamesOnly => "names",
             };
             let value = call(py, &self.0, "read_rig_stage", path, (path.display().to_string(), frames, shapes))?;
             rig_stage_from_dict(&value, path)

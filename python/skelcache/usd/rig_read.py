@@ -53,9 +53,10 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     joint motion evaluated per time code by UsdSkel, plus "times", "mesh_path", "skeleton_path" and
     "blend_shape_names". With blend_shapes="unless-model", a stage holding a detail model gives the
     blend shapes' offsets (the model's basis) without their per-frame weights (None): the model
-    predicts those, and reading them would cost a bake more than the bake itself."""
-    if blend_shapes not in ("always", "unless-model"):
-        raise ValueError(f"blend_shapes={blend_shapes!r}: give 'always' or 'unless-model'")
+    predicts those, and reading them would cost a bake more than the bake itself. With
+    blend_shapes="names", the names only (a bake without detail)."""
+    if blend_shapes not in ("always", "unless-model", "names"):
+        raise ValueError(f"blend_shapes={blend_shapes!r}: give 'always', 'unless-model' or 'names'")
     from pxr import Usd, UsdGeom, UsdSkel
 
     path = Path(path)
@@ -122,11 +123,12 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     }
     rig["detail_model"] = detail_model
     rig["history_frames"] = history_frames
-    _read_blend_shapes(stage, rig, skinning, skel_query, times, with_weights=not (modelled and blend_shapes == "unless-model"))
+    _read_blend_shapes(stage, rig, skinning, skel_query, times, with_offsets=blend_shapes != "names",
+                       with_weights=blend_shapes == "always" or (blend_shapes == "unless-model" and not modelled))
     return rig
 
 
-def _read_blend_shapes(stage, rig, skinning, skel_query, times, with_weights: bool) -> None:
+def _read_blend_shapes(stage, rig, skinning, skel_query, times, with_offsets: bool, with_weights: bool) -> None:
     from pxr import UsdSkel
 
     binding = UsdSkel.BindingAPI(skinning.GetPrim())
@@ -134,7 +136,7 @@ def _read_blend_shapes(stage, rig, skinning, skel_query, times, with_weights: bo
     targets = binding.GetBlendShapeTargetsRel().GetTargets() if names else []
     rig["blend_shape_names"] = names
     rig["blend_shape_offsets"], rig["blend_shape_weights"] = None, None
-    if not names:
+    if not names or not with_offsets:
         return
     point_count = len(rig["rest_positions"])
     offsets = np.zeros((len(names), point_count, 3), dtype=np.float32)
