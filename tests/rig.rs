@@ -494,3 +494,43 @@ fn sparse_weights_find_the_best_support_where_dropping_the_smallest_does_not() {
     // The cases the swaps are for exist in this family: the greedy drop misses some.
     assert!(greedy_misses > 0, "the greedy solve found every best support; the test exercises nothing");
 }
+
+#[test]
+fn dual_quaternion_weight_refit_recovers_the_weights_of_a_dual_quaternion_cache() {
+    // A cache skinned by dual quaternions, and weights pulled halfway to uniform on each vertex's
+    // support: the refit under the true motion brings the dual-quaternion error back down,
+    // measured here by skinning the rest mesh with each set of weights.
+    use skelcache::math::skinning::skin_frame;
+    use skelcache::rig::weights::refit_dual_quaternion;
+    let (_, mut truth) = chain_rig(4, 30, 6, 12);
+    truth.method = SkinningMethod::DualQuaternion;
+    let frames: Vec<Vec<[f32; 3]>> = (0..truth.frame_count()).map(|f| skin_frame(&truth, f)).collect();
+    let mut off = truth.weights.clone();
+    for v in 0..truth.rest_positions.len() {
+        let k = off.influences;
+        let row = &mut off.weights[v * k..(v + 1) * k];
+        let used = row.iter().filter(|&&w| w > 0.0).count().max(1) as f32;
+        row.iter_mut().filter(|w| **w > 0.0).for_each(|w| *w = 0.5 * *w + 0.5 / used);
+    }
+    let bones = truth.skeleton.joint_count();
+    let motions: Vec<nalgebra::Matrix3x4<f64>> =
+        (0..truth.frame_count()).flat_map(|f| truth.skinning_matrices(f).into_iter().map(|m| m.fixed_view::<3, 4>(0, 0).into_owned())).collect();
+    let samples = skelcache::rig::Samples {
+        rest: truth.rest_positions.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect(),
+        frames: frames.iter().map(|f| f.as_slice()).collect(),
+    };
+    let refit = refit_dual_quaternion(&samples, &off, &motions, bones);
+    let error = |weights: &skelcache::model::SkinWeights| -> f64 {
+        let rig = Rig { weights: weights.clone(), ..truth.clone() };
+        (0..rig.frame_count())
+            .map(|f| skin_frame(&rig, f).iter().zip(&frames[f]).map(|(a, b)| (0..3).map(|c| ((a[c] - b[c]) as f64).powi(2)).sum::<f64>()).sum::<f64>())
+            .sum::<f64>()
+            .sqrt()
+    };
+    let (before, after) = (error(&off), error(&refit));
+    assert!(after < 0.1 * before, "dual-quaternion error {before} -> {after}");
+    for v in 0..refit.vertex_count() {
+        let sum: f32 = refit.of_vertex(v).map(|(_, w)| w).sum();
+        assert!((sum - 1.0).abs() < 1e-5 && refit.of_vertex(v).all(|(_, w)| w >= 0.0), "vertex {v}");
+    }
+}

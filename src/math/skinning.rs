@@ -89,10 +89,15 @@ impl JointSkinning {
 
     /// The transform of vertex `v` under `weights` (influences naming no joint are ignored).
     pub fn vertex_transform(&self, weights: &SkinWeights, v: usize) -> VertexTransform {
+        self.blend(weights.of_vertex(v))
+    }
+
+    /// The transform of a vertex with these (joint, weight) influences.
+    pub fn blend(&self, influences: impl Iterator<Item = (usize, f32)> + Clone) -> VertexTransform {
         match self {
             JointSkinning::Linear(affine) => {
                 let mut a = [[0.0f64; 4]; 3];
-                for (j, w) in weights.of_vertex(v) {
+                for (j, w) in influences {
                     if let (true, Some(m)) = (w != 0.0, affine.get(j)) {
                         for (row, source) in a.iter_mut().zip(m) {
                             for (x, s) in row.iter_mut().zip(source) {
@@ -109,11 +114,11 @@ impl JointSkinning {
             JointSkinning::DualQuaternion(dq) => {
                 // Every influence is flipped into the hemisphere of the heaviest one, so that a
                 // rotation and its negation (the same rigid motion) blend as one.
-                let heaviest = weights.of_vertex(v).filter(|(j, _)| *j < dq.len()).max_by(|a, b| a.1.total_cmp(&b.1));
+                let heaviest = influences.clone().filter(|(j, _)| *j < dq.len()).max_by(|a, b| a.1.total_cmp(&b.1));
                 let pivot = heaviest.map_or(Quaternion::identity(), |(j, _)| dq[j].0);
                 let mut real = Quaternion::new(0.0, 0.0, 0.0, 0.0);
                 let mut dual = Quaternion::new(0.0, 0.0, 0.0, 0.0);
-                for (j, w) in weights.of_vertex(v) {
+                for (j, w) in influences {
                     if let (true, Some(&(r, d))) = (w != 0.0, dq.get(j)) {
                         let s = if r.dot(&pivot) < 0.0 { -(w as f64) } else { w as f64 };
                         real += r * s;

@@ -69,7 +69,7 @@ impl SkinWeights {
     }
 
     /// The (joint, weight) pairs of vertex `v`, zero weights included.
-    pub fn of_vertex(&self, v: usize) -> impl Iterator<Item = (usize, f32)> + '_ {
+    pub fn of_vertex(&self, v: usize) -> impl Iterator<Item = (usize, f32)> + Clone + '_ {
         let k = self.influences;
         self.joint_indices[v * k..(v + 1) * k].iter().zip(&self.weights[v * k..(v + 1) * k]).map(|(&j, &w)| (j as usize, w))
     }

@@ -83,14 +83,21 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
         SkeletonSource::SkeletonAndWeights { skeleton, weights, .. } => fit.given_weights(skeleton, weights, &mut warnings)?,
     };
     let Found { skeleton, weights, motions, translating } = found;
-    // Dual-quaternion skinning: the linear-blend fit's weights and skeleton, the motion re-solved
-    // for dual-quaternion blending.
+    // Dual-quaternion skinning: the linear-blend fit's skeleton; the motion re-solved for
+    // dual-quaternion blending, then the weights refitted under it (unless they were given). A
+    // second motion solve after the refit was measured: 8 s more on the built-in character for a
+    // higher training error (0.409 against 0.396 %), so there is none.
     let samples = &fit.samples;
-    let motions = if options.method == SkinningMethod::DualQuaternion {
+    let (weights, motions) = if options.method == SkinningMethod::DualQuaternion {
         let solve = solve_skeleton(&skeleton, &motions, samples.frames.len(), fit.diagonal);
-        PoseSolver::new(&samples.rest, &weights, &solve).solve_frames_dual_quaternion(&samples.frames, &motions, DQ_SAMPLE)
+        let motions = PoseSolver::new(&samples.rest, &weights, &solve).solve_frames_dual_quaternion(&samples.frames, &motions, DQ_SAMPLE);
+        if matches!(source, SkeletonSource::SkeletonAndWeights { .. }) {
+            (weights, motions)
+        } else {
+            (weights::refit_dual_quaternion(samples, &weights, &motions, skeleton.joint_count()), motions)
+        }
     } else {
-        motions
+        (weights, motions)
     };
     let joint_world = world_from_skinning(&motions, &skeleton.bind_transforms);
     let rig = Rig {

@@ -5,7 +5,8 @@
 use nalgebra::{DMatrix, DVector, Matrix3x4, Vector3, Vector4};
 use rayon::prelude::*;
 
-use crate::model::SkinWeights;
+use crate::math::skinning::JointSkinning;
+use crate::model::{SkinWeights, SkinningMethod, Transform};
 use crate::rig::{point, Samples};
 
 #[derive(Debug, Clone)]
@@ -299,4 +300,102 @@ pub fn dominant_bone(weights: &SkinWeights) -> Vec<usize> {
     (0..weights.vertex_count())
         .map(|v| weights.of_vertex(v).max_by(|p, q| p.1.total_cmp(&q.1).then(q.0.cmp(&p.0))).map_or(0, |p| p.0))
         .collect()
+}
+
+/// Frames the dual-quaternion weight refit looks at (evenly spaced over the fitted frames).
+const DQ_REFIT_FRAMES: usize = 96;
+
+/// Weights refitted under dual-quaternion skinning: the linear-blend solve's weights are optimal
+/// for blended matrices, not for blended rigid motions. Per vertex, on its own support, a few
+/// damped Gauss-Newton steps on the weights against the frames (numerical derivatives), kept
+/// only where they lower the vertex's error. Dual-quaternion blending normalises the blend, so
+/// the weights' scale is free: they are clamped at 0 and renormalised to sum to one after each
+/// step. `motions` holds `bones` skinning matrices per frame.
+pub fn refit_dual_quaternion(samples: &Samples, weights: &SkinWeights, motions: &[Matrix3x4<f64>], bones: usize) -> SkinWeights {
+    let stride = samples.frames.len().div_ceil(DQ_REFIT_FRAMES).max(1);
+    let frames: Vec<usize> = (0..samples.frames.len()).step_by(stride).collect();
+    let joints: Vec<JointSkinning> = frames
+        .iter()
+        .map(|&f| {
+            let matrices: Vec<Transform> = motions[f * bones..(f + 1) * bones]
+                .iter()
+                .map(|m| {
+                    let mut t = Transform::identity();
+                    t.fixed_view_mut::<3, 4>(0, 0).copy_from(m);
+                    t
+                })
+                .collect();
+            JointSkinning::new(&matrices, SkinningMethod::DualQuaternion)
+        })
+        .collect();
+    let per_vertex: Vec<Vec<(u32, f32)>> = (0..samples.vertex_count())
+        .into_par_iter()
+        .map(|v| {
+            let support: Vec<(usize, f32)> = weights.of_vertex(v).filter(|&(_, w)| w > 0.0).collect();
+            let mut w: Vec<f64> = support.iter().map(|&(_, x)| x as f64).collect();
+            if support.len() > 1 {
+                let ids: Vec<usize> = support.iter().map(|&(j, _)| j).collect();
+                let residuals = |w: &[f64]| -> Vec<f64> {
+                    let influences = ids.iter().zip(w).map(|(&j, &x)| (j, x as f32));
+                    frames
+                        .iter()
+                        .zip(&joints)
+                        .flat_map(|(&f, joint)| {
+                            let x = joint.blend(influences.clone()).apply(samples.rest[v]);
+                            let target = samples.frames[f][v];
+                            [x.x - target[0] as f64, x.y - target[1] as f64, x.z - target[2] as f64]
+                        })
+                        .collect()
+                };
+                let mut r = residuals(&w);
+                let mut energy: f64 = r.iter().map(|x| x * x).sum();
+                let mut lambda: f64 = 1e-3;
+                for _ in 0..4 {
+                    let h = 1e-4;
+                    let columns: Vec<Vec<f64>> = (0..w.len())
+                        .map(|k| {
+                            let mut moved = w.clone();
+                            moved[k] += h;
+                            residuals(&moved).iter().zip(&r).map(|(a, b)| (a - b) / h).collect()
+                        })
+                        .collect();
+                    let k = w.len();
+                    let normal = DMatrix::from_fn(k, k, |a, b| columns[a].iter().zip(&columns[b]).map(|(x, y)| x * y).sum());
+                    let grad = DVector::from_fn(k, |a, _| columns[a].iter().zip(&r).map(|(x, y)| x * y).sum());
+                    let mut improved = false;
+                    for _ in 0..4 {
+                        let mut damped = normal.clone();
+                        for i in 0..k {
+                            damped[(i, i)] += lambda * (normal[(i, i)] + 1e-12);
+                        }
+                        let Some(step): Option<DVector<f64>> = damped.cholesky().map(|c| c.solve(&(-&grad))) else {
+                            lambda *= 10.0;
+                            continue;
+                        };
+                        let mut trial: Vec<f64> = w.iter().zip(step.iter()).map(|(a, d)| (a + d).max(0.0f64)).collect();
+                        let sum: f64 = trial.iter().sum();
+                        if !(sum > 0.0) {
+                            lambda *= 10.0;
+                            continue;
+                        }
+                        trial.iter_mut().for_each(|x| *x /= sum);
+                        let trial_r = residuals(&trial);
+                        let e: f64 = trial_r.iter().map(|x| x * x).sum();
+                        if e < energy {
+                            (w, r, energy) = (trial, trial_r, e);
+                            lambda = (lambda / 3.0).max(1e-9);
+                            improved = true;
+                            break;
+                        }
+                        lambda *= 4.0;
+                    }
+                    if !improved {
+                        break;
+                    }
+                }
+            }
+            support.iter().zip(&w).map(|(&(j, _), &x)| (j as u32, x as f32)).collect()
+        })
+        .collect();
+    pack(&per_vertex, weights.influences)
 }
