@@ -84,9 +84,10 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
     };
     let Found { skeleton, weights, motions, translating } = found;
     // Dual-quaternion skinning: the linear-blend fit's skeleton; the motion re-solved for
-    // dual-quaternion blending, then the weights refitted under it (unless they were given). A
-    // second motion solve after the refit was measured: 8 s more on the built-in character for a
-    // higher training error (0.409 against 0.396 %), so there is none.
+    // dual-quaternion blending, the weights refitted under it (unless they were given), and the
+    // motion solved again for the new weights. Without that last solve the training frames'
+    // motion no longer matches the weights that held-out frames are solved with, and the detail
+    // predicted for them was 3-5x worse (built-in character every5 hybrid 0.234 against 0.047 %).
     let samples = &fit.samples;
     let (weights, motions) = if options.method == SkinningMethod::DualQuaternion {
         let solve = solve_skeleton(&skeleton, &motions, samples.frames.len(), fit.diagonal);
@@ -94,7 +95,9 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
         if matches!(source, SkeletonSource::SkeletonAndWeights { .. }) {
             (weights, motions)
         } else {
-            (weights::refit_dual_quaternion(samples, &weights, &motions, skeleton.joint_count()), motions)
+            let weights = weights::refit_dual_quaternion(samples, &weights, &motions, skeleton.joint_count());
+            let motions = PoseSolver::new(&samples.rest, &weights, &solve).solve_frames_dual_quaternion(&samples.frames, &motions, DQ_SAMPLE);
+            (weights, motions)
         }
     } else {
         (weights, motions)
