@@ -15,6 +15,7 @@ use crate::detail::residuals::{apply_offsets, check_rig, residual_matrix, Residu
 use crate::detail::sgplvm::{Sgplvm, SgplvmOptions};
 use crate::error::{Error, Result};
 use crate::model::{check_frames, MeshAnimation, Rig};
+use crate::rig::weights::dominant_bone;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ModelKind {
@@ -282,9 +283,8 @@ const MINIMUM_VALIDATION_FRAMES: usize = 10;
 pub fn joint_regions(rig: &Rig) -> Vec<Vec<usize>> {
     let joints = rig.skeleton.joint_count().max(1);
     let mut regions = vec![Vec::new(); joints];
-    for v in 0..rig.rest_positions.len() {
-        let heaviest = rig.weights.of_vertex(v).max_by(|a, b| a.1.total_cmp(&b.1)).map_or(0, |(j, _)| j);
-        regions[heaviest.min(joints - 1)].push(v);
+    for (v, j) in dominant_bone(&rig.weights).into_iter().enumerate() {
+        regions[j.min(joints - 1)].push(v);
     }
     regions.retain(|r| !r.is_empty());
     regions

@@ -13,10 +13,10 @@ use crate::detail::{fit_detail_model, DetailModel};
 use crate::error::{Error, Result};
 use crate::flow::bake::LOW_CONFIDENCE;
 use crate::flow::convert::{skeleton_source, ConvertOptions};
-use crate::flow::{read_given_skeleton, InputSpec};
+use crate::flow::{read_given_skeleton, skinned_copy, InputSpec};
 use crate::formats;
 use crate::math::metrics::{compare, compare_vertices, ErrorReport};
-use crate::math::skinning::{skin_with_offsets, ResidualSpace};
+use crate::math::skinning::ResidualSpace;
 use crate::model::{MeshAnimation, Rig, SkinningMethod, Transform};
 use crate::rig::{fit_rig, solve_motion, SkeletonSource};
 
@@ -159,18 +159,6 @@ fn whole_motion(rig: &Rig, train: &[usize], test: &[usize], test_world: &[Transf
         world[f * joints..(f + 1) * joints].copy_from_slice(&test_world[i * joints..(i + 1) * joints]);
     }
     Rig { joint_world: world, ..rig.clone() }
-}
-
-/// A copy of `anim` whose `frames` are the rig's skinning plus detail offsets, in `space`, of
-/// frame after frame (`frames x V`, or none: skinning alone).
-pub fn skinned_copy(anim: &MeshAnimation, rig: &Rig, frames: &[usize], offsets: Option<&[[f32; 3]]>, space: ResidualSpace) -> MeshAnimation {
-    let v = anim.vertex_count;
-    let mut out = anim.clone();
-    for (i, &f) in frames.iter().enumerate() {
-        let frame_offsets = offsets.map(|o| &o[i * v..(i + 1) * v]);
-        out.frame_mut(f).copy_from_slice(&skin_with_offsets(rig, f, frame_offsets, space));
-    }
-    out
 }
 
 /// A copy of `anim` whose `frames` are skinning plus the detail `model` predicts from `rig`'s motion.

@@ -8,8 +8,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::flow::bake::{predict_shape_weights, stored_model};
-use crate::flow::evaluate::skinned_copy;
-use crate::flow::InputSpec;
+use crate::flow::{skinned_copy, InputSpec};
 use crate::formats::{self, atomic, bridge};
 use crate::math::metrics::compare;
 use crate::math::skinning::ResidualSpace;

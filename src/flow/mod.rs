@@ -15,7 +15,8 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::formats::{self, gltf, Format, ReadOptions};
-use crate::model::{Rig, Skeleton};
+use crate::math::skinning::{skin_with_offsets, ResidualSpace};
+use crate::model::{MeshAnimation, Rig, Skeleton};
 
 /// A point cache on disk and how to read it.
 #[derive(Debug, Clone, Default)]
@@ -54,4 +55,16 @@ pub fn read_given_skeleton(path: &Path) -> Result<GivenSkeleton> {
         }
         _ => Err(Error::usage(format!("{}: a skeleton is read from a glTF skin (.gltf, .glb), a BVH file (.bvh) or a rig JSON (.json)", path.display()))),
     }
+}
+
+/// A copy of `anim` whose `frames` are the rig's skinning plus detail offsets, in `space`, of
+/// frame after frame (`frames x V`, or none: skinning alone).
+pub fn skinned_copy(anim: &MeshAnimation, rig: &Rig, frames: &[usize], offsets: Option<&[[f32; 3]]>, space: ResidualSpace) -> MeshAnimation {
+    let v = anim.vertex_count;
+    let mut out = anim.clone();
+    for (i, &f) in frames.iter().enumerate() {
+        let frame_offsets = offsets.map(|o| &o[i * v..(i + 1) * v]);
+        out.frame_mut(f).copy_from_slice(&skin_with_offsets(rig, f, frame_offsets, space));
+    }
+    out
 }

@@ -138,6 +138,16 @@ fn detail_from_dict(dict: &Bound<'_, PyDict>, v: usize, frames: usize, path: &Pa
         Some((shape_count, shape_offsets, shape_weights)) => {
             let model = optional("detail_model");
             let text = |key: &str| -> String { model.as_ref().and_then(|m| m.get_item(key).ok()).and_then(|x| x.extract().ok()).unwrap_or_default() };
+            // The model prim's tokens, refused by name when skelcache does not write them; without
+            // a model prim, the defaults of a stage whose detail is its authored weights.
+            let (model_type, rotation_feature, residual_space) = match &model {
+                Some(_) => (
+                    known_token("model_type", &text("model_type"), ModelKind::from_name, path)?,
+                    known_token("rotation_feature", &text("rotation_feature"), RotationRepresentation::from_usd_token, path)?,
+                    known_token("residual_space", &text("residual_space"), ResidualSpace::from_name, path)?,
+                ),
+                None => (ModelKind::None, RotationRepresentation::default(), ResidualSpace::default()),
+            };
             // Copied from the bytes' buffer: extracting a Vec<u8> would convert byte by byte.
             let payload: Vec<u8> = match model.as_ref().and_then(|m| m.get_item("payload").ok()) {
                 None => Vec::new(),
@@ -154,12 +164,12 @@ fn detail_from_dict(dict: &Bound<'_, PyDict>, v: usize, frames: usize, path: &Pa
                 shape_offsets,
                 shape_weights,
                 model_payload: payload,
-                model_type: if model.is_some() { known_token("model_type", &text("model_type"), ModelKind::from_name, path)? } else { ModelKind::None },
+                model_type,
                 weight_offset: doubles("weight_offset"),
                 weight_scale: doubles("weight_scale"),
-                rotation_feature: if model.is_some() { known_token("rotation_feature", &text("rotation_feature"), RotationRepresentation::from_usd_token, path)? } else { RotationRepresentation::default() },
+                rotation_feature,
                 history,
-                residual_space: if model.is_some() { known_token("residual_space", &text("residual_space"), ResidualSpace::from_name, path)? } else { ResidualSpace::default() },
+                residual_space,
                 training_range: range,
                 training_rmse_pct: rmse,
             })

@@ -13,8 +13,8 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x4, Rotation3, Vector3, Vector4};
 use rayon::prelude::*;
 
-use crate::math::skinning::dual_quaternion_of;
-use crate::model::{SkinWeights, Transform};
+use crate::math::skinning::JointSkinning;
+use crate::model::{SkinWeights, SkinningMethod, Transform};
 use crate::rig::rigid::nearest_rotation;
 use crate::rig::point;
 
@@ -323,41 +323,23 @@ impl PoseSolver {
         trial
     }
 
-    /// Residuals (skinned - target) of the sample vertices under dual-quaternion skinning.
+    /// Residuals (skinned - target) of the sample vertices under dual-quaternion skinning
+    /// (`math::skinning`'s, on the bones of this solve).
     fn dq_residuals(&self, r: &DVector<f64>, frame: &[[f32; 3]], sample: &[usize]) -> DVector<f64> {
-        let dq: Vec<_> = self
+        let matrices: Vec<Transform> = self
             .affine_from(r)
             .iter()
             .map(|a| {
                 let mut m = Transform::identity();
                 m.fixed_view_mut::<3, 4>(0, 0).copy_from(a);
-                dual_quaternion_of(&m)
+                m
             })
             .collect();
+        let joints = JointSkinning::new(&matrices, SkinningMethod::DualQuaternion);
         let mut out = DVector::zeros(3 * sample.len());
         for (i, &v) in sample.iter().enumerate() {
-            let x = self.rest[v].xyz();
-            let mut real = nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0);
-            let mut dual = real;
-            let mut pivot = None;
-            for (j, w) in self.weights.of_vertex(v) {
-                if w == 0.0 || j >= self.bones {
-                    continue;
-                }
-                let (qr, qd) = dq[j];
-                let p = *pivot.get_or_insert(qr);
-                let s = if qr.dot(&p) < 0.0 { -(w as f64) } else { w as f64 };
-                real += qr * s;
-                dual += qd * s;
-            }
-            let n = real.norm();
+            let moved = joints.blend(self.weights.of_vertex(v).filter(|&(j, _)| j < self.bones)).apply(self.rest[v].xyz());
             let y = point(&frame[v]);
-            let moved = if n > 1e-12 {
-                let (real, dual) = (real / n, dual / n);
-                nalgebra::UnitQuaternion::new_unchecked(real) * x + (dual * real.conjugate()).imag() * 2.0
-            } else {
-                x
-            };
             for a in 0..3 {
                 out[3 * i + a] = moved[a] - y[a];
             }

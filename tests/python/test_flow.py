@@ -156,10 +156,12 @@ def test_resolved_stage_skinned_by_pxr_matches_the_bake(rig, cli, tmp_path):
     assert np.abs(pxr_skinned_points(resolved) - ours).max() / diagonal(ours) < 1e-5
 
 
-def test_weights_the_unedited_rig_keeps_inside_the_unit_range_and_an_extreme_edit_leaves_are_reported(rig, cli, tmp_path):
+def test_weights_stay_inside_the_unit_range_and_frames_outside_it_are_reported(rig, cli, tmp_path):
     """Over its own motion a rig's detail weights stay inside [0, 1], where every DCC shows them as
-    they are; an edit far outside the training motion may leave it, and bake and resolve then
-    list exactly the frames whose resolved weights (read back by pxr) do."""
+    they are. Frames whose weights leave it are reported: by resolve and bake, the same frames pxr
+    reads outside [0, 1] in the resolved layer of an extreme edit (none, for this rig and edit:
+    that part only checks the two agree), and a weight keyed by hand to 1.4 on a stage without a
+    model, which must be reported."""
     from pxr import Usd
 
     path, _ = rig
