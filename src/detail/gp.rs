@@ -10,7 +10,9 @@ use crate::detail::kernel::{squared_distances, Rbf};
 use crate::detail::scg::{scg_minimise, ScgOptions};
 use crate::error::{Error, Result};
 
-/// A fitted GP regression: everything prediction needs, nothing recomputed on load.
+/// A fitted GP regression: everything prediction needs. `k_inverse` is not stored in model files:
+/// it is a function of the kernel, the noise and the inputs (`covariance_inverse`), recomputed on
+/// load in milliseconds, and it would be the largest part of a stage's payload (n^2 values).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GpRegression {
     pub kernel: Rbf,
@@ -57,6 +59,16 @@ pub fn posterior_terms(k_star: &[f64], alpha: &Mat<f64>, k_inverse: &Mat<f64>) -
 
 /// Relative jitter on the diagonal: keeps K positive definite when the noise goes to zero.
 pub const JITTER: f64 = 1e-8;
+
+/// The posterior's covariance factor (K + (noise + jitter) I)^-1 at `points` (`n x q` row-major),
+/// with the factorisation it came from.
+pub fn posterior_covariance(kernel: &Rbf, points: &[f64], q: usize, log_noise: f64, context: &str) -> Result<(faer::linalg::solvers::Llt<f64>, Mat<f64>)> {
+    let mut k = kernel.matrix(points, q);
+    add_diagonal(&mut k, log_noise.exp() + JITTER * kernel.variance());
+    let llt = cholesky(&k, context)?;
+    let inverse = llt.inverse();
+    Ok((llt, inverse))
+}
 
 /// Median distance between input points: a scale-free first guess for the lengthscale.
 pub fn median_distance(x: &[f64], q: usize) -> f64 {
@@ -123,11 +135,8 @@ impl GpRegression {
     /// The regression for given hyper-parameters [log s^2, log l, log noise] and centred outputs.
     pub fn from_parameters(inputs: &[f64], q: usize, centred: &Mat<f64>, output_mean: Vec<f64>, params: &[f64]) -> Result<Self> {
         let kernel = Rbf { log_variance: params[0], log_lengthscale: params[1] };
-        let mut k = kernel.matrix(inputs, q);
-        add_diagonal(&mut k, params[2].exp() + JITTER * kernel.variance());
-        let llt = cholesky(&k, "GP regression")?;
+        let (llt, k_inverse) = posterior_covariance(&kernel, inputs, q, params[2], "GP regression")?;
         let alpha = llt.solve(centred.as_ref());
-        let k_inverse = llt.inverse();
         Ok(GpRegression { kernel, log_noise: params[2], input_dim: q, inputs: inputs.to_vec(), output_mean, alpha, k_inverse })
     }
 

@@ -12,14 +12,16 @@
 //!
 //! Reading checks the magic, the version, the length, the checksum and then every size inside the
 //! payload against the others, so a truncated, corrupt or inconsistent file is refused with the
-//! byte offset of the problem instead of producing a model that panics later.
+//! byte offset of the problem instead of producing a model that panics later. A GP's K^-1 is not
+//! stored (version 4): it is recomputed from the kernel, the noise and the points; version 3
+//! (which stored it) is read.
 
 use std::path::Path;
 
 use faer::Mat;
 
 use crate::detail::features::{FeatureNormalisation, FeatureSpec, RotationRepresentation};
-use crate::detail::gp::GpRegression;
+use crate::detail::gp::{posterior_covariance, GpRegression};
 use crate::detail::kernel::{Linear, Rbf, RbfLinear};
 use crate::detail::linear::Ridge;
 use crate::detail::model::{DetailModel, ModelKind, Regressor, Validation};
@@ -31,7 +33,9 @@ use crate::error::{Error, Result};
 use crate::formats::atomic::write_file_atomic;
 
 const MAGIC: &[u8; 8] = b"SKDETAIL";
-const VERSION: u32 = 3;
+const VERSION: u32 = 4;
+/// Version 3 stored each GP's K^-1 (n^2 values, now recomputed on load): read, the matrix skipped.
+const VERSION_WITH_COVARIANCE: u32 = 3;
 
 /// Where a model's basis is kept.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -101,7 +105,6 @@ impl Writer {
         self.f64s(&gp.inputs);
         self.f64s(&gp.output_mean);
         self.mat(&gp.alpha);
-        self.mat(&gp.k_inverse);
     }
 }
 
@@ -111,6 +114,7 @@ struct Reader<'a> {
     /// Offset of `bytes[0]` in the file, for messages.
     base: usize,
     path: &'a Path,
+    version: u32,
 }
 
 impl<'a> Reader<'a> {
@@ -183,6 +187,17 @@ impl<'a> Reader<'a> {
     fn rbf(&mut self, what: &str) -> Result<Rbf> {
         Ok(Rbf { log_variance: self.f64(what)?, log_lengthscale: self.f64(what)? })
     }
+    /// Skips the K^-1 that version-3 files hold after a GP's weights.
+    fn skip_stored_covariance(&mut self, what: &str) -> Result<()> {
+        if self.version == VERSION_WITH_COVARIANCE {
+            self.mat(what)?;
+        }
+        Ok(())
+    }
+    /// K^-1 of a GP over `points`, recomputed as training computed it.
+    fn covariance(&self, kernel: &Rbf, points: &[f64], q: usize, log_noise: f64, what: &str) -> Result<Mat<f64>> {
+        posterior_covariance(kernel, points, q, log_noise, what).map(|(_, inverse)| inverse).or_else(|e| self.fail(format!("{what}: {e}")))
+    }
     fn gp(&mut self, what: &str) -> Result<GpRegression> {
         let start = self.at;
         let kernel = self.rbf(what)?;
@@ -191,12 +206,13 @@ impl<'a> Reader<'a> {
         let inputs = self.f64s(what)?;
         let output_mean = self.f64s(what)?;
         let alpha = self.mat(what)?;
-        let k_inverse = self.mat(what)?;
+        self.skip_stored_covariance(what)?;
         let n = alpha.nrows();
-        if input_dim == 0 || inputs.len() != n * input_dim || k_inverse.nrows() != n || k_inverse.ncols() != n || output_mean.len() != alpha.ncols() {
+        if input_dim == 0 || n < 1 || inputs.len() != n * input_dim || output_mean.len() != alpha.ncols() {
             self.at = start;
-            return self.fail(format!("{what}: the sizes of the inputs, weights and covariance disagree"));
+            return self.fail(format!("{what}: the sizes of the inputs and weights disagree"));
         }
+        let k_inverse = self.covariance(&kernel, &inputs, input_dim, log_noise, what)?;
         Ok(GpRegression { kernel, log_noise, input_dim, inputs, output_mean, alpha, k_inverse })
     }
 }
@@ -283,7 +299,6 @@ pub fn model_to_bytes(model: &DetailModel, storage: BasisStorage) -> Vec<u8> {
             w.f64(s.dynamics_kernel.linear.log_variance);
             w.f64(s.dynamics_log_noise);
             w.mat(&s.alpha);
-            w.mat(&s.k_inverse);
             w.gp(&s.backmap);
             w.f64(s.objective_start);
             w.f64(s.objective_end);
@@ -299,9 +314,9 @@ pub fn model_to_bytes(model: &DetailModel, storage: BasisStorage) -> Vec<u8> {
     out
 }
 
-/// The payload of model-file bytes, after the magic, the version, the length and the checksum
-/// are checked.
-fn checked_payload<'a>(bytes: &'a [u8], path: &Path) -> Result<&'a [u8]> {
+/// The payload of model-file bytes and its version, after the magic, the version, the length and
+/// the checksum are checked.
+fn checked_payload<'a>(bytes: &'a [u8], path: &Path) -> Result<(&'a [u8], u32)> {
     if bytes.len() < HEADER + 8 || &bytes[..8] != MAGIC {
         return Err(Error::format(path, Some(0), "not a skelcache detail model (the file does not start with SKDETAIL)"));
     }
@@ -313,8 +328,8 @@ fn checked_payload<'a>(bytes: &'a [u8], path: &Path) -> Result<&'a [u8]> {
             format!("a version-{version} detail model (from skelcache before its basis became the stage's blend shapes, with weights in [0, 1]): convert the input again"),
         ));
     }
-    if version != VERSION {
-        return Err(Error::format(path, Some(8), format!("detail model version {version}; this build reads version {VERSION}")));
+    if version != VERSION && version != VERSION_WITH_COVARIANCE {
+        return Err(Error::format(path, Some(8), format!("detail model version {version}; this build reads versions {VERSION_WITH_COVARIANCE} and {VERSION}")));
     }
     let mut len = [0u8; 8];
     len.copy_from_slice(&bytes[12..20]);
@@ -332,7 +347,7 @@ fn checked_payload<'a>(bytes: &'a [u8], path: &Path) -> Result<&'a [u8]> {
     if checksum(payload) != u64::from_le_bytes(sum) {
         return Err(Error::format(path, Some((bytes.len() - 8) as u64), "checksum mismatch: the model file is corrupt"));
     }
-    Ok(payload)
+    Ok((payload, version))
 }
 
 /// The basis: its sizes and weight map from the payload, its shapes inline or from `shapes`.
@@ -398,15 +413,16 @@ fn read_regressor(r: &mut Reader<'_>) -> Result<Regressor> {
             let linear = Linear { log_variance: r.f64("dynamics kernel")? };
             let dynamics_log_noise = r.f64("dynamics noise")?;
             let alpha = r.mat("sgplvm weights")?;
-            let k_inverse = r.mat("sgplvm covariance")?;
+            r.skip_stored_covariance("sgplvm covariance")?;
             let backmap = r.gp("back-mapping")?;
             let objective_start = r.f64("objective")?;
             let objective_end = r.f64("objective")?;
             let n = alpha.nrows();
-            if q == 0 || latent.len() != n * q || k_inverse.nrows() != n || k_inverse.ncols() != n || backmap.alpha.ncols() != q || backmap.point_count() != n {
+            if q == 0 || latent.len() != n * q || backmap.alpha.ncols() != q || backmap.point_count() != n {
                 r.at = at_regressor;
                 return r.fail("sgplvm: the sizes of the latent points, weights and back-mapping disagree");
             }
+            let k_inverse = r.covariance(&residual_kernel, &latent, q, residual_log_noise, "sgplvm residual GP")?;
             Regressor::Sgplvm(Box::new(Sgplvm {
                 latent_dimension: q,
                 latent,
@@ -431,8 +447,8 @@ fn read_regressor(r: &mut Reader<'_>) -> Result<Regressor> {
 /// Parses model-file bytes; `path` only names the source in messages. A payload whose basis is
 /// kept in blend shapes takes them from `shapes` (shape 0 first, as the stage orders them).
 pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]>]>) -> Result<DetailModel> {
-    let payload = checked_payload(bytes, path)?;
-    let mut r = Reader { bytes: payload, at: 0, base: HEADER, path };
+    let (payload, version) = checked_payload(bytes, path)?;
+    let mut r = Reader { bytes: payload, at: 0, base: HEADER, path, version };
     let vertex_count = r.u64("vertex count")?;
     let joints = r.count(8, "joint count")?;
     let joint_names = (0..joints).map(|_| r.str("joint name")).collect::<Result<Vec<_>>>()?;

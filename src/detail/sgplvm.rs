@@ -11,11 +11,11 @@
 //! The residual GP sees the residuals only through the factor of their Gram matrix, so an
 //! iteration costs O(n^3) whatever the vertex count.
 
-use faer::linalg::solvers::{DenseSolveCore, Solve};
+use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
 
-use crate::detail::gp::{median_distance, posterior_terms, GpRegression, JITTER};
-use crate::detail::gp_likelihood::{add_diagonal, cholesky, gp_negative_log_likelihood, trace, GramTargets};
+use crate::detail::gp::{median_distance, posterior_covariance, posterior_terms, GpRegression, JITTER};
+use crate::detail::gp_likelihood::{add_diagonal, gp_negative_log_likelihood, trace, GramTargets};
 use crate::detail::kernel::{Linear, Rbf, RbfLinear};
 use crate::detail::scg::{scg_minimise, ScgOptions};
 use crate::error::{Error, Result};
@@ -286,11 +286,8 @@ impl Sgplvm {
         let objective_start = result.trace.first().copied().unwrap_or(f64::NAN);
         let (latent, hyper) = result.x.split_at(n * q);
         let residual_kernel = rbf_at(hyper, 0);
-        let mut k = residual_kernel.matrix(latent, q);
-        add_diagonal(&mut k, hyper[2].exp() + JITTER * residual_kernel.variance());
-        let llt = cholesky(&k, "sgplvm residual GP")?;
+        let (llt, k_inverse) = posterior_covariance(&residual_kernel, latent, q, hyper[2], "sgplvm residual GP")?;
         let alpha = llt.solve(coefficients.as_ref());
-        let k_inverse = llt.inverse();
         let latent_mat = Mat::from_fn(n, q, |i, d| latent[i * q + d]);
         let feature_rows: Vec<f64> = (0..n).flat_map(|i| (0..features.ncols()).map(move |k| (i, k))).map(|(i, k)| features[(i, k)]).collect();
         let backmap = GpRegression::train(&feature_rows, features.ncols(), &latent_mat, options.backmap_iterations)?;
