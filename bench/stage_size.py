@@ -9,7 +9,9 @@ the hybrid error on held-out frames (every5 and last20). One row per (character,
 Rules: `predicted` (the default: a basis per joint region, each sized by what the regressor
 predicts on held-out training frames), `energy` (`--basis 0.999`, one basis over the whole mesh
 sized by residual energy: the rule of wave 1), and `predicted-dq` (the default under
-`--dual-quaternion`, whose hybrid error should stay near the linear-blend rig's). The size ratio is
+`--dual-quaternion`, whose hybrid error should stay near the linear-blend rig's), and
+`multiresolution` (`--multiresolution 0.05`: the paper's scheme, the basis learned on 5 % of the
+vertices and interpolated to the rest by RBF per joint region). The size ratio is
 the stage's file size over the same frames as a float32 PC2 (12 bytes per point and frame).
 """
 
@@ -31,6 +33,7 @@ RULES = {
     "predicted": [],
     "energy": ["--basis", "0.999"],
     "predicted-dq": ["--dual-quaternion"],
+    "multiresolution": ["--multiresolution", "0.05"],
 }
 
 

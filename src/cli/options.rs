@@ -165,6 +165,10 @@ pub struct DetailArgs {
     /// 12-16 predict held-out frames best (docs/ablation.md).
     #[arg(long, default_value_t = SgplvmOptions::default().latent_dimension, value_parser = positive_count)]
     pub latent_dimension: usize,
+    /// Learn the detail on a control mesh of this share of the vertices (0 < x <= 1; the paper
+    /// used about 0.05) and interpolate the other vertices from it (RBF, per joint region).
+    #[arg(long, value_name = "FRACTION")]
+    pub multiresolution: Option<f64>,
 }
 
 impl DetailArgs {
@@ -175,6 +179,7 @@ impl DetailArgs {
             basis: self.basis,
             features: FeatureSpec { rotation: self.rotation.representation(), history: self.history },
             sgplvm: SgplvmOptions { latent_dimension: self.latent_dimension, ..SgplvmOptions::default() },
+            control_fraction: self.multiresolution,
             ..DetailOptions::default()
         }
     }

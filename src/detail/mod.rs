@@ -1,7 +1,7 @@
 //! The fine half of the hybrid representation (MCA_F): what skinning cannot reproduce, learned as
 //! a function of the skeleton's motion so that it follows an edit (docs/DESIGN.md, "Detail").
 //!
-//! residuals (input minus skinning) -> pca (the basis) -> shapes (the basis as blend shapes, weights in [0, 1]) ; features (joint rotations)
+//! residuals (input minus skinning) -> pca (the basis, on every vertex or on a multiresolution control mesh) -> shapes (the basis as blend shapes, weights in [0, 1]) ; features (joint rotations)
 //! -> a regressor (sgplvm | gp | linear | none) -> model (one interface) -> io (model files).
 
 pub mod features;
@@ -11,6 +11,7 @@ pub mod io;
 pub mod kernel;
 pub mod linear;
 pub mod model;
+pub mod multiresolution;
 pub mod pca;
 pub mod residuals;
 pub mod scg;

@@ -9,6 +9,7 @@ use crate::detail::features::{feature_dimension, joint_features, FeatureNormalis
 use crate::detail::gp::GpRegression;
 use crate::detail::gp_likelihood::GramTargets;
 use crate::detail::linear::Ridge;
+use crate::detail::multiresolution::ControlMesh;
 use crate::detail::pca::{fit_regional_pca, BasisSize, PcaFit};
 use crate::detail::shapes::ShapeBasis;
 use crate::detail::residuals::{apply_offsets, check_rig, residual_matrix, ResidualSpace};
@@ -71,6 +72,9 @@ pub struct DetailOptions {
     pub gp_iterations: usize,
     /// Blend-shape offsets shorter than this fraction of the diagonal are left out (sparse shapes).
     pub offset_tolerance: f64,
+    /// Learn the basis on a control mesh of this share of the vertices and interpolate the rest
+    /// (`detail::multiresolution`); `None`: on every vertex.
+    pub control_fraction: Option<f64>,
 }
 
 impl Default for DetailOptions {
@@ -83,6 +87,7 @@ impl Default for DetailOptions {
             sgplvm: SgplvmOptions::default(),
             gp_iterations: 100,
             offset_tolerance: 1e-5,
+            control_fraction: None,
         }
     }
 }
@@ -404,6 +409,16 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         BasisSize::Predicted => joint_regions(rig),
         _ => vec![(0..animation.vertex_count).collect()],
     };
+    let region_vertices: Vec<usize> = regions.iter().map(|r| r.len()).collect();
+    // Multiresolution: everything below sees the controls' columns only, until the basis is lifted.
+    let control = options.control_fraction.map(|f| ControlMesh::new(&rig.rest_positions, &regions, f)).transpose()?;
+    let (y, regions) = match &control {
+        Some(mesh) => {
+            let columns = mesh.control_columns();
+            (Mat::from_fn(y.nrows(), columns.len(), |i, j| y[(i, columns[j])]), mesh.regions.clone())
+        }
+        None => (y, regions),
+    };
     let caps = vec![if options.basis == BasisSize::Predicted { VALIDATION_BASIS } else { options.basis }; regions.len()];
     let validate = frames.len() >= MINIMUM_VALIDATION_FRAMES && (options.model == ModelChoice::Auto || options.basis == BasisSize::Predicted);
     let tested = if validate { validate_candidates(&y, &raw, p, frames, candidates, &regions, &caps, options)? } else { Vec::new() };
@@ -414,8 +429,7 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
     };
     let sizes = match (options.basis, chosen) {
         (BasisSize::Predicted, Some(candidate)) => {
-            let vertices: Vec<usize> = regions.iter().map(|r| r.len()).collect();
-            candidate.sizes(&vertices, BASIS_TOLERANCE).into_iter().map(|k| if k == 0 { BasisSize::Energy(0.0) } else { BasisSize::Count(k) }).collect()
+            candidate.sizes(&region_vertices, BASIS_TOLERANCE).into_iter().map(|k| if k == 0 { BasisSize::Energy(0.0) } else { BasisSize::Count(k) }).collect()
         }
         _ => caps,
     };
@@ -427,7 +441,11 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
     let mut z = raw;
     normalisation.apply(&mut z);
     let regressor = Regressor::train(kind, &z, p, &pca, frames, options)?;
-    let mut basis = ShapeBasis::from_pca(pca.basis, &pca.coefficients);
+    let learned = match &control {
+        Some(mesh) => mesh.lift_basis(pca.basis),
+        None => pca.basis,
+    };
+    let mut basis = ShapeBasis::from_pca(learned, &pca.coefficients);
     basis.drop_offsets_below(options.offset_tolerance * animation.diagonal());
     Ok(DetailModel {
         vertex_count: animation.vertex_count,
