@@ -13,7 +13,7 @@ use crate::detail::{io as model_io, DetailModel};
 use crate::error::{Error, Result};
 use crate::flow::convert::detail_shape_weights;
 use crate::math::skinning::{skin_all_with_offsets, ResidualSpace};
-use crate::formats::{self, atomic, bridge};
+use crate::formats::{self, bridge};
 use crate::model::{BlendShapeData, MeshAnimation, RigStage};
 
 /// Frames whose confidence is below this are reported: the motion has left what the model saw.
@@ -220,7 +220,8 @@ pub struct BakeReport {
 
 pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
     let path = request.input.stage.as_path();
-    atomic::refuse_overwriting_input(&request.output, &[path])?;
+    super::refuse_overwriting_inputs(&request.output, &[path])?;
+    formats::output_format(&request.output)?;
     let is_glb = crate::formats::extension(&request.output) == "glb";
     if request.glb_rig && !is_glb {
         return Err(Error::usage("--glb-rig needs a .glb output"));

@@ -13,7 +13,7 @@ use crate::detail::{fit_detail_model, DetailModel, DetailOptions, ResidualSpace}
 use crate::error::{Error, Result};
 use crate::flow::{read_given_skeleton, GivenSkeleton, InputSpec};
 use crate::formats::bridge::StageBytes;
-use crate::formats::{self, atomic, bridge};
+use crate::formats::{self, bridge};
 use crate::math::skinning::skin_with_offsets;
 use crate::math::metrics::{compare, ErrorReport};
 use crate::model::rig_stage::usd_joint_names;
@@ -163,7 +163,7 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
     }
     let mut inputs = request.input.files();
     inputs.extend(request.skeleton.as_deref());
-    atomic::refuse_overwriting_input(&request.output, &inputs)?;
+    super::refuse_overwriting_inputs(&request.output, &inputs)?;
     let bridge = bridge::get("convert")?;
     let anim = formats::read(&request.input.path, &request.input.read)?;
     let given = request.skeleton.as_deref().map(read_given_skeleton).transpose()?;

@@ -9,7 +9,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::flow::bake::{predict_shape_weights, stored_model};
 use crate::flow::{skinned_copy, InputSpec};
-use crate::formats::{self, atomic, bridge};
+use crate::formats::{self, bridge};
 use crate::math::metrics::compare;
 use crate::math::skinning::ResidualSpace;
 use crate::model::BlendShapeData;
@@ -39,7 +39,7 @@ pub struct FitPoseReport {
 pub fn fit_pose_file(request: &FitPoseRequest) -> Result<FitPoseReport> {
     let mut inputs = vec![request.rig.as_path()];
     inputs.extend(request.input.files());
-    atomic::refuse_overwriting_input(&request.output, &inputs)?;
+    super::refuse_overwriting_inputs(&request.output, &inputs)?;
     let bridge = bridge::get("fit-pose")?;
     let start = Instant::now();
     let mut stage = bridge.read_rig_stage(&request.rig, None, BlendShapeData::Read)?;

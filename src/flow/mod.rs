@@ -32,6 +32,20 @@ impl InputSpec {
     }
 }
 
+/// Refuses to write `output` over any file the command reads: each of `inputs`, and for a USD
+/// layer every file its stage composes (sublayers, references, payloads), so that an edit layer
+/// over `rig.usda` cannot be baked onto `rig.usda`.
+pub fn refuse_overwriting_inputs(output: &Path, inputs: &[&Path]) -> Result<()> {
+    let mut files: Vec<PathBuf> = inputs.iter().map(|p| p.to_path_buf()).collect();
+    for input in inputs.iter().filter(|p| formats::is_usd_layer(p)) {
+        // Without the bridge no USD is read, and the read says so.
+        if let Ok(bridge) = crate::formats::bridge::get("reading USD") {
+            files.extend(bridge.composed_files(input)?);
+        }
+    }
+    crate::formats::atomic::refuse_overwriting_input(output, &files)
+}
+
 /// A skeleton given by the user, with its bind-pose mesh and weights when the file has them.
 pub struct GivenSkeleton {
     pub skeleton: Skeleton,

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use crate::error::{Error, Result};
 use crate::flow::bake::{drop_history_frames, low_confidence, predict_shape_weights, stored_model, weights_outside, LowConfidence, StageFrames, WeightsOutside};
-use crate::formats::{atomic, bridge};
+use crate::formats::bridge;
 use crate::model::BlendShapeData;
 
 #[derive(Debug, Clone, Default)]
@@ -29,7 +29,7 @@ pub struct ResolveReport {
 
 pub fn resolve_file(request: &ResolveRequest) -> Result<ResolveReport> {
     let path = request.input.stage.as_path();
-    atomic::refuse_overwriting_input(&request.output, &[path])?;
+    super::refuse_overwriting_inputs(&request.output, &[path])?;
     let bridge = bridge::get("resolve")?;
     let stage = bridge.read_rig_stage(path, request.input.frames, BlendShapeData::UnlessModelled)?;
     let model = stored_model(&stage, path)?

@@ -3,7 +3,7 @@
 //! it loads; without one (the bare Rust binary), every path that needs it says so.
 //! Point caches are read through `formats::register_external_reader`; everything else is here.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::error::{Error, Result};
@@ -31,6 +31,9 @@ pub trait Bridge: Send + Sync {
     /// of `frames` (first, last), or of the stage's range. A range of a stage with a detail model
     /// starts `history_frames` early, at the frames the model looks back on.
     fn read_rig_stage(&self, path: &Path, frames: Option<(f64, f64)>, shapes: BlendShapeData) -> Result<RigStage>;
+    /// Every file the USD stage at `path` composes (the layer itself, sublayers, references,
+    /// payloads, the assets they name), resolved.
+    fn composed_files(&self, path: &Path) -> Result<Vec<PathBuf>>;
     /// Writes a point cache that Rust does not write itself (USD, Alembic), with an optional
     /// per-frame confidence.
     fn write_point_cache(&self, anim: &MeshAnimation, path: &Path, confidence: Option<&[f64]>) -> Result<()>;

@@ -2,7 +2,7 @@
 //! caches that go through pxr and alembic3d, seen from Rust. This file only converts `RigStage`
 //! to and from the rig dict of python/skelcache/usd/__init__.py.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use numpy::ndarray::{Array2, Array3, Array4};
 use numpy::IntoPyArray;
@@ -278,6 +278,13 @@ impl Bridge for PyBridge {
             };
             let value = call(py, &self.0, "read_rig_stage", path, (path.display().to_string(), frames, shapes))?;
             rig_stage_from_dict(&value, path)
+        })
+    }
+
+    fn composed_files(&self, path: &Path) -> Result<Vec<PathBuf>> {
+        Python::attach(|py| {
+            let files = call(py, &self.0, "composed_files", path, (path.display().to_string(),))?;
+            files.extract::<Vec<PathBuf>>().map_err(|_| Error::format(path, None, "the stage's layer list is not a list of paths"))
         })
     }
 

@@ -15,6 +15,19 @@ from .point_cache import _open_stage
 from .rig_stage import local_transforms, _gf_matrices
 
 
+def composed_files(path: str | Path) -> list[str]:
+    """Every file the stage at `path` composes: its layer, sublayers, references, payloads and the
+    assets they name, resolved. A command reading the stage must not write over any of them."""
+    from pxr import UsdUtils
+
+    try:
+        layers, assets, _unresolved = UsdUtils.ComputeAllDependencies(str(path))
+    except Exception:  # an unreadable stage: reading it reports the error with its line
+        return [str(path)]
+    files = [layer.realPath for layer in layers if layer.realPath]
+    return [str(path), *files, *(a for a in assets if a)]
+
+
 def _animation_path(stage, path: Path):
     from pxr import Usd, UsdSkel
 
