@@ -18,13 +18,36 @@ Formats read here and not in Rust register themselves with the native module on 
 from __future__ import annotations
 
 import os
-from typing import Any, Optional, TypedDict
+import sys
 
-import numpy as np
-import numpy.typing as npt
 
-from . import _native
-from ._native import SkelcacheError
+def _stop_quietly_while_starting() -> None:
+    """The console script stops on SIGINT / SIGTERM as the binary does (exit 130 / 143, one line),
+    also while Python is still importing, before the native command line takes the signals over
+    (src/cli/signals.rs). Nothing is written yet then, so there is nothing to remove."""
+    import signal
+
+    def stop(signum, _frame):
+        name = "interrupted (SIGINT)" if signum == signal.SIGINT else "terminated (SIGTERM)"
+        os.write(2, f"\nskelcache: {name}: unfinished outputs removed\n".encode())
+        os._exit(128 + signum)
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+
+
+# Only in the console script's own process: the `skelcache` script, or python -m skelcache (argv[0] is
+# "-m" while runpy imports the package).
+if os.path.basename(sys.argv[0]) in ("skelcache", "-m") and __name__ == "skelcache":
+    _stop_quietly_while_starting()
+
+from typing import Any, Optional, TypedDict  # noqa: E402
+
+import numpy as np  # noqa: E402
+import numpy.typing as npt  # noqa: E402
+
+from . import _native  # noqa: E402
+from ._native import SkelcacheError  # noqa: E402
 
 __all__ = [
     "Animation",
@@ -105,7 +128,10 @@ def _read_usd(path: str, options: dict[str, Any]) -> dict[str, Any]:
         if (e.name or "").startswith("pxr"):
             raise SkelcacheError(f"{path}: reading USD needs usd-core (pip install usd-core): {e}") from None
         raise SkelcacheError(f"{path}: this installation of skelcache has no USD reader ({e})") from None
-    return read_point_cache(path, prim=options.get("prim"))
+    from .bridge import pxr_diagnostics
+
+    with pxr_diagnostics():
+        return read_point_cache(path, prim=options.get("prim"))
 
 
 def _register_readers() -> None:

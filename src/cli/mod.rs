@@ -8,6 +8,7 @@ mod fit_pose;
 mod info;
 pub(crate) mod options;
 mod resolve;
+pub mod signals;
 mod synth;
 mod validate;
 
@@ -60,7 +61,7 @@ pub struct InputArgs {
     #[arg(long)]
     pub topology: Option<PathBuf>,
     /// Sampling rate for glTF animations (default: the clip's own key rate, else 30).
-    #[arg(long)]
+    #[arg(long, value_parser = options::positive, allow_hyphen_values = true)]
     pub fps: Option<f64>,
     /// glTF animation clip, by name (default: the first).
     #[arg(long)]
@@ -96,7 +97,7 @@ pub struct StageFramesArgs {
     /// The rig stage with any edits composed in (open the top layer).
     pub stage: PathBuf,
     /// Time codes to evaluate, FIRST:LAST (default: the stage's range).
-    #[arg(long, value_parser = parse_frames)]
+    #[arg(long, value_parser = parse_frames, allow_hyphen_values = true)]
     pub frames: Option<(f64, f64)>,
 }
 

@@ -422,9 +422,32 @@ fn register_bridge(bridge: Bound<'_, PyAny>) -> PyResult<()> {
     Ok(())
 }
 
-/// Runs the skelcache command line (`argv[0]` is the program name) and returns its exit code.
+/// Tracks a temporary that Python writes (pxr, Alembic), so that a stop by a signal removes it.
 #[pyfunction]
-fn run_cli(py: Python<'_>, argv: Vec<String>) -> i32 {
+fn track_temporary(path: PathBuf) {
+    crate::formats::atomic::track(path, false);
+}
+
+/// Renames a tracked temporary into place (under the lock a stop takes), or with `target` None
+/// forgets it (already removed).
+#[pyfunction]
+#[pyo3(signature = (path, target=None))]
+fn finish_temporary(path: PathBuf, target: Option<PathBuf>) -> PyResult<()> {
+    let renamed = match &target {
+        Some(target) => crate::formats::atomic::commit(|| std::fs::rename(&path, target)),
+        None => Ok(()),
+    };
+    crate::formats::atomic::untrack(&path);
+    renamed.map_err(|e| pyo3::exceptions::PyOSError::new_err(format!("{}: {e}", target.unwrap_or(path).display())))
+}
+
+/// Runs the skelcache command line (`argv[0]` is the program name) and returns its exit code.
+/// Arguments are OS strings: a path that is not UTF-8 (Python's surrogate escapes) passes through.
+#[pyfunction]
+fn run_cli(py: Python<'_>, argv: Vec<std::ffi::OsString>) -> i32 {
+    // The console script is a process of its own: Unix pipe and signal behaviour, as the binary.
+    crate::cli::signals::quiet_on_closed_pipe();
+    crate::cli::signals::stop_on_signals();
     py.detach(|| {
         let code = match catch_unwind(AssertUnwindSafe(|| crate::cli::run(argv))) {
             Ok(code) => code,
@@ -450,6 +473,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(register_bridge, m)?)?;
     m.add_function(wrap_pyfunction!(frame_bounds, m)?)?;
     m.add_function(wrap_pyfunction!(run_cli, m)?)?;
+    m.add_function(wrap_pyfunction!(track_temporary, m)?)?;
+    m.add_function(wrap_pyfunction!(finish_temporary, m)?)?;
     m.add_function(wrap_pyfunction!(flows::convert, m)?)?;
     m.add_function(wrap_pyfunction!(flows::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(flows::bake, m)?)?;
