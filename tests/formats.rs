@@ -254,7 +254,8 @@ fn write_frame(dir: &Path, name: &str, x: f32, vertices: usize) {
 #[test]
 fn obj_frames_are_ordered_by_number_not_name() {
     let dir = tempfile::tempdir().unwrap();
-    for (name, x) in [("take2_frame_10.obj", 10.0), ("take2_frame_2.obj", 2.0), ("take2_frame_1.obj", 1.0), ("take2_frame_100.obj", 100.0)] {
+    // By name, 10 and 11 come before 8 and 9.
+    for (name, x) in [("take2_frame_10.obj", 10.0), ("take2_frame_9.obj", 9.0), ("take2_frame_8.obj", 8.0), ("take2_frame_11.obj", 11.0)] {
         write_frame(dir.path(), name, x, 3);
     }
     fs::write(dir.path().join("notes.txt"), "not a frame").unwrap();
@@ -262,8 +263,8 @@ fn obj_frames_are_ordered_by_number_not_name() {
     for input in [dir.path().to_path_buf(), pattern] {
         let anim = formats::read(&input, &ReadOptions::default()).unwrap();
         let xs: Vec<f32> = (0..anim.frame_count()).map(|f| anim.frame(f)[0][0]).collect();
-        assert_eq!(xs, [1.0, 2.0, 10.0, 100.0], "order read from {}", input.display());
-        assert_eq!(anim.start_frame, 1.0);
+        assert_eq!(xs, [8.0, 9.0, 10.0, 11.0], "order read from {}", input.display());
+        assert_eq!(anim.start_frame, 8.0);
     }
 }
 

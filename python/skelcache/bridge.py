@@ -7,24 +7,64 @@ that needs it runs, so the package imports without usd-core."""
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 
+@contextmanager
+def pxr_diagnostics():
+    """pxr's warnings as skelcache's: collected while a bridge call runs (pxr would print each as
+    lines of its own), then one `skelcache: warning: pxr: ...` line per distinct message when the
+    call succeeds. A failing call's error says what is wrong; its warnings are dropped."""
+    try:
+        from pxr import UsdUtils
+    except ImportError:  # an Alembic-only installation
+        yield
+        return
+    delegate = UsdUtils.CoalescingDiagnosticDelegate()
+    yield
+    messages = list(dict.fromkeys(d.commentary.strip() for d in delegate.TakeUncoalescedDiagnostics() if d.commentary.strip()))
+    for message in messages[:5]:
+        print(f"skelcache: warning: pxr: {message}", file=sys.stderr)
+    if len(messages) > 5:
+        print(f"skelcache: warning: pxr: and {len(messages) - 5} more", file=sys.stderr)
+    sys.stderr.flush()
+
+
+def _collecting_pxr_diagnostics(method):
+    @functools.wraps(method)
+    def wrapped(*args, **kwargs):
+        with pxr_diagnostics():
+            return method(*args, **kwargs)
+
+    return wrapped
+
+
 class Bridge:
+    @_collecting_pxr_diagnostics
     def write_rig_stage(self, path: str, rig: dict) -> dict:
         from .usd.rig_stage import write_rig_stage_parts
 
         return write_rig_stage_parts(path, rig)
 
+    @_collecting_pxr_diagnostics
     def read_rig_stage(self, path: str, frames, blend_shapes: str = "always") -> dict:
         from .usd.rig_read import read_rig_stage
 
         return read_rig_stage(path, tuple(frames) if frames is not None else None, blend_shapes)
 
+    @_collecting_pxr_diagnostics
+    def composed_files(self, path: str) -> list:
+        from .usd.layers import composed_files
+
+        return composed_files(path)
+
+    @_collecting_pxr_diagnostics
     def write_point_cache(self, path: str, animation: dict, confidence) -> None:
         suffix = Path(path).suffix.lower()
         conf = None if confidence is None else np.asarray(confidence, dtype=np.float64)
@@ -37,16 +77,19 @@ class Bridge:
 
             write_point_cache_stage(path, animation, confidence=conf)
 
+    @_collecting_pxr_diagnostics
     def write_shape_weights_layer(self, rig: str, out: str, times, weights) -> None:
         from .usd.layers import write_shape_weights_layer
 
         write_shape_weights_layer(rig, out, list(times), np.asarray(weights, dtype=np.float32))
 
+    @_collecting_pxr_diagnostics
     def write_animation_layer(self, rig: str, out: str, stage: dict) -> None:
         from .usd.layers import write_animation_layer
 
         write_animation_layer(rig, out, stage)
 
+    @_collecting_pxr_diagnostics
     def validate(self, path: str, as_json: bool) -> int:
         from .usd.validate import format_report, validate_stage
 

@@ -16,7 +16,7 @@ pub struct FitArgs {
     #[arg(long, default_value_t = FitOptions::default().bones)]
     pub bones: usize,
     /// Add bones until the RMS error is this percentage of the diagonal (at most --bones).
-    #[arg(long)]
+    #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     pub target_error: Option<f64>,
     /// Most influences per vertex.
     #[arg(long, default_value_t = FitOptions::default().influences)]
@@ -45,6 +45,14 @@ fn non_negative(text: &str) -> std::result::Result<f64, String> {
     match text.trim().parse::<f64>() {
         Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
         _ => Err(format!("{text:?} is not a number >= 0")),
+    }
+}
+
+/// A finite number > 0 (a frame rate, an error target).
+pub(crate) fn positive(text: &str) -> std::result::Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("{text:?} is not a number > 0")),
     }
 }
 

@@ -153,18 +153,40 @@ pub(crate) fn check_read(anim: &MeshAnimation, path: &Path) -> Result<()> {
 /// Writes a point cache in the format of `path`, atomically.
 /// A path without an extension that does not exist yet names the folder of a new OBJ sequence.
 pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
-    let format = if path.extension().is_none() && !path.exists() { Format::ObjSequence } else { Format::of_path(path)? };
-    match format {
+    match output_format(path)? {
         Format::ObjSequence => obj::write_sequence(anim, path),
         Format::Pc2 => pc2::write(anim, path),
         Format::Mdd => mdd::write(anim, path),
-        Format::Gltf if extension(path) == "glb" => glb_write::write_morph_animation(anim, path),
+        Format::Gltf => glb_write::write_morph_animation(anim, path),
         Format::Vat => vat::write(anim, path),
-        Format::Usd | Format::Alembic => bridge::get(&format!("writing {}", path.display()))?.write_point_cache(anim, path, None),
-        other => Err(Error::usage(format!(
-            "{}: writing {} point caches is not supported by this build",
-            path.display(),
-            other.name()
+        format @ (Format::Usd | Format::Alembic) => bridge::get(&format!("writing {} ({})", path.display(), format.name()))?.write_point_cache(anim, path, None),
+    }
+}
+
+/// The format `write` gives `path`, checked before any work: a path without an extension is an
+/// OBJ sequence folder; a path with one is that format, and must not be an existing folder.
+pub fn output_format(path: &Path) -> Result<Format> {
+    let ext = extension(path);
+    if ext.is_empty() {
+        return if path.exists() && !path.is_dir() {
+            Err(Error::usage(format!("{}: a file without an extension; an OBJ sequence is written as a folder (or give .pc2, .mdd, .glb, .abc, .usd, .usda, .usdc, .exr)", path.display())))
+        } else {
+            Ok(Format::ObjSequence)
+        };
+    }
+    if path.is_dir() {
+        return Err(Error::usage(format!("{} is an existing folder: give a file name, or a folder name without an extension for an OBJ sequence", path.display())));
+    }
+    match ext.as_str() {
+        "pc2" => Ok(Format::Pc2),
+        "mdd" => Ok(Format::Mdd),
+        "glb" => Ok(Format::Gltf),
+        "abc" => Ok(Format::Alembic),
+        "usd" | "usda" | "usdc" => Ok(Format::Usd),
+        "exr" => Ok(Format::Vat),
+        _ => Err(Error::usage(format!(
+            "{}: skelcache writes point caches as .pc2, .mdd, .glb, .abc, .usd, .usda, .usdc, .exr (vertex animation texture) or an OBJ sequence folder (no extension)",
+            path.display()
         ))),
     }
 }

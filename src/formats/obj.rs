@@ -232,6 +232,22 @@ fn sequence_files(path: &Path) -> Result<Vec<(u64, PathBuf)>> {
             )));
         }
     }
+    // Frames are read one per time step: a gap would shift every later frame earlier in time.
+    // A constant step (every other frame rendered) is a sequence; a changing one is a hole.
+    if let [first, second, ..] = numbered.as_slice() {
+        let step = second.0 - first.0;
+        if let Some(pair) = numbered.windows(2).find(|p| p[1].0 - p[0].0 != step) {
+            return Err(Error::usage(format!(
+                "{}: the frame numbers step by {step} up to {} ({}), then by {} to {} ({}): a frame is missing, and every later frame would shift in time; fill the gap or read the parts separately",
+                sequence_name(path, &first.1),
+                pair[0].0,
+                pair[0].1.display(),
+                pair[1].0 - pair[0].0,
+                pair[1].0,
+                pair[1].1.display()
+            )));
+        }
+    }
     Ok(numbered)
 }
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UsdInputError
+from .errors import UsdInputError, pxr_reason
 
 
 def _open_stage(path: Path):
@@ -18,7 +18,7 @@ def _open_stage(path: Path):
     try:
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
-        raise UsdInputError(f"{path}: pxr cannot open this stage: {str(e).strip().splitlines()[-1]}") from None
+        raise UsdInputError(f"{path}: pxr cannot open this stage: {pxr_reason(e)}") from None
     if stage is None:
         raise UsdInputError(f"{path}: pxr cannot open this stage")
     return stage

@@ -32,19 +32,27 @@ def _parents_of(joint_paths) -> list[int]:
     return parents
 
 
-def frame_times(stage, frames: tuple[float, float] | None, sampled: list[float]) -> list[float]:
-    """Time codes to evaluate: every whole time code of --frames A:B, else of the root layer's range,
-    else (an override layer that authors no range) of the `sampled` animation's range."""
-    if frames is not None:
-        start, end = frames
-    elif stage.HasAuthoredTimeCodeRange():
-        start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+def frame_times(stage, frames: tuple[float, float] | None, sampled: list[float], history: int = 0) -> list[float]:
+    """Time codes to evaluate: every whole time code of --frames A:B (inside the stage's range),
+    else of the root layer's range, else (an override layer that authors no range) of the `sampled`
+    animation's range; `history` more before a --frames range (the detail model's look-back)."""
+    name = stage.GetRootLayer().identifier
+    if stage.HasAuthoredTimeCodeRange():
+        available = (stage.GetStartTimeCode(), stage.GetEndTimeCode())
     elif sampled:
-        start, end = min(sampled), max(sampled)
+        available = (min(sampled), max(sampled))
+    elif frames is not None:
+        available = frames  # a rest pose only: any range holds it
     else:
-        raise UsdInputError(f"{stage.GetRootLayer().identifier}: neither a time code range nor animation samples; give --frames A:B")
-    if end < start:
-        raise UsdInputError(f"frame range {start}:{end} is empty")
+        raise UsdInputError(f"{name}: neither a time code range nor animation samples; give --frames A:B")
+    start, end = frames if frames is not None else available
+    if not (np.isfinite(start) and np.isfinite(end)) or end < start:
+        raise UsdInputError(f"--frames {start:g}:{end:g} is not a range of frames (give A:B with A <= B)")
+    # Past the stage's range UsdSkel holds the last sample: a bake there would be frames of nothing new.
+    if start < available[0] - 1e-9 or end > available[1] + 1e-9:
+        raise UsdInputError(f"--frames {start:g}:{end:g} is outside {name}'s frames {available[0]:g}:{available[1]:g}")
+    if frames is not None:
+        start -= history
     return [start + k for k in range(int(np.floor(end - start + 1e-9)) + 1)]
 
 
@@ -90,9 +98,7 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     # A range's first frame is predicted from the frames before it (the model's feature history):
     # those are read too, and counted in "history_frames".
     history_frames = max(int(detail_model["history"]) - 1, 0) if frames is not None and modelled else 0
-    if history_frames:
-        frames = (frames[0] - history_frames, frames[1])
-    times = frame_times(stage, frames, list(anim_query.GetJointTransformTimeSamples()) if anim_query else [])
+    times = frame_times(stage, frames, list(anim_query.GetJointTransformTimeSamples()) if anim_query else [], history_frames)
     world = np.stack([_column_vector(skel_query.ComputeJointSkelTransforms(t)) for t in times])
     indices, weights = skinning.ComputeVaryingJointInfluences(len(mesh.GetPointsAttr().Get()), Usd.TimeCode.Default())
     influences = skinning.GetNumInfluencesPerComponent()

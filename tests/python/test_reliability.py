@@ -1,0 +1,263 @@
+"""Nothing lost, nothing wrong with exit 0 (issue 18): outputs never replace a file a stage reads,
+frame ranges stay inside the stage, a stop by a signal leaves neither temporaries nor a final file,
+and every refusal is one line that names what is wrong."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, console_script, run, rust_binary
+
+SMALL = ROOT / "fixtures" / "synth_small"
+CACHE, MESH, TRUTH = SMALL / "character.pc2", SMALL / "character.obj", SMALL / "truth.json"
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def one_error_line(result, *words):
+    assert result.returncode == 1, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("skelcache: error: "), result.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+    assert "Traceback" not in result.stderr
+    return lines[0]
+
+
+def leftovers(folder: Path) -> list[str]:
+    """Hidden temporaries (ours: `.NAME.tmp-PID...`, and anything a writer put beside them)."""
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+@pytest.fixture(scope="module")
+def cli():
+    return console_script()
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory, cli) -> Path:
+    folder = tmp_path_factory.mktemp("reliability")
+    out = folder / "rig.usda"
+    result = run(cli, "--quiet", "convert", str(CACHE), "--topology", str(MESH), "--skeleton", str(TRUTH), "-o", str(out))
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+# 1. An input is never overwritten through a stage's layers.
+
+
+@pytest.mark.parametrize("arc", ["sublayer", "reference", "payload"])
+@pytest.mark.parametrize("command", ["bake", "resolve"])
+def test_a_layer_the_stage_composes_is_an_input(cli, rig, tmp_path, arc, command):
+    local = tmp_path / "rig.usda"
+    local.write_bytes(rig.read_bytes())
+    before = digest(local)
+    edit = tmp_path / "edit.usda"
+    if arc == "sublayer":
+        edit.write_text("#usda 1.0\n(\n    subLayers = [@./rig.usda@]\n)\n")
+    else:
+        keyword = {"reference": "references", "payload": "payload"}[arc]
+        edit.write_text(f'#usda 1.0\n\ndef "Character" (\n    prepend {keyword} = @./rig.usda@\n)\n{{\n}}\n')
+    result = run(cli, "--quiet", command, str(edit), "-o", str(local))
+    one_error_line(result, "refusing to write", str(local))
+    assert digest(local) == before
+
+
+def test_a_hard_link_to_the_rig_is_the_rig(cli, rig, tmp_path):
+    local = tmp_path / "rig.usda"
+    local.write_bytes(rig.read_bytes())
+    before = digest(local)
+    os.link(local, tmp_path / "alias.usda")
+    one_error_line(run(cli, "--quiet", "bake", str(local), "-o", str(tmp_path / "alias.usda")), "refusing to write")
+    (tmp_path / "link.usda").symlink_to(local)
+    one_error_line(run(cli, "--quiet", "bake", str(tmp_path / "link.usda"), "-o", str(local)), "refusing to write")
+    assert digest(local) == before
+
+
+# 5. --frames inside the stage's range.
+
+
+@pytest.mark.parametrize("frames", ["0:99999", "1e9:2e9", "-50:3"])
+def test_frames_outside_the_stage_are_refused_before_any_work(cli, rig, tmp_path, frames):
+    out = tmp_path / "out.pc2"
+    start = time.monotonic()
+    result = run(cli, "--quiet", "bake", str(rig), "--frames", frames, "-o", str(out))
+    one_error_line(result, "--frames", "outside", rig.name)
+    assert not out.exists() and time.monotonic() - start < 60
+
+
+def test_frames_inside_the_stage_bake_exactly_those_frames(cli, rig, tmp_path):
+    out = tmp_path / "out.pc2"
+    result = run(cli, "--quiet", "bake", str(rig), "--frames", "3:7", "-o", str(out))
+    assert result.returncode == 0, result.stderr
+    samples = np.frombuffer(out.read_bytes()[28:32], dtype="<i4")[0]
+    assert samples == 5
+
+
+# 6. Signals: stop, remove the temporaries, 130 / 143, nothing under the final name.
+
+
+def start_and_stop(command: list[str], folder: Path, output: Path, sig: int, after: float):
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=folder)
+    time.sleep(after)
+    finished_early = process.poll() is not None
+    if not finished_early:
+        process.send_signal(sig)
+    _, stderr = process.communicate(timeout=120)
+    return finished_early, process.returncode, stderr
+
+
+@pytest.fixture(scope="module")
+def long_rig(tmp_path_factory, cli) -> Path:
+    """A rig with enough frames that a bake to USD takes a few seconds (the stop must land inside it)."""
+    folder = tmp_path_factory.mktemp("long")
+    synth = folder / "synth"
+    assert run(cli, "--quiet", "synth", "--out", str(synth), "--frames", "240").returncode == 0
+    out = folder / "rig.usdc"
+    result = run(cli, "--quiet", "convert", str(synth / "character.pc2"), "--topology", str(synth / "character.obj"),
+                 "--skeleton", str(synth / "truth.json"), "--model", "linear", "-o", str(out))
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+def shape(path: Path):
+    """What a whole output looks like: a file's size, a folder's names and sizes."""
+    if path.is_dir():
+        return sorted((p.name, p.stat().st_size) for p in path.iterdir())
+    return path.stat().st_size
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("output", ["baked.usdc", "baked.abc", "baked.pc2", "baked.glb", "baked_frames"])
+def test_a_stopped_bake_leaves_nothing_unfinished(cli, long_rig, tmp_path, sig, code, output):
+    reference = tmp_path / "reference" / output
+    reference.parent.mkdir()
+    assert run(cli, "--quiet", "bake", str(long_rig), "-o", str(reference)).returncode == 0
+    work = tmp_path / "work"
+    work.mkdir()
+    target = work / output
+    stops = 0
+    for after in (0.2, 0.6, 1.0):
+        early, returncode, stderr = start_and_stop([*cli, "--quiet", "bake", str(long_rig), "-o", str(target)], work, target, sig, after)
+        if early:
+            break  # the bake beat the signal: later points would too
+        stops += 1
+        assert returncode == code, stderr
+        assert "Traceback" not in stderr and "internal error" not in stderr, stderr
+        assert leftovers(work) == [], f"temporaries left after a stop at {after} s"
+        # A stop after the output was renamed into place finds it whole; before, absent.
+        if target.exists():
+            assert shape(target) == shape(reference), f"a partial {output} after a stop at {after} s"
+            subprocess.run(["rm", "-rf", str(target)], check=True)
+    assert stops >= 1, "every bake finished before the first signal: make the rig longer"
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_stopped_resolve_and_the_rust_binary_leave_nothing(cli, long_rig, tmp_path, sig, code):
+    layer = tmp_path / "weights.usda"
+    early, returncode, stderr = start_and_stop([*cli, "--quiet", "resolve", str(long_rig), "-o", str(layer)], tmp_path, layer, sig, 1.0)
+    if not early:
+        assert returncode == code, stderr
+        assert not layer.exists() and leftovers(tmp_path) == []
+    pc2 = tmp_path / "binary.pc2"
+    early, returncode, stderr = start_and_stop([str(rust_binary()), "--quiet", "synth", "--out", str(tmp_path / "synth"), "--frames", "2000"], tmp_path, pc2, sig, 1.0)
+    assert not early and returncode == code, stderr
+    assert not (tmp_path / "synth").exists() and leftovers(tmp_path) == []
+
+
+def test_a_closed_pipe_ends_the_console_script_quietly(cli):
+    process = subprocess.Popen([*cli, "--help"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.close()  # the reader went away (`skelcache ... | head -0`)
+    _, stderr = process.communicate(timeout=60)
+    assert b"internal error" not in stderr and b"Traceback" not in stderr
+
+
+# 7. Messages that help.
+
+
+def test_a_path_that_is_not_utf8_is_named(cli, tmp_path):
+    name = os.fsdecode(b"shot_\xff.pc2")
+    path = tmp_path / name
+    path.write_bytes(b"POINTCACHE2\0")  # a truncated header
+    result = run(cli, "info", str(path))
+    line = one_error_line(result)
+    assert "shot_" in line and "codec" not in line
+
+
+def test_a_usda_syntax_error_keeps_pxrs_line_and_column(cli, tmp_path):
+    path = tmp_path / "broken.usda"
+    path.write_text('#usda 1.0\ndef Mesh "m" {\n    int x = \n}\n')
+    line = one_error_line(run(cli, "info", str(path)), "broken.usda")
+    assert "broken.usda:4:" in line or "broken.usda:3:" in line, line
+
+
+def test_a_missing_or_read_only_output_folder_is_named(cli, rig, tmp_path):
+    missing = tmp_path / "no" / "such" / "out.usdc"
+    line = one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(missing)), "does not exist")
+    assert str(missing.parent) in line and ".tmp-" not in line
+    line = one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(tmp_path / "no" / "out.pc2")), "does not exist")
+    assert ".tmp-" not in line
+    if os.geteuid() == 0:
+        pytest.skip("root writes into read-only folders")
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        line = one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(locked / "out.usdc")), "out.usdc")
+        assert "ermission" in line
+    finally:
+        locked.chmod(0o700)
+
+
+# 8. Minor.
+
+
+def test_an_obj_sequence_with_a_hole_is_refused(cli, tmp_path):
+    folder = tmp_path / "seq"
+    folder.mkdir()
+    triangle = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+    for frame in (1, 2, 3, 5, 6):
+        (folder / f"shot.{frame:04d}.obj").write_text(triangle)
+    one_error_line(run(cli, "info", str(folder)), "missing", "shot.0003.obj", "shot.0005.obj")
+    # A constant step is a sequence (every other frame rendered).
+    for frame in (3, 5):
+        (folder / f"shot.{frame:04d}.obj").unlink()
+    (folder / "shot.0002.obj").rename(folder / "shot.0004.obj")
+    for frame in (1, 6):
+        (folder / f"shot.{frame:04d}.obj").unlink()
+    (folder / "shot.0008.obj").write_text(triangle)
+    assert run(cli, "info", str(folder)).returncode == 0
+
+
+@pytest.mark.parametrize("flags,words", [
+    (["--target-error", "nan"], ["--target-error", "nan"]),
+    (["--target-error", "-1"], ["--target-error"]),
+    (["--fps", "-24"], ["--fps", "-24"]),
+    (["--fps", "0"], ["--fps"]),
+])
+def test_numbers_that_mean_nothing_are_refused_by_name(cli, flags, words):
+    result = run(cli, "evaluate", str(CACHE), "--topology", str(MESH), *flags)
+    assert result.returncode == 2, result.stderr
+    for word in words:
+        assert word in result.stderr
+
+
+def test_a_bad_output_is_refused_before_the_bake(cli, rig, tmp_path):
+    start = time.monotonic()
+    one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(tmp_path / "out.xyz")), "out.xyz", ".pc2")
+    folder = tmp_path / "out.pc2"
+    folder.mkdir()
+    one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(folder)), "existing folder")
+    assert list(folder.iterdir()) == []
+    assert time.monotonic() - start < 30
