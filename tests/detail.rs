@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, Rotation3, Translation3, Vector3};
 use skelcache::detail::features::{joint_features, FeatureSpec, RotationRepresentation};
 use skelcache::detail::gp::{gp_objective, GpRegression};
 use skelcache::detail::gp_likelihood::{gp_negative_log_likelihood, GramTargets};
-use skelcache::detail::io::{model_from_bytes, model_to_bytes, read_model, read_model_for_rig, write_model, BasisStorage};
+use skelcache::detail::io::{model_from_bytes, model_layout, model_to_bytes, read_model, read_model_for_rig, write_model, BasisStorage};
 use skelcache::detail::kernel::{squared_distances, Linear, Rbf};
 use skelcache::detail::linear::Ridge;
 use skelcache::detail::pca::{fit_pca, BasisSize};
@@ -644,6 +644,14 @@ fn model_files_round_trip_exactly_and_bad_ones_are_refused() {
     assert!(e.contains("truncated"), "{e}");
     let e = model_from_bytes(b"not a model at all, just text", p, None).unwrap_err().to_string();
     assert!(e.contains("SKDETAIL"), "{e}");
+    // The layout a stage's payload is checked by before its blend shapes are read comes from the
+    // same parser, and refuses what it refuses.
+    let layout = model_layout(&in_stage, p).unwrap();
+    assert_eq!((layout.vertex_count, layout.shape_count, layout.kind, layout.history), (model.vertex_count, model.basis.component_count() + 1, ModelKind::Gp, model.features.history));
+    assert!(layout.joint_names == model.joint_names && layout.storage == BasisStorage::BlendShapes);
+    for bad in [&corrupt[..], &bytes[..bytes.len() - 100], b"not a model at all, just text"] {
+        assert_eq!(model_layout(bad, p).unwrap_err().to_string(), model_from_bytes(bad, p, None).unwrap_err().to_string());
+    }
     // Another version is refused by number, versions 1 and 2 with the way out.
     for (version, expected) in [(9u32, "version 9"), (1, "convert the input again"), (2, "convert the input again")] {
         let mut other = bytes.clone();

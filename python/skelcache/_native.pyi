@@ -95,3 +95,8 @@ def register_bridge(bridge: Any) -> None:
 
 def frame_bounds(positions: np.ndarray) -> np.ndarray:
     """Per-frame bounds (F, 2, 3) [min, max] of positions (F, V, 3) float32."""
+
+def model_layout(payload: bytes, source: str) -> dict[str, Any]:
+    """The layout of a detail model's bytes (a stage's skelcache:payload), read by the parser a bake
+    uses: vertex_count, joint_names, model_type, history, shape_count (shape 0 included) and
+    basis_in_blend_shapes. A corrupt payload raises SkelcacheError naming `source` and the byte."""

@@ -335,9 +335,39 @@ fn checked_payload<'a>(bytes: &'a [u8], path: &Path) -> Result<&'a [u8]> {
     Ok(payload)
 }
 
-/// The basis: its sizes and weight map from the payload, its shapes inline or from `shapes`.
-fn read_basis(r: &mut Reader<'_>, vertex_count: usize, shapes: Option<&[Vec<[f32; 3]>]>) -> Result<ShapeBasis> {
-    let path = r.path;
+/// A basis as a payload holds it: inline, or kept in the rig stage's blend shapes (its sizes and
+/// weight map only).
+enum StoredBasis {
+    Inline(ShapeBasis),
+    InBlendShapes { dimension: usize, weight_offset: Vec<f64>, weight_scale: Vec<f64>, singular_values: Vec<f64>, energy_kept: f64 },
+}
+
+impl StoredBasis {
+    fn component_count(&self) -> usize {
+        match self {
+            StoredBasis::Inline(basis) => basis.component_count(),
+            StoredBasis::InBlendShapes { singular_values, .. } => singular_values.len(),
+        }
+    }
+
+    /// The basis, its shapes from `shapes` (shape 0 first, as the stage orders them) when the
+    /// payload keeps them in blend shapes.
+    fn into_shape_basis(self, shapes: Option<&[Vec<[f32; 3]>]>, vertex_count: usize, path: &Path) -> Result<ShapeBasis> {
+        let (dimension, weight_offset, weight_scale, singular_values, energy_kept) = match self {
+            StoredBasis::Inline(basis) => return Ok(basis),
+            StoredBasis::InBlendShapes { dimension, weight_offset, weight_scale, singular_values, energy_kept } => (dimension, weight_offset, weight_scale, singular_values, energy_kept),
+        };
+        let shapes = shapes.ok_or_else(|| Error::format(path, None, "the model's basis is kept in a rig stage's blend shapes: read the model with its stage"))?;
+        let basis = ShapeBasis::from_shapes(shapes, weight_offset, weight_scale, singular_values, energy_kept).map_err(|e| Error::format(path, None, e.to_string()))?;
+        if basis.basis.dimension != dimension {
+            return Err(Error::format(path, None, format!("the blend shapes have {} offsets each, the model was trained for {vertex_count} vertices", basis.basis.dimension / 3)));
+        }
+        Ok(basis)
+    }
+}
+
+/// The basis: its sizes and weight map from the payload, its shapes inline or left in the stage.
+fn read_basis(r: &mut Reader<'_>, vertex_count: usize) -> Result<StoredBasis> {
     let at_basis = r.at;
     let dimension = r.u64("basis dimension")?;
     let singular_values = r.f64s("basis singular values")?;
@@ -358,16 +388,9 @@ fn read_basis(r: &mut Reader<'_>, vertex_count: usize, shapes: Option<&[Vec<[f32
                 r.at = at_inline;
                 return r.fail(format!("the inline basis does not hold {k} components of {vertex_count} vertices"));
             }
-            ShapeBasis { basis: PcaBasis { dimension, mean, components, singular_values, energy_kept }, weight_offset, weight_scale }
+            StoredBasis::Inline(ShapeBasis { basis: PcaBasis { dimension, mean, components, singular_values, energy_kept }, weight_offset, weight_scale })
         }
-        0 => {
-            let shapes = shapes.ok_or_else(|| Error::format(path, None, "the model's basis is kept in a rig stage's blend shapes: read the model with its stage"))?;
-            let basis = ShapeBasis::from_shapes(shapes, weight_offset, weight_scale, singular_values, energy_kept).map_err(|e| Error::format(path, None, e.to_string()))?;
-            if basis.basis.dimension != dimension {
-                return Err(Error::format(path, None, format!("the blend shapes have {} offsets each, the model was trained for {vertex_count} vertices", basis.basis.dimension / 3)));
-            }
-            basis
-        }
+        0 => StoredBasis::InBlendShapes { dimension, weight_offset, weight_scale, singular_values, energy_kept },
         c => return r.fail(format!("unknown basis storage code {c}")),
     };
     Ok(basis)
@@ -428,9 +451,53 @@ fn read_regressor(r: &mut Reader<'_>) -> Result<Regressor> {
     Ok(regressor)
 }
 
+/// What a model needs of the rig and the stage it is evaluated on, as its payload says: read by the
+/// parser of `model_from_bytes`, without the basis shapes, so that a stage's payload is checked
+/// (whole: checksum, every size) before its blend shapes are read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelLayout {
+    pub vertex_count: usize,
+    pub joint_names: Vec<String>,
+    pub kind: ModelKind,
+    /// Frames of joint rotations per feature vector.
+    pub history: usize,
+    /// Detail blend shapes the model needs, shape 0 included.
+    pub shape_count: usize,
+    pub storage: BasisStorage,
+}
+
+/// A parsed model file: the model without its basis, and the basis as the file stores it.
+struct StoredModel {
+    model: DetailModel,
+    basis: StoredBasis,
+}
+
 /// Parses model-file bytes; `path` only names the source in messages. A payload whose basis is
 /// kept in blend shapes takes them from `shapes` (shape 0 first, as the stage orders them).
 pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]>]>) -> Result<DetailModel> {
+    let StoredModel { mut model, basis } = parse_model(bytes, path)?;
+    model.basis = basis.into_shape_basis(shapes, model.vertex_count, path)?;
+    Ok(model)
+}
+
+/// The layout of model-file bytes, refused as `model_from_bytes` refuses them short of the
+/// blend shapes themselves.
+pub fn model_layout(bytes: &[u8], path: &Path) -> Result<ModelLayout> {
+    let StoredModel { model, basis } = parse_model(bytes, path)?;
+    Ok(ModelLayout {
+        vertex_count: model.vertex_count,
+        kind: model.kind(),
+        history: model.features.history,
+        shape_count: basis.component_count() + 1,
+        storage: match basis {
+            StoredBasis::Inline(_) => BasisStorage::Inline,
+            StoredBasis::InBlendShapes { .. } => BasisStorage::BlendShapes,
+        },
+        joint_names: model.joint_names,
+    })
+}
+
+fn parse_model(bytes: &[u8], path: &Path) -> Result<StoredModel> {
     let payload = checked_payload(bytes, path)?;
     let mut r = Reader { bytes: payload, at: 0, base: HEADER, path };
     let vertex_count = r.u64("vertex count")?;
@@ -455,7 +522,7 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]
         r.at = at_features;
         return r.fail("feature normalisation: mean and scale differ in length, or the feature spec is empty");
     }
-    let basis = read_basis(&mut r, vertex_count, shapes)?;
+    let basis = read_basis(&mut r, vertex_count)?;
     let k = basis.component_count();
     let training_frames = r.usizes("training frames")?;
     let candidates = r.count(9, "validation count")?;
@@ -483,17 +550,19 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]
     if r.at != payload.len() {
         return r.fail(format!("{} unread bytes after the model", payload.len() - r.at));
     }
-    Ok(DetailModel {
+    let model = DetailModel {
         vertex_count,
         joint_names,
         space,
-        basis,
+        // Empty until the caller sets it from `basis` (inline, or the stage's blend shapes).
+        basis: ShapeBasis { basis: PcaBasis { dimension: 0, mean: Vec::new(), components: Vec::new(), singular_values: Vec::new(), energy_kept: 0.0 }, weight_offset: Vec::new(), weight_scale: Vec::new() },
         features: FeatureSpec { rotation, history },
         normalisation,
         regressor,
         training_frames,
         validation,
-    })
+    };
+    Ok(StoredModel { model, basis })
 }
 
 /// Writes `model` to `path` atomically, its basis inline.

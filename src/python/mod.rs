@@ -422,6 +422,22 @@ fn register_bridge(bridge: Bound<'_, PyAny>) -> PyResult<()> {
     Ok(())
 }
 
+/// The layout of a detail model's bytes (a stage's `skelcache:payload`), read by the parser a bake
+/// uses: vertex_count, joint_names, model_type, history, shape_count (shape 0 included) and
+/// basis_in_blend_shapes. A corrupt payload raises SkelcacheError naming `source` and the byte.
+#[pyfunction]
+fn model_layout<'py>(py: Python<'py>, payload: &[u8], source: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let layout = guarded(|| crate::detail::io::model_layout(payload, &source)).map_err(to_py_err)?;
+    let dict = PyDict::new(py);
+    dict.set_item("vertex_count", layout.vertex_count)?;
+    dict.set_item("joint_names", layout.joint_names)?;
+    dict.set_item("model_type", layout.kind.name())?;
+    dict.set_item("history", layout.history)?;
+    dict.set_item("shape_count", layout.shape_count)?;
+    dict.set_item("basis_in_blend_shapes", layout.storage == crate::detail::io::BasisStorage::BlendShapes)?;
+    Ok(dict)
+}
+
 /// Runs the skelcache command line (`argv[0]` is the program name) and returns its exit code.
 #[pyfunction]
 fn run_cli(py: Python<'_>, argv: Vec<String>) -> i32 {
@@ -449,6 +465,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(register_reader, m)?)?;
     m.add_function(wrap_pyfunction!(register_bridge, m)?)?;
     m.add_function(wrap_pyfunction!(frame_bounds, m)?)?;
+    m.add_function(wrap_pyfunction!(model_layout, m)?)?;
     m.add_function(wrap_pyfunction!(run_cli, m)?)?;
     m.add_function(wrap_pyfunction!(flows::convert, m)?)?;
     m.add_function(wrap_pyfunction!(flows::evaluate, m)?)?;
