@@ -50,3 +50,15 @@ def run(command: list[str], *args: str) -> subprocess.CompletedProcess[str]:
 @pytest.fixture(scope="session")
 def skelcache_cli() -> list[str]:
     return console_script()
+
+
+@pytest.fixture(scope="session")
+def small_rig(tmp_path_factory) -> Path:
+    """The small synthetic character converted (with its own skeleton) to a rig stage with a real
+    detail model: read-only, copy it to edit it."""
+    import skelcache
+
+    small = ROOT / "fixtures" / "synth_small"
+    out = tmp_path_factory.mktemp("small_rig") / "rig.usda"
+    skelcache.convert(small / "character.pc2", out, topology=small / "character.obj", skeleton=small / "truth.json")
+    return out

@@ -1,20 +1,18 @@
 """Each way a rig stage can be broken that UsdValidation lets pass is reported by skelcache's
 validator, on the right prim; the clean rig is clean."""
 
+import shutil
+
 import numpy as np
 import pytest
 
-from numpy_rigs import chain_rig
-from skelcache.usd import write_rig_stage
 from skelcache.usd.validate import validate_stage
 
 
 @pytest.fixture
-def clean_rig(tmp_path):
-    rig = chain_rig(frames=5, joints=3, influences=2, blend_shapes=2)
-    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 2, "payload": b"SKDETAIL-test",
-                           "weight_offset": [0.0, 0.0], "weight_scale": [1.0, 1.0]}
-    return write_rig_stage(tmp_path / "rig.usda", rig)
+def clean_rig(small_rig, tmp_path):
+    """A converted rig with its trained model (the payload is checked as a bake parses it)."""
+    return shutil.copy(small_rig, tmp_path / "rig.usda")
 
 
 def _edit(path, edit):
@@ -54,7 +52,7 @@ def _negative(w):
 
 
 def _scaled(w):
-    w[4:6] *= 0.5
+    w *= 0.5
     return w
 
 
@@ -103,16 +101,16 @@ def _model_basis(stage):
 
 
 def _short_samples(stage):
-    stage.SetEndTimeCode(40)
+    stage.SetEndTimeCode(stage.GetEndTimeCode() + 10)
 
 
 def _nan_translation(stage):
     from pxr import Gf
 
     attr = stage.GetPrimAtPath("/Character/Skeleton/Anim").GetAttribute("translations")
-    value = list(attr.Get(3))
+    value = list(attr.Get(3.0))
     value[1] = Gf.Vec3f(float("nan"), 0, 0)
-    attr.Set(value, 3)
+    attr.Set(value, 3.0)
 
 
 def _old_model(stage):
@@ -121,9 +119,9 @@ def _old_model(stage):
 
 def _shape_weight_beyond_one(stage):
     attr = stage.GetPrimAtPath("/Character/Skeleton/Anim").GetAttribute("blendShapeWeights")
-    value = list(attr.Get(3))
+    value = list(attr.Get(3.0))
     value[1] = -0.4
-    attr.Set(value, 3)
+    attr.Set(value, 3.0)
 
 
 def _dual_quaternion(stage):

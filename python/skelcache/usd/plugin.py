@@ -9,6 +9,8 @@ import os
 from pathlib import Path
 
 DETAIL_MODEL_TYPE = "SkelcacheDetailModel"
+# The relationship by which a converted Mesh names the model that predicts its detail weights.
+DETAIL_MODEL_LINK = "skelcache:detailModel"
 _registered = False
 
 

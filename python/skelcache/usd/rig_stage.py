@@ -13,7 +13,7 @@ import numpy as np
 
 from .._atomic import replacing
 from .errors import UsdInputError
-from .plugin import DETAIL_MODEL_TYPE
+from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
 
 if TYPE_CHECKING:
     from . import DetailModelDict, RigDict
@@ -215,6 +215,9 @@ def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frame
     uniform("skelcache:trainingRmsePct", Sdf.ValueTypeNames.Double, float(model.get("training_rmse_pct", 0.0)))
     prim.CreateRelationship("skelcache:skeleton", custom=False).SetTargets([skeleton.GetPath()])
     prim.CreateRelationship("skelcache:mesh", custom=False).SetTargets([mesh.GetPath()])
+    # The mesh names its model too: a model prim deleted from under its blend shapes is then found
+    # out, instead of a bake keeping their authored weights.
+    mesh.GetPrim().CreateRelationship(DETAIL_MODEL_LINK, custom=True).SetTargets([prim.GetPath()])
     payload = np.frombuffer(bytes(model.get("payload", b"")), dtype=np.uint8)
     uniform("skelcache:payload", Sdf.ValueTypeNames.UCharArray, Vt.UCharArray.FromNumpy(payload))
     return len(payload)

@@ -1,5 +1,8 @@
 """Stage validation: pxr's UsdValidation plus the checks it lets pass (docs/DESIGN.md, "The rig stage").
 
+skelcache's checks are per prim (`PRIM_CHECKS`): `validate_stage` (`skelcache validate`) runs them
+on every prim.
+
 Each problem names its prim and says how to fix it. `validate_stage` never raises for a bad stage;
 an unreadable one gives a single problem of kind "unreadable" (exit code 2)."""
 
@@ -10,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .plugin import DETAIL_MODEL_TYPE
+from .._native import SkelcacheError, model_layout
+from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
 
 WEIGHT_SUM_TOLERANCE = 1e-3
 SINGULAR_DETERMINANT = 1e-12
@@ -69,8 +73,9 @@ def validate_stage(path: str | Path) -> Report:
     if stage is None:
         return Report(str(path), [Problem("/", "unreadable", f"{path}: pxr cannot open it", "check that the file is a USD layer")], readable=False)
     problems = _usd_validation(stage)
-    problems += _skel_problems(stage)
-    problems += _nan_problems(stage)
+    for prim in Usd.PrimRange(stage.GetPseudoRoot()):
+        for check in PRIM_CHECKS.values():
+            problems += check(prim)
     return Report(str(path), problems)
 
 
@@ -112,26 +117,14 @@ def _sample_coverage(stage, attr, prim_path, problems) -> None:
                                 "author samples over the whole range or set the stage's start and end time codes to the sampled range"))
 
 
-def _skel_problems(stage) -> list:
-    from pxr import Usd, UsdGeom, UsdSkel
-
-    problems: list = []
-    for prim in Usd.PrimRange(stage.GetPseudoRoot()):
-        path = str(prim.GetPath())
-        if prim.IsA(UsdSkel.Skeleton):
-            problems += _skeleton_problems(stage, UsdSkel.Skeleton(prim))
-        elif prim.IsA(UsdGeom.Mesh) and prim.HasAPI(UsdSkel.BindingAPI):
-            problems += _bound_mesh_problems(stage, UsdGeom.Mesh(prim))
-        elif prim.GetTypeName() == DETAIL_MODEL_TYPE:
-            problems += _detail_model_problems(stage, prim)
-        if prim.IsA(UsdGeom.Mesh) and not prim.GetAttribute("extent").HasAuthoredValue():
-            problems.append(Problem(path, "missing-extent", "the Mesh has no extent", "author extent (UsdGeom.Boundable.ComputeExtent)", "warning"))
-    return problems
-
-
-def _skeleton_problems(stage, skeleton) -> list:
+def skeleton_problems(prim, with_detail: bool = True) -> list:
+    """A Skeleton's bind and rest transforms, and its SkelAnimation (skel:animationSource), its
+    blend-shape weights unless not `with_detail`."""
     from pxr import UsdSkel
 
+    if not prim.IsA(UsdSkel.Skeleton):
+        return []
+    stage, skeleton = prim.GetStage(), UsdSkel.Skeleton(prim)
     path = str(skeleton.GetPath())
     problems = []
     joints = list(skeleton.GetJointsAttr().Get() or [])
@@ -153,11 +146,11 @@ def _skeleton_problems(stage, skeleton) -> list:
     if rel and rel.GetTargets():
         anim_prim = stage.GetPrimAtPath(rel.GetTargets()[0])
         if anim_prim and anim_prim.IsA(UsdSkel.Animation):
-            problems += _animation_problems(stage, UsdSkel.Animation(anim_prim), joints)
+            problems += _animation_problems(stage, UsdSkel.Animation(anim_prim), joints, with_detail)
     return problems
 
 
-def _animation_problems(stage, anim, skeleton_joints) -> list:
+def _animation_problems(stage, anim, skeleton_joints, with_detail: bool) -> list:
     path = str(anim.GetPath())
     problems = []
     joints = list(anim.GetJointsAttr().Get() or [])
@@ -178,39 +171,57 @@ def _animation_problems(stage, anim, skeleton_joints) -> list:
                                         "author one entry per joint"))
                 break
         _sample_coverage(stage, attr, path, problems)
-    shapes = anim.GetBlendShapesAttr().Get()
-    weights_attr = anim.GetBlendShapeWeightsAttr()
-    for t in weights_attr.GetTimeSamples() or []:
-        value = weights_attr.Get(t)
-        if shapes is not None and value is not None and len(value) != len(shapes):
-            problems.append(Problem(path, "blend-shape-weights-size", f"blendShapeWeights at time {t} has {len(value)} entries for {len(shapes)} blend shapes",
-                                    "author one weight per blend shape"))
-            break
-    _sample_coverage(stage, weights_attr, path, problems)
-    problems += _weight_range_problems(weights_attr, path)
+    if with_detail:
+        weights_attr = anim.GetBlendShapeWeightsAttr()
+        problems += _blend_shape_weight_problems(weights_attr, anim.GetBlendShapesAttr().Get(), path)
+        _sample_coverage(stage, weights_attr, path, problems)
     return problems
 
 
-def _weight_range_problems(weights_attr, path) -> list:
-    """Blend-shape weights outside [0, 1]: a DCC clamps a shape weight to its slider range (Blender:
-    0..1), so it would show other detail than UsdSkel computes."""
+def _blend_shape_weight_problems(weights_attr, shapes, path) -> list:
+    """One pass over the weights' time samples: one weight per blend shape (an error), and weights
+    outside [0, 1] (a warning: a DCC clamps a shape weight to its slider range, Blender 0..1, so it
+    would show other detail than UsdSkel computes)."""
+    problems = []
     outside, first = 0, None
     for t in weights_attr.GetTimeSamples() or []:
-        w = np.asarray(weights_attr.Get(t) or [], dtype=np.float64)
+        value = weights_attr.Get(t)
+        if value is None:
+            continue
+        if shapes is not None and len(value) != len(shapes) and not problems:
+            problems.append(Problem(path, "blend-shape-weights-size", f"blendShapeWeights at time {t} has {len(value)} entries for {len(shapes)} blend shapes",
+                                    "author one weight per blend shape"))
+        w = np.asarray(value, dtype=np.float64)
         bad = np.flatnonzero((w < 0.0) | (w > 1.0))
         if len(bad):
             outside += 1
             if first is None:
                 first = (t, int(bad[0]), float(w[bad[0]]))
     if not outside:
-        return []
+        return problems
     t, k, value = first
-    return [Problem(path, "blend-shape-weight-range",
+    return problems + [Problem(path, "blend-shape-weight-range",
                     f"blendShapeWeights leave [0, 1] at {outside} time sample(s) (first: time {t}, shape {k} = {value:.3f}); DCCs clamp shape weights to their slider range (Blender: 0..1) and would show other detail",
                     "convert the cache again with this skelcache (its weights stay inside [0, 1] over the training motion), or widen the sliders in the DCC", "warning")]
 
 
-def _bound_mesh_problems(stage, mesh) -> list:
+def mesh_problems(prim, with_detail: bool = True, shape_targets: list | None = None) -> list:
+    """A Mesh's extent; a skinned one's binding and weights, and its blend shapes and detail-model
+    link unless not `with_detail`. `shape_targets`: its blend_shape_targets, when the caller has
+    read them already."""
+    from pxr import UsdGeom, UsdSkel
+
+    if not prim.IsA(UsdGeom.Mesh):
+        return []
+    problems = []
+    if not prim.GetAttribute("extent").HasAuthoredValue():
+        problems.append(Problem(str(prim.GetPath()), "missing-extent", "the Mesh has no extent", "author extent (UsdGeom.Boundable.ComputeExtent)", "warning"))
+    if prim.HasAPI(UsdSkel.BindingAPI):
+        problems += _bound_mesh_problems(prim.GetStage(), UsdGeom.Mesh(prim), with_detail, shape_targets)
+    return problems
+
+
+def _bound_mesh_problems(stage, mesh, with_detail: bool, shape_targets: list | None) -> list:
     from pxr import UsdSkel
 
     path = str(mesh.GetPath())
@@ -256,51 +267,85 @@ def _bound_mesh_problems(stage, mesh) -> list:
         problems.append(Problem(path, "dcc-skinning-method",
                                 "the Mesh is skinned by dual quaternions; Blender's USD importer does not read skel:skinningMethod and deforms it by linear blend skinning",
                                 "convert without --dual-quaternion for a rig that opens the same in Blender", "warning"))
-    problems += _blend_shape_problems(stage, mesh, binding, point_count)
+    if with_detail:
+        problems += _blend_shape_problems(mesh, binding, point_count, blend_shape_targets(mesh.GetPrim()) if shape_targets is None else shape_targets)
+        problems += _detail_model_link_problems(stage, mesh)
     return problems
 
 
-def _blend_shape_problems(stage, mesh, binding, point_count) -> list:
+def _detail_model_link_problems(stage, mesh) -> list:
+    """The model prim a converted mesh names (skelcache:detailModel): without it, its detail blend
+    shapes would be baked at their authored weights, which do not follow an edit of the motion."""
+    rel = mesh.GetPrim().GetRelationship(DETAIL_MODEL_LINK)
+    targets = rel.GetTargets() if rel else []
+    if not targets:
+        return []
+    model = stage.GetPrimAtPath(targets[0])
+    if model and model.IsActive() and model.GetTypeName() == DETAIL_MODEL_TYPE:
+        return []
+    return [Problem(str(mesh.GetPath()), "detail-model-missing",
+                    f"{DETAIL_MODEL_LINK} targets {targets[0]}, which is not a {DETAIL_MODEL_TYPE} prim of the stage (deleted or deactivated): nothing predicts the weights of its detail blend shapes",
+                    f"restore the model prim, or remove {DETAIL_MODEL_LINK} to keep the authored weights as they are")]
+
+
+def blend_shape_targets(mesh_prim) -> list:
+    """(path, is a BlendShape, offsets, pointIndices) of each skel:blendShapeTargets target of a
+    Mesh, read once for the checks and the reader."""
     from pxr import UsdSkel
 
+    rel = UsdSkel.BindingAPI(mesh_prim).GetBlendShapeTargetsRel()
+    stage = mesh_prim.GetStage()
+    shapes = []
+    for target in rel.GetTargets() if rel else []:
+        prim = stage.GetPrimAtPath(target)
+        if not prim or not prim.IsA(UsdSkel.BlendShape):
+            shapes.append((target, False, None, None))
+        else:
+            shape = UsdSkel.BlendShape(prim)
+            shapes.append((target, True, shape.GetOffsetsAttr().Get(), shape.GetPointIndicesAttr().Get()))
+    return shapes
+
+
+def _blend_shape_problems(mesh, binding, point_count, targets) -> list:
     path = str(mesh.GetPath())
     problems = []
     names = binding.GetBlendShapesAttr().Get()
-    targets = binding.GetBlendShapeTargetsRel().GetTargets() if binding.GetBlendShapeTargetsRel() else []
     if names is None and not targets:
         return problems
     if len(names or []) != len(targets):
         problems.append(Problem(path, "blend-shape-targets", f"{len(names or [])} skel:blendShapes but {len(targets)} skel:blendShapeTargets", "author one target per blend shape name"))
-    for target in targets:
-        prim = stage.GetPrimAtPath(target)
-        if not prim or not prim.IsA(UsdSkel.BlendShape):
+    for target, is_blend_shape, offsets, point_indices in targets:
+        if not is_blend_shape:
             problems.append(Problem(path, "blend-shape-targets", f"blend-shape target {target} is not a BlendShape prim", "point skel:blendShapeTargets at BlendShape prims"))
             continue
-        shape = UsdSkel.BlendShape(prim)
-        offsets = shape.GetOffsetsAttr().Get()
-        point_indices = shape.GetPointIndicesAttr().Get()
         count = len(offsets) if offsets is not None else 0
         if point_indices is not None and len(point_indices):
             if len(point_indices) != count:
                 problems.append(Problem(str(target), "blend-shape-offsets", f"{count} offsets for {len(point_indices)} pointIndices", "author one offset per point index"))
-            elif max(point_indices) >= point_count:
-                problems.append(Problem(str(target), "blend-shape-offsets", f"pointIndices refer to point {max(point_indices)} but the mesh has {point_count} points", "index the mesh's points only"))
+            elif (highest := int(np.max(np.asarray(point_indices)))) >= point_count:
+                problems.append(Problem(str(target), "blend-shape-offsets", f"pointIndices refer to point {highest} but the mesh has {point_count} points", "index the mesh's points only"))
         elif count != point_count:
             problems.append(Problem(str(target), "blend-shape-offsets", f"{count} offsets for a mesh of {point_count} points", "author one offset per point, or pointIndices"))
     return problems
 
 
-def _detail_model_problems(stage, prim) -> list:
+def detail_model_problems(prim, model: dict | None = None) -> list:
+    """A detail-model prim against the Mesh and Skeleton it names, and its payload parsed as a bake
+    parses it. `model`: the prim's read_detail_model, when the caller has read it already."""
     from pxr import UsdGeom, UsdSkel
 
     from .rig_stage import read_detail_model
 
+    if prim.GetTypeName() != DETAIL_MODEL_TYPE:
+        return []
+    stage = prim.GetStage()
     path = str(prim.GetPath())
     problems = []
-    model = read_detail_model(prim)
+    model = read_detail_model(prim) if model is None else model
     mesh_rel, skel_rel = prim.GetRelationship("skelcache:mesh"), prim.GetRelationship("skelcache:skeleton")
     mesh_prim = stage.GetPrimAtPath(mesh_rel.GetTargets()[0]) if mesh_rel and mesh_rel.GetTargets() else None
     skel_prim = stage.GetPrimAtPath(skel_rel.GetTargets()[0]) if skel_rel and skel_rel.GetTargets() else None
+    points, shapes, joints = None, None, None
     if not mesh_prim or not mesh_prim.IsA(UsdGeom.Mesh):
         problems.append(Problem(path, "detail-model-mesh", "skelcache:mesh does not target a Mesh", "target the Mesh whose blend shapes the model drives"))
     else:
@@ -319,39 +364,73 @@ def _detail_model_problems(stage, prim) -> list:
         if joints != model["joints"]:
             problems.append(Problem(path, "detail-model-joints", f"the model's {len(model['joints'])} joints differ from {skel_prim.GetPath()}'s {len(joints)} joints",
                                     "re-run skelcache convert, or restore the Skeleton's joint list"))
-    if not model["payload"]:
-        problems.append(Problem(path, "detail-model-payload", "skelcache:payload is empty: there is no trained model", "re-run skelcache convert"))
     if model["format_version"] < 2:
         problems.append(Problem(path, "detail-model-version",
                                 f"format version {model['format_version']}: the model of an older skelcache (its basis stored beside the blend shapes, weights unbounded), which this one does not read",
                                 "re-run skelcache convert"))
+    problems += _payload_problems(path, model, points, shapes, joints)
     return problems
 
 
-def _nan_problems(stage) -> list:
-    """NaN or infinity in any floating-point attribute value, default or time-sampled."""
+def _payload_problems(path: str, model: dict, points, shapes, joints) -> list:
+    """The payload through the parser a bake uses (detail::io), and what it was trained for against
+    the stage: the points, blend shapes and joints it would be evaluated on, the typed attributes
+    that describe it (the reader takes `history` from the attribute)."""
+    if not model["payload"]:
+        return [Problem(path, "detail-model-payload", "skelcache:payload is empty: there is no trained model", "re-run skelcache convert")]
+    try:
+        layout = model_layout(model["payload"], "skelcache:payload")
+    except SkelcacheError as e:
+        return [Problem(path, "detail-model-payload", str(e), "re-run skelcache convert: the payload is not the model it wrote")]
+    differences = []
+    if points is not None and layout["vertex_count"] != len(points):
+        differences.append(f"trained on {layout['vertex_count']} points, the mesh has {len(points)}")
+    if shapes is not None and layout["basis_in_blend_shapes"] and layout["shape_count"] != len(shapes):
+        differences.append(f"its basis is {layout['shape_count']} blend shapes, the mesh has {len(shapes)}")
+    if joints is not None and layout["joint_names"] != [j.rsplit("/", 1)[-1] for j in joints]:
+        differences.append(f"trained on {len(layout['joint_names'])} joints unlike the Skeleton's {len(joints)}")
+    for attribute, key, value in (("history", "history", model["history"]), ("modelType", "model_type", model["model_type"])):
+        if layout[key] != value:
+            differences.append(f"skelcache:{attribute} is {value!r}, the payload's model has {layout[key]!r}")
+    if not differences:
+        return []
+    return [Problem(path, "detail-model-payload", f"the payload's model does not fit the stage: {'; '.join(differences)}",
+                    "re-run skelcache convert, or restore what the edit changed")]
+
+
+def finite_value_problems(prim) -> list:
+    """NaN or infinity in any floating-point attribute value of `prim`, default or time-sampled."""
     from pxr import Usd
 
     problems = []
-    for prim in Usd.PrimRange(stage.GetPseudoRoot()):
-        for attr in prim.GetAttributes():
-            type_name = str(attr.GetTypeName())
-            if not any(k in type_name for k in ("float", "double", "half", "quat", "matrix", "point", "vector", "normal", "color", "texCoord")):
+    for attr in prim.GetAttributes():
+        type_name = str(attr.GetTypeName())
+        if not any(k in type_name for k in ("float", "double", "half", "quat", "matrix", "point", "vector", "normal", "color", "texCoord")):
+            continue
+        times = attr.GetTimeSamples() or []
+        for t in [Usd.TimeCode.Default()] + list(times):
+            value = attr.Get(t)
+            if value is None:
                 continue
-            times = attr.GetTimeSamples() or []
-            for t in [Usd.TimeCode.Default()] + list(times):
-                value = attr.Get(t)
-                if value is None:
-                    continue
-                try:
-                    array = np.asarray(value, dtype=np.float64)
-                except (TypeError, ValueError):
-                    array = np.asarray([list(v) if hasattr(v, "__len__") else [v.GetReal(), *v.GetImaginary()] for v in value], dtype=np.float64) if hasattr(value, "__len__") else np.asarray([])
-                if array.size and not np.isfinite(array).all():
-                    when = "default" if t == Usd.TimeCode.Default() else f"time {t}"
-                    problems.append(Problem(str(prim.GetPath()), "nan", f"{attr.GetName()} ({when}) holds NaN or infinity", "re-author the value"))
-                    break
+            try:
+                array = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError):
+                array = np.asarray([list(v) if hasattr(v, "__len__") else [v.GetReal(), *v.GetImaginary()] for v in value], dtype=np.float64) if hasattr(value, "__len__") else np.asarray([])
+            if array.size and not np.isfinite(array).all():
+                when = "default" if t == Usd.TimeCode.Default() else f"time {t}"
+                problems.append(Problem(str(prim.GetPath()), "nan", f"{attr.GetName()} ({when}) holds NaN or infinity", "re-author the value"))
+                break
     return problems
+
+
+# skelcache's checks. Each returns no problem for a prim it does not apply to, so `validate_stage`
+# runs all of them on every prim.
+PRIM_CHECKS = {
+    "SkeletonChecker": skeleton_problems,
+    "MeshChecker": mesh_problems,
+    "DetailModelChecker": detail_model_problems,
+    "FiniteValuesChecker": finite_value_problems,
+}
 
 
 def format_report(report: Report) -> str:
