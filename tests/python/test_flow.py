@@ -187,6 +187,8 @@ def test_weights_stay_inside_the_unit_range_and_frames_outside_it_are_reported(r
     keyed = Usd.Stage.CreateNew(str(path.parent / "keyed_by_hand.usda"))
     keyed.GetRootLayer().subLayerPaths.append(path.name)
     keyed.OverridePrim("/Character/DetailModel").SetActive(False)
+    # The mesh no longer names it either: a model removed from under its mesh alone is refused.
+    keyed.OverridePrim("/Character/Body").CreateRelationship("skelcache:detailModel", custom=True).SetTargets([])
     weights = authored(path)
     attr = keyed.OverridePrim("/Character/Skeleton/Anim").CreateAttribute("blendShapeWeights", Sdf.ValueTypeNames.FloatArray)
     for t, w in weights.items():

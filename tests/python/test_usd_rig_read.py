@@ -27,27 +27,30 @@ def test_rig_reads_back_as_written(tmp_path):
     np.testing.assert_allclose(plain["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
 
 
-def test_blend_shape_weights_are_skipped_only_when_a_model_predicts_them(tmp_path):
-    rig = chain_rig(frames=4, joints=3, influences=2, blend_shapes=3, seed=9)
-    # Sparse offsets too: shape 1 moves two points only, and is read back in place.
-    rig["blend_shape_offsets"][1, 2:] = 0.0
-    rig["detail_model"] = {"model_type": "gp", "vertex_count": len(rig["rest_positions"]), "basis_size": 3, "payload": b"SKDETAIL-test",
-                           "weight_offset": [0.0] * 2, "weight_scale": [1.0] * 2}
-    path = write_rig_stage(tmp_path / "rig.usdc", rig)
-    full = read_rig_stage(path)
-    lean = read_rig_stage(path, blend_shapes="unless-model")
-    assert len(full["blend_shape_names"]) == 3 and lean["blend_shape_names"] == full["blend_shape_names"]
-    np.testing.assert_allclose(full["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
-    np.testing.assert_allclose(full["blend_shape_weights"], rig["blend_shape_weights"], atol=1e-7)
+def test_blend_shape_weights_are_skipped_only_when_a_model_predicts_them(small_rig):
+    from pxr import Usd
+
+    full = read_rig_stage(small_rig)
+    lean = read_rig_stage(small_rig, blend_shapes="unless-model")
+    assert len(full["blend_shape_names"]) > 2 and lean["blend_shape_names"] == full["blend_shape_names"]
+    assert full["blend_shape_weights"].shape == (len(full["times"]), len(full["blend_shape_names"]))
     # The offsets are the model's basis and always read; the weights are what the model predicts.
     np.testing.assert_array_equal(lean["blend_shape_offsets"], full["blend_shape_offsets"])
     assert lean["blend_shape_weights"] is None
+    stage = Usd.Stage.Open(str(small_rig))
+    assert lean["detail_model"]["payload"] == bytes(stage.GetPrimAtPath("/Character/DetailModel").GetAttribute("skelcache:payload").Get())
+    np.testing.assert_allclose(lean["joint_world"], full["joint_world"])
+
+
+def test_sparse_blend_shape_offsets_read_back_in_place(tmp_path):
     from pxr import Usd
 
+    rig = chain_rig(frames=4, joints=3, influences=2, blend_shapes=3, seed=9)
+    rig["blend_shape_offsets"][1, 2:] = 0.0  # shape 1 moves two points only
+    path = write_rig_stage(tmp_path / "rig.usdc", rig)
     stage = Usd.Stage.Open(str(path))
     assert list(stage.GetPrimAtPath("/Character/Body/Detail_1").GetAttribute("pointIndices").Get()) == [0, 1]
-    assert lean["detail_model"]["payload"] == b"SKDETAIL-test"
-    np.testing.assert_allclose(lean["joint_world"], full["joint_world"])
+    np.testing.assert_allclose(read_rig_stage(path)["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
 
 
 def test_override_layer_edit_is_composed(tmp_path):

@@ -1,5 +1,7 @@
 """Reading a composed rig stage back (the rig layer plus any override layers an artist or a DCC
-wrote): joint motion as pxr's UsdSkel computes it, weights, the detail basis and the detail model."""
+wrote): joint motion as pxr's UsdSkel computes it, weights, the detail basis and the detail model.
+The prims read are checked first by `skelcache validate`'s own checks, and a stage they find an
+error in is refused: baked, it would be wrong."""
 
 from __future__ import annotations
 
@@ -9,8 +11,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import UsdInputError
+from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
 from .point_cache import _open_stage
 from .rig_stage import read_detail_model
+from .validate import blend_shape_targets, detail_model_problems, mesh_problems, skeleton_problems
 
 if TYPE_CHECKING:
     from . import RigDict
@@ -78,14 +82,19 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     skinning = binding.GetSkinningTargets()[0]
     mesh_prim = skinning.GetPrim()
     mesh = UsdGeom.Mesh(mesh_prim)
+    # A bake without detail reads nothing of it: neither are its checks run.
+    with_detail = blend_shapes != "names"
+    shape_targets = blend_shape_targets(mesh_prim) if with_detail else []
+    problems = skeleton_problems(skeleton.GetPrim(), with_detail) + mesh_problems(mesh_prim, with_detail, shape_targets)
+    model_prim = _detail_model_prim(root, mesh_prim) if with_detail else None
+    detail_model = read_detail_model(model_prim) if model_prim else None
+    if model_prim:
+        problems += detail_model_problems(model_prim, detail_model)
+    _refuse_errors(path, problems)
     joints = [str(j) for j in skel_query.GetJointOrder()]
     parents = _parents_of(joints)
     bind = skeleton.GetBindTransformsAttr().Get()
-    if bind is None or len(bind) != len(joints):
-        raise UsdInputError(f"{path}: {skeleton.GetPath()} needs one bindTransform per joint")
     anim_query = skel_query.GetAnimQuery()
-    model_prim = next((p for p in Usd.PrimRange(root.GetPrim()) if p.GetTypeName() == "SkelcacheDetailModel"), None)
-    detail_model = read_detail_model(model_prim) if model_prim is not None else None
     modelled = detail_model is not None and len(detail_model["payload"]) > 0
     # A range's first frame is predicted from the frames before it (the model's feature history):
     # those are read too, and counted in "history_frames".
@@ -123,27 +132,47 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     }
     rig["detail_model"] = detail_model
     rig["history_frames"] = history_frames
-    _read_blend_shapes(stage, rig, skinning, skel_query, times, with_offsets=blend_shapes != "names",
+    _read_blend_shapes(rig, skinning, skel_query, times, shape_targets, with_offsets=with_detail,
                        with_weights=blend_shapes == "always" or (blend_shapes == "unless-model" and not modelled))
     return rig
 
 
-def _read_blend_shapes(stage, rig, skinning, skel_query, times, with_offsets: bool, with_weights: bool) -> None:
+def _detail_model_prim(root, mesh_prim):
+    """The model the mesh names (skelcache:detailModel; None when that prim is gone, which the
+    mesh's check reports), else, in a stage written before meshes named it, the first detail-model
+    prim under the SkelRoot."""
+    rel = mesh_prim.GetRelationship(DETAIL_MODEL_LINK)
+    if rel and rel.GetTargets():
+        prim = mesh_prim.GetStage().GetPrimAtPath(rel.GetTargets()[0])
+        return prim if prim and prim.IsActive() else None
+    from pxr import Usd
+
+    return next((p for p in Usd.PrimRange(root.GetPrim()) if p.GetTypeName() == DETAIL_MODEL_TYPE), None)
+
+
+def _refuse_errors(path: Path, problems: list) -> None:
+    """The first error skelcache's checks found, raised as one line naming its prim."""
+    errors = [p for p in problems if p.severity == "error"]
+    if errors:
+        first = errors[0]
+        more = f"; {len(errors) - 1} more: skelcache validate lists them" if len(errors) > 1 else ""
+        raise UsdInputError(f"{path}: {first.prim}: {first.message} (fix: {first.fix}{more})")
+
+
+def _read_blend_shapes(rig, skinning, skel_query, times, shape_targets, with_offsets: bool, with_weights: bool) -> None:
+    """The blend shapes from `shape_targets` (blend_shape_targets of the mesh, checked)."""
     from pxr import UsdSkel
 
     binding = UsdSkel.BindingAPI(skinning.GetPrim())
     names = [str(n) for n in binding.GetBlendShapesAttr().Get() or []]
-    targets = binding.GetBlendShapeTargetsRel().GetTargets() if names else []
     rig["blend_shape_names"] = names
     rig["blend_shape_offsets"], rig["blend_shape_weights"] = None, None
     if not names or not with_offsets:
         return
     point_count = len(rig["rest_positions"])
     offsets = np.zeros((len(names), point_count, 3), dtype=np.float32)
-    for k, target in enumerate(targets):
-        shape = UsdSkel.BlendShape(stage.GetPrimAtPath(target))
-        values = np.asarray(shape.GetOffsetsAttr().Get(), dtype=np.float32)
-        point_indices = shape.GetPointIndicesAttr().Get()
+    for k, (_, _, values, point_indices) in enumerate(shape_targets):
+        values = np.asarray(values, dtype=np.float32)
         if point_indices:
             offsets[k, np.asarray(point_indices)] = values
         else:
