@@ -1,7 +1,9 @@
-"""Registration of skelcache's codeless USD schema (the detail-model prim).
+"""Registration of skelcache's USD plugins (schemas/plugInfo.json): the codeless schema of the
+detail-model prim, and skelcache's checks as UsdValidation validators (skelcache.usd.validators).
 
-pxr reads plugin registrations once, before the first stage is opened: a later registration
-silently does nothing, so the package calls `register()` at import time."""
+pxr reads plugin registrations once, before the first stage is opened (the schema) or the
+UsdValidation registry is first used (the validators): a later registration silently does
+nothing, so the package calls `register()` at import time."""
 
 from __future__ import annotations
 
@@ -11,6 +13,9 @@ from pathlib import Path
 DETAIL_MODEL_TYPE = "SkelcacheDetailModel"
 # The relationship by which a converted Mesh names the model that predicts its detail weights.
 DETAIL_MODEL_LINK = "skelcache:detailModel"
+# The Python plugin of the validators: the module pxr imports to load them, and the prefix of their
+# names ("skelcache.usd.validators:SkeletonChecker").
+VALIDATOR_PLUGIN = "skelcache.usd.validators"
 _registered = False
 
 
@@ -26,7 +31,7 @@ def schemas_dir() -> Path | None:
 
 
 def register() -> bool:
-    """Registers the schema plugin with pxr; True when the detail-model type is known afterwards."""
+    """Registers the plugins with pxr; True when the detail-model type is known afterwards."""
     global _registered
     if _registered:
         return True

@@ -1,7 +1,9 @@
 """Stage validation: pxr's UsdValidation plus the checks it lets pass (docs/DESIGN.md, "The rig stage").
 
-skelcache's checks are per prim (`PRIM_CHECKS`): `validate_stage` (`skelcache validate`) runs them
-on every prim.
+skelcache's checks are per prim (`PRIM_CHECKS`), one implementation with three callers:
+`validate_stage` (`skelcache validate`) runs them on every prim; the rig-stage reader (rig_read.py)
+runs them on the prims a bake or a resolve reads and refuses their errors; skelcache.usd.validators
+registers them with UsdValidation for pipelines that validate every stage.
 
 Each problem names its prim and says how to fix it. `validate_stage` never raises for a bad stage;
 an unreadable one gives a single problem of kind "unreadable" (exit code 2)."""
@@ -14,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .._native import SkelcacheError, model_layout
-from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
+from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE, VALIDATOR_PLUGIN
 
 WEIGHT_SUM_TOLERANCE = 1e-3
 SINGULAR_DETERMINANT = 1e-12
@@ -80,10 +82,12 @@ def validate_stage(path: str | Path) -> Report:
 
 
 def _usd_validation(stage) -> list:
+    """pxr's own validators and any other plugin's; skelcache's run above, with their fixes."""
     from pxr import UsdValidation
 
     registry = UsdValidation.ValidationRegistry()
-    context = UsdValidation.ValidationContext(registry.GetOrLoadAllValidators())
+    names = [m.name for m in registry.GetAllValidatorMetadata() if not m.isSuite and not str(m.name).startswith(VALIDATOR_PLUGIN + ":")]
+    context = UsdValidation.ValidationContext(registry.GetOrLoadValidatorsByName(names))
     problems = []
     for error in context.Validate(stage):
         if error.HasNoError():
@@ -423,8 +427,9 @@ def finite_value_problems(prim) -> list:
     return problems
 
 
-# skelcache's checks. Each returns no problem for a prim it does not apply to, so `validate_stage`
-# runs all of them on every prim.
+# skelcache's checks, each under the name skelcache.usd.validators registers it with UsdValidation
+# (schemas/plugInfo.json declares them, with the prim types each applies to). Each returns no
+# problem for a prim it does not apply to, so `validate_stage` runs all of them on every prim.
 PRIM_CHECKS = {
     "SkeletonChecker": skeleton_problems,
     "MeshChecker": mesh_problems,
