@@ -186,3 +186,15 @@ def test_importing_skelcache_registers_the_validators_in_process(stages):
     stage = Usd.Stage.Open(str(stages["payload-bad-magic"]))
     errors = UsdValidation.ValidationContext([validator]).Validate(stage)
     assert [(e.GetName(), [str(s.GetPrim().GetPath()) for s in e.GetSites()]) for e in errors] == [("detail-model-payload", [MODEL])]
+
+
+def test_a_bake_without_detail_skips_only_the_checks_of_the_detail(stages, tmp_path):
+    """--no-detail reads neither the model nor the shapes' weights: their errors do not stop it,
+    the joint motion's still do."""
+    for name in ("payload-flipped-byte", "shape-weights-short-at-one-sample", "model-prim-deleted"):
+        out = tmp_path / f"{name}.pc2"
+        result = run(console_script(), "bake", str(stages[name]), "--no-detail", "-o", str(out))
+        assert result.returncode == 0 and out.is_file(), result.stderr
+    out = tmp_path / "rotations.pc2"
+    result = run(console_script(), "bake", str(stages["rotations-short-at-one-sample"]), "--no-detail", "-o", str(out))
+    assert result.returncode == 1 and ANIM in result.stderr and not out.exists(), result.stderr
