@@ -201,6 +201,15 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
     expect_shape(&bind_shape, &[Some(j), Some(4), Some(4)], "bind_transforms", path)?;
     let (world, world_shape) = f64_array(&item("joint_world")?, "joint_world", path)?;
     expect_shape(&world_shape, &[None, Some(j), Some(4), Some(4)], "joint_world", path)?;
+    if let Some(k) = world.iter().position(|x| !x.is_finite()) {
+        let (frame, joint) = (k / (16 * j.max(1)), (k / 16) % j.max(1));
+        let start = optional("start_frame").and_then(|x| x.extract::<f64>().ok()).unwrap_or(0.0);
+        return Err(bad(format!(
+            "joint {} is not finite at time {} (a NaN or infinite rotation, translation or scale in the SkelAnimation, or in the joint's parents)",
+            names.get(joint).map_or("?", |n| n.as_str()),
+            start + frame as f64
+        )));
+    }
     // Integers stay integers: through float64 a -1 index would become joint 0.
     let (indices, indices_shape) = number_array::<i64>(&item("joint_indices")?, "int64", "joint_indices", path)?;
     expect_shape(&indices_shape, &[Some(v), None], "joint_indices", path)?;

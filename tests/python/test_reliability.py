@@ -261,3 +261,22 @@ def test_a_bad_output_is_refused_before_the_bake(cli, rig, tmp_path):
     one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(folder)), "existing folder")
     assert list(folder.iterdir()) == []
     assert time.monotonic() - start < 30
+
+
+def test_a_nan_rotation_names_the_file_the_joint_and_the_time(cli, rig, tmp_path):
+    from pxr import Gf, Usd, UsdSkel, Vt
+
+    stage_path = tmp_path / "nan.usda"
+    stage_path.write_bytes(rig.read_bytes())
+    stage = Usd.Stage.Open(str(stage_path))
+    anim = next(UsdSkel.Animation(p) for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
+    attr = anim.GetRotationsAttr()
+    time_code = attr.GetTimeSamples()[3]
+    rotations = list(attr.Get(time_code))
+    rotations[2] = Gf.Quatf(float("nan"), 0, 0, 0)
+    attr.Set(Vt.QuatfArray(rotations), time_code)
+    stage.Save()
+    joint = str(anim.GetJointsAttr().Get()[2]).rsplit("/", 1)[-1]
+    line = one_error_line(run(cli, "--quiet", "bake", str(stage_path), "-o", str(tmp_path / "out.pc2")), "nan.usda", "not finite", f"time {time_code:g}")
+    assert joint in line
+    assert not (tmp_path / "out.pc2").exists()
