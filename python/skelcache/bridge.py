@@ -89,6 +89,15 @@ class Bridge:
 
         write_animation_layer(rig, out, stage)
 
+    def batch(self, request_json: str) -> int:
+        from .batch import main
+
+        sys.stdout.flush()
+        code = main(json.loads(request_json))
+        sys.stdout.flush()
+        sys.stderr.flush()
+        return code
+
     @_collecting_pxr_diagnostics
     def validate(self, path: str, as_json: bool) -> int:
         from .usd.validate import format_report, validate_stage

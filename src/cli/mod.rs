@@ -2,6 +2,7 @@
 //! `run` through the native module after registering its USD and Alembic readers).
 
 mod bake;
+mod batch;
 mod convert;
 mod evaluate;
 mod fit_pose;
@@ -50,6 +51,8 @@ enum Command {
     FitPose(fit_pose::FitPoseArgs),
     /// Validate a stage: pxr's UsdValidation plus skelcache's rig checks (exit 0 clean, 1 problems, 2 unreadable).
     Validate(validate::ValidateArgs),
+    /// Convert, bake and validate whole shot lists from a manifest, here or on a farm (needs the Python package).
+    Batch(batch::BatchArgs),
 }
 
 /// How an input point cache is read; shared by every subcommand that takes one.
@@ -150,6 +153,7 @@ fn dispatch(cli: Cli) -> Result<i32> {
         Command::Resolve(args) => resolve::run(&args),
         Command::FitPose(args) => fit_pose::run(&args),
         Command::Validate(args) => validate::run(&args),
+        Command::Batch(args) => batch::run(&args, cli.quiet),
     }
 }
 

@@ -8,7 +8,19 @@
 //! had installed (which would have turned SIGINT into a KeyboardInterrupt after the work).
 
 use std::sync::atomic::{AtomicI32, Ordering};
-use std::sync::Once;
+use std::sync::{Mutex, Once};
+
+/// Processes this one started for its work (a batch's shots): a stop is passed on to them, and
+/// waited for, so that they remove their own temporaries before this process ends.
+static CHILDREN: Mutex<Vec<i32>> = Mutex::new(Vec::new());
+
+pub fn track_child(pid: i32) {
+    CHILDREN.lock().unwrap_or_else(|p| p.into_inner()).push(pid);
+}
+
+pub fn untrack_child(pid: i32) {
+    CHILDREN.lock().unwrap_or_else(|p| p.into_inner()).retain(|&c| c != pid);
+}
 
 /// Like any Unix filter: a closed pipe (`skelcache info --json | head`) ends the process quietly
 /// (Python ignores SIGPIPE, and the next print would fail as an internal error).
@@ -74,6 +86,20 @@ fn install() {
 /// Removes the temporaries and ends the process with 128 + `signal`.
 #[cfg(unix)]
 fn stop(signal: libc::c_int) -> ! {
+    let children = CHILDREN.lock().unwrap_or_else(|p| p.into_inner()).clone();
+    for &child in &children {
+        // SAFETY: kill(2) of a process this one started.
+        unsafe { libc::kill(child, signal) };
+    }
+    // Up to 10 s for them to clean up; a child reaped elsewhere (ECHILD) is gone too.
+    for _ in 0..200 {
+        // SAFETY: waitpid(2) without blocking.
+        let running = children.iter().filter(|&&c| unsafe { libc::waitpid(c, std::ptr::null_mut(), libc::WNOHANG) } == 0).count();
+        if running == 0 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
     // Held until the process ends: no output is committed after this point.
     let _no_more_commits = crate::formats::atomic::remove_temporaries();
     let message: &[u8] = if signal == libc::SIGINT { b"\nskelcache: interrupted (SIGINT): unfinished outputs removed\n" } else { b"\nskelcache: terminated (SIGTERM): unfinished outputs removed\n" };

@@ -42,6 +42,8 @@ pub trait Bridge: Send + Sync {
     /// Writes a layer that sublayers `rig` and holds `stage`'s joint motion and shape weights as the
     /// rig's SkelAnimation over `stage`'s frames.
     fn write_animation_layer(&self, rig: &Path, out: &Path, stage: &RigStage) -> Result<()>;
+    /// Runs a batch request (`cli::batch`'s arguments as JSON) over `manifest`, returns the exit code.
+    fn batch(&self, manifest: &Path, request_json: &str) -> Result<i32>;
     /// Validates a stage, prints the report (JSON or text), returns the exit code (0, 1, 2).
     fn validate(&self, path: &Path, json: bool) -> Result<i32>;
 }

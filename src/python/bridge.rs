@@ -320,6 +320,13 @@ impl Bridge for PyBridge {
         })
     }
 
+    fn batch(&self, manifest: &Path, request_json: &str) -> Result<i32> {
+        Python::attach(|py| {
+            let code = call(py, &self.0, "batch", manifest, (request_json,))?;
+            code.extract::<i32>().map_err(|_| Error::usage("the batch runner did not return an exit code"))
+        })
+    }
+
     fn validate(&self, path: &Path, json: bool) -> Result<i32> {
         Python::attach(|py| {
             let code = call(py, &self.0, "validate", path, (path.display().to_string(), json))?;

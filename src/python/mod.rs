@@ -438,6 +438,17 @@ fn model_layout<'py>(py: Python<'py>, payload: &[u8], source: PathBuf) -> PyResu
     Ok(dict)
 }
 
+/// A process started for this one's work (a batch's shot): a stop by a signal is passed on to it.
+#[pyfunction]
+fn track_child(pid: i32) {
+    crate::cli::signals::track_child(pid);
+}
+
+#[pyfunction]
+fn untrack_child(pid: i32) {
+    crate::cli::signals::untrack_child(pid);
+}
+
 /// Tracks a temporary that Python writes (pxr, Alembic), so that a stop by a signal removes it.
 #[pyfunction]
 fn track_temporary(path: PathBuf) {
@@ -491,6 +502,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(model_layout, m)?)?;
     m.add_function(wrap_pyfunction!(run_cli, m)?)?;
     m.add_function(wrap_pyfunction!(track_temporary, m)?)?;
+    m.add_function(wrap_pyfunction!(track_child, m)?)?;
+    m.add_function(wrap_pyfunction!(untrack_child, m)?)?;
     m.add_function(wrap_pyfunction!(finish_temporary, m)?)?;
     m.add_function(wrap_pyfunction!(flows::convert, m)?)?;
     m.add_function(wrap_pyfunction!(flows::evaluate, m)?)?;

@@ -1,0 +1,170 @@
+"""A batch manifest (schemas/batch-manifest.schema.json): shots with their input, the steps to
+run and their outputs, defaults shared by every shot. Loaded, checked against the schema and
+resolved into `Shot`s before anything runs, so a bad manifest is refused naming the shot and the
+field."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .._native import SkelcacheError
+
+# Read options of the input, passed to convert as they are.
+READ_FIELDS = ("topology", "skeleton", "fps", "clip", "prim")
+PATH_FIELDS = ("topology", "skeleton")
+
+
+class ManifestError(SkelcacheError):
+    pass
+
+
+@dataclass(frozen=True)
+class Shot:
+    """One shot, every template filled and every path absolute."""
+
+    index: int
+    name: str
+    input: Path
+    rig: Path
+    output_dir: Path
+    read: dict[str, Any]  # topology, skeleton (paths), fps, clip, prim
+    convert: dict[str, Any]  # convert's keyword options
+    bake_outputs: tuple[Path, ...] = ()
+    bake_stage: Path | None = None  # an edit layer to bake instead of the rig
+    bake_options: dict[str, Any] = field(default_factory=dict)
+    validate: bool = True
+
+    def inputs(self) -> list[Path]:
+        """The files whose bytes the shot's outputs are made from."""
+        files = [self.input, *(Path(self.read[k]) for k in PATH_FIELDS if k in self.read)]
+        return files + ([self.bake_stage] if self.bake_stage else [])
+
+    def outputs(self) -> list[Path]:
+        return [self.rig, *self.bake_outputs]
+
+    def options(self) -> dict[str, Any]:
+        """Everything but the files' bytes that decides the outputs (for the fingerprint)."""
+        return {
+            "input": str(self.input), "rig": str(self.rig), "read": {k: str(v) for k, v in self.read.items()},
+            "convert": self.convert, "bake_outputs": [str(p) for p in self.bake_outputs],
+            "bake_stage": str(self.bake_stage) if self.bake_stage else None, "bake_options": self.bake_options,
+            "validate": self.validate,
+        }
+
+
+@dataclass(frozen=True)
+class Manifest:
+    path: Path
+    shots: tuple[Shot, ...]
+
+
+def schema_path() -> Path:
+    from ..usd.plugin import schemas_dir
+
+    folder = schemas_dir() or Path(__file__).resolve().parents[3] / "schemas"
+    return folder / "batch-manifest.schema.json"
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_bytes()
+    except OSError as e:
+        raise ManifestError(f"{path}: cannot read the manifest: {e.strerror}") from None
+    try:
+        if path.suffix.lower() == ".json":
+            return json.loads(text)
+        return tomllib.loads(text.decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as e:  # tomllib.TOMLDecodeError and json errors are ValueErrors
+        raise ManifestError(f"{path}: not a valid {'JSON' if path.suffix.lower() == '.json' else 'TOML'} manifest: {e}") from None
+
+
+def _where(data: dict[str, Any], location: list) -> str:
+    """`shot 'hero': convert.bones` for a schema error at shot[3].convert.bones."""
+    if len(location) >= 2 and location[0] == "shot" and isinstance(location[1], int):
+        shots = data.get("shot", [])
+        shot = shots[location[1]] if location[1] < len(shots) else {}
+        name = shot.get("name") if isinstance(shot, dict) else None
+        rest = ".".join(str(p) for p in location[2:])
+        return f"shot {name!r}" + (f": {rest}" if rest else "") if name else f"shot {location[1] + 1}" + (f": {rest}" if rest else "")
+    return ".".join(str(p) for p in location) or "the manifest"
+
+
+def _check_schema(path: Path, data: dict[str, Any]) -> None:
+    try:
+        import jsonschema
+    except ImportError:
+        raise ManifestError("batch manifests are checked against their JSON Schema with jsonschema: pip install jsonschema") from None
+    schema = json.loads(schema_path().read_text())
+    errors = list(jsonschema.Draft202012Validator(schema).iter_errors(data))
+    if errors:
+        # The deepest error names the field (a shot's "unevaluated properties" error only follows from it).
+        first = max(errors, key=lambda e: len(e.absolute_path))
+        more = f" ({len(errors) - 1} more)" if len(errors) > 1 else ""
+        raise ManifestError(f"{path}: {_where(data, list(first.absolute_path))}: {first.message}{more}")
+
+
+def _merged(defaults: dict[str, Any], shot: dict[str, Any]) -> dict[str, Any]:
+    out = dict(defaults)
+    for key, value in shot.items():
+        out[key] = {**out[key], **value} if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _fill(text: str, values: dict[str, str], where: str) -> str:
+    try:
+        return text.format(**values)
+    except (KeyError, IndexError, ValueError) as e:
+        raise ManifestError(f"{where}: {text!r}: unknown template {e} (use {{shot}}, {{output_dir}}, {{manifest_dir}})") from None
+
+
+def load(path: str | Path) -> Manifest:
+    """Loads and checks a manifest; every error names the shot and the field."""
+    path = Path(path).resolve()
+    data = _read(path)
+    _check_schema(path, data)
+    base = path.parent
+    seen: set[str] = set()
+    shots = []
+    for index, raw in enumerate(data["shot"]):
+        name = raw["name"]
+        where = f"{path}: shot {name!r}"
+        if name in seen:
+            raise ManifestError(f"{where}: the name is used by an earlier shot")
+        seen.add(name)
+        s = _merged(data.get("defaults", {}), raw)
+        values = {"shot": name, "manifest_dir": str(base)}
+
+        def resolve(text: str, field_name: str) -> Path:
+            return (base / _fill(text, values, f"{where}: {field_name}")).resolve()
+
+        values["output_dir"] = str(resolve(s.get("output_dir", "{manifest_dir}/out/{shot}"), "output_dir"))
+        rig = resolve(s.get("rig", "{output_dir}/{shot}_rig.usdc"), "rig")
+        if rig.suffix.lower() not in (".usd", ".usda", ".usdc"):
+            raise ManifestError(f"{where}: rig: {rig.name}: a rig stage is .usd, .usda or .usdc")
+        read = {k: s[k] for k in READ_FIELDS if k in s}
+        for k in PATH_FIELDS:
+            if k in read:
+                read[k] = resolve(read[k], k)
+        source = resolve(s["input"], "input")
+        for file, field_name in [(source, "input"), *((read[k], k) for k in PATH_FIELDS if k in read)]:
+            if not file.exists() and not any(c in str(file) for c in "*?"):
+                raise ManifestError(f"{where}: {field_name}: {file} does not exist")
+        bake = s.get("bake", {})
+        outputs = tuple(resolve(o, "bake.outputs") for o in bake.get("outputs", []))
+        stage = resolve(bake["edit"], "bake.edit") if "edit" in bake else None
+        options = {k: v for k, v in bake.items() if k in ("no_detail", "confidence_primvar")}
+        if "frames" in bake:
+            options["frames"] = tuple(bake["frames"])
+        shots.append(Shot(index, name, source, rig, Path(values["output_dir"]), read, dict(s.get("convert", {})),
+                          outputs, stage, options, bool(s.get("validate", True))))
+    every = [(o, shot.name) for shot in shots for o in shot.outputs()]
+    owners: dict[Path, str] = {}
+    for output, name in every:
+        if output in owners and owners[output] != name:
+            raise ManifestError(f"{path}: shot {name!r}: {output} is also an output of shot {owners[output]!r}")
+        owners[output] = name
+    return Manifest(path, tuple(shots))

@@ -1,0 +1,291 @@
+"""Batch and farm (issue 16): a manifest of shots from the shipped data runs end to end, a broken
+shot fails alone, finished shots are skipped, a killed run leaves nothing partial and resumes, and
+the same shots run as OpenJD tasks and on a local Ray cluster with the same bytes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import BONE_ANIM, DATA, ROOT, console_script, run
+
+SMALL = ROOT / "fixtures" / "synth_small"
+
+
+def manifest_text(broken: Path) -> str:
+    return f'''
+[defaults]
+output_dir = "{{manifest_dir}}/out/{{shot}}"
+convert = {{ bones = 8, model = "linear" }}
+bake = {{ outputs = ["{{output_dir}}/{{shot}}.pc2"] }}
+
+[[shot]]
+name = "builtin_seed1"
+input = "synth1/character.pc2"
+topology = "synth1/character.obj"
+skeleton = "synth1/truth.json"
+
+[[shot]]
+name = "builtin_seed2"
+input = "synth2/character.pc2"
+topology = "synth2/character.obj"
+skeleton = "synth2/truth.json"
+bake = {{ outputs = ["{{output_dir}}/{{shot}}.pc2", "{{output_dir}}/{{shot}}.usdc"] }}
+
+[[shot]]
+name = "fox_walk"
+input = "{DATA / 'gltf' / 'Fox.glb'}"
+clip = "Walk"
+
+[[shot]]
+name = "fox_run"
+input = "{DATA / 'gltf' / 'Fox.glb'}"
+clip = "Run"
+
+[[shot]]
+name = "cesium"
+input = "{DATA / 'gltf' / 'CesiumMan.gltf'}"
+
+[[shot]]
+name = "bone_anim"
+input = "{BONE_ANIM}"
+convert = {{ bones = 4 }}
+
+[[shot]]
+name = "broken"
+input = "{broken}"
+topology = "synth1/character.obj"
+'''
+
+
+def digest(path: Path) -> str:
+    if path.is_dir():
+        return hashlib.sha256(b"".join(digest(p).encode() for p in sorted(path.iterdir()))).hexdigest()
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def cli():
+    return console_script()
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory, cli) -> Path:
+    folder = tmp_path_factory.mktemp("batch")
+    for seed in (1, 2):
+        assert run(cli, "--quiet", "synth", "--small", "--seed", str(seed), "--out", str(folder / f"synth{seed}")).returncode == 0
+    broken = folder / "broken.pc2"
+    broken.write_bytes((folder / "synth1" / "character.pc2").read_bytes()[:100])  # truncated
+    (folder / "shots.toml").write_text(manifest_text(broken))
+    return folder / "shots.toml"
+
+
+def summary_of(result) -> dict:
+    assert result.returncode in (0, 1), result.stderr
+    return json.loads(result.stdout)
+
+
+def by_name(summary: dict) -> dict:
+    return {s["shot"]: s for s in summary["shots"]}
+
+
+def test_a_manifest_runs_a_broken_shot_fails_alone_and_finished_shots_are_skipped(cli, shots):
+    first = run(cli, "--quiet", "batch", "run", str(shots), "--jobs", "2", "--json")
+    summary = summary_of(first)
+    assert first.returncode == 1 and not summary["succeeded"]
+    results = by_name(summary)
+    assert len(results) == 7
+    assert results["broken"]["status"] == "failed" and "broken.pc2" in results["broken"]["error"]
+    for name, result in results.items():
+        if name != "broken":
+            assert result["status"] == "ok", result
+            assert result["hybrid_rmse_pct"] <= result["coarse_rmse_pct"]
+            assert all(Path(o).exists() for o in result["outputs"])
+            assert Path(result["log"]).exists()
+    assert json.loads((shots.parent / "logs" / "shots" / "summary.json").read_text())["failed"] == 1
+    rigs = {name: Path(r["outputs"][0]).stat().st_mtime_ns for name, r in results.items() if name != "broken"}
+
+    # Second run: every finished shot is skipped (its rig is not rewritten), the broken one fails again.
+    summary = summary_of(run(cli, "--quiet", "batch", "run", str(shots), "--json"))
+    again = by_name(summary)
+    assert {n for n, r in again.items() if r["status"] == "skipped"} == set(rigs)
+    assert all(Path(again[n]["outputs"][0]).stat().st_mtime_ns == t for n, t in rigs.items())
+
+    # Fixed: only it runs.
+    broken = Path(results["broken"]["outputs"][0]).parents[2] / "broken.pc2"
+    shutil.copy(shots.parent / "synth1" / "character.pc2", broken)
+    fixed = run(cli, "--quiet", "batch", "run", str(shots), "--json")
+    summary = summary_of(fixed)
+    assert fixed.returncode == 0 and summary["ok"] == 1 and summary["skipped"] == 6
+
+    # A changed option re-runs that shot only.
+    text = shots.read_text().replace('name = "cesium"\n', 'name = "cesium"\nconvert = { bones = 6 }\n')
+    shots.write_text(text)
+    summary = summary_of(run(cli, "--quiet", "batch", "run", str(shots), "--json"))
+    assert {n for n, r in by_name(summary).items() if r["status"] == "ok"} == {"cesium"}
+
+
+def test_a_bad_manifest_is_refused_before_anything_runs(cli, tmp_path):
+    cases = {
+        'shot = [{ name = "a", input = "x.pc2", convert = { bonez = 3 } }]': ["shot 'a'", "convert", "bonez"],
+        'shot = [{ name = "a", input = "missing.pc2" }]': ["shot 'a'", "input", "missing.pc2"],
+        'shot = [{ name = "a", input = "x.pc2" }, { name = "a", input = "x.pc2" }]': ["shot 'a'", "earlier shot"],
+        'shot = [{ name = "a", input = "x.pc2", convert = { bones = "many" } }]': ["shot 'a'", "convert.bones"],
+        'shot = [{ name = "a", input = "x.pc2", rig = "{nope}.usda" }]': ["shot 'a'", "rig", "nope"],
+        'defaults = { outputdir = "x" }\nshot = [{ name = "a", input = "x.pc2" }]': ["outputdir"],
+    }
+    (tmp_path / "x.pc2").write_bytes(b"")
+    for text, words in cases.items():
+        path = tmp_path / "m.toml"
+        path.write_text(text)
+        result = run(cli, "--quiet", "batch", "run", str(path))
+        assert result.returncode == 1, result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and all(w in lines[0] for w in words), (text, lines)
+        assert not (tmp_path / "out").exists() and not (tmp_path / "logs").exists()
+
+
+def test_a_killed_batch_leaves_nothing_partial_and_the_next_run_completes(cli, shots, tmp_path):
+    folder = tmp_path / "killed"
+    shutil.copytree(shots.parent / "synth1", folder / "synth1")
+    shutil.copytree(shots.parent / "synth2", folder / "synth2")
+    manifest = folder / "shots.toml"
+    text = shots.read_text().split('[[shot]]\nname = "broken"')[0]
+    manifest.write_text(text.replace('bones = 8, model = "linear"', 'bones = 8, model = "gp"'))
+    process = subprocess.Popen([*cli, "--quiet", "batch", "run", str(manifest), "--jobs", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stamps = lambda: sorted(folder.glob("out/*/.*.skelcache-shot.json"))  # noqa: E731
+    deadline = time.monotonic() + 240
+    while not stamps() and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.05)
+    assert process.poll() is None, "the batch ended before a shot finished"
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 143, stderr
+    finished = {p.parent.name for p in stamps()}
+    assert 1 <= len(finished) < 6
+    hidden = [p for p in folder.rglob(".*") if ".tmp-" in p.name]
+    assert hidden == [], hidden
+    for shot_dir in (folder / "out").iterdir():
+        if shot_dir.name not in finished:
+            assert not any(p.suffix in (".usdc", ".pc2") for p in shot_dir.iterdir()), f"{shot_dir.name}: an output of an unfinished shot"
+    resumed = summary_of(run(cli, "--quiet", "batch", "run", str(manifest), "--json"))
+    assert resumed["succeeded"]
+    assert {s["shot"] for s in resumed["shots"] if s["status"] == "skipped"} == finished
+
+
+def test_the_openjd_template_checks_and_runs_a_task(cli, shots, tmp_path):
+    openjd = Path(sys.executable).with_name("openjd")
+    template = tmp_path / "job.yaml"
+    cuecmd = tmp_path / "shots.cuecmd"
+    result = run(cli, "--quiet", "batch", "export", str(shots), "--openjd", str(template), "--cuecmd", str(cuecmd))
+    assert result.returncode == 0, result.stderr
+    checked = subprocess.run([str(openjd), "check", str(template)], capture_output=True, text=True)
+    assert checked.returncode == 0, checked.stdout + checked.stderr
+    # Task 4 (cesium) with --force, so that the task really converts.
+    lines = cuecmd.read_text().splitlines()
+    assert len(lines) == 7 and all("--task" in line for line in lines)
+    logs = shots.parent / "logs" / "shots"
+    (logs / "cesium.result.json").unlink(missing_ok=True)
+    ran = subprocess.run([str(openjd), "run", str(template), "--job-param", f"Manifest={shots}", "--step", "Shots", "--task-param", "Shot=4"],
+                         capture_output=True, text=True, timeout=600)
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    result = json.loads((logs / "cesium.result.json").read_text())
+    assert result["shot"] == "cesium" and result["status"] in ("ok", "skipped")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ray_env(tmp_path_factory) -> dict:
+    """Ray's token authentication with a token of the test's own ($HOME/.ray/auth_token)."""
+    home = tmp_path_factory.mktemp("ray_home")
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", HOME=str(home))
+    made = subprocess.run([str(Path(sys.executable).with_name("ray")), "get-auth-token", "--generate"], capture_output=True, text=True, env=env, timeout=120)
+    assert made.returncode == 0, made.stderr
+    return env
+
+
+@pytest.fixture(scope="module")
+def ray_cluster(ray_env):
+    ray = Path(sys.executable).with_name("ray")
+    port = free_port()
+    env = ray_env
+    started = subprocess.run([str(ray), "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "2",
+                              "--include-dashboard", "false", "--disable-usage-stats"], capture_output=True, text=True, env=env, timeout=180)
+    assert started.returncode == 0, started.stdout + started.stderr
+    yield f"127.0.0.1:{port}"
+    subprocess.run([str(ray), "stop", "--force"], capture_output=True, env=env, timeout=120)
+
+
+def test_the_ray_engine_gives_the_local_engines_bytes_and_retries_a_lost_worker(cli, shots, ray_cluster, ray_env, tmp_path):
+    folder = tmp_path / "ray"
+    shutil.copytree(shots.parent / "synth1", folder / "synth1")
+    shutil.copytree(shots.parent / "synth2", folder / "synth2")
+    manifest = folder / "shots.toml"
+    manifest.write_text(shots.read_text().split('[[shot]]\nname = "broken"')[0])
+    process = subprocess.Popen([*cli, "--quiet", "batch", "run", str(manifest), "--engine", "ray", "--address", ray_cluster, "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ray_env)
+    # Kill the Ray worker that runs the first shot's process, while it runs.
+    killed = None
+    deadline = time.monotonic() + 180
+    while killed is None and time.monotonic() < deadline and process.poll() is None:
+        for pid in os.listdir("/proc"):
+            if not pid.isdigit():
+                continue
+            try:
+                cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                status = Path(f"/proc/{pid}/status").read_text()
+            except OSError:
+                continue
+            if b"--task" in cmdline and str(manifest).encode() in cmdline:
+                parent = int(next(line.split()[1] for line in status.splitlines() if line.startswith("PPid:")))
+                os.kill(parent, signal.SIGKILL)
+                killed = parent
+                break
+        time.sleep(0.05)
+    stdout, stderr = process.communicate(timeout=600)
+    assert killed is not None, "no shot process was seen"
+    assert process.returncode == 0, stderr
+    summary = json.loads(stdout)
+    assert summary["engine"] == "ray" and summary["ok"] == 6
+    # The same bytes as the local engine's run of the same manifest.
+    local = tmp_path / "local"
+    shutil.copytree(folder / "synth1", local / "synth1")
+    shutil.copytree(folder / "synth2", local / "synth2")
+    (local / "shots.toml").write_text(manifest.read_text())
+    assert summary_of(run(cli, "--quiet", "batch", "run", str(local / "shots.toml"), "--jobs", "2", "--json"))["succeeded"]
+    for shot in summary["shots"]:
+        for output in shot["outputs"][1:]:  # the baked caches
+            twin = local / Path(output).relative_to(folder)
+            assert digest(Path(output)) == digest(twin), output
+
+
+def test_the_python_api_returns_the_summary(tmp_path):
+    import skelcache.batch
+
+    manifest = tmp_path / "two.json"
+    manifest.write_text(json.dumps({
+        "defaults": {"convert": {"bones": 6, "model": "linear"}, "bake": {"outputs": ["{output_dir}/{shot}.mdd"]}},
+        "shot": [{"name": "fox", "input": str(DATA / "gltf" / "Fox.glb"), "clip": "Survey"},
+                 {"name": "cesium", "input": str(DATA / "gltf" / "CesiumMan.gltf")}],
+    }))
+    summary = skelcache.batch.run(manifest, jobs=2)
+    assert summary["succeeded"] and summary["ok"] == 2
+    assert [s["shot"] for s in summary["shots"]] == ["fox", "cesium"]
+    assert all(Path(o).exists() for s in summary["shots"] for o in s["outputs"])
+    assert skelcache.batch.run(manifest)["skipped"] == 2
+    assert skelcache.batch.load(manifest).shots[1].rig == tmp_path / "out" / "cesium" / "cesium_rig.usdc"
