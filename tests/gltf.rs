@@ -1,6 +1,9 @@
 //! glTF reader: counts and clips of the sample files, the ground-truth skin against the evaluated
 //! animation, a hand-built file whose every frame is known in closed form, and bad inputs.
 
+#[path = "fuzz/glb.rs"]
+mod glb;
+
 use std::path::{Path, PathBuf};
 
 use serde_json::json;
@@ -464,3 +467,52 @@ fn absurd_sizes_and_corrupt_accessors_are_refused() {
     let m = message(read(&path, &ReadOptions::default()).unwrap_err());
     assert!(m.contains("skinned/skin/0 WEIGHTS_0") && m.contains("U32"), "{m}");
 }
+
+/// Fox.glb with its JSON chunk changed by `edit`, written to `dir/name`.
+fn fox_edited(dir: &Path, name: &str, edit: fn(&mut serde_json::Value)) -> PathBuf {
+    let bytes = std::fs::read(data_path("Fox.glb")).unwrap();
+    let (json, bin) = glb::split(&bytes).unwrap();
+    let mut doc: serde_json::Value = serde_json::from_slice(&json).unwrap();
+    edit(&mut doc);
+    let path = dir.join(name);
+    std::fs::write(&path, glb::join(doc.to_string().as_bytes(), bin.as_deref())).unwrap();
+    path
+}
+
+#[test]
+fn references_to_missing_elements_are_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    // Issue 18's case: POSITION names accessor 999, which gltf-json's validation indexed (a panic).
+    let path = fox_edited(dir.path(), "position.glb", |d| d["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = json!(999));
+    let m = message(read(&path, &ReadOptions::default()).unwrap_err());
+    assert!(m.contains("position.glb: meshes[0].primitives[0].attributes.POSITION: accessor 999 does not exist (the file has 71)"), "{m}");
+    // The binary says it in one line with exit code 1, not a panic's 101.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_skelcache")).arg("info").arg(&path).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.trim().lines().count() == 1 && stderr.contains("accessor 999"), "{stderr}");
+
+    // Every other reference the reader follows; channels, which the crate's validation skips (their
+    // node and path were unwrapped later: panics too), among them.
+    let cases: [(fn(&mut serde_json::Value), &str); 12] = [
+        (|d| d["animations"][1]["channels"][0]["target"]["node"] = json!(999), "animations[1].channels[0].target.node: node 999 does not exist (the file has 26)"),
+        (|d| d["animations"][0]["channels"][3]["target"]["path"] = json!("bogus"), "animations[0].channels[3].target.path is not translation, rotation, scale or weights"),
+        (|d| d["animations"][0]["channels"][2]["sampler"] = json!(21), "animations[0].channels[2].sampler: sampler 21 does not exist (the file has 21)"),
+        (|d| d["animations"][2]["samplers"][4]["output"] = json!(71), "animations[2].samplers[4].output: accessor 71 does not exist"),
+        (|d| d["meshes"][0]["primitives"][0]["attributes"]["JOINTS_0"] = json!(80), "attributes.JOINTS_0: accessor 80 does not exist"),
+        (|d| d["meshes"][0]["primitives"][0]["targets"] = json!([{"POSITION": 500}]), "meshes[0].primitives[0].targets[0].POSITION: accessor 500"),
+        (|d| d["scene"] = json!(1), "scene: scene 1 does not exist (the file has 1)"),
+        (|d| d["nodes"][0]["children"] = json!([2, 26]), "nodes[0].children[1]: node 26 does not exist"),
+        (|d| d["nodes"][1]["skin"] = json!(3), "nodes[1].skin: skin 3 does not exist"),
+        (|d| d["skins"][0]["joints"][5] = json!(4000), "skins[0].joints[5]: node 4000 does not exist"),
+        (|d| d["accessors"][0]["bufferView"] = json!(8), "accessors[0].bufferView: buffer view 8 does not exist (the file has 8)"),
+        (|d| d["bufferViews"][0]["buffer"] = json!(1), "bufferViews[0].buffer: buffer 1 does not exist (the file has 1)"),
+    ];
+    for (i, (edit, expected)) in cases.into_iter().enumerate() {
+        let name = format!("case{i}.glb");
+        let path = fox_edited(dir.path(), &name, edit);
+        let m = message(read(&path, &ReadOptions::default()).unwrap_err());
+        assert!(m.contains(&name) && m.contains(expected), "case {i}: {m}");
+    }
+}
+

@@ -16,8 +16,11 @@ pub(super) fn load_document(path: &Path, bytes: &[u8]) -> Result<(gltf::Document
     } else if bytes.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
         return Err(Error::format(path, Some(0), "not a glTF: the file is neither a JSON object nor a binary glTF"));
     }
-    let gltf::Gltf { document, mut blob } = gltf::Gltf::from_slice(bytes)
-        .map_err(|e| Error::format(path, None, format!("not a valid glTF 2.0 file: {e}")))?;
+    let invalid = |e: gltf::Error| Error::format(path, None, format!("not a valid glTF 2.0 file: {e}"));
+    // Indices first: the crate's validation follows some of them unchecked.
+    let gltf::Gltf { document, mut blob } = gltf::Gltf::from_slice_without_validation(bytes).map_err(invalid)?;
+    check_indices(path, document.as_json())?;
+    let document = gltf::Document::from_json(document.into_json()).map_err(invalid)?;
 
     let base = path.parent().unwrap_or(Path::new("."));
     let mut buffers = Vec::new();

@@ -7,12 +7,14 @@
 //! as a ground-truth `Rig` whose linear blend skinning reproduces the evaluated frames.
 //!
 //! `read` below is the whole flow; its steps, in order, are one file each: `container` (the .glb
-//! header and chunks, buffers, every accessor checked before the gltf crate walks it), `scene`
+//! header and chunks, buffers, every accessor checked before the gltf crate walks it), `indices`
+//! (every index checked before the crate's validation follows it), `scene`
 //! (parents and world matrices), `clips` (animations, key times, tracks), `pose` (every node at
 //! one time), `meshes` (primitives, skins, deformation at a pose), `truth` (the shared skin as a
 //! ground-truth rig).
 
 mod container;
+mod indices;
 mod scene;
 mod clips;
 mod pose;
@@ -20,6 +22,7 @@ mod meshes;
 mod truth;
 
 use container::*;
+use indices::*;
 use scene::*;
 use clips::*;
 use pose::*;
