@@ -516,3 +516,28 @@ fn references_to_missing_elements_are_refused_by_name() {
     }
 }
 
+#[test]
+fn errors_found_while_evaluating_name_the_file() {
+    // Both named only the clip ("bend_Bend: ...") or the joint, not the file.
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_bend(dir.path(), true);
+    let bin_path = dir.path().join("bend.bin");
+    let bin = std::fs::read(&bin_path).unwrap();
+
+    // A NaN coordinate: the skinned triangle's first x is the bin's first float.
+    let mut nan = bin.clone();
+    nan[..4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&bin_path, &nan).unwrap();
+    let m = message(read(&path, &ReadOptions::default()).unwrap_err());
+    assert!(m.contains("bend.gltf: frame 0, vertex ") && m.contains("has a non-finite position"), "{m}");
+
+    // Inverse bind matrices of zeros, which no bind pose inverts.
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let view = &doc["bufferViews"][doc["accessors"][doc["skins"][0]["inverseBindMatrices"].as_u64().unwrap() as usize]["bufferView"].as_u64().unwrap() as usize];
+    let (start, len) = (view["byteOffset"].as_u64().unwrap() as usize, view["byteLength"].as_u64().unwrap() as usize);
+    let mut singular = bin.clone();
+    singular[start..start + len].iter_mut().for_each(|b| *b = 0);
+    std::fs::write(&bin_path, &singular).unwrap();
+    let m = message(read(&path, &ReadOptions::default()).unwrap_err());
+    assert!(m.contains("bend.gltf: joint ") && m.contains("inverse bind matrix is not invertible"), "{m}");
+}

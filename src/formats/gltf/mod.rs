@@ -168,8 +168,8 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
         name: format!("{stem}_{clip_name}"),
         pieces,
     };
-    anim.check()?;
+    crate::formats::check_read(&anim, path)?;
 
-    let truth = ground_truth(&document, &graph, &tracks, &primitives, &skins, &poses)?;
+    let truth = ground_truth(path, &document, &graph, &tracks, &primitives, &skins, &poses)?;
     Ok(GltfRead { animation: anim, clips, clip: clip_name, truth, morph_animated })
 }

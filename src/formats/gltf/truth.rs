@@ -9,6 +9,7 @@ pub(super) fn same_skin(a: &SkinData, b: &SkinData) -> bool {
 
 /// The skin as a `Rig`, or None when the meshes are not all driven by one skin.
 pub(super) fn ground_truth(
+    path: &Path,
     document: &gltf::Document,
     graph: &SceneGraph,
     tracks: &ClipTracks,
@@ -51,7 +52,8 @@ pub(super) fn ground_truth(
     for &old in &order {
         let ibm = skin.inverse_bind[old];
         let bind = ibm.try_inverse().ok_or_else(|| {
-            Error::invalid(format!("joint {}", node_name(&nodes[skin.joints[old]])), "its inverse bind matrix is not invertible")
+            let joint = node_name(&nodes[skin.joints[old]]);
+            Error::invalid(format!("{}: joint {joint}", path.display()), "its inverse bind matrix is not invertible")
         })?;
         bind_transforms.push(bind);
     }
