@@ -7,7 +7,9 @@ use nalgebra::{DMatrix, Rotation3, Translation3, Vector3};
 use skelcache::detail::features::{joint_features, FeatureSpec, RotationRepresentation};
 use skelcache::detail::gp::{gp_objective, GpRegression};
 use skelcache::detail::gp_likelihood::{gp_negative_log_likelihood, GramTargets};
-use skelcache::detail::io::{model_from_bytes, model_to_bytes, read_model, read_model_for_rig, write_model, BasisStorage};
+use skelcache::detail::io::{
+    model_file_of_payload, model_from_bytes, model_to_bytes, payload_of_model_file, read_model, read_model_for_rig, write_model, BasisStorage,
+};
 use skelcache::detail::kernel::{squared_distances, Linear, Rbf};
 use skelcache::detail::linear::Ridge;
 use skelcache::detail::pca::{fit_pca, BasisSize};
@@ -664,6 +666,27 @@ fn model_files_round_trip_exactly_and_bad_ones_are_refused() {
     let e = read_model_for_rig(&path, &renamed).unwrap_err().to_string();
     assert!(e.contains("joint 2") && e.contains("elbow"), "{e}");
     assert!(model.predict(&renamed, &[1]).is_err());
+}
+
+#[test]
+fn a_matrix_of_no_rows_and_absurd_columns_is_refused() {
+    // Found by the fuzzer (tests/fuzz_readers.rs): 0 x 2^61 holds no bytes, so the size check
+    // passed, and allocating the matrix overflowed inside faer (a panic).
+    let (anim, rig) = character(40);
+    let train: Vec<usize> = (0..40).collect();
+    let options = DetailOptions { model: ModelChoice::Fixed(ModelKind::Linear), ..DetailOptions::default() };
+    let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
+    let skelcache::detail::Regressor::Linear(ridge) = &model.regressor else { panic!("a linear model") };
+    let p = ridge.gram_inverse.nrows();
+    let bytes = model_to_bytes(&model, BasisStorage::Inline);
+    let mut payload = payload_of_model_file(&bytes).unwrap().to_vec();
+    // The payload ends with the Gram inverse (rows, columns, p x p numbers), lambda and the leverage.
+    let dims = payload.len() - 16 - 8 * p * p - 16;
+    assert_eq!(payload[dims..dims + 8], (p as u64).to_le_bytes());
+    payload[dims..dims + 8].copy_from_slice(&0u64.to_le_bytes());
+    payload[dims + 8..dims + 16].copy_from_slice(&(1u64 << 61).to_le_bytes());
+    let e = model_from_bytes(&model_file_of_payload(&payload), std::path::Path::new("wide.skdetail"), None).unwrap_err().to_string();
+    assert!(e.contains("wide.skdetail") && e.contains("ridge Gram inverse: a 0 x 2305843009213693952 matrix does not fit"), "{e}");
 }
 
 #[test]

@@ -174,7 +174,9 @@ impl<'a> Reader<'a> {
     fn mat(&mut self, what: &str) -> Result<Mat<f64>> {
         let rows = self.u64(what)?;
         let cols = self.u64(what)?;
-        if rows.checked_mul(cols).and_then(|c| c.checked_mul(8)).is_none_or(|b| b > self.bytes.len() - self.at) {
+        let rest = self.bytes.len() - self.at;
+        // Each dimension on its own too: a 0 x 2^61 matrix holds no bytes, yet allocating it overflows.
+        if rows.max(cols) > rest / 8 || rows.checked_mul(cols).and_then(|c| c.checked_mul(8)).is_none_or(|b| b > rest) {
             return self.fail(format!("{what}: a {rows} x {cols} matrix does not fit in the rest of the file"));
         }
         let data: Vec<f64> = (0..rows * cols).map(|_| self.f64(what)).collect::<Result<_>>()?;
@@ -289,14 +291,25 @@ pub fn model_to_bytes(model: &DetailModel, storage: BasisStorage) -> Vec<u8> {
             w.f64(s.objective_end);
         }
     }
-    let payload = w.0;
+    model_file_of_payload(&w.0)
+}
+
+/// The bytes of a model file holding `payload`: the magic, the version, the length, the payload
+/// and its checksum.
+pub fn model_file_of_payload(payload: &[u8]) -> Vec<u8> {
     let mut out = Vec::with_capacity(payload.len() + HEADER + 8);
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&VERSION.to_le_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    out.extend_from_slice(&payload);
-    out.extend_from_slice(&checksum(&payload).to_le_bytes());
+    out.extend_from_slice(payload);
+    out.extend_from_slice(&checksum(payload).to_le_bytes());
     out
+}
+
+/// The payload of model-file bytes as laid out (after the header, before the checksum), unchecked;
+/// None when the bytes are too short to hold a header and a checksum.
+pub fn payload_of_model_file(bytes: &[u8]) -> Option<&[u8]> {
+    bytes.get(HEADER..bytes.len().checked_sub(8)?)
 }
 
 /// The payload of model-file bytes, after the magic, the version, the length and the checksum
