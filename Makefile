@@ -17,7 +17,7 @@ BIN := $(TARGET_DIR)/release/skelcache
 SKELCACHE := $(VENV)/bin/skelcache
 DEMO := out/demo
 
-.PHONY: setup venv blender-venv build demo test bench clean-venv
+.PHONY: setup venv blender-venv build demo test fuzz bench clean-venv
 
 setup: venv build
 
@@ -63,6 +63,12 @@ test: setup blender-venv
 	  $(PY) -m pytest tests/python -q; status=$$?; \
 	  if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; status=0; fi; \
 	  exit $$status
+
+# The readers fuzzed for longer than `make test` does (tests/fuzz_readers.rs): FUZZ_SECONDS (600)
+# or FUZZ_INPUTS inputs from FUZZ_SEED (random, printed); FUZZ_READERS=gltf,bvh keeps some readers,
+# FUZZ_REPLAY=gltf:1234 (with the seed) reruns one input.
+fuzz:
+	cargo test --release --test fuzz_readers long_fuzz_run -- --ignored --nocapture
 
 # Every bench prints one row of figures per case, peers side by side; add each new bench here: a cargo
 # example to BENCHES, a script under bench/ (run with the .venv's Python) to PY_BENCHES.

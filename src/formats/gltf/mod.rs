@@ -73,12 +73,38 @@ pub struct GltfRead {
 /// Frame rate used when the clip's keys lie on no regular grid (or there is only one key time).
 pub const FALLBACK_FPS: f64 = 30.0;
 
-/// Most positions (frames x vertices) an evaluation may produce: 3 GiB of f32, refused before allocating.
-pub const MAX_POSITIONS: usize = 1 << 28;
+/// Most bytes an evaluation may hold over its frames (the positions, every node's pose and the
+/// skin's joint transforms): 3 GiB, refused before allocating.
+pub const MAX_EVALUATION_BYTES: usize = 3 << 30;
 
-/// Reads `path` and evaluates the clip `options.clip` (default: the first) at `options.fps`
-/// (default: the clip's own key rate, else `FALLBACK_FPS`).
-pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
+/// A clip ready to evaluate: the document read and checked, the clip's tracks, the meshes and
+/// skins, and the times of the frames, whose evaluation is known to fit `MAX_EVALUATION_BYTES`.
+struct Prepared {
+    document: gltf::Document,
+    graph: SceneGraph,
+    clips: Vec<GltfClip>,
+    clip_name: String,
+    tracks: ClipTracks,
+    primitives: Vec<Primitive>,
+    skins: Vec<SkinData>,
+    fps: f64,
+    start_time: f64,
+    times: Vec<f64>,
+    vertex_count: usize,
+    /// What evaluating one frame holds (see `prepare`).
+    frame_bytes: usize,
+}
+
+/// The bytes evaluating `path` as `read` would hold over its frames (positions, poses, joint
+/// transforms), without evaluating it: what the file's clip, rate and meshes ask for.
+pub fn evaluation_bytes(path: &Path, options: &ReadOptions) -> Result<usize> {
+    let prepared = prepare(path, options)?;
+    Ok(prepared.times.len() * prepared.frame_bytes)
+}
+
+/// Everything `read` does before it evaluates: the document, the clip, the meshes and skins
+/// read and checked, the frame times, and the size of the evaluation checked against the cap.
+fn prepare(path: &Path, options: &ReadOptions) -> Result<Prepared> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let (document, buffers) = load_document(path, &bytes)?;
     check_accessors(path, &document, &buffers)?;
@@ -129,16 +155,29 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
     // on a frame can land a few millionths of a frame short, which the slack absorbs.
     let frames_f = ((t1 - t0) * fps + 1e-3).floor() + 1.0;
     let vertex_count: usize = primitives.iter().map(|p| p.base.len()).sum();
-    if !(frames_f * vertex_count as f64 <= MAX_POSITIONS as f64) {
+    // Each frame holds its positions, a world matrix per node (the pose) and one per skin joint
+    // (the truth), and its time and pose bookkeeping: a mesh of a few vertices under many nodes
+    // is dominated by the matrices.
+    let matrices = document.nodes().len() + skins.iter().map(|s| s.joints.len()).max().unwrap_or(0);
+    let frame_bytes = 12 * vertex_count + std::mem::size_of::<Transform>() * matrices + 64;
+    if !(frames_f * frame_bytes as f64 <= MAX_EVALUATION_BYTES as f64) {
         return Err(Error::usage(format!(
-            "{}: clip '{clip_name}' runs {:.3} s; at {fps} fps that is {frames_f} frames of {vertex_count} vertices, more than the {MAX_POSITIONS} positions this reader holds",
+            "{}: clip '{clip_name}' runs {:.3} s; at {fps} fps that is {frames_f} frames of {vertex_count} vertices and {matrices} transforms, more than the {} GiB this reader evaluates",
             path.display(),
-            t1 - t0
+            t1 - t0,
+            MAX_EVALUATION_BYTES >> 30
         )));
     }
-    let frame_count = frames_f as usize;
-    let times: Vec<f64> = (0..frame_count).map(|f| t0 + f as f64 / fps).collect();
+    let times: Vec<f64> = (0..frames_f as usize).map(|f| t0 + f as f64 / fps).collect();
+    Ok(Prepared { document, graph, clips, clip_name, tracks, primitives, skins, fps, start_time: t0, times, vertex_count, frame_bytes })
+}
 
+/// Reads `path` and evaluates the clip `options.clip` (default: the first) at `options.fps`
+/// (default: the clip's own key rate, else `FALLBACK_FPS`).
+pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
+    let Prepared { document, graph, clips, clip_name, tracks, primitives, skins, fps, start_time, times, vertex_count, .. } =
+        prepare(path, options)?;
+    let frame_count = times.len();
     let poses: Vec<FramePose> = times.par_iter().map(|&t| pose_at(&document, &graph, &tracks, t)).collect();
     // One flat allocation, filled frame by frame in parallel (BrainStem: 1310 x 34159 points).
     let mut positions = vec![[0.0f32; 3]; frame_count * vertex_count];
@@ -161,7 +200,7 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
         positions,
         vertex_count,
         fps,
-        start_frame: t0 * fps,
+        start_frame: start_time * fps,
         // glTF is Y-up and in meters by definition.
         up_axis: Some(UpAxis::Y),
         meters_per_unit: Some(1.0),
