@@ -138,3 +138,24 @@ fn a_clip_of_few_vertices_under_many_nodes_is_capped_by_all_that_it_holds() {
     assert!(used < 16 << 20, "{used} bytes allocated before refusing");
 }
 
+#[test]
+fn a_bvh_capture_is_read_without_tokenizing_its_motion() {
+    // The reader needs the HIERARCHY only, yet tokenized the whole file: 12 times the size of a
+    // long capture's MOTION section, kept while the hierarchy was parsed.
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let text = std::fs::read_to_string(shared("bvh/test_mocapbank.bvh")).unwrap();
+    let motion = text.find("MOTION").unwrap();
+    let frames = text[motion..].lines().nth(3).unwrap();
+    let mut long = text[..motion].to_string() + "MOTION\nFrames: 100000\nFrame Time: 0.0333333\n";
+    while long.len() < 40 << 20 {
+        long.push_str(frames);
+        long.push('\n');
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("long.bvh");
+    std::fs::write(&path, &long).unwrap();
+    let (skeleton, used) = measured("long.bvh", 1 << 30, || skelcache::formats::bvh::read_skeleton(&path));
+    assert_eq!(skeleton.unwrap().joint_count(), 19);
+    // The file itself, and little more.
+    assert!(used < long.len() + (1 << 20), "{used} bytes for a {}-byte file", long.len());
+}

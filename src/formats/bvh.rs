@@ -9,21 +9,31 @@ use nalgebra::{Matrix4, Vector3};
 use crate::error::{Error, Result};
 use crate::model::Skeleton;
 
-/// Whitespace-separated tokens with their byte offsets.
+/// Whitespace-separated tokens with their byte offsets, up to a line that starts with MOTION:
+/// only the HIERARCHY is read, and a long capture's MOTION section is most of the file (its
+/// tokens took 12 times its size).
 fn tokens(text: &str) -> Vec<(usize, &str)> {
     let mut out = Vec::new();
     let mut start = None;
-    for (i, c) in text.char_indices() {
+    // No token yet on the current line; whether the token being read began its line.
+    let (mut at_line_start, mut token_starts_line) = (true, false);
+    // A newline after the end closes the last token.
+    for (i, c) in text.char_indices().chain(std::iter::once((text.len(), '\n'))) {
         if c.is_whitespace() {
             if let Some(s) = start.take() {
                 out.push((s, &text[s..i]));
+                if token_starts_line && &text[s..i] == "MOTION" {
+                    break;
+                }
+            }
+            if c == '\n' {
+                at_line_start = true;
             }
         } else if start.is_none() {
             start = Some(i);
+            token_starts_line = at_line_start;
+            at_line_start = false;
         }
-    }
-    if let Some(s) = start {
-        out.push((s, &text[s..]));
     }
     out
 }
