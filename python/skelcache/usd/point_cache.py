@@ -3,11 +3,47 @@ variants), the animated Mesh found automatically or named, sampled at the stage'
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
-from .errors import UsdInputError
+from .errors import UsdInputError, pxr_reason
+
+
+# The head of a USD crate (.usdc) file: "PXR-USDC", an 8-byte version and the byte offset of its
+# table of contents; the table is a u64 count, then that many sections of a 16-byte name, a start
+# and a size (int64 each).
+_CRATE_MAGIC = b"PXR-USDC"
+_CRATE_HEAD_BYTES = 24
+_CRATE_SECTION_BYTES = 32
+
+
+def _check_crate_table(path: Path) -> None:
+    """Refuses a crate file whose table of contents does not fit in it, before pxr reads it:
+    pxr allocates and zeroes the section count a corrupt table claims before it checks that the
+    file holds them (5.9 GB and 20 s for a 27 KB file with a few bytes inserted). The stage's own
+    file only: the layers it composes in are opened by pxr."""
+    with open(path, "rb") as f:
+        head = f.read(_CRATE_HEAD_BYTES)
+        if not head.startswith(_CRATE_MAGIC):
+            return
+        size = os.fstat(f.fileno()).st_size
+        toc = int.from_bytes(head[16:24], "little", signed=True) if len(head) == _CRATE_HEAD_BYTES else -1
+        if not _CRATE_HEAD_BYTES <= toc <= size - 8:
+            raise UsdInputError(f"{path}: corrupt USD crate file: its table of contents at byte {toc} is outside the file's {size} bytes (at byte 16)")
+        f.seek(toc)
+        count = int.from_bytes(f.read(8), "little")
+        room = (size - toc - 8) // _CRATE_SECTION_BYTES
+        if count > room:
+            raise UsdInputError(f"{path}: corrupt USD crate file: its table of contents claims {count} sections, the file has room for {room} (at byte {toc})")
+        for i in range(count):
+            at = toc + 8 + i * _CRATE_SECTION_BYTES
+            entry = f.read(_CRATE_SECTION_BYTES)
+            start, length = int.from_bytes(entry[16:24], "little", signed=True), int.from_bytes(entry[24:32], "little", signed=True)
+            if start < 0 or length < 0 or start + length > size:
+                name = entry[:16].split(b"\0")[0].decode("ascii", "replace")
+                raise UsdInputError(f"{path}: corrupt USD crate file: section {name!r} runs from byte {start} for {length} bytes, outside the file's {size} (at byte {at})")
 
 
 def _open_stage(path: Path):
@@ -15,10 +51,11 @@ def _open_stage(path: Path):
 
     if not path.exists():
         raise UsdInputError(f"{path}: no such file")
+    _check_crate_table(path)
     try:
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
-        raise UsdInputError(f"{path}: pxr cannot open this stage: {str(e).strip().splitlines()[-1]}") from None
+        raise UsdInputError(f"{path}: pxr cannot open this stage: {pxr_reason(e)}") from None
     if stage is None:
         raise UsdInputError(f"{path}: pxr cannot open this stage")
     return stage
@@ -70,9 +107,19 @@ def read_point_cache(path: str | Path, prim: str | None = None, world: bool = Fa
     Several meshes are concatenated (their prims recorded as pieces); a mesh with fewer samples is
     evaluated at every sample time of the others (pxr interpolates). With `world`, points are
     transformed by each mesh's local-to-world transform at each time."""
-    from pxr import Usd, UsdGeom
+    from pxr import Tf
 
     path = Path(path)
+    try:
+        return _read_point_cache(path, prim, world)
+    except Tf.ErrorException as e:
+        # pxr reads values when they are asked for: a corrupt one is found here, not on opening.
+        raise UsdInputError(f"{path}: pxr cannot read the stage's data: {pxr_reason(e) or 'it is corrupt'}") from None
+
+
+def _read_point_cache(path: Path, prim: str | None, world: bool) -> dict:
+    from pxr import Usd, UsdGeom
+
     stage = _open_stage(path)
     meshes = find_meshes(stage, path, prim)
     times = _sample_times(meshes)
