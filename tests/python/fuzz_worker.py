@@ -15,16 +15,20 @@ import sys
 import skelcache
 
 
-def virtual_size() -> int:
-    with open("/proc/self/status", encoding="ascii") as f:
-        for line in f:
-            if line.startswith("VmSize:"):
-                return int(line.split()[1]) * 1024
-    raise OSError("no VmSize in /proc/self/status")
+def virtual_size() -> int | None:
+    """The process's address space in bytes (Linux; None elsewhere: then it is not limited)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
 
 
 def peak_resident() -> int:
-    # Kilobytes on Linux.
+    # ru_maxrss is in kilobytes on Linux.
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
@@ -41,9 +45,10 @@ def outcome(path: str) -> dict:
 def main() -> None:
     with open(sys.argv[1], encoding="utf-8") as f:
         paths = f.read().splitlines()
-    if len(sys.argv) > 2:
+    size = virtual_size()
+    if len(sys.argv) > 2 and size is not None:
         _, hard = resource.getrlimit(resource.RLIMIT_AS)
-        resource.setrlimit(resource.RLIMIT_AS, (virtual_size() + int(sys.argv[2]), hard))
+        resource.setrlimit(resource.RLIMIT_AS, (size + int(sys.argv[2]), hard))
     for path in paths:
         print(json.dumps({"begin": path}), flush=True)
         before = peak_resident()
