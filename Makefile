@@ -2,6 +2,7 @@
 #
 #   make demo    set everything up from scratch, then run the main job on the built-in character
 #   make test    set everything up, then run every test (Rust, Python, and Blender importing rigs)
+#   make fuzz    fuzz the Rust readers for longer than make test does (FUZZ_SECONDS, FUZZ_SEED)
 #
 # Setup is a project-local Python environment (.venv, from PyPI: requirements-dev.txt), the Rust
 # binary (cargo build --release) and the Python package with its native module built into .venv
