@@ -468,8 +468,11 @@ fn absurd_sizes_and_corrupt_accessors_are_refused() {
     assert!(m.contains("skinned/skin/0 WEIGHTS_0") && m.contains("U32"), "{m}");
 }
 
+/// A change to a glTF document.
+type Edit = fn(&mut serde_json::Value);
+
 /// Fox.glb with its JSON chunk changed by `edit`, written to `dir/name`.
-fn fox_edited(dir: &Path, name: &str, edit: fn(&mut serde_json::Value)) -> PathBuf {
+fn fox_edited(dir: &Path, name: &str, edit: Edit) -> PathBuf {
     let bytes = std::fs::read(data_path("Fox.glb")).unwrap();
     let (json, bin) = glb::split(&bytes).unwrap();
     let mut doc: serde_json::Value = serde_json::from_slice(&json).unwrap();
@@ -494,7 +497,7 @@ fn references_to_missing_elements_are_refused_by_name() {
 
     // Every other reference the reader follows; channels, which the crate's validation skips (their
     // node and path were unwrapped later: panics too), among them.
-    let cases: [(fn(&mut serde_json::Value), &str); 12] = [
+    let cases: [(Edit, &str); 12] = [
         (|d| d["animations"][1]["channels"][0]["target"]["node"] = json!(999), "animations[1].channels[0].target.node: node 999 does not exist (the file has 26)"),
         (|d| d["animations"][0]["channels"][3]["target"]["path"] = json!("bogus"), "animations[0].channels[3].target.path is not translation, rotation, scale or weights"),
         (|d| d["animations"][0]["channels"][2]["sampler"] = json!(21), "animations[0].channels[2].sampler: sampler 21 does not exist (the file has 21)"),
