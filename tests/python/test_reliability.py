@@ -280,3 +280,11 @@ def test_a_nan_rotation_names_the_file_the_joint_and_the_time(cli, rig, tmp_path
     line = one_error_line(run(cli, "--quiet", "bake", str(stage_path), "-o", str(tmp_path / "out.pc2")), "nan.usda", "not finite", f"time {time_code:g}")
     assert joint in line
     assert not (tmp_path / "out.pc2").exists()
+
+
+def test_validate_names_a_syntax_error_that_quotes_bytes_that_are_not_utf8(cli, tmp_path):
+    path = tmp_path / "broken.usda"
+    path.write_bytes(b'#usda 1.0\ndef Mesh "m" {\n    int x = \xff\xfe\n}\n')
+    result = run(cli, "validate", str(path))
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "internal error" not in result.stdout + result.stderr and "broken.usda" in result.stdout

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .._native import SkelcacheError, model_layout
+from .errors import pxr_reason
 from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE, VALIDATOR_PLUGIN
 
 WEIGHT_SUM_TOLERANCE = 1e-3
@@ -70,7 +71,7 @@ def validate_stage(path: str | Path) -> Report:
     try:
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
-        message = str(e).strip().splitlines()[-1] if str(e).strip() else "pxr cannot open it"
+        message = pxr_reason(e) or "pxr cannot open it"
         return Report(str(path), [Problem("/", "unreadable", f"{path}: {message}", "check that the file is a USD layer")], readable=False)
     if stage is None:
         return Report(str(path), [Problem("/", "unreadable", f"{path}: pxr cannot open it", "check that the file is a USD layer")], readable=False)
