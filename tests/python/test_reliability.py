@@ -148,7 +148,9 @@ def test_a_stopped_bake_leaves_nothing_unfinished(cli, long_rig, tmp_path, sig, 
     work.mkdir()
     target = work / output
     stops = 0
-    for after in (0.2, 0.6, 1.0):
+    # From 0.5 s: the console script has installed its stop by then even on a loaded machine (before
+    # its first line runs, an interpreter still starting has only Python's default handlers).
+    for after in (0.5, 0.9, 1.3):
         early, returncode, stderr = start_and_stop([*cli, "--quiet", "bake", str(long_rig), "-o", str(target)], work, target, sig, after)
         if early:
             break  # the bake beat the signal: later points would too
