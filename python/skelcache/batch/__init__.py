@@ -50,12 +50,13 @@ def run_task(manifest: str | Path | Manifest, task: int, *, force: bool = False,
         raise ManifestError(f"{m.path}: --task {task}: the manifest has shots 0 to {len(m.shots) - 1}")
     shot = m.shots[task]
     log_dir = Path(logs) if logs else default_logs(m)
-    done = None if force else finished(shot, fingerprint(shot))
+    print_ = fingerprint(shot)  # the inputs are read once: for the skip, and for the new stamp
+    done = None if force else finished(shot, print_)
     if done is not None:
         result = {**done, "status": "skipped"}
     else:
         try:
-            result = run_shot(shot)
+            result = run_shot(shot, print_)
         except Exception as e:  # the shot's own error: recorded, the shot fails alone
             text = str(e).strip().splitlines()
             result = {"status": "failed", "error": text[0] if text else type(e).__name__, "outputs": [str(o) for o in shot.outputs()]}
@@ -88,7 +89,7 @@ def run_in_process(command: list[str], log: Path, track: bool = True) -> int:
                 _native.untrack_child(process.pid)
 
 
-def _collect(manifest: Manifest, shot: Shot, logs: Path, code: int, seconds: float) -> dict[str, Any]:
+def _collect(shot: Shot, logs: Path, code: int, seconds: float) -> dict[str, Any]:
     """The result the shot's process recorded, or what is known of a crash."""
     try:
         result = json.loads(report_path(logs, shot).read_text())
@@ -131,7 +132,7 @@ def _local(manifest: Manifest, jobs: int, force: bool, logs: Path, progress: _Pr
         report_path(logs, shot).unlink(missing_ok=True)
         start = time.monotonic()
         code = run_in_process(shot_command(manifest, shot.index, force, logs), logs / f"{shot.name}.log")
-        result = _collect(manifest, shot, logs, code, time.monotonic() - start)
+        result = _collect(shot, logs, code, time.monotonic() - start)
         progress.step()
         return result
 
@@ -165,7 +166,7 @@ def _ray(manifest: Manifest, force: bool, logs: Path, address: Optional[str], pr
             except Exception as e:  # retries exhausted
                 code, seconds = -1, 0.0
                 (logs / f"{shot.name}.log").write_text(f"ray: {str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__}\n")
-            results[shot.name] = _collect(manifest, shot, logs, code, seconds)
+            results[shot.name] = _collect(shot, logs, code, seconds)
             progress.step()
         return [results[s.name] for s in manifest.shots]
     finally:

@@ -51,9 +51,8 @@ def finished(shot: Shot, print_: str | None = None) -> dict[str, Any] | None:
     return record.get("result")
 
 
-def run_shot(shot: Shot) -> dict[str, Any]:
-    """Runs the shot's steps; returns its result (status ok) or raises (the step's error)."""
-    print_ = fingerprint(shot)
+def run_shot(shot: Shot, print_: str) -> dict[str, Any]:
+    """Runs the shot's steps (their inputs fingerprinted as `print_`); returns its result (status ok) or raises."""
     start = time.monotonic()
     for output in shot.outputs():
         output.parent.mkdir(parents=True, exist_ok=True)
