@@ -121,7 +121,7 @@ impl GpRegression {
         let r = outputs.ncols();
         let output_mean: Vec<f64> = (0..r).map(|j| (0..n).map(|i| outputs[(i, j)]).sum::<f64>() / n as f64).collect();
         let centred = Mat::from_fn(n, r, |i, j| outputs[(i, j)] - output_mean[j]);
-        let targets = GramTargets { factor: centred.clone(), dimension: r as f64 };
+        let targets = GramTargets::of_outputs(&centred)?;
         let variance = ((0..r).map(|j| (0..n).map(|i| centred[(i, j)].powi(2)).sum::<f64>()).sum::<f64>() / (n * r) as f64)
             .max(1e-12);
         let start = vec![variance.ln(), median_distance(inputs, q).ln(), (0.01 * variance).ln()];

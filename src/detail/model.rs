@@ -15,6 +15,7 @@ use crate::detail::shapes::ShapeBasis;
 use crate::detail::residuals::{apply_offsets, check_rig, residual_matrix, ResidualSpace};
 use crate::detail::sgplvm::{Sgplvm, SgplvmOptions};
 use crate::error::{Error, Result};
+use crate::progress::phase;
 use crate::model::{check_frames, MeshAnimation, Rig};
 use crate::rig::weights::dominant_bone;
 
@@ -50,6 +51,16 @@ impl ModelKind {
             ModelKind::Gp => "gp",
             ModelKind::Linear => "linear",
             ModelKind::None => "none",
+        }
+    }
+
+    /// The phase name of training this kind as an `auto` candidate (`--json`'s `phases`).
+    fn candidate_phase(self) -> &'static str {
+        match self {
+            ModelKind::Sgplvm => "candidate sgplvm",
+            ModelKind::Gp => "candidate gp",
+            ModelKind::Linear => "candidate linear",
+            ModelKind::None => "candidate none",
         }
     }
 
@@ -323,20 +334,24 @@ fn split_data(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], held: &[boo
     let (d, basis) = (y.ncols(), &pca.basis);
     // A component is zero outside its region: project over the region's values only.
     let columns: Vec<Vec<usize>> = regions.iter().map(|r| r.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect()).collect();
+    // Region by region, as one matrix product each (test rows x region values x its components).
     let mut base = vec![0.0; regions.len()];
-    let truth = test
-        .iter()
-        .map(|&i| {
-            for (r, cols) in columns.iter().enumerate() {
-                base[r] += cols.iter().map(|&j| (y[(i, j)] - basis.mean[j]).powi(2)).sum::<f64>();
+    let mut truth = vec![vec![0.0; pca.component_regions.len()]; test.len()];
+    for (r, cols) in columns.iter().enumerate() {
+        let centred = Mat::from_fn(test.len(), cols.len(), |t, j| y[(test[t], cols[j])] - basis.mean[cols[j]]);
+        base[r] = centred.squared_norm_l2();
+        let own: Vec<usize> = (0..pca.component_regions.len()).filter(|&k| pca.component_regions[k] == r).collect();
+        if own.is_empty() {
+            continue;
+        }
+        let components = Mat::from_fn(cols.len(), own.len(), |j, c| basis.components[own[c] * d + cols[j]] as f64);
+        let coefficients = &centred * &components;
+        for (t, row) in truth.iter_mut().enumerate() {
+            for (c, &k) in own.iter().enumerate() {
+                row[k] = coefficients[(t, c)];
             }
-            pca.component_regions
-                .iter()
-                .enumerate()
-                .map(|(k, &r)| columns[r].iter().map(|&j| basis.components[k * d + j] as f64 * (y[(i, j)] - basis.mean[j])).sum())
-                .collect()
-        })
-        .collect();
+        }
+    }
     let mut seen = vec![0; regions.len()];
     let slot = pca.component_regions.iter().map(|&r| { seen[r] += 1; seen[r] - 1 }).collect();
     Ok(Split { train_frames: train.iter().map(|&i| frames[i]).collect(), pca, z_train, z_test, truth, base, slot, count: test.len() * d / 3 })
@@ -349,14 +364,17 @@ fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], ki
     let n = frames.len();
     let every5: Vec<bool> = (0..n).map(|i| i % 5 == 4).collect();
     let last: Vec<bool> = (0..n).map(|i| i >= n - (n / 5).max(1)).collect();
-    let splits = [split_data(y, raw, p, frames, &every5, regions, caps)?, split_data(y, raw, p, frames, &last, regions, caps)?];
+    let splits = phase("validation splits", || -> Result<_> {
+        Ok([split_data(y, raw, p, frames, &every5, regions, caps)?, split_data(y, raw, p, frames, &last, regions, caps)?])
+    })?;
     let mut out = Vec::new();
     for &kind in kinds {
         let mut candidate = Candidate { kind, splits: Vec::new() };
         for split in &splits {
             // A candidate that cannot be trained on this split (a covariance that is not positive
             // definite, say) is out of the running rather than a failure of the validation.
-            let Ok(regressor) = Regressor::train(kind, &split.z_train, p, &split.pca, &split.train_frames, options) else {
+            let trained = phase(kind.candidate_phase(), || Regressor::train(kind, &split.z_train, p, &split.pca, &split.train_frames, options));
+            let Ok(regressor) = trained else {
                 candidate.splits.clear();
                 break;
             };
@@ -396,9 +414,9 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
             format!("{} training frames; the {} detail model needs at least {minimum}", frames.len(), options.model.name()),
         ));
     }
-    let y = residual_matrix(animation, rig, frames, options.space)?;
+    let y = phase("residuals", || residual_matrix(animation, rig, frames, options.space))?;
     let p = feature_dimension(&rig.skeleton, &options.features);
-    let raw = joint_features(rig, frames, &options.features)?;
+    let raw = phase("features", || joint_features(rig, frames, &options.features))?;
     let candidates: &[ModelKind] = match &options.model {
         ModelChoice::Auto => &ModelKind::ALL,
         ModelChoice::Fixed(kind) => std::slice::from_ref(kind),
@@ -421,7 +439,11 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
     };
     let caps = vec![if options.basis == BasisSize::Predicted { VALIDATION_BASIS } else { options.basis }; regions.len()];
     let validate = frames.len() >= MINIMUM_VALIDATION_FRAMES && (options.model == ModelChoice::Auto || options.basis == BasisSize::Predicted);
-    let tested = if validate { validate_candidates(&y, &raw, p, frames, candidates, &regions, &caps, options)? } else { Vec::new() };
+    let tested = if validate {
+        validate_candidates(&y, &raw, p, frames, candidates, &regions, &caps, options)?
+    } else {
+        Vec::new()
+    };
     let chosen = tested.iter().filter(|c| c.full_rms().is_finite()).min_by(|a, b| a.full_rms().total_cmp(&b.full_rms()));
     let kind = match options.model {
         ModelChoice::Auto => chosen.map_or(ModelKind::None, |c| c.kind),
@@ -433,14 +455,14 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         }
         _ => caps,
     };
-    let pca = fit_regional_pca(y.as_ref(), &regions, &sizes)?;
+    let pca = phase("detail basis", || fit_regional_pca(y.as_ref(), &regions, &sizes))?;
     // Residuals that do not vary, or vary unpredictably, leave nothing to regress: the mean
     // offset is the whole model.
     let kind = if pca.basis.component_count() == 0 { ModelKind::None } else { kind };
     let normalisation = FeatureNormalisation::fit(&raw, p);
     let mut z = raw;
     normalisation.apply(&mut z);
-    let regressor = Regressor::train(kind, &z, p, &pca, frames, options)?;
+    let regressor = phase("detail training", || Regressor::train(kind, &z, p, &pca, frames, options))?;
     let learned = match &control {
         Some(mesh) => mesh.lift_basis(pca.basis),
         None => pca.basis,

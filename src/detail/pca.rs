@@ -99,9 +99,9 @@ struct GramEigen {
     rank: usize,
 }
 
-fn gram_eigen(centred: MatRef<'_, f64>) -> Result<GramEigen> {
-    let n = centred.nrows();
-    let gram = centred * centred.transpose();
+/// The eigendecomposition of `gram`, the Gram matrix of a centred block.
+fn gram_eigen(gram: &Mat<f64>) -> Result<GramEigen> {
+    let n = gram.nrows();
     let eigen = gram
         .self_adjoint_eigen(Side::Lower)
         .map_err(|_| Error::invalid("PCA", "the eigendecomposition of the Gram matrix did not converge"))?;
@@ -157,15 +157,31 @@ pub fn fit_regional_pca(y: MatRef<'_, f64>, regions: &[Vec<usize>], sizes: &[Bas
     }
     let mean: Vec<f64> = (0..d).map(|j| y.col(j).iter().sum::<f64>() / n as f64).collect();
     let centred = Mat::from_fn(n, d, |i, j| y[(i, j)] - mean[j]);
-    let whole = gram_eigen(centred.as_ref())?;
+    // Each region's block of columns and its Gram matrix; the regions partition the columns, so
+    // the whole matrix's Gram is their sum.
+    let blocks: Vec<(Vec<usize>, Option<Mat<f64>>)> = regions
+        .iter()
+        .map(|region| {
+            let columns: Vec<usize> = region.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect();
+            let block = (regions.len() > 1).then(|| Mat::from_fn(n, columns.len(), |i, j| centred[(i, columns[j])]));
+            (columns, block)
+        })
+        .collect();
+    let grams: Vec<Mat<f64>> = blocks
+        .iter()
+        .map(|(_, block)| {
+            let b = block.as_ref().map_or(centred.as_ref(), |b| b.as_ref());
+            b * b.transpose()
+        })
+        .collect();
+    let whole_gram = grams.iter().skip(1).fold(grams[0].clone(), |sum, g| sum + g);
+    let whole = gram_eigen(&whole_gram)?;
     let total: f64 = whole.values.iter().sum();
     // (singular value, region, component over the region's values, coefficients over the rows)
     let mut found: Vec<(f64, usize, Vec<f32>, Vec<f64>)> = Vec::new();
-    for (r, (region, &size)) in regions.iter().zip(sizes).enumerate() {
-        let columns: Vec<usize> = region.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect();
-        let block = if regions.len() == 1 { None } else { Some(Mat::from_fn(n, columns.len(), |i, j| centred[(i, columns[j])])) };
+    for (r, ((columns, block), &size)) in blocks.iter().zip(sizes).enumerate() {
         let block_ref = block.as_ref().map_or(centred.as_ref(), |b| b.as_ref());
-        let eigen = if block.is_some() { gram_eigen(block_ref)? } else { GramEigen { values: whole.values.clone(), vectors: whole.vectors.clone(), rank: whole.rank } };
+        let eigen = if block.is_some() { gram_eigen(&grams[r])? } else { GramEigen { values: whole.values.clone(), vectors: whole.vectors.clone(), rank: whole.rank } };
         let kept = kept_count(&eigen, size)?;
         if kept == 0 {
             continue;

@@ -18,6 +18,7 @@ use crate::math::skinning::skin_with_offsets;
 use crate::math::metrics::{compare, ErrorReport};
 use crate::model::rig_stage::usd_joint_names;
 use crate::model::{DetailLayer, MeshAnimation, Rig, RigStage};
+use crate::progress::{phase, timed, Phase};
 use crate::rig::{fit_rig, FitOptions, SkeletonSource};
 
 #[derive(Debug, Clone, Default)]
@@ -70,21 +71,22 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
     rig.skeleton.joint_names = usd_joint_names(&rig.skeleton.joint_names);
     let frames: Vec<usize> = (0..anim.frame_count()).collect();
     let model = fit_detail_model(anim, &rig, &frames, &options.detail)?;
-    let prediction = model.predict(&rig, &frames)?;
-    let mut coarse_anim = anim.clone();
-    let mut hybrid_anim = anim.clone();
-    for (i, &f) in frames.iter().enumerate() {
-        coarse_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, None, ResidualSpace::Rest));
-        hybrid_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, Some(prediction.frame_offsets(i)), ResidualSpace::Rest));
-    }
-    let coarse = compare(anim, &coarse_anim, None);
-    let hybrid = compare(anim, &hybrid_anim, None);
+    let prediction = phase("detail prediction", || model.predict(&rig, &frames))?;
+    let (coarse, hybrid) = phase("measure", || {
+        let mut coarse_anim = anim.clone();
+        let mut hybrid_anim = anim.clone();
+        for (i, &f) in frames.iter().enumerate() {
+            coarse_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, None, ResidualSpace::Rest));
+            hybrid_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, Some(prediction.frame_offsets(i)), ResidualSpace::Rest));
+        }
+        (compare(anim, &coarse_anim, None), compare(anim, &hybrid_anim, None))
+    });
     let (shape_offsets, shape_weights) = (model.basis.shapes(), detail_shape_weights(&prediction.weights));
     let detail = DetailLayer {
         shape_count: shape_offsets.len(),
         shape_offsets,
         shape_weights,
-        model_payload: model_io::model_to_bytes(&model, BasisStorage::BlendShapes),
+        model_payload: phase("model payload", || model_io::model_to_bytes(&model, BasisStorage::BlendShapes)),
         model_type: model.kind(),
         weight_offset: model.basis.weight_offset.clone(),
         weight_scale: model.basis.weight_scale.clone(),
@@ -154,6 +156,8 @@ pub struct ConvertReport {
     pub coarse: Figures,
     pub hybrid: Figures,
     pub seconds: f64,
+    /// Wall time per phase of the whole command (reading and writing included), in run order.
+    pub phases: Vec<Phase>,
     pub warnings: Vec<String>,
 }
 
@@ -165,13 +169,18 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
     inputs.extend(request.skeleton.as_deref());
     super::refuse_overwriting_inputs(&request.output, &inputs)?;
     let bridge = bridge::get("convert")?;
-    let anim = formats::read(&request.input.path, &request.input.read)?;
-    let given = request.skeleton.as_deref().map(read_given_skeleton).transpose()?;
-    let bar = crate::progress::bar(2, "convert");
-    let conversion = convert(&anim, given.as_ref(), &request.options)?;
-    bar.inc(1);
-    let stage_bytes = bridge.write_rig_stage(&conversion.stage, &request.output)?;
-    bar.finish_and_clear();
+    let started = std::time::Instant::now();
+    let (converted, phases) = timed(|| -> Result<_> {
+        let anim = phase("read", || formats::read(&request.input.path, &request.input.read))?;
+        let given = phase("read", || request.skeleton.as_deref().map(read_given_skeleton).transpose())?;
+        let bar = crate::progress::bar(2, "convert");
+        let conversion = convert(&anim, given.as_ref(), &request.options)?;
+        bar.inc(1);
+        let stage_bytes = phase("write", || bridge.write_rig_stage(&conversion.stage, &request.output))?;
+        bar.finish_and_clear();
+        Ok((anim, conversion, stage_bytes))
+    });
+    let (anim, conversion, stage_bytes) = converted?;
     let rig = &conversion.stage.rig;
     let point_cache_bytes = 32 + 12 * (anim.vertex_count * anim.frame_count()) as u64;
     Ok(ConvertReport {
@@ -188,7 +197,8 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
         size_ratio: stage_bytes.stage as f64 / point_cache_bytes as f64,
         coarse: (&conversion.coarse).into(),
         hybrid: (&conversion.hybrid).into(),
-        seconds: conversion.seconds,
+        seconds: started.elapsed().as_secs_f64(),
+        phases,
         warnings: conversion.warnings,
     })
 }

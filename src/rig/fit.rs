@@ -12,6 +12,7 @@ use crate::rig::mesh_graph::vertex_neighbours;
 use crate::rig::pose::{PivotSkeleton, PoseSolver};
 use crate::rig::rigid::RigidMotion;
 use crate::rig::weights::{self, WeightOptions};
+use crate::progress::phase;
 use crate::rig::{point, Samples};
 
 #[derive(Debug, Clone)]
@@ -76,7 +77,7 @@ pub struct RigFit {
 pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOptions, source: SkeletonSource) -> Result<RigFit> {
     let frames: Vec<usize> = frames.map_or_else(|| (0..anim.frame_count()).collect(), |f| f.to_vec());
     let mut warnings = Vec::new();
-    let fit = FitInputs::new(anim, &frames, options, source, &mut warnings)?;
+    let fit = phase("rig inputs", || FitInputs::new(anim, &frames, options, source, &mut warnings))?;
     let found = match source {
         SkeletonSource::Auto => fit.auto_skeleton(&mut warnings),
         SkeletonSource::Skeleton { skeleton, .. } => fit.given_skeleton(skeleton, &mut warnings)?,
@@ -90,6 +91,7 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
     // predicted for them was 3-5x worse (built-in character every5 hybrid 0.234 against 0.047 %).
     let samples = &fit.samples;
     let (weights, motions) = if options.method == SkinningMethod::DualQuaternion {
+        phase("dual quaternion", || {
         let solve = solve_skeleton(&skeleton, &motions, samples.frames.len(), fit.diagonal);
         let motions = PoseSolver::new(&samples.rest, &weights, &solve).solve_frames_dual_quaternion(&samples.frames, &motions, DQ_SAMPLE);
         if matches!(source, SkeletonSource::SkeletonAndWeights { .. }) {
@@ -99,6 +101,7 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
             let motions = PoseSolver::new(&samples.rest, &weights, &solve).solve_frames_dual_quaternion(&samples.frames, &motions, DQ_SAMPLE);
             (weights, motions)
         }
+        })
     } else {
         (weights, motions)
     };
@@ -209,7 +212,7 @@ impl<'a> FitInputs<'a> {
         let (w, m) = alternate(samples, &self.neighbours, &solve, &pivots.parents, &w, &free, options.iterations, wo);
         // The first bone vectors came from the free bones of hard-initialised weights; with
         // the solved weights, free bones are closer to the truth: measure the vectors again.
-        let (free, _) = PoseSolver::new(&samples.rest, &w, &free_skeleton).solve_frames(&samples.frames, &m);
+        let (free, _) = phase("pose", || PoseSolver::new(&samples.rest, &w, &free_skeleton).solve_frames(&samples.frames, &m));
         let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * self.diagonal);
         let (weights, motions) = alternate(samples, &self.neighbours, &solve, &pivots.parents, &w, &m, options.iterations, wo);
         report_translating(&translating, skeleton, warnings);
@@ -224,10 +227,10 @@ impl<'a> FitInputs<'a> {
         let pivots = pivot_skeleton(skeleton);
         let labels = weights::dominant_bone(weights);
         let init = init_motions(samples, &labels, &pivots.parents);
-        let (free, _) = PoseSolver::new(&samples.rest, weights, &PivotSkeleton::free(pivots.parents.len())).solve_frames(&samples.frames, &init);
+        let (free, _) = phase("pose", || PoseSolver::new(&samples.rest, weights, &PivotSkeleton::free(pivots.parents.len())).solve_frames(&samples.frames, &init));
         let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * self.diagonal);
         report_translating(&translating, skeleton, warnings);
-        let (motions, _) = PoseSolver::new(&samples.rest, weights, &solve).solve_frames(&samples.frames, &free);
+        let (motions, _) = phase("pose", || PoseSolver::new(&samples.rest, weights, &solve).solve_frames(&samples.frames, &free));
         Ok(Found { skeleton: skeleton.clone(), weights: weights.clone(), motions, translating })
     }
 }
@@ -337,9 +340,12 @@ fn auto_skeleton(
         target_rms: options.target_rmse_pct.map(|p| p * diagonal / 100.0),
         passes: 2,
     };
-    let seg = cluster::segment(&sub, neighbours, &cluster_options);
+    let (seg, motions) = phase("segmentation", || {
+        let seg = cluster::segment(&sub, neighbours, &cluster_options);
+        let motions = cluster::fit_cluster_motions(samples, &seg.labels, seg.cluster_count, None);
+        (seg, motions)
+    });
     let count = seg.cluster_count;
-    let motions = cluster::fit_cluster_motions(samples, &seg.labels, count, None);
 
     let edges = anim.topology.as_ref().map(|t| t.edges()).unwrap_or_default();
     let adjacency = hierarchy::bone_adjacency(&seg.labels, count, &edges, &samples.rest, options.seed);
@@ -465,9 +471,8 @@ fn alternate(
     for _ in 0..iterations.max(1) {
         let own = weights::bones_of(&previous);
         let candidates = weights::candidate_bones(&own, neighbours, tree, 2);
-        let w = weights::solve_weights(samples, &motions, bones, &candidates, neighbours, Some(&previous), weight_options);
-        let solver = PoseSolver::new(&samples.rest, &w, pivots);
-        let (m, energy) = solver.solve_frames(&samples.frames, &motions);
+        let w = phase("weights", || weights::solve_weights(samples, &motions, bones, &candidates, neighbours, Some(&previous), weight_options));
+        let (m, energy) = phase("pose", || PoseSolver::new(&samples.rest, &w, pivots).solve_frames(&samples.frames, &motions));
         let better = best.as_ref().is_none_or(|b| energy < b.0 * (1.0 - 1e-6));
         motions = m.clone();
         previous = w.clone();
