@@ -2,7 +2,7 @@
 //! all frames against given bone motions, pulled towards the average of the vertex's mesh neighbours.
 //! Each vertex solves a small quadratic program over its candidate bones by an active set.
 
-use nalgebra::{DMatrix, DVector, Matrix3x4, Vector3, Vector4};
+use nalgebra::{DMatrix, DVector, Matrix3x4, Matrix4, Vector4};
 use rayon::prelude::*;
 
 use crate::math::skinning::JointSkinning;
@@ -107,6 +107,17 @@ pub fn solve_weights(
         }
         true
     };
+    // Sum_f |sum_i w_i M_fi x - y_f|^2 expands into x^T (sum_f M_fi^T M_fl) x, the same for every
+    // vertex, and (sum_f M_fi^T y_f) . x: the bone pairs' 4x4 moments are summed over the frames
+    // once, so a vertex costs one pass over its frames per candidate rather than per pair.
+    let moments: Vec<Matrix4<f64>> = (0..bone_count * bone_count)
+        .into_par_iter()
+        .map(|pair| {
+            let (i, l) = (pair / bone_count, pair % bone_count);
+            (0..frames).map(|f| motions[f * bone_count + i].transpose() * motions[f * bone_count + l]).sum()
+        })
+        .collect();
+    let moment = |i: u32, l: u32| &moments[i as usize * bone_count + l as usize];
     let per_vertex: Vec<Vec<(u32, f32)>> = (0..samples.vertex_count())
         .into_par_iter()
         .map(|v| {
@@ -116,42 +127,29 @@ pub fn solve_weights(
             }
             let x = samples.rest[v];
             let xh = Vector4::new(x.x, x.y, x.z, 1.0);
-            // Positions of the vertex under each candidate, every frame: p[f][i].
-            let c = cands.len();
-            let mut moved: Vec<Vector3<f64>> = Vec::with_capacity(frames * c);
-            for f in 0..frames {
-                for &j in &cands {
-                    moved.push(motions[f * bone_count + j as usize] * xh);
-                }
-            }
-            let ys: Vec<Vector3<f64>> = samples.frames.iter().map(|fr| point(&fr[v])).collect();
-            // Keep the candidates whose single-bone fit is best when there are too many.
-            if c > options.max_candidates.max(k) {
-                let mut fit: Vec<(f64, usize)> = (0..c)
-                    .map(|i| ((0..frames).map(|f| (moved[f * c + i] - ys[f]).norm_squared()).sum::<f64>(), i))
-                    .collect();
+            // sum_f M_fj^T y_f for each candidate j: b_j = its dot with x.
+            let pulled: Vec<Vector4<f64>> = cands
+                .iter()
+                .map(|&j| samples.frames.iter().enumerate().map(|(f, fr)| motions[f * bone_count + j as usize].transpose() * point(&fr[v])).sum())
+                .collect();
+            let mut b_all: Vec<f64> = pulled.iter().map(|g| g.dot(&xh)).collect();
+            // Keep the candidates whose single-bone fit is best when there are too many (the
+            // fit's error less the vertex's own sum_f |y_f|^2, the same for every candidate).
+            if cands.len() > options.max_candidates.max(k) {
+                let mut fit: Vec<(f64, usize)> =
+                    (0..cands.len()).map(|i| (xh.dot(&(moment(cands[i], cands[i]) * xh)) - 2.0 * b_all[i], i)).collect();
                 fit.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                 let mut keep: Vec<usize> = fit[..options.max_candidates.max(k)].iter().map(|p| p.1).collect();
                 keep.sort_unstable();
-                let mut kept = Vec::with_capacity(frames * keep.len());
-                for f in 0..frames {
-                    for &i in &keep {
-                        kept.push(moved[f * c + i]);
-                    }
-                }
+                b_all = keep.iter().map(|&i| b_all[i]).collect();
                 cands = keep.iter().map(|&i| cands[i]).collect();
-                moved = kept;
             }
             let c = cands.len();
             let mut a = DMatrix::<f64>::zeros(c, c);
-            let mut b = DVector::<f64>::zeros(c);
-            for f in 0..frames {
-                let row = &moved[f * c..(f + 1) * c];
-                for i in 0..c {
-                    b[i] += row[i].dot(&ys[f]);
-                    for l in i..c {
-                        a[(i, l)] += row[i].dot(&row[l]);
-                    }
+            let mut b = DVector::<f64>::from_vec(b_all);
+            for i in 0..c {
+                for l in i..c {
+                    a[(i, l)] = xh.dot(&(moment(cands[i], cands[l]) * xh));
                 }
             }
             for i in 0..c {
