@@ -8,7 +8,7 @@ use nalgebra::{Matrix3, Point3, Vector3};
 use skelcache::formats::rig_json;
 use skelcache::math::skinning::skin_frame;
 use skelcache::model::{Rig, Transform};
-use skelcache::synth::{self, output, SynthCharacter, SynthOptions};
+use skelcache::synth::{self, output, Resolution, SynthCharacter, SynthOptions};
 use skelcache::Error;
 
 fn full() -> &'static SynthCharacter {
@@ -17,7 +17,7 @@ fn full() -> &'static SynthCharacter {
 }
 
 fn small(seed: u64) -> SynthCharacter {
-    synth::generate(&SynthOptions { frames: 40, seed, small: true }).expect("the small character generates")
+    synth::generate(&SynthOptions { frames: 40, seed, resolution: Resolution::SMALL }).expect("the small character generates")
 }
 
 fn origin(m: &Transform) -> Vector3<f64> {
@@ -89,8 +89,8 @@ fn sizes_and_skeleton_are_in_range() {
     let s = small(1);
     assert!((200..1000).contains(&s.animation.vertex_count), "{} vertices in the small variant", s.animation.vertex_count);
     assert_eq!(s.animation.frame_count(), 40);
-    assert!(synth::generate(&SynthOptions { frames: 1, seed: 1, small: true }).is_err());
-    let shortest = synth::generate(&SynthOptions { frames: 2, seed: 1, small: true }).expect("two frames");
+    assert!(synth::generate(&SynthOptions { frames: 1, seed: 1, resolution: Resolution::SMALL }).is_err());
+    let shortest = synth::generate(&SynthOptions { frames: 2, seed: 1, resolution: Resolution::SMALL }).expect("two frames");
     assert_eq!((shortest.animation.frame_count(), shortest.truth.frame_count()), (2, 2));
 }
 
@@ -429,7 +429,7 @@ fn read_obj(path: &Path) -> (Vec<[f32; 3]>, Vec<Vec<u32>>) {
 #[test]
 fn the_fixture_is_what_the_generator_makes() {
     let dir = fixture_dir();
-    let ch = synth::generate(&SynthOptions { frames: 40, seed: 1, small: true }).expect("generate");
+    let ch = synth::generate(&SynthOptions { frames: 40, seed: 1, resolution: Resolution::SMALL }).expect("generate");
     assert_eq!(rig_json::read(&dir.join(output::TRUTH_FILE)).expect("fixture truth"), ch.truth);
     assert_eq!(output::read_regions(&dir.join(output::REGIONS_FILE)).expect("fixture regions"), ch.regions);
     let (points, faces) = read_obj(&dir.join(output::MESH_FILE));
@@ -458,4 +458,35 @@ fn read_pc2(path: &Path) -> Vec<Vec<[f32; 3]>> {
     // A sample rate is the spacing of samples in frames (1 = every frame).
     assert_eq!(rate, 1.0);
     (0..samples).map(|f| (0..points).map(|v| std::array::from_fn(|k| float(32 + ((f * points + v) * 3 + k) * 4))).collect()).collect()
+}
+
+#[test]
+fn a_finer_character_keeps_its_size_shape_and_ground_truth() {
+    let resolution = Resolution::with_vertices(30_000);
+    assert_eq!(Resolution::with_vertices(Resolution::FULL.vertex_count()), Resolution::FULL);
+    let fine = synth::generate(&SynthOptions { frames: 30, seed: 1, resolution }).expect("the finer character generates");
+    let count = fine.animation.vertex_count;
+    assert_eq!(count, resolution.vertex_count());
+    assert!((count as f64 / 30_000.0 - 1.0).abs() < 0.03, "{count} vertices for 30,000 asked");
+    // The same body: the bounding box of the rest mesh matches the default character's.
+    let coarse = full();
+    let (coarse_box, fine_box) = (coarse.animation.frame_bounds(0), fine.animation.frame_bounds(0));
+    let apart = (0..3).map(|k| (coarse_box.0[k] - fine_box.0[k]).abs().max((coarse_box.1[k] - fine_box.1[k]).abs())).fold(0.0f32, f32::max);
+    assert!(apart < 0.02, "frame 0's boxes {coarse_box:?} and {fine_box:?} differ by {apart}");
+    // Its ground truth still skins its pure-skinning cache (by hand, at sampled vertices), and the
+    // residual is the skirt's and the belly's only, as at the default size.
+    for f in [0, 17, 29] {
+        for v in (0..count).step_by(331) {
+            assert!(dist(skin_by_hand(&fine.truth, f, v), fine.skinning.frame(f)[v]) < 1e-5, "frame {f} vertex {v}");
+        }
+    }
+    let worst = residual_per_vertex(&fine);
+    let (skirt, jiggle): (std::collections::HashSet<u32>, std::collections::HashSet<u32>) =
+        (fine.regions.skirt.iter().copied().collect(), fine.regions.jiggle.iter().copied().collect());
+    let elsewhere = (0..count as u32).filter(|v| !skirt.contains(v) && !jiggle.contains(v)).map(|v| worst[v as usize]).fold(0.0, f64::max);
+    assert!(elsewhere < 1e-6, "a vertex outside the skirt and belly moves {elsewhere} off skinning");
+    assert!(fine.regions.skirt.iter().any(|&v| worst[v as usize] > 1e-3 * fine.animation.diagonal()), "the skirt does not move off skinning");
+    // Sizes whose caches would not fit are refused before any work.
+    let huge = SynthOptions { frames: 20_000, seed: 1, resolution: Resolution::with_vertices(100_000) };
+    assert!(matches!(synth::generate(&huge), Err(Error::Usage(_))));
 }

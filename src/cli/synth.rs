@@ -6,7 +6,7 @@ use std::time::Instant;
 use clap::Args;
 
 use crate::error::Result;
-use crate::synth::{self, output, SynthOptions};
+use crate::synth::{self, output, Resolution, SynthOptions};
 
 #[derive(Args, Debug)]
 pub struct SynthArgs {
@@ -20,15 +20,23 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// A few hundred vertices and 40 frames, for fixtures and fast tests.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "vertices")]
     pub small: bool,
+    /// About this many vertices (default 9,354): the same character tessellated more or less
+    /// finely, with its ground truth, for benchmarks at production sizes.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(500..=2_000_000))]
+    pub vertices: Option<u64>,
 }
 
 pub fn run(args: &SynthArgs, quiet: bool) -> Result<i32> {
     let options = SynthOptions {
         frames: args.frames.unwrap_or(if args.small { 40 } else { 400 }),
         seed: args.seed,
-        small: args.small,
+        resolution: match (args.small, args.vertices) {
+            (true, _) => Resolution::SMALL,
+            (false, Some(vertices)) => Resolution::with_vertices(vertices as usize),
+            (false, None) => Resolution::FULL,
+        },
     };
     let started = Instant::now();
     let character = synth::generate(&options)?;

@@ -27,7 +27,7 @@ pub const LEG_CAPSULES: [Capsule; 4] = [
 ];
 
 /// How finely the surfaces are tessellated: (rings, segments) per piece.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Resolution {
     pub torso: (usize, usize),
     pub leg: (usize, usize),
@@ -40,6 +40,29 @@ impl Resolution {
     pub const FULL: Resolution = Resolution { torso: (70, 48), leg: (56, 24), arm: (44, 20), skirt: (24, 64) };
     /// About 530 vertices, for fixtures and fast tests.
     pub const SMALL: Resolution = Resolution { torso: (14, 12), leg: (10, 8), arm: (8, 6), skirt: (6, 16) };
+
+    /// `FULL` with every tube's rings and segments scaled by the same factor, so that the mesh has
+    /// about `vertices` vertices (the shape, weights and motion are the same functions of the rest
+    /// position, so the ground truth holds at any size); at least `SMALL`'s.
+    pub fn with_vertices(vertices: usize) -> Resolution {
+        let factor = (vertices as f64 / Resolution::FULL.vertex_count() as f64).sqrt();
+        let scale = |(rings, segments): (usize, usize), least: (usize, usize)| {
+            (((rings as f64 * factor).round() as usize).max(least.0), ((segments as f64 * factor).round() as usize).max(least.1))
+        };
+        let (full, small) = (Resolution::FULL, Resolution::SMALL);
+        Resolution {
+            torso: scale(full.torso, small.torso),
+            leg: scale(full.leg, small.leg),
+            arm: scale(full.arm, small.arm),
+            skirt: scale(full.skirt, small.skirt),
+        }
+    }
+
+    /// The mesh's vertex count: each tube's rings x segments and its two poles, the skirt's grid.
+    pub fn vertex_count(&self) -> usize {
+        let tube = |(rings, segments): (usize, usize)| rings * segments + 2;
+        tube(self.torso) + 2 * tube(self.leg) + 2 * tube(self.arm) + self.skirt.0 * self.skirt.1
+    }
 }
 
 /// The skirt as a grid: `rings` rings of `segments` vertices, ring 0 at the waist (pinned).

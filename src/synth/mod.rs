@@ -19,7 +19,7 @@ use crate::error::{Error, Result};
 use crate::math::skinning::skin;
 use crate::model::{MeshAnimation, Rig, SkinningMethod, UpAxis};
 
-pub use body::{Capsule, LEG_CAPSULES};
+pub use body::{Capsule, Resolution, LEG_CAPSULES};
 pub use motion::{MotionSection, SectionKind};
 pub use output::write_character;
 
@@ -27,18 +27,21 @@ pub use output::write_character;
 pub const FPS: f64 = 30.0;
 /// Refuse frame counts that would need absurd memory (about 40 MB per 1,000 frames of the full mesh).
 pub const MAX_FRAMES: usize = 20_000;
+/// Refuse sizes whose two caches (the point cache and pure skinning, 12 bytes a point each) would
+/// not fit in memory: 500 million vertex-frames are 12 GB.
+pub const MAX_VERTEX_FRAMES: usize = 500_000_000;
 
 #[derive(Debug, Clone)]
 pub struct SynthOptions {
     pub frames: usize,
     pub seed: u64,
-    /// A few hundred vertices instead of about 9,400.
-    pub small: bool,
+    /// The mesh's tubes' rings and segments (`Resolution::FULL`: 9,354 vertices).
+    pub resolution: body::Resolution,
 }
 
 impl Default for SynthOptions {
     fn default() -> Self {
-        SynthOptions { frames: 400, seed: 1, small: false }
+        SynthOptions { frames: 400, seed: 1, resolution: body::Resolution::FULL }
     }
 }
 
@@ -72,8 +75,15 @@ pub fn generate(options: &SynthOptions) -> Result<SynthCharacter> {
             options.frames
         )));
     }
-    let resolution = if options.small { body::Resolution::SMALL } else { body::Resolution::FULL };
-    let body = body::build(&resolution);
+    let vertices = options.resolution.vertex_count();
+    if vertices.saturating_mul(options.frames) > MAX_VERTEX_FRAMES {
+        return Err(Error::usage(format!(
+            "synth: {vertices} vertices x {} frames is more than {MAX_VERTEX_FRAMES} vertex-frames (the caches would need {:.1} GB of memory)",
+            options.frames,
+            24.0 * vertices as f64 * options.frames as f64 / 1e9
+        )));
+    }
+    let body = body::build(&options.resolution);
     let motion = motion::generate(options.frames, FPS, options.seed);
     let joint_world: Vec<_> = motion.poses.iter().flat_map(skeleton::forward_kinematics).collect();
     let truth = Rig {
