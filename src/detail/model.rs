@@ -54,16 +54,6 @@ impl ModelKind {
         }
     }
 
-    /// The phase name of training this kind as an `auto` candidate (`--json`'s `phases`).
-    fn candidate_phase(self) -> &'static str {
-        match self {
-            ModelKind::Sgplvm => "candidate sgplvm",
-            ModelKind::Gp => "candidate gp",
-            ModelKind::Linear => "candidate linear",
-            ModelKind::None => "candidate none",
-        }
-    }
-
     pub const ALL: [ModelKind; 4] = [ModelKind::Sgplvm, ModelKind::Gp, ModelKind::Linear, ModelKind::None];
 
     /// The kind named `name` (the prim's `skelcache:modelType` spells kinds by `name`).
@@ -223,6 +213,7 @@ fn rows(y: &Mat<f64>, pick: &[usize]) -> Mat<f64> {
 /// One candidate's held-out residual error on one validation split, per region of the basis:
 /// with the first k components of region r kept, the squared error summed over the test frames
 /// is `base[r] - gains[r][..k].sum()`.
+#[derive(Clone)]
 struct SplitErrors {
     base: Vec<f64>,
     gains: Vec<Vec<f64>>,
@@ -357,6 +348,24 @@ fn split_data(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], held: &[boo
     Ok(Split { train_frames: train.iter().map(|&i| frames[i]).collect(), pca, z_train, z_test, truth, base, slot, count: test.len() * d / 3 })
 }
 
+/// The held-out gains of `kind` trained on one split (None when it cannot be trained there).
+fn split_errors(kind: ModelKind, split: &Split, p: usize, region_count: usize, options: &DetailOptions) -> Option<SplitErrors> {
+    let regressor = Regressor::train(kind, &split.z_train, p, &split.pca, &split.train_frames, options).ok()?;
+    let predicted: Vec<Vec<f64>> = regressor.predict_all(&split.z_test, p).into_iter().map(|(c, _)| c).collect();
+    // With an orthonormal basis, keeping component k lowers the squared error of a row by
+    // 2 a_k c_k - c_k^2 (a: the row's true coefficient, c: the predicted one).
+    let mut errors = SplitErrors { base: split.base.clone(), gains: vec![Vec::new(); region_count], count: split.count };
+    for &r in &split.pca.component_regions {
+        errors.gains[r].push(0.0);
+    }
+    for (a, c) in split.truth.iter().zip(&predicted) {
+        for (k, (&r, &s)) in split.pca.component_regions.iter().zip(&split.slot).enumerate() {
+            errors.gains[r][s] += 2.0 * a[k] * c[k] - c[k] * c[k];
+        }
+    }
+    Some(errors)
+}
+
 /// Trains each of `kinds` on part of the training frames and measures it on the rest, over two
 /// splits like the evaluation protocols (every fifth frame; the last fifth), with the basis of
 /// `regions` at `caps`, per component.
@@ -367,31 +376,18 @@ fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], ki
     let splits = phase("validation splits", || -> Result<_> {
         Ok([split_data(y, raw, p, frames, &every5, regions, caps)?, split_data(y, raw, p, frames, &last, regions, caps)?])
     })?;
+    // Every (candidate, split) training at once: each is a chain of small dense solves that one
+    // core runs about as fast as two, so side by side they take the longest one's time.
+    let jobs: Vec<(usize, usize)> = (0..kinds.len()).flat_map(|k| (0..splits.len()).map(move |s| (k, s))).collect();
+    let trained: Vec<Option<SplitErrors>> = phase("detail candidates", || {
+        jobs.par_iter().map(|&(k, s)| split_errors(kinds[k], &splits[s], p, regions.len(), options)).collect()
+    });
     let mut out = Vec::new();
-    for &kind in kinds {
-        let mut candidate = Candidate { kind, splits: Vec::new() };
-        for split in &splits {
-            // A candidate that cannot be trained on this split (a covariance that is not positive
-            // definite, say) is out of the running rather than a failure of the validation.
-            let trained = phase(kind.candidate_phase(), || Regressor::train(kind, &split.z_train, p, &split.pca, &split.train_frames, options));
-            let Ok(regressor) = trained else {
-                candidate.splits.clear();
-                break;
-            };
-            let predicted: Vec<Vec<f64>> = regressor.predict_all(&split.z_test, p).into_iter().map(|(c, _)| c).collect();
-            // With an orthonormal basis, keeping component k lowers the squared error of a row by
-            // 2 a_k c_k - c_k^2 (a: the row's true coefficient, c: the predicted one).
-            let mut errors = SplitErrors { base: split.base.clone(), gains: vec![Vec::new(); regions.len()], count: split.count };
-            for &r in &split.pca.component_regions {
-                errors.gains[r].push(0.0);
-            }
-            for (a, c) in split.truth.iter().zip(&predicted) {
-                for (k, (&r, &s)) in split.pca.component_regions.iter().zip(&split.slot).enumerate() {
-                    errors.gains[r][s] += 2.0 * a[k] * c[k] - c[k] * c[k];
-                }
-            }
-            candidate.splits.push(errors);
-        }
+    for (k, &kind) in kinds.iter().enumerate() {
+        // A candidate that cannot be trained on a split (a covariance that is not positive
+        // definite, say) is out of the running rather than a failure of the validation.
+        let errors: Option<Vec<SplitErrors>> = jobs.iter().zip(&trained).filter(|((job_kind, _), _)| *job_kind == k).map(|(_, e)| e.clone()).collect();
+        let mut candidate = Candidate { kind, splits: errors.unwrap_or_default() };
         // A region may keep fewer components on one split than on the other: there, the missing
         // ones change nothing.
         for r in 0..regions.len() {
