@@ -4,9 +4,11 @@
 #   make test    set everything up, then run every test (Rust, Python, and Blender importing rigs)
 #   make fuzz    fuzz the Rust readers for longer than make test does (FUZZ_SECONDS, FUZZ_SEED)
 #
-# Setup is a project-local Python environment (.venv, from PyPI: requirements-dev.txt), the Rust
-# binary (cargo build --release) and the Python package with its native module built into .venv
-# (maturin develop --release). It honours CARGO_TARGET_DIR.
+# Setup is a project-local Python environment (.venv, from PyPI: requirements.txt) and the Python
+# package with its native module built into .venv (maturin develop --release): the console script
+# that `make demo` runs. `make test` adds the test requirements (requirements-dev.txt) and builds the
+# bare Rust binary through `cargo test`; `make binary` builds it alone. Cargo.toml names the features
+# the builds share, so the dependencies are compiled once for all of them. It honours CARGO_TARGET_DIR.
 
 PYTHON ?= python3
 VENV := .venv
@@ -18,12 +20,13 @@ BIN := $(TARGET_DIR)/release/skelcache
 SKELCACHE := $(VENV)/bin/skelcache
 DEMO := out/demo
 
-.PHONY: setup venv blender-venv build demo test fuzz bench clean-venv
+.PHONY: setup venv dev-venv blender-venv build binary demo test fuzz bench clean-venv
 
 setup: venv build
 
 # The environment is rebuilt when the requirements change.
 venv: $(VENV)/.requirements-installed
+dev-venv: $(VENV)/.dev-requirements-installed
 
 # Blender (the bpy wheel) in its own environment, for the tests that import rig stages into it.
 blender-venv: $(BLENDER_VENV)/.requirements-installed
@@ -34,15 +37,21 @@ $(BLENDER_VENV)/.requirements-installed: requirements-blender.txt
 	$(BLENDER_VENV)/bin/python -m pip install --quiet -r requirements-blender.txt
 	touch $@
 
-$(VENV)/.requirements-installed: requirements-dev.txt
+$(VENV)/.requirements-installed: requirements.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.txt
+	touch $@
+
+$(VENV)/.dev-requirements-installed: requirements-dev.txt $(VENV)/.requirements-installed
 	$(PY) -m pip install --quiet -r requirements-dev.txt
 	touch $@
 
 build: venv
-	cargo build --release
 	VIRTUAL_ENV=$(VENV_ABS) $(VENV)/bin/maturin develop --release --quiet
+
+binary:
+	cargo build --release
 
 # The main job on the built-in character: convert it to a rig, edit it as a DCC would (an override
 # layer that raises the left arm and slows the motion 1.5x), bake the edit with its detail, validate.
@@ -58,7 +67,8 @@ demo: setup
 	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted)"
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
-test: setup blender-venv
+# `cargo test` builds the binary the Python tests run beside the console script.
+test: setup dev-venv blender-venv
 	cargo test --release
 	SKELCACHE_BIN=$(abspath $(BIN)) SKELCACHE_BLENDER_PYTHON=$(abspath $(BLENDER_VENV))/bin/python \
 	  $(PY) -m pytest tests/python -q; status=$$?; \
@@ -75,9 +85,9 @@ fuzz:
 # example to BENCHES, a script under bench/ (run with the .venv's Python) to PY_BENCHES.
 # docs/BENCHMARKS.md holds the commands and the figures of a run.
 BENCHES := bench_io
-PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/detail_vs_gpy.py bench/rig_vs_dembones.py bench/stage_size.py
+PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/convert_speed.py bench/detail_vs_gpy.py bench/rig_vs_dembones.py bench/stage_size.py
 
-bench: setup
+bench: setup dev-venv binary
 	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done
 	@for s in $(PY_BENCHES); do echo "== $$s"; \
 	  CARGO_TARGET_DIR=$(abspath $(TARGET_DIR)) $(PY) $$s || exit $$?; done
