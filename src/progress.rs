@@ -32,6 +32,17 @@ pub fn bar(len: u64, label: &str) -> ProgressBar {
 pub struct Phase {
     pub name: &'static str,
     pub seconds: f64,
+    /// The process's peak resident memory so far, in MB, when the phase last ended (Linux's
+    /// VmHWM; None elsewhere): where it jumps is the phase that needed the memory.
+    pub peak_mb: Option<f64>,
+}
+
+/// The process's peak resident set size so far in MB, from /proc/self/status (Linux only).
+pub fn peak_resident_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
 }
 
 thread_local! {
@@ -48,9 +59,13 @@ pub fn phase<T>(name: &'static str, work: impl FnOnce() -> T) -> T {
     let seconds = start.elapsed().as_secs_f64();
     PHASES.with(|phases| {
         if let Some(list) = phases.borrow_mut().as_mut() {
+            let peak_mb = peak_resident_mb();
             match list.iter_mut().find(|p| p.name == name) {
-                Some(p) => p.seconds += seconds,
-                None => list.push(Phase { name, seconds }),
+                Some(p) => {
+                    p.seconds += seconds;
+                    p.peak_mb = peak_mb;
+                }
+                None => list.push(Phase { name, seconds, peak_mb }),
             }
         }
     });
@@ -65,7 +80,7 @@ pub fn timed<T>(work: impl FnOnce() -> T) -> (T, Vec<Phase>) {
     let out = work();
     let mut list = PHASES.with(|phases| std::mem::replace(&mut *phases.borrow_mut(), outer)).unwrap_or_default();
     let inside: f64 = list.iter().map(|p| p.seconds).sum();
-    list.push(Phase { name: "other", seconds: (start.elapsed().as_secs_f64() - inside).max(0.0) });
+    list.push(Phase { name: "other", seconds: (start.elapsed().as_secs_f64() - inside).max(0.0), peak_mb: peak_resident_mb() });
     (out, list)
 }
 

@@ -869,3 +869,64 @@ fn a_regional_basis_is_rebuilt_point_by_point_as_the_dense_product_would() {
         assert!(worst < 1e-5 * scale, "frame {f}: {worst}");
     }
 }
+
+#[test]
+fn a_validation_split_from_the_gram_matrices_is_the_pca_of_its_training_rows() {
+    // The split's PCA is computed from the regions' Gram matrices alone; here it is checked against
+    // the PCA fitted to the training rows' values, with the test rows projected by hand (the
+    // difference of each test row to the training mean, dotted with each component).
+    let (anim, rig) = character(60);
+    let frames: Vec<usize> = (0..60).collect();
+    let y = residual_matrix(&anim, &rig, &frames, ResidualSpace::Rest).unwrap();
+    let regions = skelcache::detail::model::joint_regions(&rig);
+    let sizes = vec![BasisSize::Count(3); regions.len()];
+    let train: Vec<usize> = (0..60).filter(|i| i % 5 != 4).collect();
+    let test: Vec<usize> = (0..60).filter(|i| i % 5 == 4).collect();
+    let grams = skelcache::detail::pca::RegionGrams::new(y.as_ref(), &regions).unwrap();
+    let split = grams.split(&train, &test, &sizes).unwrap();
+    let train_rows = Mat::from_fn(train.len(), y.ncols(), |i, j| y[(train[i], j)]);
+    let direct = skelcache::detail::pca::fit_regional_pca(train_rows.as_ref(), &regions, &sizes).unwrap();
+    let k = direct.basis.component_count();
+    assert_eq!(split.coefficients.ncols(), k);
+    assert_eq!(split.component_regions, direct.component_regions);
+    let d = y.ncols();
+    let scale = (0..k).map(|c| direct.basis.singular_values[c]).fold(0.0, f64::max);
+    for c in 0..k {
+        // An eigenvector's sign is arbitrary: align the split's component with the direct one.
+        let dot: f64 = (0..train.len()).map(|i| split.coefficients[(i, c)] * direct.coefficients[(i, c)]).sum();
+        let sign = dot.signum();
+        for i in 0..train.len() {
+            assert!((sign * split.coefficients[(i, c)] - direct.coefficients[(i, c)]).abs() < 1e-6 * scale, "train row {i}, component {c}");
+        }
+        for (t, &s) in test.iter().enumerate() {
+            let by_hand: f64 = (0..d).map(|j| direct.basis.components[c * d + j] as f64 * (y[(s, j)] - direct.basis.mean[j])).sum();
+            assert!((sign * split.test_coefficients[t][c] - by_hand).abs() < 1e-5 * scale, "test row {s}, component {c}: {} vs {by_hand}", split.test_coefficients[t][c]);
+        }
+    }
+    for (r, region) in regions.iter().enumerate() {
+        let by_hand: f64 = test
+            .iter()
+            .map(|&s| region.iter().flat_map(|&v| 3 * v..3 * v + 3).map(|j| (y[(s, j)] - direct.basis.mean[j]).powi(2)).sum::<f64>())
+            .sum();
+        assert!((split.test_base[r] - by_hand).abs() < 1e-9 * by_hand.max(1e-12) + 1e-12, "region {r}: {} vs {by_hand}", split.test_base[r]);
+    }
+}
+
+#[test]
+fn long_motions_train_on_evenly_spaced_runs_of_consecutive_frames() {
+    use skelcache::detail::model::training_subset;
+    let frames: Vec<usize> = (10..2010).collect();
+    let picked = training_subset(&frames, 400);
+    assert_eq!(picked.len(), 400);
+    assert_eq!((picked[0], *picked.last().unwrap()), (10, 2009), "the subset spans the motion");
+    assert!(picked.windows(2).all(|w| w[0] < w[1]), "in order, no repeats");
+    // Runs of 4 consecutive frames (the sgplvm's transitions), spaced evenly.
+    for run in picked.chunks(4) {
+        assert!(run.windows(2).all(|w| w[1] == w[0] + 1), "{run:?}");
+    }
+    let gaps: Vec<usize> = picked.chunks(4).collect::<Vec<_>>().windows(2).map(|w| w[1][0] - w[0][0]).collect();
+    assert!(gaps.iter().max().unwrap() - gaps.iter().min().unwrap() <= 1, "{gaps:?}");
+    // Short motions, and 0 (no cap), keep every frame.
+    assert_eq!(training_subset(&frames[..300], 400), frames[..300].to_vec());
+    assert_eq!(training_subset(&frames, 0), frames);
+}

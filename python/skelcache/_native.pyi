@@ -58,7 +58,7 @@ def convert(
     bones: int = 20, target_error: Optional[float] = None, influences: int = 4, iterations: int = 3,
     smoothness: float = 1e-6, seed: int = 1, dual_quaternion: bool = False,
     model: Model = "auto", rotation: Rotation = "exp", space: Space = "rest", history: int = 2,
-    basis: str | float = "predicted", latent_dimension: int = 4, multiresolution: Optional[float] = None, quiet: bool = True,
+    basis: str | float = "predicted", latent_dimension: int = 4, multiresolution: Optional[float] = None, detail_frames: int = 400, quiet: bool = True,
 ) -> dict[str, Any]:
     """Fits the rig, trains the detail model and writes the rig stage (`skelcache convert`)."""
 
@@ -69,7 +69,7 @@ def evaluate(
     bones: int = 20, target_error: Optional[float] = None, influences: int = 4, iterations: int = 3,
     smoothness: float = 1e-6, seed: int = 1, dual_quaternion: bool = False,
     model: Model = "auto", rotation: Rotation = "exp", space: Space = "rest", history: int = 2,
-    basis: str | float = "predicted", latent_dimension: int = 4, multiresolution: Optional[float] = None,
+    basis: str | float = "predicted", latent_dimension: int = 4, multiresolution: Optional[float] = None, detail_frames: int = 400,
     holdout: Holdout = "none", regions: Optional[PathLike] = None, quiet: bool = True,
 ) -> dict[str, Any]:
     """Fits the rig and the detail model and measures them (`skelcache evaluate`)."""

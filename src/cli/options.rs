@@ -177,6 +177,10 @@ pub struct DetailArgs {
     /// used about 0.05) and interpolate the other vertices from it (RBF, per joint region).
     #[arg(long, value_name = "FRACTION")]
     pub multiresolution: Option<f64>,
+    /// Most frames the detail model trains on, in runs of 4 consecutive frames evenly spaced over
+    /// the motion (0: every frame); the rig is fitted and the detail predicted on every frame.
+    #[arg(long, value_name = "N", default_value_t = DetailOptions::default().max_training_frames)]
+    pub detail_frames: usize,
 }
 
 impl DetailArgs {
@@ -188,6 +192,7 @@ impl DetailArgs {
             features: FeatureSpec { rotation: self.rotation.representation(), history: self.history },
             sgplvm: SgplvmOptions { latent_dimension: self.latent_dimension, ..SgplvmOptions::default() },
             control_fraction: self.multiresolution,
+            max_training_frames: self.detail_frames,
             ..DetailOptions::default()
         }
     }

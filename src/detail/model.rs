@@ -10,7 +10,7 @@ use crate::detail::gp::GpRegression;
 use crate::detail::gp_likelihood::GramTargets;
 use crate::detail::linear::Ridge;
 use crate::detail::multiresolution::ControlMesh;
-use crate::detail::pca::{fit_regional_pca, BasisSize, PcaFit};
+use crate::detail::pca::{BasisSize, RegionGrams, SplitPca, TrainingTargets};
 use crate::detail::shapes::ShapeBasis;
 use crate::detail::residuals::{apply_offsets, check_rig, residual_matrix, ResidualSpace};
 use crate::detail::sgplvm::{Sgplvm, SgplvmOptions};
@@ -76,6 +76,33 @@ pub struct DetailOptions {
     /// Learn the basis on a control mesh of this share of the vertices and interpolate the rest
     /// (`detail::multiresolution`); `None`: on every vertex.
     pub control_fraction: Option<f64>,
+    /// Most frames the model trains on (`training_subset`; 0: every frame). Training is cubic in
+    /// the frames (GP kernels) and the residual matrix grows with them; past a few hundred frames
+    /// of one character, more of them add little the model can use.
+    pub max_training_frames: usize,
+}
+
+/// Frames of `training_subset`'s runs: consecutive, so that the sgplvm keeps its dynamics.
+const TRAINING_RUN: usize = 4;
+
+/// At most `max` of `frames` (all of them when `max` is 0 or they are fewer): runs of
+/// `TRAINING_RUN` consecutive entries, evenly spaced from the first run to the last.
+pub fn training_subset(frames: &[usize], max: usize) -> Vec<usize> {
+    if max == 0 || frames.len() <= max {
+        return frames.to_vec();
+    }
+    let run = TRAINING_RUN.min(max);
+    let runs = (max / run).max(1);
+    let last_start = frames.len() - run;
+    let mut picked: Vec<usize> = (0..runs)
+        .flat_map(|k| {
+            let start = if runs == 1 { 0 } else { k * last_start / (runs - 1) };
+            start..start + run
+        })
+        .collect();
+    picked.sort_unstable();
+    picked.dedup();
+    picked.into_iter().map(|i| frames[i]).collect()
 }
 
 impl Default for DetailOptions {
@@ -89,6 +116,7 @@ impl Default for DetailOptions {
             gp_iterations: 100,
             offset_tolerance: 1e-5,
             control_fraction: None,
+            max_training_frames: 400,
         }
     }
 }
@@ -139,8 +167,8 @@ impl Regressor {
     }
 
     /// Trains `kind` on normalised `features` (`n x p` row-major) against the PCA fit.
-    pub fn train(kind: ModelKind, features: &[f64], p: usize, pca: &PcaFit, frames: &[usize], options: &DetailOptions) -> Result<Self> {
-        let coefficients = &pca.coefficients;
+    pub fn train(kind: ModelKind, features: &[f64], p: usize, targets: TrainingTargets<'_>, frames: &[usize], options: &DetailOptions) -> Result<Self> {
+        let coefficients = targets.coefficients;
         match kind {
             ModelKind::None => Ok(Regressor::None { components: coefficients.ncols() }),
             ModelKind::Linear => Ok(Regressor::Linear(Ridge::train(features, p, coefficients)?)),
@@ -148,7 +176,7 @@ impl Regressor {
             ModelKind::Sgplvm => {
                 let n = frames.len();
                 let z = Mat::from_fn(n, p, |i, k| features[i * p + k]);
-                let targets = GramTargets { factor: pca.gram_factor.clone(), dimension: pca.basis.dimension as f64 };
+                let targets = GramTargets { factor: targets.gram_factor.clone(), dimension: targets.dimension as f64 };
                 Ok(Regressor::Sgplvm(Box::new(Sgplvm::train(&z, &targets, coefficients, frames, &options.sgplvm)?)))
             }
         }
@@ -204,10 +232,6 @@ impl DetailPrediction {
         let v = self.offsets.len() / self.frames.len().max(1);
         &self.offsets[i * v..(i + 1) * v]
     }
-}
-
-fn rows(y: &Mat<f64>, pick: &[usize]) -> Mat<f64> {
-    Mat::from_fn(pick.len(), y.ncols(), |i, j| y[(pick[i], j)])
 }
 
 /// One candidate's held-out residual error on one validation split, per region of the basis:
@@ -300,65 +324,41 @@ pub fn joint_regions(rig: &Rig) -> Vec<Vec<usize>> {
 /// One validation split's data, shared by every candidate.
 struct Split {
     train_frames: Vec<usize>,
-    pca: PcaFit,
+    pca: SplitPca,
     z_train: Vec<f64>,
     z_test: Vec<f64>,
-    /// The test rows' true coefficients, one `Vec` per row.
-    truth: Vec<Vec<f64>>,
-    /// Squared test residual about the training mean, per region.
-    base: Vec<f64>,
     /// Each component's place in its region's list.
     slot: Vec<usize>,
     count: usize,
 }
 
-fn split_data(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], held: &[bool], regions: &[Vec<usize>], caps: &[BasisSize]) -> Result<Split> {
+fn split_data(grams: &RegionGrams, raw: &[f64], p: usize, frames: &[usize], held: &[bool], caps: &[BasisSize]) -> Result<Split> {
     let n = frames.len();
     let train: Vec<usize> = (0..n).filter(|&i| !held[i]).collect();
     let test: Vec<usize> = (0..n).filter(|&i| held[i]).collect();
-    let pca = fit_regional_pca(rows(y, &train).as_ref(), regions, caps)?;
+    let pca = grams.split(&train, &test, caps)?;
     let mut z_train: Vec<f64> = train.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
     let norm = FeatureNormalisation::fit(&z_train, p);
     norm.apply(&mut z_train);
     let mut z_test: Vec<f64> = test.iter().flat_map(|&i| raw[i * p..(i + 1) * p].iter().copied()).collect();
     norm.apply(&mut z_test);
-    let (d, basis) = (y.ncols(), &pca.basis);
-    // A component is zero outside its region: project over the region's values only.
-    let columns: Vec<Vec<usize>> = regions.iter().map(|r| r.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect()).collect();
-    // Region by region, as one matrix product each (test rows x region values x its components).
-    let mut base = vec![0.0; regions.len()];
-    let mut truth = vec![vec![0.0; pca.component_regions.len()]; test.len()];
-    for (r, cols) in columns.iter().enumerate() {
-        let centred = Mat::from_fn(test.len(), cols.len(), |t, j| y[(test[t], cols[j])] - basis.mean[cols[j]]);
-        base[r] = centred.squared_norm_l2();
-        let own: Vec<usize> = (0..pca.component_regions.len()).filter(|&k| pca.component_regions[k] == r).collect();
-        if own.is_empty() {
-            continue;
-        }
-        let components = Mat::from_fn(cols.len(), own.len(), |j, c| basis.components[own[c] * d + cols[j]] as f64);
-        let coefficients = &centred * &components;
-        for (t, row) in truth.iter_mut().enumerate() {
-            for (c, &k) in own.iter().enumerate() {
-                row[k] = coefficients[(t, c)];
-            }
-        }
-    }
-    let mut seen = vec![0; regions.len()];
+    let mut seen = vec![0; grams.region_count()];
     let slot = pca.component_regions.iter().map(|&r| { seen[r] += 1; seen[r] - 1 }).collect();
-    Ok(Split { train_frames: train.iter().map(|&i| frames[i]).collect(), pca, z_train, z_test, truth, base, slot, count: test.len() * d / 3 })
+    let count = test.len() * pca.dimension / 3;
+    Ok(Split { train_frames: train.iter().map(|&i| frames[i]).collect(), pca, z_train, z_test, slot, count })
 }
 
 /// The held-out gains of `kind` trained on one split (None when it cannot be trained there).
 fn split_errors(kind: ModelKind, split: &Split, p: usize, region_count: usize, options: &DetailOptions) -> Option<SplitErrors> {
-    let regressor = Regressor::train(kind, &split.z_train, p, &split.pca, &split.train_frames, options).ok()?;
+    let regressor = Regressor::train(kind, &split.z_train, p, split.pca.targets(), &split.train_frames, options).ok()?;
     let predicted: Vec<Vec<f64>> = regressor.predict_all(&split.z_test, p).into_iter().map(|(c, _)| c).collect();
     // With an orthonormal basis, keeping component k lowers the squared error of a row by
     // 2 a_k c_k - c_k^2 (a: the row's true coefficient, c: the predicted one).
-    let mut errors = SplitErrors { base: split.base.clone(), gains: vec![Vec::new(); region_count], count: split.count };
+    let mut errors = SplitErrors { base: split.pca.test_base.clone(), gains: vec![Vec::new(); region_count], count: split.count };
     for &r in &split.pca.component_regions {
         errors.gains[r].push(0.0);
     }
-    for (a, c) in split.truth.iter().zip(&predicted) {
+    for (a, c) in split.pca.test_coefficients.iter().zip(&predicted) {
         for (k, (&r, &s)) in split.pca.component_regions.iter().zip(&split.slot).enumerate() {
             errors.gains[r][s] += 2.0 * a[k] * c[k] - c[k] * c[k];
         }
@@ -369,18 +369,19 @@ fn split_errors(kind: ModelKind, split: &Split, p: usize, region_count: usize, o
 /// Trains each of `kinds` on part of the training frames and measures it on the rest, over two
 /// splits like the evaluation protocols (every fifth frame; the last fifth), with the basis of
 /// `regions` at `caps`, per component.
-fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], kinds: &[ModelKind], regions: &[Vec<usize>], caps: &[BasisSize], options: &DetailOptions) -> Result<Vec<Candidate>> {
+fn validate_candidates(grams: &RegionGrams, raw: &[f64], p: usize, frames: &[usize], kinds: &[ModelKind], caps: &[BasisSize], options: &DetailOptions) -> Result<Vec<Candidate>> {
+    let region_count = grams.region_count();
     let n = frames.len();
     let every5: Vec<bool> = (0..n).map(|i| i % 5 == 4).collect();
     let last: Vec<bool> = (0..n).map(|i| i >= n - (n / 5).max(1)).collect();
     let splits = phase("validation splits", || -> Result<_> {
-        Ok([split_data(y, raw, p, frames, &every5, regions, caps)?, split_data(y, raw, p, frames, &last, regions, caps)?])
+        Ok([split_data(grams, raw, p, frames, &every5, caps)?, split_data(grams, raw, p, frames, &last, caps)?])
     })?;
     // Every (candidate, split) training at once: each is a chain of small dense solves that one
     // core runs about as fast as two, so side by side they take the longest one's time.
     let jobs: Vec<(usize, usize)> = (0..kinds.len()).flat_map(|k| (0..splits.len()).map(move |s| (k, s))).collect();
     let trained: Vec<Option<SplitErrors>> = phase("detail candidates", || {
-        jobs.par_iter().map(|&(k, s)| split_errors(kinds[k], &splits[s], p, regions.len(), options)).collect()
+        jobs.par_iter().map(|&(k, s)| split_errors(kinds[k], &splits[s], p, region_count, options)).collect()
     });
     let mut out = Vec::new();
     for (k, &kind) in kinds.iter().enumerate() {
@@ -390,7 +391,7 @@ fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], ki
         let mut candidate = Candidate { kind, splits: errors.unwrap_or_default() };
         // A region may keep fewer components on one split than on the other: there, the missing
         // ones change nothing.
-        for r in 0..regions.len() {
+        for r in 0..region_count {
             let longest = candidate.splits.iter().map(|s| s.gains[r].len()).max().unwrap_or(0);
             candidate.splits.iter_mut().for_each(|s| s.gains[r].resize(longest, 0.0));
         }
@@ -403,6 +404,7 @@ fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], ki
 pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], options: &DetailOptions) -> Result<DetailModel> {
     check_rig(rig, Some(animation))?;
     check_frames(frames, animation.frame_count().min(rig.frame_count()), &animation.name)?;
+    let frames = &training_subset(frames, options.max_training_frames)[..];
     let minimum = if options.model == ModelChoice::Auto { MINIMUM_VALIDATION_FRAMES } else { 3 };
     if frames.len() < minimum {
         return Err(Error::invalid(
@@ -433,10 +435,12 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         }
         None => (y, regions),
     };
+    // The regions' Gram matrices once, for the validation splits and the final basis.
+    let grams = phase("gram matrices", || RegionGrams::new(y.as_ref(), &regions))?;
     let caps = vec![if options.basis == BasisSize::Predicted { VALIDATION_BASIS } else { options.basis }; regions.len()];
     let validate = frames.len() >= MINIMUM_VALIDATION_FRAMES && (options.model == ModelChoice::Auto || options.basis == BasisSize::Predicted);
     let tested = if validate {
-        validate_candidates(&y, &raw, p, frames, candidates, &regions, &caps, options)?
+        validate_candidates(&grams, &raw, p, frames, candidates, &caps, options)?
     } else {
         Vec::new()
     };
@@ -451,14 +455,14 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         }
         _ => caps,
     };
-    let pca = phase("detail basis", || fit_regional_pca(y.as_ref(), &regions, &sizes))?;
+    let pca = phase("detail basis", || grams.fit(y.as_ref(), &sizes))?;
     // Residuals that do not vary, or vary unpredictably, leave nothing to regress: the mean
     // offset is the whole model.
     let kind = if pca.basis.component_count() == 0 { ModelKind::None } else { kind };
     let normalisation = FeatureNormalisation::fit(&raw, p);
     let mut z = raw;
     normalisation.apply(&mut z);
-    let regressor = phase("detail training", || Regressor::train(kind, &z, p, &pca, frames, options))?;
+    let regressor = phase("detail training", || Regressor::train(kind, &z, p, pca.targets(), frames, options))?;
     let learned = match &control {
         Some(mesh) => mesh.lift_basis(pca.basis),
         None => pca.basis,

@@ -90,6 +90,7 @@ impl PcaBasis {
 }
 
 /// The eigendecomposition of a centred block's Gram matrix, largest eigenvalue first.
+#[derive(Clone)]
 struct GramEigen {
     /// Eigenvalues, decreasing, clamped at 0.
     values: Vec<f64>,
@@ -141,6 +142,192 @@ pub fn fit_pca(y: MatRef<'_, f64>, size: BasisSize) -> Result<PcaFit> {
     fit_regional_pca(y, &[every], &[size])
 }
 
+/// Each region's Gram matrix of the rows of `y` (3 values per vertex; not centred), `n x n`: all a
+/// PCA of any subset of the rows needs but the components themselves (a subset's centred Gram is
+/// its double-centred block), so that the validation splits cost O(n^3) per region, not O(n^2 D).
+pub struct RegionGrams {
+    grams: Vec<Mat<f64>>,
+    /// The values (3 per vertex) of each region, in the columns of `y`.
+    columns: Vec<Vec<usize>>,
+    rows: usize,
+    dimension: usize,
+}
+
+/// A PCA of some rows (the training rows of a validation split) held as coefficients only, with the
+/// coefficients of other rows (the test rows) in its basis: what validating a regressor needs.
+pub struct SplitPca {
+    /// Coefficients of the training rows, `train x k`.
+    pub coefficients: Mat<f64>,
+    /// `train x r`, the training rows' `PcaFit::gram_factor`.
+    pub gram_factor: Mat<f64>,
+    pub component_regions: Vec<usize>,
+    /// Per test row, its coefficients on the `k` components (its values less the training mean).
+    pub test_coefficients: Vec<Vec<f64>>,
+    /// Per region, the test rows' squared distance to the training mean, summed.
+    pub test_base: Vec<f64>,
+    pub dimension: usize,
+}
+
+/// What a regressor is trained against: the training rows' PCA coefficients (`n x k`) and the
+/// factor of their residuals' Gram matrix (`n x r`) over `dimension` values.
+pub struct TrainingTargets<'a> {
+    pub coefficients: &'a Mat<f64>,
+    pub gram_factor: &'a Mat<f64>,
+    pub dimension: usize,
+}
+
+impl PcaFit {
+    pub fn targets(&self) -> TrainingTargets<'_> {
+        TrainingTargets { coefficients: &self.coefficients, gram_factor: &self.gram_factor, dimension: self.basis.dimension }
+    }
+}
+
+impl SplitPca {
+    pub fn targets(&self) -> TrainingTargets<'_> {
+        TrainingTargets { coefficients: &self.coefficients, gram_factor: &self.gram_factor, dimension: self.dimension }
+    }
+}
+
+/// The kept components of every region, largest singular value first: (singular value, region,
+/// the eigenvector's index in the region's `GramEigen`).
+fn chosen_components(eigens: &[GramEigen], sizes: &[BasisSize]) -> Result<Vec<(f64, usize, usize)>> {
+    let mut found = Vec::new();
+    for (r, (eigen, &size)) in eigens.iter().zip(sizes).enumerate() {
+        for k in 0..kept_count(eigen, size)? {
+            found.push((eigen.values[k].sqrt(), r, k));
+        }
+    }
+    found.sort_by(|a, b| b.0.total_cmp(&a.0));
+    Ok(found)
+}
+
+/// `gram[rows, rows]` double-centred: the Gram matrix of those rows less their mean.
+fn centred_gram(gram: &Mat<f64>, rows: &[usize]) -> Mat<f64> {
+    let t = rows.len();
+    let sub = Mat::from_fn(t, t, |i, j| gram[(rows[i], rows[j])]);
+    let row_mean: Vec<f64> = (0..t).map(|i| (0..t).map(|j| sub[(i, j)]).sum::<f64>() / t as f64).collect();
+    let all_mean = row_mean.iter().sum::<f64>() / t as f64;
+    Mat::from_fn(t, t, |i, j| sub[(i, j)] - row_mean[i] - row_mean[j] + all_mean)
+}
+
+impl RegionGrams {
+    /// Every vertex must be in exactly one region.
+    pub fn new(y: MatRef<'_, f64>, regions: &[Vec<usize>]) -> Result<Self> {
+        let (n, d) = (y.nrows(), y.ncols());
+        if n < 2 || d == 0 {
+            return Err(Error::invalid("PCA", format!("a {n} x {d} matrix has no principal components")));
+        }
+        if regions.iter().map(|r| 3 * r.len()).sum::<usize>() != d {
+            return Err(Error::invalid("PCA", format!("{} regions of {} vertices for {} vertices", regions.len(), regions.iter().map(|r| r.len()).sum::<usize>(), d / 3)));
+        }
+        let columns: Vec<Vec<usize>> = regions.iter().map(|r| r.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect()).collect();
+        // One region's block at a time: never a second copy of the whole matrix.
+        let grams = columns
+            .iter()
+            .map(|cols| {
+                let block = Mat::from_fn(n, cols.len(), |i, j| y[(i, cols[j])]);
+                &block * block.transpose()
+            })
+            .collect();
+        Ok(RegionGrams { grams, columns, rows: n, dimension: d })
+    }
+
+    pub fn region_count(&self) -> usize {
+        self.grams.len()
+    }
+
+    /// The eigendecompositions of `rows`' centred Gram matrices, per region and of their sum (the
+    /// whole matrix's: the regions partition the columns).
+    fn eigens(&self, rows: &[usize]) -> Result<(Vec<GramEigen>, GramEigen)> {
+        let centred: Vec<Mat<f64>> = self.grams.iter().map(|g| centred_gram(g, rows)).collect();
+        let whole = gram_eigen(&centred.iter().skip(1).fold(centred[0].clone(), |sum, g| sum + g))?;
+        let regions = if centred.len() == 1 { vec![whole.clone()] } else { centred.iter().map(gram_eigen).collect::<Result<_>>()? };
+        Ok((regions, whole))
+    }
+
+    /// The PCA of rows `train` with `sizes[r]` components per region, and rows `test` projected
+    /// onto it, from the Gram matrices alone.
+    pub fn split(&self, train: &[usize], test: &[usize], sizes: &[BasisSize]) -> Result<SplitPca> {
+        if train.len() < 2 || sizes.len() != self.grams.len() {
+            return Err(Error::invalid("PCA", format!("{} training rows with {} sizes for {} regions", train.len(), sizes.len(), self.grams.len())));
+        }
+        let (eigens, whole) = self.eigens(train)?;
+        let found = chosen_components(&eigens, sizes)?;
+        let t = train.len() as f64;
+        // (y_i - m).(y_s - m) = G_is - mean_j G_js - mean_j G_ij + mean_jk G_jk, i in train, s in test.
+        let mut test_coefficients = vec![vec![0.0; found.len()]; test.len()];
+        let mut test_base = vec![0.0; self.grams.len()];
+        for (r, gram) in self.grams.iter().enumerate() {
+            let row_mean: Vec<f64> = train.iter().map(|&i| train.iter().map(|&j| gram[(i, j)]).sum::<f64>() / t).collect();
+            let all_mean = row_mean.iter().sum::<f64>() / t;
+            let mut cross = Mat::zeros(train.len(), test.len());
+            for (s_index, &s) in test.iter().enumerate() {
+                let test_mean = train.iter().map(|&j| gram[(j, s)]).sum::<f64>() / t;
+                test_base[r] += gram[(s, s)] - 2.0 * test_mean + all_mean;
+                for (i_index, (&i, m)) in train.iter().zip(&row_mean).enumerate() {
+                    cross[(i_index, s_index)] = gram[(i, s)] - test_mean - m + all_mean;
+                }
+            }
+            let own: Vec<usize> = (0..found.len()).filter(|&k| found[k].1 == r && found[k].0 > 0.0).collect();
+            if own.is_empty() {
+                continue;
+            }
+            // a_k(s) = u_k . cross_s / sigma_k for the region's components, as one product.
+            let scaled = Mat::from_fn(train.len(), own.len(), |i, c| eigens[r].vectors[(i, found[own[c]].2)] / found[own[c]].0);
+            let projected = scaled.transpose() * &cross;
+            for (s_index, row) in test_coefficients.iter_mut().enumerate() {
+                for (c, &k) in own.iter().enumerate() {
+                    row[k] = projected[(c, s_index)];
+                }
+            }
+        }
+        Ok(SplitPca {
+            coefficients: Mat::from_fn(train.len(), found.len(), |i, k| eigens[found[k].1].vectors[(i, found[k].2)] * found[k].0),
+            gram_factor: Mat::from_fn(train.len(), whole.rank, |i, k| whole.vectors[(i, k)] * whole.values[k].sqrt()),
+            component_regions: found.iter().map(|f| f.1).collect(),
+            test_coefficients,
+            test_base,
+            dimension: self.dimension,
+        })
+    }
+
+    /// The PCA of every row of `y` (the matrix these Grams are of): `fit_regional_pca`.
+    pub fn fit(&self, y: MatRef<'_, f64>, sizes: &[BasisSize]) -> Result<PcaFit> {
+        let (n, d) = (self.rows, self.dimension);
+        if y.nrows() != n || y.ncols() != d || sizes.len() != self.grams.len() {
+            return Err(Error::invalid("PCA", format!("{} regions with {} sizes, a {} x {} matrix for Grams of {n} x {d}", self.grams.len(), sizes.len(), y.nrows(), y.ncols())));
+        }
+        let all: Vec<usize> = (0..n).collect();
+        let (eigens, whole) = self.eigens(&all)?;
+        let found = chosen_components(&eigens, sizes)?;
+        let mean: Vec<f64> = (0..d).map(|j| y.col(j).iter().sum::<f64>() / n as f64).collect();
+        // b_k = Yc^T u_k / sqrt(l_k), a region's components at once: (U_k / sqrt(L_k))^T Yc.
+        let mut components = vec![0.0f32; found.len() * d];
+        for (r, cols) in self.columns.iter().enumerate() {
+            let own: Vec<usize> = (0..found.len()).filter(|&k| found[k].1 == r).collect();
+            if own.is_empty() {
+                continue;
+            }
+            let block = Mat::from_fn(n, cols.len(), |i, j| y[(i, cols[j])] - mean[cols[j]]);
+            let scaled = Mat::from_fn(n, own.len(), |i, c| eigens[r].vectors[(i, found[own[c]].2)] / found[own[c]].0);
+            let values = scaled.transpose() * &block;
+            for (c, &k) in own.iter().enumerate() {
+                for (j, &col) in cols.iter().enumerate() {
+                    components[k * d + col] = values[(c, j)] as f32;
+                }
+            }
+        }
+        let total: f64 = whole.values.iter().sum();
+        let energy_kept = if total > 0.0 { found.iter().map(|f| f.0 * f.0).sum::<f64>() / total } else { 1.0 };
+        Ok(PcaFit {
+            basis: PcaBasis { dimension: d, mean, components, singular_values: found.iter().map(|f| f.0).collect(), energy_kept },
+            coefficients: Mat::from_fn(n, found.len(), |i, k| eigens[found[k].1].vectors[(i, found[k].2)] * found[k].0),
+            gram_factor: Mat::from_fn(n, whole.rank, |i, k| whole.vectors[(i, k)] * whole.values[k].sqrt()),
+            component_regions: found.iter().map(|f| f.1).collect(),
+        })
+    }
+}
+
 /// PCA of the rows of `y` (3 values per vertex) in which each region of vertices has a basis of
 /// its own, of `sizes[r]` components: a component moves the vertices of one region only, so a
 /// motion local to a region (a skirt's swing) costs its region's vertices, not the mesh's. The
@@ -148,67 +335,8 @@ pub fn fit_pca(y: MatRef<'_, f64>, size: BasisSize) -> Result<PcaFit> {
 /// singular value; one region holding every vertex is the plain PCA. Every vertex must be in
 /// exactly one region.
 pub fn fit_regional_pca(y: MatRef<'_, f64>, regions: &[Vec<usize>], sizes: &[BasisSize]) -> Result<PcaFit> {
-    let (n, d) = (y.nrows(), y.ncols());
-    if n < 2 || d == 0 {
-        return Err(Error::invalid("PCA", format!("a {n} x {d} matrix has no principal components")));
+    if regions.len() != sizes.len() {
+        return Err(Error::invalid("PCA", format!("{} regions with {} sizes", regions.len(), sizes.len())));
     }
-    if regions.len() != sizes.len() || regions.iter().map(|r| 3 * r.len()).sum::<usize>() != d {
-        return Err(Error::invalid("PCA", format!("{} regions of {} vertices with {} sizes for {} vertices", regions.len(), regions.iter().map(|r| r.len()).sum::<usize>(), sizes.len(), d / 3)));
-    }
-    let mean: Vec<f64> = (0..d).map(|j| y.col(j).iter().sum::<f64>() / n as f64).collect();
-    let centred = Mat::from_fn(n, d, |i, j| y[(i, j)] - mean[j]);
-    // Each region's block of columns and its Gram matrix; the regions partition the columns, so
-    // the whole matrix's Gram is their sum.
-    let blocks: Vec<(Vec<usize>, Option<Mat<f64>>)> = regions
-        .iter()
-        .map(|region| {
-            let columns: Vec<usize> = region.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect();
-            let block = (regions.len() > 1).then(|| Mat::from_fn(n, columns.len(), |i, j| centred[(i, columns[j])]));
-            (columns, block)
-        })
-        .collect();
-    let grams: Vec<Mat<f64>> = blocks
-        .iter()
-        .map(|(_, block)| {
-            let b = block.as_ref().map_or(centred.as_ref(), |b| b.as_ref());
-            b * b.transpose()
-        })
-        .collect();
-    let whole_gram = grams.iter().skip(1).fold(grams[0].clone(), |sum, g| sum + g);
-    let whole = gram_eigen(&whole_gram)?;
-    let total: f64 = whole.values.iter().sum();
-    // (singular value, region, component over the region's values, coefficients over the rows)
-    let mut found: Vec<(f64, usize, Vec<f32>, Vec<f64>)> = Vec::new();
-    for (r, ((columns, block), &size)) in blocks.iter().zip(sizes).enumerate() {
-        let block_ref = block.as_ref().map_or(centred.as_ref(), |b| b.as_ref());
-        let eigen = if block.is_some() { gram_eigen(&grams[r])? } else { GramEigen { values: whole.values.clone(), vectors: whole.vectors.clone(), rank: whole.rank } };
-        let kept = kept_count(&eigen, size)?;
-        if kept == 0 {
-            continue;
-        }
-        // b_k = Yc^T u_k / sqrt(l_k), all k at once: (U_k / sqrt(L_k))^T Yc; coefficients sqrt(l_k) u_k.
-        let scaled = Mat::from_fn(n, kept, |i, k| eigen.vectors[(i, k)] / eigen.values[k].sqrt());
-        let components = scaled.transpose() * block_ref;
-        for k in 0..kept {
-            let coefficients = (0..n).map(|i| eigen.vectors[(i, k)] * eigen.values[k].sqrt()).collect();
-            found.push((eigen.values[k].sqrt(), r, (0..columns.len()).map(|j| components[(k, j)] as f32).collect(), coefficients));
-        }
-    }
-    found.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let kept = found.len();
-    let mut components = vec![0.0f32; kept * d];
-    for (k, (_, r, values, _)) in found.iter().enumerate() {
-        for (j, &v) in regions[*r].iter().enumerate() {
-            components[k * d + 3 * v..k * d + 3 * v + 3].copy_from_slice(&values[3 * j..3 * j + 3]);
-        }
-    }
-    let coefficients = Mat::from_fn(n, kept, |i, k| found[k].3[i]);
-    let gram_factor = Mat::from_fn(n, whole.rank, |i, k| whole.vectors[(i, k)] * whole.values[k].sqrt());
-    let energy_kept = if total > 0.0 { found.iter().map(|f| f.0 * f.0).sum::<f64>() / total } else { 1.0 };
-    Ok(PcaFit {
-        basis: PcaBasis { dimension: d, mean, components, singular_values: found.iter().map(|f| f.0).collect(), energy_kept },
-        coefficients,
-        gram_factor,
-        component_regions: found.iter().map(|f| f.1).collect(),
-    })
+    RegionGrams::new(y, regions)?.fit(y, sizes)
 }

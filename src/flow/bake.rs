@@ -15,6 +15,7 @@ use crate::flow::convert::detail_shape_weights;
 use crate::math::skinning::{skin_all_with_offsets, ResidualSpace};
 use crate::formats::{self, bridge};
 use crate::model::{BlendShapeData, MeshAnimation, RigStage};
+use crate::progress::{phase, timed, Phase};
 
 /// Frames whose confidence is below this are reported: the motion has left what the model saw.
 pub const LOW_CONFIDENCE: f64 = 0.5;
@@ -88,7 +89,7 @@ pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_deta
     let (offsets, weights, confidence) = match model {
         Some(model) => {
             let frames: Vec<usize> = (stage.history_frames..stage.frame_count()).collect();
-            let prediction = model.predict(&stage.rig, &frames)?;
+            let prediction = phase("detail prediction", || model.predict(&stage.rig, &frames))?;
             (Some(prediction.offsets), Some(detail_shape_weights(&prediction.weights)), Some(prediction.confidence))
         }
         None => (None, None, None),
@@ -111,7 +112,7 @@ pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_deta
         }
         _ => (None, None),
     };
-    let positions = skin_all_with_offsets(&stage.rig, offsets, ResidualSpace::Rest);
+    let positions = phase("skinning", || skin_all_with_offsets(&stage.rig, offsets, ResidualSpace::Rest));
     let mut animation = MeshAnimation::from_flat(stage.name.clone(), Some(stage.topology.clone()), positions, vertices, stage.fps, stage.start_frame)?;
     animation.up_axis = stage.up_axis;
     animation.meters_per_unit = stage.meters_per_unit;
@@ -216,6 +217,8 @@ pub struct BakeReport {
     pub low_confidence: Vec<LowConfidence>,
     pub weights_outside: Vec<WeightsOutside>,
     pub seconds: f64,
+    /// Wall time per phase (reading the stage, the model, prediction, skinning, writing), in run order.
+    pub phases: Vec<Phase>,
 }
 
 pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
@@ -238,17 +241,24 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
         (false, true) => BlendShapeData::NamesOnly,
         (false, false) => BlendShapeData::UnlessModelled,
     };
-    let stage = bridge.read_rig_stage(path, request.input.frames, shapes)?;
-    let model = if request.no_detail { None } else { stored_model(&stage, path)? };
-    let baked = bake(stage, path, model.as_ref(), !request.no_detail)?;
+    let (baked, phases) = timed(|| -> Result<Baked> {
+        let stage = phase("read", || bridge.read_rig_stage(path, request.input.frames, shapes))?;
+        let model = if request.no_detail { None } else { phase("model", || stored_model(&stage, path))? };
+        let baked = bake(stage, path, model.as_ref(), !request.no_detail)?;
+        let confidence = baked.confidence.as_deref();
+        phase("write", || {
+            if request.glb_rig {
+                formats::glb_write::write_rig(&baked.stage, baked.shape_weights.as_deref(), &request.output)
+            } else if request.confidence_primvar {
+                bridge.write_point_cache(&baked.animation, &request.output, confidence)
+            } else {
+                formats::write(&baked.animation, &request.output)
+            }
+        })?;
+        Ok(baked)
+    });
+    let baked = baked?;
     let confidence = baked.confidence.as_deref();
-    if request.glb_rig {
-        formats::glb_write::write_rig(&baked.stage, baked.shape_weights.as_deref(), &request.output)?;
-    } else if request.confidence_primvar {
-        bridge.write_point_cache(&baked.animation, &request.output, confidence)?;
-    } else {
-        formats::write(&baked.animation, &request.output)?;
-    }
     Ok(BakeReport {
         stage: path.display().to_string(),
         output: request.output.display().to_string(),
@@ -259,5 +269,6 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
         low_confidence: low_confidence(confidence, baked.stage.start_frame),
         weights_outside: weights_outside(baked.shape_weights.as_deref(), baked.stage.start_frame),
         seconds: start.elapsed().as_secs_f64(),
+        phases,
     })
 }

@@ -15,7 +15,7 @@ use crate::flow::{read_given_skeleton, GivenSkeleton, InputSpec};
 use crate::formats::bridge::StageBytes;
 use crate::formats::{self, bridge};
 use crate::math::skinning::skin_with_offsets;
-use crate::math::metrics::{compare, ErrorReport};
+use crate::math::metrics::{compare_each, ErrorReport};
 use crate::model::rig_stage::usd_joint_names;
 use crate::model::{DetailLayer, MeshAnimation, Rig, RigStage};
 use crate::progress::{phase, timed, Phase};
@@ -73,13 +73,9 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
     let model = fit_detail_model(anim, &rig, &frames, &options.detail)?;
     let prediction = phase("detail prediction", || model.predict(&rig, &frames))?;
     let (coarse, hybrid) = phase("measure", || {
-        let mut coarse_anim = anim.clone();
-        let mut hybrid_anim = anim.clone();
-        for (i, &f) in frames.iter().enumerate() {
-            coarse_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, None, ResidualSpace::Rest));
-            hybrid_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, Some(prediction.frame_offsets(i)), ResidualSpace::Rest));
-        }
-        (compare(anim, &coarse_anim, None), compare(anim, &hybrid_anim, None))
+        let coarse = compare_each(anim, &frames, |i| skin_with_offsets(&rig, frames[i], None, ResidualSpace::Rest));
+        let hybrid = compare_each(anim, &frames, |i| skin_with_offsets(&rig, frames[i], Some(prediction.frame_offsets(i)), ResidualSpace::Rest));
+        (coarse, hybrid)
     });
     let (shape_offsets, shape_weights) = (model.basis.shapes(), detail_shape_weights(&prediction.weights));
     let detail = DetailLayer {

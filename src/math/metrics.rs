@@ -21,6 +21,33 @@ pub fn compare(reference: &MeshAnimation, approx: &MeshAnimation, frames: Option
     compare_vertices(reference, approx, frames, &all)
 }
 
+/// `compare` on `frames` against points made frame by frame, `approx(i)` being the points of
+/// `frames[i]`: no second animation is held (a production cache's size), frames run in parallel.
+pub fn compare_each(reference: &MeshAnimation, frames: &[usize], approx: impl Fn(usize) -> Vec<[f32; 3]> + Sync) -> ErrorReport {
+    use rayon::prelude::*;
+    let diagonal = reference.diagonal().max(f64::MIN_POSITIVE);
+    let v = reference.vertex_count;
+    let per_frame: Vec<(f64, f64)> = frames
+        .par_iter()
+        .enumerate()
+        .map(|(i, &f)| {
+            let (a, b) = (reference.frame(f), approx(i));
+            a.iter().zip(&b).fold((0.0f64, 0.0f64), |(sum, max), (p, q)| {
+                let d2: f64 = (0..3).map(|k| ((p[k] - q[k]) as f64).powi(2)).sum();
+                (sum + d2, max.max(d2))
+            })
+        })
+        .collect();
+    let total: f64 = per_frame.iter().map(|p| p.0).sum();
+    let max = per_frame.iter().map(|p| p.1).fold(0.0, f64::max).sqrt();
+    let count = (frames.len() * v).max(1) as f64;
+    ErrorReport {
+        rmse_pct: 100.0 * (total / count).sqrt() / diagonal,
+        max_pct: 100.0 * max / diagonal,
+        per_frame_rmse_pct: per_frame.iter().map(|p| 100.0 * (p.0 / v.max(1) as f64).sqrt() / diagonal).collect(),
+    }
+}
+
 /// `compare` restricted to the vertices listed (a body region: the skirt, the head...), on the
 /// frames listed. The scale is still the whole mesh's frame-0 diagonal, so regions add up.
 pub fn compare_vertices(reference: &MeshAnimation, approx: &MeshAnimation, frames: Option<&[usize]>, vertices: &[usize]) -> ErrorReport {

@@ -107,6 +107,7 @@ impl<'py> Options<'py> {
         detail.features.history = self.take("history")?.unwrap_or(detail.features.history);
         detail.sgplvm.latent_dimension = self.take("latent_dimension")?.unwrap_or(detail.sgplvm.latent_dimension);
         detail.control_fraction = self.take("multiresolution")?;
+        detail.max_training_frames = self.take("detail_frames")?.unwrap_or(detail.max_training_frames);
         if let Some(text) = self.take::<Bound<'py, PyAny>>("basis")?.map(|v| v.str().map(|s| s.to_string())).transpose()? {
             detail.basis = basis_size(&text).map_err(|e| SkelcacheError::new_err(format!("{}: basis: {e}", self.function)))?;
         }
