@@ -18,9 +18,21 @@ BIN := $(TARGET_DIR)/release/skelcache
 SKELCACHE := $(VENV)/bin/skelcache
 DEMO := out/demo
 
-.PHONY: setup venv blender-venv build demo test fuzz bench clean-venv
+.PHONY: setup venv blender-venv build player chromium demo test fuzz bench clean-venv
 
-setup: venv build
+setup: venv build player
+
+# The report's 3D player: three.js and web/src/player.js bundled (esbuild, both from npm) into the
+# script the report inlines; rebuilt when the sources or the lock file change.
+PLAYER_BUNDLE := python/skelcache/report/player.bundle.js
+player: $(PLAYER_BUNDLE)
+
+$(PLAYER_BUNDLE): web/package.json web/package-lock.json web/src/player.js
+	cd web && npm ci --no-audit --no-fund --loglevel=error && npm run --silent build
+
+# Headless Chromium for the report's tests (Debian's package), installed when missing.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium fonts-dejavu-core; }
 
 # The environment is rebuilt when the requirements change.
 venv: $(VENV)/.requirements-installed
@@ -58,7 +70,7 @@ demo: setup
 	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted)"
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
-test: setup blender-venv
+test: setup blender-venv chromium
 	cargo test --release
 	SKELCACHE_BIN=$(abspath $(BIN)) SKELCACHE_BLENDER_PYTHON=$(abspath $(BLENDER_VENV))/bin/python \
 	  $(PY) -m pytest tests/python -q; status=$$?; \

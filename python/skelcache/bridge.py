@@ -99,6 +99,12 @@ class Bridge:
         return code
 
     @_collecting_pxr_diagnostics
+    def write_report(self, output: str, png_dir, stage: str, document_json: str, blobs: dict) -> list:
+        from .report import write_report
+
+        return write_report(output, png_dir, stage, document_json, blobs)
+
+    @_collecting_pxr_diagnostics
     def validate(self, path: str, as_json: bool) -> int:
         from .usd.validate import format_report, validate_stage
 

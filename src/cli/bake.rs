@@ -26,6 +26,9 @@ pub struct BakeArgs {
     /// predicted weights) instead of one morph target per baked frame.
     #[arg(long)]
     pub glb_rig: bool,
+    /// Also write the review report (as `skelcache report` does) to this HTML file.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
     /// Print JSON on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -38,6 +41,7 @@ pub fn run(args: &BakeArgs) -> Result<i32> {
         no_detail: args.no_detail,
         confidence_primvar: args.confidence_primvar,
         glb_rig: args.glb_rig,
+        report: args.report.clone(),
     };
     let report = bake_file(&request)?;
     if args.json {
@@ -52,5 +56,8 @@ pub fn run(args: &BakeArgs) -> Result<i32> {
         None => "skinning and the stage's own blend-shape weights".to_string(),
     };
     println!("{} -> {}: {} frames, {} vertices, {detail} ({:.2} s)", report.stage, report.output, report.frames, report.vertices, report.seconds);
+    if let Some(r) = &report.report {
+        println!("  {}", crate::cli::report::describe(r));
+    }
     Ok(0)
 }

@@ -20,6 +20,9 @@ pub struct ConvertArgs {
     pub fit: FitArgs,
     #[command(flatten)]
     pub detail: DetailArgs,
+    /// Also write the review report (as `skelcache report` does) to this HTML file.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
     /// Print JSON on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -31,6 +34,7 @@ pub fn run(args: &ConvertArgs) -> Result<i32> {
         output: args.output.clone(),
         skeleton: args.fit.skeleton.clone(),
         options: args.fit.convert_options(&args.detail),
+        report: args.report.clone(),
     };
     let report = convert_file(&request)?;
     if args.json {
@@ -57,5 +61,8 @@ pub fn run(args: &ConvertArgs) -> Result<i32> {
     println!("  coarse    rmse {:.4}%  max {:.4}% of the diagonal", report.coarse.rmse_pct, report.coarse.max_pct);
     println!("  hybrid    rmse {:.4}%  max {:.4}%", report.hybrid.rmse_pct, report.hybrid.max_pct);
     println!("  time      {:.2} s", report.seconds);
+    if let Some(r) = &report.report {
+        println!("  {}", crate::cli::report::describe(r));
+    }
     Ok(0)
 }

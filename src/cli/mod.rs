@@ -8,6 +8,7 @@ mod evaluate;
 mod fit_pose;
 mod info;
 pub(crate) mod options;
+mod report;
 mod resolve;
 pub mod signals;
 mod synth;
@@ -49,6 +50,8 @@ enum Command {
     Resolve(resolve::ResolveArgs),
     /// Solve the joint motion of a new performance of the same mesh, as a layer over the rig.
     FitPose(fit_pose::FitPoseArgs),
+    /// Write a review report of a rig stage: plots, heat maps, a 3D player, in one HTML file (needs the Python package).
+    Report(report::ReportArgs),
     /// Validate a stage: pxr's UsdValidation plus skelcache's rig checks (exit 0 clean, 1 problems, 2 unreadable).
     Validate(validate::ValidateArgs),
     /// Convert, bake and validate whole shot lists from a manifest, here or on a farm (needs the Python package).
@@ -152,6 +155,10 @@ fn dispatch(cli: Cli) -> Result<i32> {
         }
         Command::Resolve(args) => resolve::run(&args),
         Command::FitPose(args) => fit_pose::run(&args),
+        Command::Report(args) => {
+            crate::progress::set_quiet(cli.quiet || args.json);
+            report::run(&args)
+        }
         Command::Validate(args) => validate::run(&args),
         Command::Batch(args) => batch::run(&args, cli.quiet),
     }

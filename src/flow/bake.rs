@@ -139,6 +139,8 @@ pub struct BakeRequest {
     pub confidence_primvar: bool,
     /// .glb output: write the rig itself instead of one morph target per baked frame.
     pub glb_rig: bool,
+    /// Also write the review report of the bake (flow::report) here.
+    pub report: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -216,6 +218,18 @@ pub struct BakeReport {
     pub low_confidence: Vec<LowConfidence>,
     pub weights_outside: Vec<WeightsOutside>,
     pub seconds: f64,
+    /// The review report written with `report` (flow::report).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report: Option<super::report::ReportSummary>,
+}
+
+/// Reads the composed stage of `input` (its blend shapes as `shapes` says) and bakes it with the
+/// detail its stored model predicts (`with_detail`), or skinning only.
+pub fn bake_stage(input: &StageFrames, shapes: BlendShapeData, with_detail: bool) -> Result<Baked> {
+    let path = input.stage.as_path();
+    let stage = bridge::get("bake")?.read_rig_stage(path, input.frames, shapes)?;
+    let model = if with_detail { stored_model(&stage, path)? } else { None };
+    bake(stage, path, model.as_ref(), with_detail)
 }
 
 pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
@@ -229,7 +243,9 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
     if request.confidence_primvar && !bridge::writes(&request.output) {
         return Err(Error::usage("--confidence-primvar needs a USD output (.usd, .usda, .usdc)"));
     }
-    let bridge = bridge::get("bake")?;
+    if let Some(report) = &request.report {
+        super::report::check_output(report, &[path, request.output.as_path()])?;
+    }
     let start = Instant::now();
     // The .glb rig carries the blend shapes themselves; every other output needs the model's
     // basis (the shapes' offsets) only, and a bake without detail nothing of them.
@@ -238,9 +254,8 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
         (false, true) => BlendShapeData::NamesOnly,
         (false, false) => BlendShapeData::UnlessModelled,
     };
-    let stage = bridge.read_rig_stage(path, request.input.frames, shapes)?;
-    let model = if request.no_detail { None } else { stored_model(&stage, path)? };
-    let baked = bake(stage, path, model.as_ref(), !request.no_detail)?;
+    let baked = bake_stage(&request.input, shapes, !request.no_detail)?;
+    let bridge = bridge::get("bake")?;
     let confidence = baked.confidence.as_deref();
     if request.glb_rig {
         formats::glb_write::write_rig(&baked.stage, baked.shape_weights.as_deref(), &request.output)?;
@@ -249,7 +264,13 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
     } else {
         formats::write(&baked.animation, &request.output)?;
     }
+    let seconds = start.elapsed().as_secs_f64();
+    let report = match &request.report {
+        Some(out) => Some(super::report::write_report(&super::report::ReportSources { stage: path, baked: &baked, input: None, edit: None }, out, None, None)?),
+        None => None,
+    };
     Ok(BakeReport {
+        report,
         stage: path.display().to_string(),
         output: request.output.display().to_string(),
         frames: baked.animation.frame_count(),
@@ -258,6 +279,6 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
         model: baked.model.clone(),
         low_confidence: low_confidence(confidence, baked.stage.start_frame),
         weights_outside: weights_outside(baked.shape_weights.as_deref(), baked.stage.start_frame),
-        seconds: start.elapsed().as_secs_f64(),
+        seconds,
     })
 }

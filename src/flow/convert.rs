@@ -11,13 +11,15 @@ use serde::Serialize;
 use crate::detail::io::{self as model_io, BasisStorage};
 use crate::detail::{fit_detail_model, DetailModel, DetailOptions, ResidualSpace};
 use crate::error::{Error, Result};
+use crate::flow::bake::{bake_stage, StageFrames};
+use crate::flow::report::{check_output, write_report, ReportSources, ReportSummary};
 use crate::flow::{read_given_skeleton, GivenSkeleton, InputSpec};
 use crate::formats::bridge::StageBytes;
 use crate::formats::{self, bridge};
 use crate::math::skinning::skin_with_offsets;
 use crate::math::metrics::{compare, ErrorReport};
 use crate::model::rig_stage::usd_joint_names;
-use crate::model::{DetailLayer, MeshAnimation, Rig, RigStage};
+use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage};
 use crate::rig::{fit_rig, FitOptions, SkeletonSource};
 
 #[derive(Debug, Clone, Default)]
@@ -120,6 +122,8 @@ pub struct ConvertRequest {
     /// Skeleton file (glTF skin, BVH, rig JSON) instead of finding one.
     pub skeleton: Option<PathBuf>,
     pub options: ConvertOptions,
+    /// Also write the review report of the stage written (flow::report), measured against the input.
+    pub report: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -155,6 +159,9 @@ pub struct ConvertReport {
     pub hybrid: Figures,
     pub seconds: f64,
     pub warnings: Vec<String>,
+    /// The review report written with `report`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report: Option<ReportSummary>,
 }
 
 pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
@@ -164,6 +171,10 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
     let mut inputs = request.input.files();
     inputs.extend(request.skeleton.as_deref());
     super::refuse_overwriting_inputs(&request.output, &inputs)?;
+    if let Some(report) = &request.report {
+        inputs.push(&request.output);
+        check_output(report, &inputs)?;
+    }
     let bridge = bridge::get("convert")?;
     let anim = formats::read(&request.input.path, &request.input.read)?;
     let given = request.skeleton.as_deref().map(read_given_skeleton).transpose()?;
@@ -172,6 +183,14 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
     bar.inc(1);
     let stage_bytes = bridge.write_rig_stage(&conversion.stage, &request.output)?;
     bar.finish_and_clear();
+    // The report shows the stage as written, read back and baked as `bake` would.
+    let report = match &request.report {
+        Some(out) => {
+            let baked = bake_stage(&StageFrames { stage: request.output.clone(), frames: None }, BlendShapeData::UnlessModelled, true)?;
+            Some(write_report(&ReportSources { stage: &request.output, baked: &baked, input: Some(&anim), edit: None }, out, None, None)?)
+        }
+        None => None,
+    };
     let rig = &conversion.stage.rig;
     let point_cache_bytes = 32 + 12 * (anim.vertex_count * anim.frame_count()) as u64;
     Ok(ConvertReport {
@@ -190,5 +209,6 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
         hybrid: (&conversion.hybrid).into(),
         seconds: conversion.seconds,
         warnings: conversion.warnings,
+        report,
     })
 }

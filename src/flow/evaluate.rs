@@ -70,11 +70,12 @@ pub struct Errors {
     pub rmse_pct: f64,
     pub max_pct: f64,
     pub per_frame_rmse_pct: Vec<f64>,
+    pub per_frame_max_pct: Vec<f64>,
 }
 
 impl From<ErrorReport> for Errors {
     fn from(r: ErrorReport) -> Self {
-        Errors { rmse_pct: r.rmse_pct, max_pct: r.max_pct, per_frame_rmse_pct: r.per_frame_rmse_pct }
+        Errors { rmse_pct: r.rmse_pct, max_pct: r.max_pct, per_frame_rmse_pct: r.per_frame_rmse_pct, per_frame_max_pct: r.per_frame_max_pct }
     }
 }
 

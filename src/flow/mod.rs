@@ -9,6 +9,7 @@ pub mod bake;
 pub mod convert;
 pub mod evaluate;
 pub mod fit_pose;
+pub mod report;
 pub mod resolve;
 
 use std::path::{Path, PathBuf};

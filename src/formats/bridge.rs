@@ -46,6 +46,10 @@ pub trait Bridge: Send + Sync {
     fn batch(&self, manifest: &Path, request_json: &str) -> Result<i32>;
     /// Validates a stage, prints the report (JSON or text), returns the exit code (0, 1, 2).
     fn validate(&self, path: &Path, json: bool) -> Result<i32>;
+    /// Writes the review report of `stage` (flow::report): its figures as `document_json`, its
+    /// images and the player's data as named `blobs`; the plots also as PNG into `png`. Returns
+    /// the PNG files written.
+    fn write_report(&self, output: &Path, png: Option<&Path>, stage: &Path, document_json: &str, blobs: &[(String, Vec<u8>)]) -> Result<Vec<PathBuf>>;
 }
 
 fn slot() -> &'static Mutex<Option<Arc<dyn Bridge>>> {

@@ -12,6 +12,8 @@ pub struct ErrorReport {
     pub max_pct: f64,
     /// rmse_pct of each frame compared.
     pub per_frame_rmse_pct: Vec<f64>,
+    /// max_pct of each frame compared.
+    pub per_frame_max_pct: Vec<f64>,
 }
 
 /// Compares `approx` with `reference` on the frames listed (all frames when `frames` is None).
@@ -30,17 +32,37 @@ pub fn compare_vertices(reference: &MeshAnimation, approx: &MeshAnimation, frame
     let mut total = 0.0f64;
     let mut max = 0.0f64;
     let mut per_frame = Vec::with_capacity(frames.len());
+    let mut per_frame_max = Vec::with_capacity(frames.len());
     for &f in frames {
         let (a, b) = (reference.frame(f), approx.frame(f));
         let mut sum = 0.0f64;
+        let mut frame_max = 0.0f64;
         for &v in vertices {
-            let d2: f64 = (0..3).map(|k| ((a[v][k] - b[v][k]) as f64).powi(2)).sum();
+            let d2 = squared_distance(&a[v], &b[v]);
             sum += d2;
-            max = max.max(d2.sqrt());
+            frame_max = frame_max.max(d2.sqrt());
         }
         total += sum;
+        max = max.max(frame_max);
         per_frame.push(100.0 * (sum / vertices.len().max(1) as f64).sqrt() / diagonal);
+        per_frame_max.push(100.0 * frame_max / diagonal);
     }
     let count = (frames.len() * vertices.len()).max(1) as f64;
-    ErrorReport { rmse_pct: 100.0 * (total / count).sqrt() / diagonal, max_pct: 100.0 * max / diagonal, per_frame_rmse_pct: per_frame }
+    ErrorReport {
+        rmse_pct: 100.0 * (total / count).sqrt() / diagonal,
+        max_pct: 100.0 * max / diagonal,
+        per_frame_rmse_pct: per_frame,
+        per_frame_max_pct: per_frame_max,
+    }
+}
+
+fn squared_distance(a: &[f32; 3], b: &[f32; 3]) -> f64 {
+    (0..3).map(|k| ((a[k] - b[k]) as f64).powi(2)).sum()
+}
+
+/// Each vertex's error at frame `frame` of `approx` against `reference`, in percent of the
+/// diagonal: the per-vertex figures behind `compare`'s per-frame ones.
+pub fn vertex_errors_pct(reference: &MeshAnimation, approx: &MeshAnimation, frame: usize) -> Vec<f64> {
+    let diagonal = reference.diagonal().max(f64::MIN_POSITIVE);
+    reference.frame(frame).iter().zip(approx.frame(frame)).map(|(a, b)| 100.0 * squared_distance(a, b).sqrt() / diagonal).collect()
 }

@@ -327,6 +327,18 @@ impl Bridge for PyBridge {
         })
     }
 
+    fn write_report(&self, output: &Path, png: Option<&Path>, stage: &Path, document_json: &str, blobs: &[(String, Vec<u8>)]) -> Result<Vec<PathBuf>> {
+        Python::attach(|py| {
+            let named = PyDict::new(py);
+            for (name, bytes) in blobs {
+                named.set_item(name, PyBytes::new(py, bytes)).map_err(|e| to_py(py, output, e))?;
+            }
+            let args = (output.display().to_string(), png.map(|p| p.display().to_string()), stage.display().to_string(), document_json, named);
+            let files = call(py, &self.0, "write_report", output, args)?;
+            files.extract::<Vec<PathBuf>>().map_err(|_| Error::format(output, None, "the report writer did not return its PNG files"))
+        })
+    }
+
     fn validate(&self, path: &Path, json: bool) -> Result<i32> {
         Python::attach(|py| {
             let code = call(py, &self.0, "validate", path, (path.display().to_string(), json))?;

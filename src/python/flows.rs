@@ -19,6 +19,7 @@ use crate::flow::bake::{bake_file, BakeRequest, StageFrames};
 use crate::flow::convert::{convert_file, ConvertOptions, ConvertRequest};
 use crate::flow::evaluate::{self as evaluate_flow, EvaluateOptions, Holdout};
 use crate::flow::fit_pose::{fit_pose_file, FitPoseRequest};
+use crate::flow::report::{report_file, ReportRequest};
 use crate::flow::resolve::{resolve_file, ResolveRequest};
 use crate::flow::InputSpec;
 use crate::formats::ReadOptions;
@@ -133,7 +134,7 @@ fn run_flow<'py, R: Serialize + Send>(py: Python<'py>, quiet: bool, flow: impl F
 #[pyo3(signature = (input, output, **options))]
 pub(super) fn convert<'py>(py: Python<'py>, input: PathBuf, output: PathBuf, options: Option<&Bound<'py, PyDict>>) -> PyResult<Bound<'py, PyAny>> {
     let o = Options::new(py, options, "convert")?;
-    let request = ConvertRequest { input: o.input(input)?, output, skeleton: o.take("skeleton")?, options: o.convert()? };
+    let request = ConvertRequest { input: o.input(input)?, output, skeleton: o.take("skeleton")?, options: o.convert()?, report: o.take("report")? };
     let quiet = o.take("quiet")?.unwrap_or(true);
     o.finish()?;
     run_flow(py, quiet, || convert_file(&request))
@@ -165,10 +166,22 @@ pub(super) fn bake<'py>(py: Python<'py>, stage: PathBuf, output: PathBuf, option
         no_detail: o.flag("no_detail")?,
         confidence_primvar: o.flag("confidence_primvar")?,
         glb_rig: o.flag("glb_rig")?,
+        report: o.take("report")?,
     };
     let quiet = o.take("quiet")?.unwrap_or(true);
     o.finish()?;
     run_flow(py, quiet, || bake_file(&request))
+}
+
+#[pyfunction]
+#[pyo3(signature = (stage, output, **options))]
+pub(super) fn report<'py>(py: Python<'py>, stage: PathBuf, output: PathBuf, options: Option<&Bound<'py, PyDict>>) -> PyResult<Bound<'py, PyAny>> {
+    let o = Options::new(py, options, "report")?;
+    let input = o.take::<PathBuf>("input")?.map(|path| o.input(path)).transpose()?;
+    let request = ReportRequest { stage, input, edit: o.take("edit")?, output, png: o.take("png")?, player_vertices: o.take("player_vertices")? };
+    let quiet = o.take("quiet")?.unwrap_or(true);
+    o.finish()?;
+    run_flow(py, quiet, || report_file(&request))
 }
 
 #[pyfunction]

@@ -509,6 +509,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(flows::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(flows::bake, m)?)?;
     m.add_function(wrap_pyfunction!(flows::resolve, m)?)?;
+    m.add_function(wrap_pyfunction!(flows::report, m)?)?;
     m.add_function(wrap_pyfunction!(flows::fit_pose, m)?)?;
     Ok(())
 }

@@ -26,6 +26,7 @@ from typing import Any, Optional
 
 from .. import _native
 from .._atomic import replacing
+from .index import write_index
 from .manifest import Manifest, ManifestError, Shot, load
 from .shot import finished, fingerprint, report_path, run_shot, write_result
 
@@ -211,6 +212,7 @@ def run(
                "succeeded": all(s["status"] in ("ok", "skipped") for s in shots), "logs": str(log_dir), "shots": shots}
     with replacing(log_dir / "summary.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
+    write_index(log_dir / "index.html", summary)
     return summary
 
 

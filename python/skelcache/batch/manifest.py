@@ -46,6 +46,11 @@ class Shot:
     def outputs(self) -> list[Path]:
         return [self.rig, *self.bake_outputs]
 
+    @property
+    def report(self) -> Path:
+        """The shot's review report (skelcache report), beside its rig."""
+        return self.rig.with_name(f"{self.rig.stem}.report.html")
+
     def options(self) -> dict[str, Any]:
         """Everything but the files' bytes that decides the outputs (for the fingerprint)."""
         return {

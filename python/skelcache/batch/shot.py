@@ -46,7 +46,7 @@ def finished(shot: Shot, print_: str | None = None) -> dict[str, Any] | None:
         record = json.loads(stamp.read_text())
     except (OSError, ValueError):
         return None
-    if record.get("fingerprint") != (print_ or fingerprint(shot)) or not all(o.exists() for o in shot.outputs()):
+    if record.get("fingerprint") != (print_ or fingerprint(shot)) or not all(o.exists() for o in [*shot.outputs(), shot.report]):
         return None
     return record.get("result")
 
@@ -56,7 +56,7 @@ def run_shot(shot: Shot, print_: str) -> dict[str, Any]:
     start = time.monotonic()
     for output in shot.outputs():
         output.parent.mkdir(parents=True, exist_ok=True)
-    converted = _native.convert(shot.input, shot.rig, **shot.read, **shot.convert)
+    converted = _native.convert(shot.input, shot.rig, **shot.read, **shot.convert, report=shot.report)
     if shot.validate:
         from ..usd.validate import validate_stage
 
@@ -69,6 +69,7 @@ def run_shot(shot: Shot, print_: str) -> dict[str, Any]:
         "status": "ok",
         "seconds": round(time.monotonic() - start, 3),
         "outputs": [str(o) for o in shot.outputs()],
+        "report": str(shot.report),
         "coarse_rmse_pct": converted["coarse"]["rmse_pct"],
         "hybrid_rmse_pct": converted["hybrid"]["rmse_pct"],
         "bones": converted["bones"],
