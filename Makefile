@@ -66,8 +66,10 @@ demo: setup
 	$(SKELCACHE) bake $(DEMO)/rig.usdc -o $(DEMO)/unedited_baked.pc2
 	$(SKELCACHE) validate $(DEMO)/rig.usdc
 	$(SKELCACHE) validate $(DEMO)/edit_baked.usdc
+	$(SKELCACHE) report $(DEMO)/rig.usdc --input $(DEMO)/character.pc2 --topology $(DEMO)/character.obj --edit $(DEMO)/edit.usda -o $(DEMO)/report.html
 	@echo "results in $(DEMO)/: rig.usdc (rig + detail model), edit.usda (the edit layer),"
-	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted)"
+	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted),"
+	@echo "  report.html (the review report: open it in a browser)"
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
 test: setup blender-venv chromium
@@ -87,7 +89,7 @@ fuzz:
 # example to BENCHES, a script under bench/ (run with the .venv's Python) to PY_BENCHES.
 # docs/BENCHMARKS.md holds the commands and the figures of a run.
 BENCHES := bench_io
-PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/detail_vs_gpy.py bench/rig_vs_dembones.py bench/stage_size.py
+PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/detail_vs_gpy.py bench/report_size.py bench/rig_vs_dembones.py bench/stage_size.py
 
 bench: setup
 	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done

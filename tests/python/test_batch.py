@@ -113,6 +113,14 @@ def test_a_manifest_runs_a_broken_shot_fails_alone_and_finished_shots_are_skippe
             assert all(Path(o).exists() for o in result["outputs"])
             assert Path(result["log"]).exists()
     assert json.loads((shots.parent / "logs" / "shots" / "summary.json").read_text())["failed"] == 1
+    # A review report per shot, and the index of them all: failed shots first, then the worst hybrid error.
+    index = (shots.parent / "logs" / "shots" / "index.html").read_text()
+    listed = sorted((index.index(f">{name}<"), name) for name in results)
+    ok = sorted((n for n in results if n != "broken"), key=lambda n: -results[n]["hybrid_rmse_pct"])
+    assert [name for _, name in listed] == ["broken", *ok]
+    for name in ok:
+        assert Path(results[name]["report"]).stat().st_size > 100_000
+        assert f'href="../../out/{name}/{Path(results[name]["report"]).name}"' in index
     rigs = {name: Path(r["outputs"][0]).stat().st_mtime_ns for name, r in results.items() if name != "broken"}
 
     # Second run: every finished shot is skipped (its rig is not rewritten), the broken one fails again.

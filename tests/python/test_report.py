@@ -125,10 +125,10 @@ def test_the_plots_data_are_the_evaluate_figures(shot, page):
     for part in ("coarse", "hybrid"):
         for key in ("per_frame_rmse_pct", "per_frame_max_pct"):
             # The stage stores rotations as quatf and scales as half: the bake of the stage
-            # differs from evaluate's in-memory rig by float rounding only.
-            np.testing.assert_allclose(doc[part][key], evaluation[part][key], rtol=2e-3, atol=1e-6)
-        np.testing.assert_allclose(doc[part]["rmse_pct"], evaluation[part]["rmse_pct"], rtol=2e-3)
-    np.testing.assert_allclose(doc["confidence"]["per_frame"], evaluation["confidence"]["per_frame"], atol=1e-4)
+            # differs from evaluate's in-memory rig by float rounding only (7e-5 relative here).
+            np.testing.assert_allclose(doc[part][key], evaluation[part][key], rtol=5e-4)
+        np.testing.assert_allclose(doc[part]["rmse_pct"], evaluation[part]["rmse_pct"], rtol=5e-4)
+    np.testing.assert_allclose(doc["confidence"]["per_frame"], evaluation["confidence"]["per_frame"], atol=1e-8)
     # Each plotted line draws its data: one point per frame, the SVG's y an affine function of
     # log10 of the value (the axis is logarithmic), x of the frame.
     for gid, values in (("hybrid-rmse", doc["hybrid"]["per_frame_rmse_pct"]), ("coarse-max", doc["coarse"]["per_frame_max_pct"])):

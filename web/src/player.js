@@ -46,7 +46,9 @@ function start() {
   if (p.up_axis === 'Z') world.rotation.x = -Math.PI / 2;
   scene.add(world);
 
-  const extent = [0, 1, 2].map((k) => p.step[k] * 65535);
+  // The stage's horizontal axes: the player follows the character over the ground, so that the
+  // panels stay side by side and in view wherever it walks.
+  const ground = p.up_axis === 'Z' ? [0, 1] : [0, 2];
   const sequences = p.sequences.map((s) => {
     const data = new Uint16Array(blobBytes(s.blob));
     const geometry = new THREE.BufferGeometry();
@@ -59,6 +61,30 @@ function start() {
     return { ...s, data, geometry, mesh, shown: -1 };
   });
   const byName = Object.fromEntries(sequences.map((s) => [s.name, s]));
+  // Panel spacing: the widest first frame along x.
+  let width = 0;
+  for (const s of sequences) {
+    let lo = Infinity;
+    let hi = -Infinity;
+    for (let v = 0; v < n; v++) {
+      lo = Math.min(lo, s.data[3 * v]);
+      hi = Math.max(hi, s.data[3 * v]);
+    }
+    width = Math.max(width, (hi - lo) * p.step[0]);
+  }
+  const followed = byName.bake || sequences[0];
+  function place() {
+    // Every panel moved by the same amount: the followed mesh's centroid over the ground, so the
+    // input stays registered with the bake under the overlay.
+    const position = followed.geometry.attributes.position.array;
+    const centre = [0, 0, 0];
+    for (const k of ground) {
+      let sum = 0;
+      for (let v = 0; v < n; v++) sum += position[3 * v + k];
+      centre[k] = sum / Math.max(n, 1);
+    }
+    for (const s of sequences) s.mesh.position.set((s.slotX || 0) - centre[0], -centre[1], -centre[2]);
+  }
   const frameCount = Math.max(...sequences.map((s) => s.frames));
   const confidenceOf = { bake: doc.confidence, edit: doc.edit && doc.edit.confidence };
   let overlay = false;
@@ -77,7 +103,8 @@ function start() {
     }
     if (overlay && byName.input && byName.bake) byName.input.slot = byName.bake.slot;
     const slots = Math.max(...sequences.map((s) => s.slot)) + 1;
-    for (const s of sequences) s.mesh.position.set((s.slot - (slots - 1) / 2) * extent[0] * 1.25, 0, 0);
+    for (const s of sequences) s.slotX = (s.slot - (slots - 1) / 2) * width * 1.25;
+    place();
     const labels = document.getElementById('player-labels');
     labels.innerHTML = '';
     for (let i = 0; i < slots; i++) {
@@ -102,6 +129,7 @@ function start() {
       s.shown = fi;
     }
     colour();
+    place();
     document.getElementById('scrub').value = String(current);
     document.getElementById('frame-label').textContent = sequences
       .map((s) => `${s.name} ${(s.start_frame + s.shown).toString()}`)
