@@ -24,7 +24,7 @@ setup: venv build player
 
 # The report's 3D player: three.js and web/src/player.js bundled (esbuild, both from npm) into the
 # script the report inlines; rebuilt when the sources or the lock file change.
-PLAYER_BUNDLE := python/skelcache/report/player.bundle.js
+PLAYER_BUNDLE := python/skelcache/review/player.bundle.js
 player: $(PLAYER_BUNDLE)
 
 $(PLAYER_BUNDLE): web/package.json web/package-lock.json web/src/player.js

@@ -62,6 +62,7 @@ __all__ = [
     "fit_pose",
     "read",
     "read_gltf",
+    "report",
     "resolve",
     "validate",
     "write",
@@ -204,7 +205,7 @@ def read_gltf(path: PathLike, *, fps: Optional[float] = None, clip: Optional[str
 # The flows: typed functions of the native module over the core's own request structs (keyword
 # options spelled as the command line's flags, bones=12 for --bones 12; defaults those of the
 # core), returning the report structs as dicts. Their signatures are in _native.pyi.
-from ._native import bake, convert, evaluate, fit_pose, resolve  # noqa: E402
+from ._native import bake, convert, evaluate, fit_pose, report, resolve  # noqa: E402
 
 
 def validate(stage: PathLike) -> dict[str, Any]:

@@ -58,7 +58,8 @@ def convert(
     bones: int = 20, target_error: Optional[float] = None, influences: int = 4, iterations: int = 3,
     smoothness: float = 1e-6, seed: int = 1, dual_quaternion: bool = False,
     model: Model = "auto", rotation: Rotation = "exp", space: Space = "rest", history: int = 2,
-    basis: str | float = "predicted", latent_dimension: int = 4, multiresolution: Optional[float] = None, quiet: bool = True,
+    basis: str | float = "predicted", latent_dimension: int = 4, multiresolution: Optional[float] = None,
+    report: Optional[PathLike] = None, quiet: bool = True,
 ) -> dict[str, Any]:
     """Fits the rig, trains the detail model and writes the rig stage (`skelcache convert`)."""
 
@@ -76,9 +77,17 @@ def evaluate(
 
 def bake(
     stage: PathLike, output: PathLike, *, frames: Optional[tuple[float, float]] = None,
-    no_detail: bool = False, confidence_primvar: bool = False, glb_rig: bool = False, quiet: bool = True,
+    no_detail: bool = False, confidence_primvar: bool = False, glb_rig: bool = False, report: Optional[PathLike] = None,
+    quiet: bool = True,
 ) -> dict[str, Any]:
     """Bakes a composed (possibly edited) rig stage, detail included, into a point cache."""
+
+def report(
+    stage: PathLike, output: PathLike, *, input: Optional[PathLike] = None,
+    topology: Optional[PathLike] = None, fps: Optional[float] = None, clip: Optional[str] = None, prim: Optional[str] = None,
+    edit: Optional[PathLike] = None, png: Optional[PathLike] = None, player_vertices: Optional[int] = None, quiet: bool = True,
+) -> dict[str, Any]:
+    """Writes the review report of a rig stage (HTML, self-contained), measured against `input`."""
 
 def resolve(stage: PathLike, output: PathLike, *, frames: Optional[tuple[float, float]] = None, quiet: bool = True) -> dict[str, Any]:
     """Writes the blend-shape weights predicted for the stage's motion as an override layer."""

@@ -100,7 +100,7 @@ class Bridge:
 
     @_collecting_pxr_diagnostics
     def write_report(self, output: str, png_dir, stage: str, document_json: str, blobs: dict) -> list:
-        from .report import write_report
+        from .review import write_report
 
         return write_report(output, png_dir, stage, document_json, blobs)
 

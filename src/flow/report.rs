@@ -3,7 +3,7 @@
 //! positions as `bake` bakes them; the detail model's confidence) and the images (heat maps of the
 //! per-vertex error, `math::raster`), and hands them to the Python package, which lays out the
 //! one self-contained HTML file: plots (matplotlib), tables, and the three.js player with its
-//! data inlined (python/skelcache/report/).
+//! data inlined (python/skelcache/review/).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -413,6 +413,8 @@ pub fn report_file(request: &ReportRequest) -> Result<ReportSummary> {
     }
     reads.extend(request.edit.as_deref());
     check_output(&request.output, &reads)?;
+    // Said for the report, before the stage's bake would say it for itself.
+    bridge::get("report")?;
     let input = request.input.as_ref().map(|i| formats::read(&i.path, &i.read)).transpose()?;
     let baked = bake_stage(&StageFrames { stage: request.stage.clone(), frames: None }, BlendShapeData::UnlessModelled, true)?;
     let edit = request.edit.as_ref().map(|e| bake_stage(&StageFrames { stage: e.clone(), frames: None }, BlendShapeData::UnlessModelled, true)).transpose()?;

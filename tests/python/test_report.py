@@ -18,7 +18,7 @@ import pytest
 
 import skelcache
 import skelcache.examples
-from conftest import ROOT, run
+from conftest import ROOT, run, rust_binary
 
 chromium = pytest.importorskip("chromium", reason="tests/python/chromium.py")
 websocket = pytest.importorskip("websocket", reason="websocket-client (requirements-dev.txt)")
@@ -210,6 +210,18 @@ def test_bad_requests_are_refused_naming_the_problem(shot, skelcache_cli, tmp_pa
     # Only an HTML file, and so never over the stage or the cache it reads.
     done = run(skelcache_cli, "report", str(shot["rig"]), "-o", str(shot["rig"]))
     assert done.returncode == 1 and ".html" in done.stderr and shot["rig"].stat().st_size > 0
+    # The bare Rust binary has no pxr: it says what to run instead.
+    done = run([str(rust_binary())], "report", str(shot["rig"]), "-o", str(wrong))
+    assert done.returncode == 1 and "report needs USD" in done.stderr and not wrong.exists(), done.stderr
     # A missing stage is named.
     done = run(skelcache_cli, "report", str(tmp_path / "missing.usda"), "-o", str(wrong))
     assert done.returncode == 1 and "missing.usda" in done.stderr and not wrong.exists()
+
+
+def test_the_python_api_writes_the_same_report_and_raises_on_bad_input(shot, tmp_path):
+    out = tmp_path / "api.html"
+    summary = skelcache.report(shot["rig"], out, input=SMALL / "character.pc2", topology=SMALL / "character.obj", player_vertices=PLAYER_VERTICES)
+    assert summary["worst_frames"] == shot["summary"]["worst_frames"] and out.stat().st_size == summary["bytes"]
+    with pytest.raises(skelcache.SkelcacheError, match="40 frames"):
+        skelcache.report(shot["rig"], tmp_path / "bad.html", input=shot["dir"] / "edit_baked.pc2", topology=SMALL / "character.obj")
+    assert not (tmp_path / "bad.html").exists()

@@ -1,5 +1,5 @@
 """The batch's index page (`index.html` in the log folder): every shot of a run, the worst hybrid
-error first and failed shots before all, each linking to its review report (skelcache.report)."""
+error first and failed shots before all, each linking to its review report (skelcache.review)."""
 
 from __future__ import annotations
 
