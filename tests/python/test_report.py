@@ -89,6 +89,12 @@ def test_the_player_draws_the_mesh(page):
     page.evaluate("window.skelcachePlayer.setFrame(window.skelcachePlayer.frameCount - 1)")
     last = np.asarray(Image.open(BytesIO(page.screenshot("#player"))).convert("RGB")).astype(int)
     assert np.any(np.abs(last - shot0) > 30, axis=2).mean() > 0.002
+    # Overlaid, the input is drawn over the bake: one panel fewer covers less of the view.
+    page.evaluate("window.skelcachePlayer.setOverlay(true)")
+    overlaid = np.asarray(Image.open(BytesIO(page.screenshot("#player"))).convert("RGB")).astype(int)
+    page.evaluate("window.skelcachePlayer.setOverlay(false)")
+    assert 0.002 < np.any(np.abs(overlaid - background) > 8, axis=2).mean() < np.any(np.abs(last - background) > 8, axis=2).mean()
+    assert page.console_errors() == []
 
 
 @pytest.mark.parametrize("frame", [0, 17, 39])

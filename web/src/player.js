@@ -61,33 +61,43 @@ function start() {
     return { ...s, data, geometry, mesh, shown: -1 };
   });
   const byName = Object.fromEntries(sequences.map((s) => [s.name, s]));
-  // Panel spacing: the widest first frame along x.
+  // Panel spacing: the largest extent of a first frame over the ground, so that panels do not
+  // run into each other whichever way the character faces or the view is turned.
   let width = 0;
   for (const s of sequences) {
-    let lo = Infinity;
-    let hi = -Infinity;
-    for (let v = 0; v < n; v++) {
-      lo = Math.min(lo, s.data[3 * v]);
-      hi = Math.max(hi, s.data[3 * v]);
+    for (const k of ground) {
+      let lo = Infinity;
+      let hi = -Infinity;
+      for (let v = 0; v < n; v++) {
+        lo = Math.min(lo, s.data[3 * v + k]);
+        hi = Math.max(hi, s.data[3 * v + k]);
+      }
+      width = Math.max(width, (hi - lo) * p.step[k]);
     }
-    width = Math.max(width, (hi - lo) * p.step[0]);
   }
-  const followed = byName.bake || sequences[0];
-  function place() {
-    // Every panel moved by the same amount: the followed mesh's centroid over the ground, so the
-    // input stays registered with the bake under the overlay.
-    const position = followed.geometry.attributes.position.array;
+  function groundCentre(s) {
+    const position = s.geometry.attributes.position.array;
     const centre = [0, 0, 0];
     for (const k of ground) {
       let sum = 0;
       for (let v = 0; v < n; v++) sum += position[3 * v + k];
       centre[k] = sum / Math.max(n, 1);
     }
-    for (const s of sequences) s.mesh.position.set((s.slotX || 0) - centre[0], -centre[1], -centre[2]);
+    return centre;
+  }
+  function place() {
+    // Each panel follows its own mesh over the ground (an edit's retimed walk is elsewhere on the
+    // path); under the overlay the input follows the bake, so that the two stay registered.
+    for (const s of sequences) {
+      const followed = overlay && s.name === 'input' && byName.bake ? byName.bake : s;
+      const centre = groundCentre(followed);
+      s.mesh.position.set((s.slotX || 0) - centre[0], -centre[1], -centre[2]);
+    }
   }
   const frameCount = Math.max(...sequences.map((s) => s.frames));
   const confidenceOf = { bake: doc.confidence, edit: doc.edit && doc.edit.confidence };
   let overlay = false;
+  let labelled = [];
 
   function layout() {
     // Side by side along x (the stage's own x, so a Z-up stage turns as a whole), or the input
@@ -107,10 +117,12 @@ function start() {
     place();
     const labels = document.getElementById('player-labels');
     labels.innerHTML = '';
+    labelled = [];
     for (let i = 0; i < slots; i++) {
       const span = document.createElement('span');
       span.textContent = sequences.filter((s) => s.slot === i).map((s) => s.label).join(' over ');
       labels.appendChild(span);
+      labelled.push({ span, sequence: sequences.find((s) => s.slot === i) });
     }
     return slots;
   }
@@ -159,7 +171,8 @@ function start() {
     }
   }
 
-  const camera = new THREE.PerspectiveCamera(35, container.clientWidth / container.clientHeight, 0.01, 1000);
+  // A long lens: panels side by side are seen from nearly the same direction.
+  const camera = new THREE.PerspectiveCamera(18, container.clientWidth / container.clientHeight, 0.01, 1000);
   const controls = new OrbitControls(camera, renderer.domElement);
   controls.addEventListener('change', () => render());
   function frameCamera(slots) {
@@ -168,7 +181,10 @@ function start() {
     const size = box.getSize(new THREE.Vector3());
     const fit = Math.max(size.y, size.x / camera.aspect) * 1.1;
     const distance = fit / (2 * Math.tan((camera.fov * Math.PI) / 360));
-    camera.position.set(centre.x, centre.y + size.y * 0.1, centre.z + distance + size.z);
+    // From the front and a little above, straight at the middle: with the long lens, panels
+    // beside it are seen from nearly the same direction (a long, thin character turns quickly).
+    const back = distance + size.z / 2;
+    camera.position.set(centre.x, centre.y + back * Math.sin(0.25), centre.z + back * Math.cos(0.25));
     camera.near = distance / 100;
     camera.far = distance * 100;
     camera.updateProjectionMatrix();
@@ -177,8 +193,15 @@ function start() {
     return slots;
   }
 
+  const projected = new THREE.Vector3();
   function render() {
     renderer.render(scene, camera);
+    // Each label over its panel: the panel's mesh centre projected to the view.
+    for (const { span, sequence } of labelled) {
+      if (sequence.geometry.boundingSphere) projected.copy(sequence.geometry.boundingSphere.center);
+      sequence.mesh.localToWorld(projected).project(camera);
+      span.style.left = `${((projected.x + 1) / 2) * 100}%`;
+    }
   }
 
   let playing = false;

@@ -23,7 +23,8 @@ td.n, th.n { text-align: right; font-variant-numeric: tabular-nums; }
 ul.tree, ul.tree ul { list-style: none; padding-left: 18px; margin: 0; } ul.tree li { white-space: nowrap; }
 #player { position: relative; width: 100%; height: 520px; background: #f3f3f3; border: 1px solid #ddd; }
 #player canvas { display: block; width: 100%; height: 100%; }
-#player-labels { position: absolute; top: 6px; left: 0; right: 0; display: flex; justify-content: space-around; pointer-events: none; font-size: 13px; }
+#player-labels { position: absolute; top: 6px; left: 0; right: 0; pointer-events: none; font-size: 13px; }
+#player-labels span { position: absolute; transform: translateX(-50%); white-space: nowrap; }
 .controls { display: flex; gap: 10px; align-items: center; margin: 6px 0; } .controls input[type=range] { flex: 1; }
 .size td.n { min-width: 80px; }
 """
