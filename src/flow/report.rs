@@ -19,7 +19,7 @@ use crate::math::decimate::decimate;
 use crate::math::metrics::{compare, compare_vertices, vertex_errors_pct};
 use crate::math::raster::{render_heat_map, COLOUR_MAP};
 use crate::math::skinning::{skin_all_with_offsets, ResidualSpace};
-use crate::model::{BlendShapeData, MeshAnimation};
+use crate::model::{BlendShapeData, MeshAnimation, RigStage, UpAxis};
 use crate::rig::weights::dominant_bone;
 
 /// What the player's positions may take, before base64, when the vertex count is not given: the
@@ -227,6 +227,77 @@ fn quantised(anim: &MeshAnimation, kept: &[usize], origin: &[f64; 3], step: &[f6
     out
 }
 
+/// Coarse and hybrid errors of each joint's region (the vertices it moves most), every frame.
+fn joint_errors(names: &[String], regions: &[Vec<usize>], input: &MeshAnimation, coarse: &MeshAnimation, hybrid: &MeshAnimation) -> Vec<JointErrors> {
+    regions
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| !r.is_empty())
+        .map(|(j, region)| {
+            let (c, h) = (compare_vertices(input, coarse, None, region), compare_vertices(input, hybrid, None, region));
+            JointErrors { joint: names[j].clone(), vertices: region.len(), coarse_rmse_pct: c.rmse_pct, coarse_max_pct: c.max_pct, hybrid_rmse_pct: h.rmse_pct, hybrid_max_pct: h.max_pct }
+        })
+        .collect()
+}
+
+/// Heat maps of the per-vertex error of each of `approximations` at the `worst` frames, drawn on
+/// the input's shape of the frame, one colour scale per approximation; the images go to `blobs`.
+fn heat_maps(input: &MeshAnimation, approximations: &[(&'static str, &MeshAnimation)], worst: &[usize], triangles: &[[u32; 3]], stage: &RigStage, blobs: &mut Vec<(String, Vec<u8>)>) -> Vec<HeatMap> {
+    let (width, height) = HEAT_MAP_SIZE;
+    let mut maps = Vec::new();
+    for &(kind, approx) in approximations {
+        let errors: Vec<Vec<f64>> = worst.iter().map(|&f| vertex_errors_pct(input, approx, f)).collect();
+        let scale = errors.iter().flatten().copied().fold(f64::MIN_POSITIVE, f64::max);
+        for (&f, e) in worst.iter().zip(&errors) {
+            let image = format!("heat/{kind}/{f}");
+            blobs.push((image.clone(), render_heat_map(input.frame(f), triangles, e, scale, stage.up_axis, width, height)));
+            let rmse_pct = (e.iter().map(|x| x * x).sum::<f64>() / e.len().max(1) as f64).sqrt();
+            let max_pct = e.iter().copied().fold(0.0, f64::max);
+            maps.push(HeatMap { frame: f, time: stage.start_frame + f as f64, kind, rmse_pct, max_pct, scale_pct: scale, width, height, image });
+        }
+    }
+    maps
+}
+
+/// The player's data: every sequence on the same kept vertices (the rest mesh decimated to
+/// `player_vertices`, or to what `PLAYER_BYTES` allows), quantised on one grid; arrays to `blobs`.
+fn player(sequences: &[(&'static str, String, &MeshAnimation)], rest: &[[f32; 3]], triangles: &[[u32; 3]], player_vertices: Option<usize>, error_scale_pct: f64, up: Option<UpAxis>, blobs: &mut Vec<(String, Vec<u8>)>) -> Player {
+    let total_frames: usize = sequences.iter().map(|s| s.2.frame_count()).sum();
+    let budget = player_vertices.unwrap_or(PLAYER_BYTES / (6 * total_frames.max(1))).max(16);
+    let decimation = decimate(rest, triangles, budget);
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for (_, _, a) in sequences {
+        for frame in a.frames() {
+            for &v in &decimation.kept {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(frame[v][k] as f64);
+                    hi[k] = hi[k].max(frame[v][k] as f64);
+                }
+            }
+        }
+    }
+    let step: [f64; 3] = std::array::from_fn(|k| ((hi[k] - lo[k]) / 65535.0).max(1e-12));
+    blobs.push(("player/vertex_ids".into(), decimation.kept.iter().flat_map(|&v| (v as u32).to_le_bytes()).collect()));
+    blobs.push(("player/triangles".into(), decimation.triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect()));
+    let mut player_sequences = Vec::new();
+    for (name, label, a) in sequences {
+        let blob = format!("player/{name}");
+        blobs.push((blob.clone(), quantised(a, &decimation.kept, &lo, &step)));
+        player_sequences.push(PlayerSequence { name, label: label.clone(), frames: a.frame_count(), start_frame: a.start_frame, blob });
+    }
+    Player {
+        vertices: decimation.kept.len(),
+        of: rest.len(),
+        decimated: decimation.kept.len() < rest.len(),
+        triangles: decimation.triangles.len(),
+        origin: lo,
+        step,
+        sequences: player_sequences,
+        error_scale_pct,
+        up_axis: if up == Some(UpAxis::Z) { "Z" } else { "Y" },
+    }
+}
+
 /// Writes the report of `sources` to `output` (plots also as PNG into `png`).
 pub fn write_report(sources: &ReportSources, output: &Path, png: Option<&Path>, player_vertices: Option<usize>) -> Result<ReportSummary> {
     let start = Instant::now();
@@ -261,52 +332,28 @@ pub fn write_report(sources: &ReportSources, output: &Path, png: Option<&Path>, 
         .input
         .map(|_| MeshAnimation::from_flat(anim.name.clone(), None, skin_all_with_offsets(rig, None, ResidualSpace::Rest), vertices, anim.fps, anim.start_frame))
         .transpose()?;
-    let figures = sources.input.zip(coarse_anim.as_ref()).map(|(input, coarse)| (compare(input, coarse, None), compare(input, anim, None)));
-    let dominant = dominant_bone(&rig.weights);
+    let measured = sources.input.zip(coarse_anim.as_ref());
+    let figures = measured.map(|(input, coarse)| (compare(input, coarse, None), compare(input, anim, None)));
     let joint_count = rig.skeleton.joint_count();
     let mut regions = vec![Vec::new(); joint_count];
-    for (v, &j) in dominant.iter().enumerate() {
+    for (v, &j) in dominant_bone(&rig.weights).iter().enumerate() {
         regions[j.min(joint_count.saturating_sub(1))].push(v);
     }
-    let mut depth = vec![0usize; rig.skeleton.joint_count()];
-    for (j, p) in rig.skeleton.parents.iter().enumerate() {
-        depth[j] = p.map_or(1, |p| depth[p] + 1);
-    }
+    let depth = rig.skeleton.joint_depths();
     let skeleton = rig.skeleton.joint_names.iter().enumerate().map(|(j, name)| JointNode { name: name.clone(), parent: rig.skeleton.parents[j], depth: depth[j], vertices: regions[j].len() }).collect();
-    let joints = match (sources.input, coarse_anim.as_ref()) {
-        (Some(input), Some(coarse)) => regions
-            .iter()
-            .enumerate()
-            .filter(|(_, r)| !r.is_empty())
-            .map(|(j, region)| {
-                let (c, h) = (compare_vertices(input, coarse, None, region), compare_vertices(input, anim, None, region));
-                JointErrors { joint: rig.skeleton.joint_names[j].clone(), vertices: region.len(), coarse_rmse_pct: c.rmse_pct, coarse_max_pct: c.max_pct, hybrid_rmse_pct: h.rmse_pct, hybrid_max_pct: h.max_pct }
-            })
-            .collect(),
+    let joints = measured.map_or_else(Vec::new, |(input, coarse)| joint_errors(&rig.skeleton.joint_names, &regions, input, coarse, anim));
+    bar.inc(1);
+
+    let triangles = stage.topology.triangles();
+    let heat_maps = match (measured, figures.as_ref()) {
+        (Some((input, coarse)), Some((_, hybrid))) => {
+            let worst = worst_frames(&hybrid.per_frame_rmse_pct, WORST_FRAMES, (frames / 20).max(5));
+            heat_maps(input, &[("hybrid", anim), ("coarse", coarse)], &worst, &triangles, stage, &mut blobs)
+        }
         _ => Vec::new(),
     };
     bar.inc(1);
 
-    // Heat maps of the per-vertex error at the worst frames, on the input's shape of the frame.
-    let triangles = stage.topology.triangles();
-    let mut heat_maps = Vec::new();
-    if let (Some(input), Some(coarse), Some((_, hybrid))) = (sources.input, coarse_anim.as_ref(), figures.as_ref()) {
-        let worst = worst_frames(&hybrid.per_frame_rmse_pct, WORST_FRAMES, (frames / 20).max(5));
-        for (kind, approx) in [("hybrid", anim), ("coarse", coarse)] {
-            let errors: Vec<Vec<f64>> = worst.iter().map(|&f| vertex_errors_pct(input, approx, f)).collect();
-            let scale = errors.iter().flatten().copied().fold(f64::MIN_POSITIVE, f64::max);
-            for (&f, e) in worst.iter().zip(&errors) {
-                let (w, h) = HEAT_MAP_SIZE;
-                let name = format!("heat/{kind}/{f}");
-                blobs.push((name.clone(), render_heat_map(input.frame(f), &triangles, e, scale, stage.up_axis, w, h)));
-                let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len().max(1) as f64).sqrt();
-                heat_maps.push(HeatMap { frame: f, time: stage.start_frame + f as f64, kind, rmse_pct: rms, max_pct: e.iter().copied().fold(0.0, f64::max), scale_pct: scale, width: w, height: h, image: name });
-            }
-        }
-    }
-    bar.inc(1);
-
-    // The player: every sequence on the same kept vertices, quantised on one grid.
     let mut sequences: Vec<(&'static str, String, &MeshAnimation)> = Vec::new();
     if let Some(input) = sources.input {
         sequences.push(("input", format!("input ({})", input.name), input));
@@ -315,41 +362,9 @@ pub fn write_report(sources: &ReportSources, output: &Path, png: Option<&Path>, 
     if let Some((path, edit)) = sources.edit {
         sequences.push(("edit", format!("edit ({})", path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())), &edit.animation));
     }
-    let total_frames: usize = sequences.iter().map(|s| s.2.frame_count()).sum();
-    let budget = player_vertices.unwrap_or(PLAYER_BYTES / (6 * total_frames.max(1))).max(16);
-    let decimation = decimate(&rig.rest_positions, &triangles, budget);
-    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-    for (_, _, a) in &sequences {
-        for frame in a.frames() {
-            for &v in &decimation.kept {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(frame[v][k] as f64);
-                    hi[k] = hi[k].max(frame[v][k] as f64);
-                }
-            }
-        }
-    }
-    let step: [f64; 3] = std::array::from_fn(|k| ((hi[k] - lo[k]) / 65535.0).max(1e-12));
-    blobs.push(("player/vertex_ids".into(), decimation.kept.iter().flat_map(|&v| (v as u32).to_le_bytes()).collect()));
-    blobs.push(("player/triangles".into(), decimation.triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect()));
-    let mut player_sequences = Vec::new();
-    for (name, label, a) in &sequences {
-        let blob = format!("player/{name}");
-        blobs.push((blob.clone(), quantised(a, &decimation.kept, &lo, &step)));
-        player_sequences.push(PlayerSequence { name, label: label.clone(), frames: a.frame_count(), start_frame: a.start_frame, blob });
-    }
+    let error_scale = figures.as_ref().map_or(1.0, |(_, h)| h.max_pct.max(f64::MIN_POSITIVE));
+    let player = player(&sequences, &rig.rest_positions, &triangles, player_vertices, error_scale, stage.up_axis, &mut blobs);
     let diagonal = sources.input.unwrap_or(anim).diagonal();
-    let player = Player {
-        vertices: decimation.kept.len(),
-        of: vertices,
-        decimated: decimation.kept.len() < vertices,
-        triangles: decimation.triangles.len(),
-        origin: lo,
-        step,
-        sequences: player_sequences,
-        error_scale_pct: figures.as_ref().map_or(1.0, |(_, h)| h.max_pct.max(f64::MIN_POSITIVE)),
-        up_axis: if stage.up_axis == Some(crate::model::UpAxis::Z) { "Z" } else { "Y" },
-    };
     let model = stage.detail.as_ref().filter(|d| !d.model_payload.is_empty()).map(|d| ModelSummary {
         kind: d.model_type.name().to_string(),
         blend_shapes: d.shape_count,

@@ -23,11 +23,16 @@ impl Skeleton {
 
     /// Number of joints on the longest root-to-leaf path (a lone root has depth 1).
     pub fn depth(&self) -> usize {
+        self.joint_depths().into_iter().max().unwrap_or(0)
+    }
+
+    /// Each joint's depth: 1 for a root, its parent's plus one below it.
+    pub fn joint_depths(&self) -> Vec<usize> {
         let mut depth = vec![0usize; self.parents.len()];
         for j in 0..self.parents.len() {
             depth[j] = self.parents[j].map_or(1, |p| depth[p] + 1);
         }
-        depth.into_iter().max().unwrap_or(0)
+        depth
     }
 
     /// Checks the ordering invariant (parents before children) and the sizes.
