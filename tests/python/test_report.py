@@ -216,6 +216,9 @@ def test_bad_requests_are_refused_naming_the_problem(shot, skelcache_cli, tmp_pa
     # Only an HTML file, and so never over the stage or the cache it reads.
     done = run(skelcache_cli, "report", str(shot["rig"]), "-o", str(shot["rig"]))
     assert done.returncode == 1 and ".html" in done.stderr and shot["rig"].stat().st_size > 0
+    # --png names a folder.
+    done = run(skelcache_cli, "report", str(shot["rig"]), "-o", str(wrong), "--png", str(shot["report"]))
+    assert done.returncode == 1 and "not a folder" in done.stderr and not wrong.exists(), done.stderr
     # The bare Rust binary has no pxr: it says what to run instead.
     done = run([str(rust_binary())], "report", str(shot["rig"]), "-o", str(wrong))
     assert done.returncode == 1 and "report needs USD" in done.stderr and not wrong.exists(), done.stderr

@@ -34,6 +34,8 @@ def write_report(output: str, png_dir: str | None, stage: str, document_json: st
     written = []
     if png_dir is not None:
         folder = Path(png_dir)
+        if folder.exists() and not folder.is_dir():
+            raise NotADirectoryError(f"--png {folder}: not a folder")
         folder.mkdir(parents=True, exist_ok=True)
         for name, fig in figures:
             target = folder / f"{name}.png"
