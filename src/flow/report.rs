@@ -17,7 +17,7 @@ use crate::flow::InputSpec;
 use crate::formats::{self, bridge};
 use crate::math::decimate::decimate;
 use crate::math::metrics::{compare, compare_vertices, vertex_errors_pct};
-use crate::math::raster::{render_heat_map, COLOUR_MAP};
+use crate::math::raster::{render_heat_map, Side, COLOUR_MAP};
 use crate::math::skinning::{skin_all_with_offsets, ResidualSpace};
 use crate::model::{BlendShapeData, MeshAnimation, RigStage, UpAxis};
 use crate::rig::weights::dominant_bone;
@@ -25,9 +25,9 @@ use crate::rig::weights::dominant_bone;
 /// What the player's positions may take, before base64, when the vertex count is not given: the
 /// page stays near 10 MB whatever the cache (2 bytes per coordinate).
 pub const PLAYER_BYTES: usize = 6_000_000;
-/// Heat maps at this many of the worst frames.
+/// Heat maps (front and back) at this many of the worst frames.
 const WORST_FRAMES: usize = 3;
-const HEAT_MAP_SIZE: (usize, usize) = (300, 380);
+const HEAT_MAP_SIZE: (usize, usize) = (180, 280);
 
 /// A whole report: read the stage (and the input cache, the edit), bake them, write the page.
 #[derive(Debug, Clone, Default)]
@@ -103,6 +103,7 @@ struct HeatMap {
     time: f64,
     /// "coarse" or "hybrid".
     kind: &'static str,
+    side: Side,
     rmse_pct: f64,
     max_pct: f64,
     /// The colour map's top, shared by the row.
@@ -249,11 +250,13 @@ fn heat_maps(input: &MeshAnimation, approximations: &[(&'static str, &MeshAnimat
         let errors: Vec<Vec<f64>> = worst.iter().map(|&f| vertex_errors_pct(input, approx, f)).collect();
         let scale = errors.iter().flatten().copied().fold(f64::MIN_POSITIVE, f64::max);
         for (&f, e) in worst.iter().zip(&errors) {
-            let image = format!("heat/{kind}/{f}");
-            blobs.push((image.clone(), render_heat_map(input.frame(f), triangles, e, scale, stage.up_axis, width, height)));
             let rmse_pct = (e.iter().map(|x| x * x).sum::<f64>() / e.len().max(1) as f64).sqrt();
             let max_pct = e.iter().copied().fold(0.0, f64::max);
-            maps.push(HeatMap { frame: f, time: stage.start_frame + f as f64, kind, rmse_pct, max_pct, scale_pct: scale, width, height, image });
+            for side in [Side::Front, Side::Back] {
+                let image = format!("heat/{kind}/{f}/{side:?}");
+                blobs.push((image.clone(), render_heat_map(input.frame(f), triangles, e, scale, stage.up_axis, side, width, height)));
+                maps.push(HeatMap { frame: f, time: stage.start_frame + f as f64, kind, side, rmse_pct, max_pct, scale_pct: scale, width, height, image });
+            }
         }
     }
     maps
@@ -375,7 +378,7 @@ pub fn write_report(sources: &ReportSources, output: &Path, png: Option<&Path>, 
         training_rmse_pct: d.training_rmse_pct,
         payload_bytes: d.model_payload.len(),
     });
-    let worst: Vec<f64> = heat_maps.iter().filter(|h| h.kind == "hybrid").map(|h| h.time).collect();
+    let worst: Vec<f64> = heat_maps.iter().filter(|h| h.kind == "hybrid" && h.side == Side::Front).map(|h| h.time).collect();
     let document = Document {
         stage: sources.stage.display().to_string(),
         input: sources.input.map(|i| i.name.clone()),

@@ -24,19 +24,31 @@ pub fn colour(t: f64) -> [f32; 3] {
     std::array::from_fn(|k| COLOUR_MAP[i][k] * (1.0 - u) + COLOUR_MAP[i + 1][k] * u)
 }
 
-/// Screen axes of the front view: (right, up, towards the viewer) as indices and signs.
-fn view_axes(up: Option<UpAxis>) -> [(usize, f32); 3] {
+/// Which side of the mesh a heat map shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    /// Seen along -z for a Y-up mesh (along +y for Z-up): its front.
+    Front,
+    /// From behind: what the front view hides.
+    Back,
+}
+
+/// Screen axes of a view: (right, up, towards the viewer) as indices and signs.
+fn view_axes(up: Option<UpAxis>, side: Side) -> [(usize, f32); 3] {
+    let flip = if side == Side::Back { -1.0 } else { 1.0 };
     match up {
-        Some(UpAxis::Z) => [(0, 1.0), (2, 1.0), (1, -1.0)],
-        _ => [(0, 1.0), (1, 1.0), (2, 1.0)],
+        Some(UpAxis::Z) => [(0, flip), (2, 1.0), (1, -flip)],
+        _ => [(0, flip), (1, 1.0), (2, flip)],
     }
 }
 
 /// `points` (one frame) with `triangles`, each vertex coloured by `values[v] / scale` on the
-/// colour map, seen from the front (+z for a Y-up mesh, -y for Z-up), fitted into `width x
-/// height` pixels on a white background. Row-major RGBA, top row first.
-pub fn render_heat_map(points: &[[f32; 3]], triangles: &[[u32; 3]], values: &[f64], scale: f64, up: Option<UpAxis>, width: usize, height: usize) -> Vec<u8> {
-    let axes = view_axes(up);
+/// colour map, seen from `side`, fitted into `width x height` pixels on a white background.
+/// Row-major RGBA, top row first.
+#[allow(clippy::too_many_arguments)]
+pub fn render_heat_map(points: &[[f32; 3]], triangles: &[[u32; 3]], values: &[f64], scale: f64, up: Option<UpAxis>, side: Side, width: usize, height: usize) -> Vec<u8> {
+    let axes = view_axes(up, side);
     let view: Vec<[f32; 3]> = points.iter().map(|p| std::array::from_fn(|k| p[axes[k].0] * axes[k].1)).collect();
     let (lo, hi) = crate::model::bounds_of(&view);
     let margin = 0.04 * width.min(height) as f32;
@@ -119,7 +131,7 @@ mod tests {
         // A unit square in the xy plane (Y up), its left side at 0 and its right side at the top of the scale.
         let points = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
         let triangles = [[0, 1, 2], [0, 2, 3]];
-        let image = render_heat_map(&points, &triangles, &[0.0, 1.0, 1.0, 0.0], 1.0, None, 100, 50);
+        let image = render_heat_map(&points, &triangles, &[0.0, 1.0, 1.0, 0.0], 1.0, None, Side::Front, 100, 50);
         let pixel = |x: usize, y: usize| &image[(y * 100 + x) * 4..(y * 100 + x) * 4 + 3];
         // The square is fitted to the height: 46 pixels centred, so x 2..48 is white on the left.
         assert_eq!(pixel(5, 25), [255, 255, 255]);
@@ -130,5 +142,9 @@ mod tests {
             assert!((left[k] as i32 - expect(COLOUR_MAP[0])[k] as i32).abs() <= 12, "{left:?}");
             assert!((right[k] as i32 - expect(COLOUR_MAP[5])[k] as i32).abs() <= 12, "{right:?}");
         }
+        // From behind, left and right swap.
+        let back = render_heat_map(&points, &triangles, &[0.0, 1.0, 1.0, 0.0], 1.0, None, Side::Back, 100, 50);
+        assert_eq!(&back[(25 * 100 + 72) * 4..(25 * 100 + 72) * 4 + 3], left);
+        assert_eq!(&back[(25 * 100 + 27) * 4..(25 * 100 + 27) * 4 + 3], right);
     }
 }

@@ -153,13 +153,13 @@ def test_heat_maps_show_the_per_vertex_error_of_the_worst_frames(shot, page):
     lo, hi = truth[0].min(axis=0), truth[0].max(axis=0)
     diagonal = np.linalg.norm(hi - lo)
     per_frame = 100 * np.sqrt((np.linalg.norm(bake - truth, axis=2) ** 2).mean(axis=1)) / diagonal
-    hybrid = [m for m in doc["heat_maps"] if m["kind"] == "hybrid"]
+    hybrid = [m for m in doc["heat_maps"] if m["kind"] == "hybrid" and m["side"] == "front"]
     assert hybrid[0]["frame"] == int(np.argmax(per_frame))
     for m in hybrid:
         error = 100 * np.linalg.norm(bake[m["frame"]] - truth[m["frame"]], axis=1) / diagonal
         np.testing.assert_allclose(m["max_pct"], error.max(), rtol=1e-4)
     images = page.evaluate("Array.from(document.querySelectorAll('#heat-maps img')).map(i => [i.naturalWidth, i.src.slice(0, 22)])")
-    assert len(images) == len(doc["heat_maps"]) == 6
+    assert len(images) == len(doc["heat_maps"]) == 12  # 3 frames, coarse and hybrid, front and back
     assert all(w > 0 and src == "data:image/png;base64," for w, src in images)
 
 

@@ -137,10 +137,17 @@ def _heat_maps(doc: dict, blobs: dict[str, bytes]) -> str:
         if not row:
             continue
         scale = row[0]["scale_pct"]
+        frames = list(dict.fromkeys(m["frame"] for m in row))
         figures = "".join(
-            f'<figure><img alt="{kind} error at frame {m["time"]:g}" src="{_png_data(blobs[m["image"]], m["width"], m["height"])}" width="{m["width"]}" height="{m["height"]}">'
-            f'<figcaption>frame {m["time"]:g}: RMS {_pct(m["rmse_pct"])}, max {_pct(m["max_pct"])}</figcaption></figure>'
-            for m in row
+            "<figure>"
+            + "".join(
+                f'<img alt="{kind} error at frame {m["time"]:g}, {m["side"]}" src="{_png_data(blobs[m["image"]], m["width"], m["height"])}" width="{m["width"]}" height="{m["height"]}">'
+                for m in row
+                if m["frame"] == f
+            )
+            + f'<figcaption>frame {first["time"]:g} (front, back): RMS {_pct(first["rmse_pct"])}, max {_pct(first["max_pct"])}</figcaption></figure>'
+            for f in frames
+            for first in [next(m for m in row if m["frame"] == f)]
         )
         out.append(
             f'<h3>{title}</h3><div>0 <span class="bar" style="background:{_gradient(doc["colour_map"])}"></span> {_pct(scale)} of the diagonal</div>'
