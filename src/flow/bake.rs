@@ -140,6 +140,8 @@ pub struct BakeRequest {
     pub confidence_primvar: bool,
     /// .glb output: write the rig itself instead of one morph target per baked frame.
     pub glb_rig: bool,
+    /// Also write the review report of the bake (flow::report) here.
+    pub report: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -219,6 +221,18 @@ pub struct BakeReport {
     pub seconds: f64,
     /// Wall time per phase (reading the stage, the model, prediction, skinning, writing), in run order.
     pub phases: Vec<Phase>,
+    /// The review report written with `report` (flow::report).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report: Option<super::report::ReportSummary>,
+}
+
+/// Reads the composed stage of `input` (its blend shapes as `shapes` says) and bakes it with the
+/// detail its stored model predicts (`with_detail`), or skinning only.
+pub fn bake_stage(input: &StageFrames, shapes: BlendShapeData, with_detail: bool) -> Result<Baked> {
+    let path = input.stage.as_path();
+    let stage = phase("read", || bridge::get("bake")?.read_rig_stage(path, input.frames, shapes))?;
+    let model = if with_detail { phase("model", || stored_model(&stage, path))? } else { None };
+    bake(stage, path, model.as_ref(), with_detail)
 }
 
 pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
@@ -232,7 +246,9 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
     if request.confidence_primvar && !bridge::writes(&request.output) {
         return Err(Error::usage("--confidence-primvar needs a USD output (.usd, .usda, .usdc)"));
     }
-    let bridge = bridge::get("bake")?;
+    if let Some(report) = &request.report {
+        super::report::check_output(report, &[path, request.output.as_path()])?;
+    }
     let start = Instant::now();
     // The .glb rig carries the blend shapes themselves; every other output needs the model's
     // basis (the shapes' offsets) only, and a bake without detail nothing of them.
@@ -241,10 +257,9 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
         (false, true) => BlendShapeData::NamesOnly,
         (false, false) => BlendShapeData::UnlessModelled,
     };
+    let bridge = bridge::get("bake")?;
     let (baked, phases) = timed(|| -> Result<Baked> {
-        let stage = phase("read", || bridge.read_rig_stage(path, request.input.frames, shapes))?;
-        let model = if request.no_detail { None } else { phase("model", || stored_model(&stage, path))? };
-        let baked = bake(stage, path, model.as_ref(), !request.no_detail)?;
+        let baked = bake_stage(&request.input, shapes, !request.no_detail)?;
         let confidence = baked.confidence.as_deref();
         phase("write", || {
             if request.glb_rig {
@@ -259,7 +274,13 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
     });
     let baked = baked?;
     let confidence = baked.confidence.as_deref();
+    let seconds = start.elapsed().as_secs_f64();
+    let report = match &request.report {
+        Some(out) => Some(super::report::write_report(&super::report::ReportSources { stage: path, baked: &baked, input: None, edit: None }, out, None, None)?),
+        None => None,
+    };
     Ok(BakeReport {
+        report,
         stage: path.display().to_string(),
         output: request.output.display().to_string(),
         frames: baked.animation.frame_count(),
@@ -268,7 +289,7 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
         model: baked.model.clone(),
         low_confidence: low_confidence(confidence, baked.stage.start_frame),
         weights_outside: weights_outside(baked.shape_weights.as_deref(), baked.stage.start_frame),
-        seconds: start.elapsed().as_secs_f64(),
+        seconds,
         phases,
     })
 }
