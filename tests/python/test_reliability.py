@@ -108,8 +108,24 @@ def test_frames_inside_the_stage_bake_exactly_those_frames(cli, rig, tmp_path):
 # 6. Signals: stop, remove the temporaries, 130 / 143, nothing under the final name.
 
 
+def stop_installed(pid: int) -> bool:
+    """Whether process `pid` catches SIGTERM (Linux's SigCgt mask): skelcache's stop is installed.
+    Python catches SIGINT itself from its start, SIGTERM only once skelcache's handler is in."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return True  # gone: nothing to wait for
+    caught = next((int(line.split()[1], 16) for line in status.splitlines() if line.startswith("SigCgt:")), 0)
+    return bool(caught & (1 << (signal.SIGTERM - 1)))
+
+
 def start_and_stop(command: list[str], folder: Path, output: Path, sig: int, after: float):
+    """Starts `command`, and `after` seconds once its stop is installed (an interpreter still
+    starting has only Python's default handlers, however loaded the machine), sends `sig`."""
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=folder)
+    deadline = time.monotonic() + 60
+    while not stop_installed(process.pid) and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
     time.sleep(after)
     finished_early = process.poll() is not None
     if not finished_early:
@@ -148,16 +164,18 @@ def test_a_stopped_bake_leaves_nothing_unfinished(cli, long_rig, tmp_path, sig, 
     work.mkdir()
     target = work / output
     stops = 0
-    # From 0.5 s: the console script has installed its stop by then even on a loaded machine (before
-    # its first line runs, an interpreter still starting has only Python's default handlers).
-    for after in (0.5, 0.9, 1.3):
+    for after in (0.1, 0.5, 0.9):
         early, returncode, stderr = start_and_stop([*cli, "--quiet", "bake", str(long_rig), "-o", str(target)], work, target, sig, after)
         if early:
             break  # the bake beat the signal: later points would too
-        stops += 1
-        assert returncode == code, stderr
         assert "Traceback" not in stderr and "internal error" not in stderr, stderr
         assert leftovers(work) == [], f"temporaries left after a stop at {after} s"
+        if returncode == 0:
+            # The bake finished between the poll and the signal: its output must be whole.
+            assert shape(target) == shape(reference), f"a partial {output} from a bake that exited 0"
+            break
+        stops += 1
+        assert returncode == code, stderr
         # A stop after the output was renamed into place finds it whole; before, absent.
         if target.exists():
             assert shape(target) == shape(reference), f"a partial {output} after a stop at {after} s"
