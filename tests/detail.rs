@@ -869,3 +869,40 @@ fn a_regional_basis_is_rebuilt_point_by_point_as_the_dense_product_would() {
         assert!(worst < 1e-5 * scale, "frame {f}: {worst}");
     }
 }
+
+#[test]
+fn the_live_predictor_gives_the_weights_and_confidence_of_a_bake_frame_by_frame() {
+    use skelcache::detail::live::LivePredictor;
+    let (anim, mut rig) = character(40);
+    let train: Vec<usize> = (0..40).collect();
+    // Frames 20-21 bent beyond the training motion: the confidence must follow there too.
+    for f in [20, 21] {
+        let world = chain_world(f, &[0.0, 2.0, -2.0, 2.0]);
+        rig.joint_world[f * JOINTS..(f + 1) * JOINTS].copy_from_slice(&world);
+    }
+    let frames = [0, 1, 13, 20, 21, 22, 39];
+    let p = std::path::Path::new("stage.usdc");
+    for kind in [ModelKind::Sgplvm, ModelKind::Gp, ModelKind::Linear, ModelKind::None] {
+        let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { model: ModelChoice::Fixed(kind), ..DetailOptions::default() }).unwrap();
+        let live = LivePredictor::from_payload(&model_to_bytes(&model, BasisStorage::BlendShapes), &rig.skeleton.parents, p).unwrap();
+        let bake = model.predict(&rig, &frames).unwrap();
+        for (i, &f) in frames.iter().enumerate() {
+            // Frame t and t-1, clamped at frame 0 as the bake clamps them.
+            let local: Vec<Vec<Transform>> = (0..2).map(|h| rig.joint_local_of_frame(f - h.min(f))).collect();
+            let one = live.predict(&local).unwrap();
+            let apart = one.weights.iter().zip(&bake.weights[i]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            // The variance is a difference of near-equal sums (kernel variance minus the
+            // explained part): one frame on its own sums in another order than a bake's matrix product.
+            assert!(apart < 1e-9 && (one.confidence - bake.confidence[i]).abs() < 1e-6, "{} frame {f}: weights {apart:e} apart, confidence {} vs {}", kind.name(), one.confidence, bake.confidence[i]);
+        }
+    }
+    // Another hierarchy, or another look-back, is refused with the reason.
+    let model = fit_detail_model(&anim, &rig, &train, &DetailOptions { model: ModelChoice::Fixed(ModelKind::Linear), ..DetailOptions::default() }).unwrap();
+    let payload = model_to_bytes(&model, BasisStorage::BlendShapes);
+    let flat = vec![None; rig.skeleton.joint_count()];
+    let e = LivePredictor::from_payload(&payload, &flat, p).err().unwrap().to_string();
+    assert!(e.contains("stage.usdc") && e.contains("hierarchy"), "{e}");
+    let live = LivePredictor::from_payload(&payload, &rig.skeleton.parents, p).unwrap();
+    let e = live.predict(&[rig.joint_local_of_frame(3)]).unwrap_err().to_string();
+    assert!(e.contains("2 frames, 1 were given"), "{e}");
+}

@@ -100,3 +100,30 @@ def model_layout(payload: bytes, source: str) -> dict[str, Any]:
     """The layout of a detail model's bytes (a stage's skelcache:payload), read by the parser a bake
     uses: vertex_count, joint_names, model_type, history, shape_count (shape 0 included) and
     basis_in_blend_shapes. A corrupt payload raises SkelcacheError naming `source` and the byte."""
+
+class DetailPredictor:
+    """A stage's detail model predicting one frame at a time from a DCC's pose (live detail, the
+    Blender add-on): the features, model and numbers of `skelcache bake` and `resolve`."""
+
+    def __init__(self, model: bytes, parents: list[int], source: str) -> None:
+        """`model`: the stage's skelcache:payload (model-file bytes); `parents`: each joint's parent
+        index in the model's joint order (-1 for a root); `source` names the model in messages.
+        A corrupt payload or another hierarchy raises SkelcacheError."""
+    @property
+    def joint_names(self) -> list[str]:
+        """The model's joints, in the order predict() takes them."""
+    @property
+    def history(self) -> int:
+        """Frames per feature vector: frame t and the history - 1 frames before it."""
+    @property
+    def shape_count(self) -> int:
+        """Detail blend shapes, shape 0 (weight 1 on every frame) included."""
+    @property
+    def vertex_count(self) -> int: ...
+    @property
+    def model_type(self) -> Literal["sgplvm", "gp", "linear", "none"]: ...
+    def predict(self, joint_local: npt.ArrayLike) -> tuple[np.ndarray, float]:
+        """Weights of shapes 1..k (float64) and the confidence (1 inside the training motion, towards
+        0 beyond it) of one frame, from joint_local (history, joints, 4, 4) float64: each joint's
+        transform relative to its parent (a root's relative to the skeleton) at frames t, t-1, ...
+        (frame t first; clamp the look-back at the motion's first frame as bake does)."""

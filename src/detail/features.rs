@@ -5,7 +5,7 @@
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 
 use crate::error::{Error, Result};
-use crate::model::{Rig, Skeleton};
+use crate::model::{Rig, Skeleton, Transform};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum RotationRepresentation {
@@ -126,17 +126,40 @@ pub fn joint_features(rig: &Rig, frames: &[usize], spec: &FeatureSpec) -> Result
             return Err(Error::invalid("detail features", format!("frame {t} requested but the rig has {count} frames")));
         }
         for h in 0..spec.history {
-            let local = rig.joint_local_of_frame(t.saturating_sub(h));
-            for &j in &joints {
-                let m = local[j].fixed_view::<3, 3>(0, 0).into_owned();
-                if !m.iter().all(|v| v.is_finite()) {
-                    return Err(Error::invalid("detail features", format!("frame {t}: joint {} has a non-finite transform", rig.skeleton.joint_names[j])));
-                }
-                rotation_values(&m, spec.rotation, &mut out);
-            }
+            push_rotations(&rig.joint_local_of_frame(t.saturating_sub(h)), &joints, &rig.skeleton.joint_names, spec.rotation, &format!("frame {t}"), &mut out)?;
         }
     }
     Ok(out)
+}
+
+/// Raw features of one frame from the local transforms of its `history` frames (`local[0]` frame
+/// t, `local[1]` frame t-1, ...; each one transform per joint of `skeleton`), as `joint_features`
+/// computes them from a rig: a DCC's current pose, evaluated frame by frame.
+pub fn joint_features_of_local(skeleton: &Skeleton, local: &[Vec<Transform>], spec: &FeatureSpec) -> Result<Vec<f64>> {
+    if local.len() != spec.history {
+        return Err(Error::usage(format!("the detail features look at {} frames, {} were given", spec.history, local.len())));
+    }
+    let joints = feature_joints(skeleton);
+    let mut out = Vec::with_capacity(feature_dimension(skeleton, spec));
+    for (h, frame) in local.iter().enumerate() {
+        if frame.len() != skeleton.joint_count() {
+            return Err(Error::usage(format!("history frame {h} has {} joint transforms, the skeleton has {} joints", frame.len(), skeleton.joint_count())));
+        }
+        push_rotations(frame, &joints, &skeleton.joint_names, spec.rotation, &format!("history frame {h}"), &mut out)?;
+    }
+    Ok(out)
+}
+
+/// Appends the rotations of `joints` in one frame's `local` transforms; `at` names the frame.
+fn push_rotations(local: &[Transform], joints: &[usize], names: &[String], rotation: RotationRepresentation, at: &str, out: &mut Vec<f64>) -> Result<()> {
+    for &j in joints {
+        let m = local[j].fixed_view::<3, 3>(0, 0).into_owned();
+        if !m.iter().all(|v| v.is_finite()) {
+            return Err(Error::invalid("detail features", format!("{at}: joint {} has a non-finite transform", names[j])));
+        }
+        rotation_values(&m, rotation, out);
+    }
+    Ok(())
 }
 
 impl FeatureNormalisation {

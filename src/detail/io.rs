@@ -509,6 +509,19 @@ pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]
     Ok(model)
 }
 
+/// Parses model-file bytes for predicting blend-shape weights only, in a client that holds the
+/// basis as shapes of its own (a DCC's shape keys): the basis keeps its weight map, not its shapes.
+pub fn weight_model_from_bytes(bytes: &[u8], path: &Path) -> Result<DetailModel> {
+    let StoredModel { mut model, basis } = parse_model(bytes, path)?;
+    model.basis = match basis {
+        StoredBasis::Inline(basis) => basis,
+        StoredBasis::InBlendShapes { dimension, weight_offset, weight_scale, singular_values, energy_kept } => {
+            ShapeBasis { basis: PcaBasis { dimension, mean: Vec::new(), components: Vec::new(), singular_values, energy_kept }, weight_offset, weight_scale }
+        }
+    };
+    Ok(model)
+}
+
 /// The layout of model-file bytes, refused as `model_from_bytes` refuses them short of the
 /// blend shapes themselves.
 pub fn model_layout(bytes: &[u8], path: &Path) -> Result<ModelLayout> {

@@ -2,7 +2,8 @@
 //! a function of the skeleton's motion so that it follows an edit (docs/DESIGN.md, "Detail").
 //!
 //! residuals (input minus skinning) -> pca (the basis, on every vertex or on a multiresolution control mesh) -> shapes (the basis as blend shapes, weights in [0, 1]) ; features (joint rotations)
-//! -> a regressor (sgplvm | gp | linear | none) -> model (one interface) -> io (model files).
+//! -> a regressor (sgplvm | gp | linear | none) -> model (one interface) -> io (model files);
+//! live (a DCC's pose, one frame at a time).
 
 pub mod features;
 pub mod gp;
@@ -10,6 +11,7 @@ pub mod gp_likelihood;
 pub mod io;
 pub mod kernel;
 pub mod linear;
+pub mod live;
 pub mod model;
 pub mod multiresolution;
 pub mod pca;

@@ -495,7 +495,27 @@ impl DetailModel {
     /// Coefficients and relative variance for normalised feature rows (`p` values each).
     pub fn predict_coefficients(&self, normalised_features: &[f64]) -> Vec<(Vec<f64>, f64)> {
         let p = self.normalisation.dimension();
+        // One frame (live detail, every frame change of a DCC): on this thread, without waking
+        // the matrix products' worker threads.
+        if normalised_features.len() == p {
+            return vec![self.regressor.predict(normalised_features)];
+        }
         self.regressor.predict_all(normalised_features, p)
+    }
+
+    /// Blend-shape weights (shapes 1..k) and relative variance of `frames` rows of raw features
+    /// (`joint_features`, or `joint_features_of_local` for a DCC's pose).
+    pub fn predict_weights(&self, mut features: Vec<f64>, frames: usize) -> Result<(Vec<Vec<f64>>, Vec<f64>)> {
+        let p = self.normalisation.dimension();
+        if features.len() != frames * p {
+            return Err(Error::invalid(
+                "detail model",
+                format!("the rig gives {} features per frame but the model was trained on {p} (a different joint hierarchy)", features.len() / frames.max(1)),
+            ));
+        }
+        self.normalisation.apply(&mut features);
+        let (coefficients, variance): (Vec<Vec<f64>>, Vec<f64>) = self.predict_coefficients(&features).into_iter().unzip();
+        Ok((coefficients.iter().map(|c| self.basis.weights_of(c)).collect(), variance))
     }
 
     /// Detail offsets (in `self.space`), blend-shape weights and confidence for the joint motion
@@ -504,17 +524,7 @@ impl DetailModel {
     pub fn predict(&self, rig: &Rig, frames: &[usize]) -> Result<DetailPrediction> {
         self.check_rig(rig)?;
         check_frames(frames, rig.frame_count(), "rig")?;
-        let mut z = joint_features(rig, frames, &self.features)?;
-        let p = self.normalisation.dimension();
-        if z.len() != frames.len() * p {
-            return Err(Error::invalid(
-                "detail model",
-                format!("the rig gives {} features per frame but the model was trained on {p} (a different joint hierarchy)", z.len() / frames.len().max(1)),
-            ));
-        }
-        self.normalisation.apply(&mut z);
-        let (coefficients, variance): (Vec<Vec<f64>>, Vec<f64>) = self.predict_coefficients(&z).into_iter().unzip();
-        let weights: Vec<Vec<f64>> = coefficients.iter().map(|c| self.basis.weights_of(c)).collect();
+        let (weights, variance) = self.predict_weights(joint_features(rig, frames, &self.features)?, frames.len())?;
         let mut offsets = vec![[0.0f32; 3]; frames.len() * self.vertex_count];
         self.basis.reconstruct_all_into(&weights, offsets.as_flattened_mut());
         Ok(DetailPrediction {

@@ -8,6 +8,7 @@
 
 mod bridge;
 mod flows;
+mod live;
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
@@ -505,6 +506,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(track_child, m)?)?;
     m.add_function(wrap_pyfunction!(untrack_child, m)?)?;
     m.add_function(wrap_pyfunction!(finish_temporary, m)?)?;
+    m.add_class::<live::DetailPredictor>()?;
     m.add_function(wrap_pyfunction!(flows::convert, m)?)?;
     m.add_function(wrap_pyfunction!(flows::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(flows::bake, m)?)?;
