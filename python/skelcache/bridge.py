@@ -99,6 +99,12 @@ class Bridge:
         return code
 
     @_collecting_pxr_diagnostics
+    def export_model(self, path: str, out: str) -> str:
+        from .usd.model_export import export_model
+
+        return json.dumps(export_model(path, out))
+
+    @_collecting_pxr_diagnostics
     def validate(self, path: str, as_json: bool) -> int:
         from .usd.validate import format_report, validate_stage
 

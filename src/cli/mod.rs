@@ -5,6 +5,7 @@ mod bake;
 mod batch;
 mod convert;
 mod evaluate;
+mod export_model;
 mod fit_pose;
 mod info;
 pub(crate) mod options;
@@ -49,6 +50,8 @@ enum Command {
     Resolve(resolve::ResolveArgs),
     /// Solve the joint motion of a new performance of the same mesh, as a layer over the rig.
     FitPose(fit_pose::FitPoseArgs),
+    /// Write a rig stage's detail model and what a DCC needs to predict its detail live (needs the Python package).
+    ExportModel(export_model::ExportModelArgs),
     /// Validate a stage: pxr's UsdValidation plus skelcache's rig checks (exit 0 clean, 1 problems, 2 unreadable).
     Validate(validate::ValidateArgs),
     /// Convert, bake and validate whole shot lists from a manifest, here or on a farm (needs the Python package).
@@ -152,6 +155,7 @@ fn dispatch(cli: Cli) -> Result<i32> {
         }
         Command::Resolve(args) => resolve::run(&args),
         Command::FitPose(args) => fit_pose::run(&args),
+        Command::ExportModel(args) => export_model::run(&args),
         Command::Validate(args) => validate::run(&args),
         Command::Batch(args) => batch::run(&args, cli.quiet),
     }

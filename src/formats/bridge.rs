@@ -44,6 +44,9 @@ pub trait Bridge: Send + Sync {
     fn write_animation_layer(&self, rig: &Path, out: &Path, stage: &RigStage) -> Result<()>;
     /// Runs a batch request (`cli::batch`'s arguments as JSON) over `manifest`, returns the exit code.
     fn batch(&self, manifest: &Path, request_json: &str) -> Result<i32>;
+    /// Writes the detail model of the rig stage at `path` to `out` (its payload bytes) and returns,
+    /// as JSON, what a DCC needs to predict the detail live (`skelcache export-model`).
+    fn export_model(&self, path: &Path, out: &Path) -> Result<String>;
     /// Validates a stage, prints the report (JSON or text), returns the exit code (0, 1, 2).
     fn validate(&self, path: &Path, json: bool) -> Result<i32>;
 }

@@ -327,6 +327,13 @@ impl Bridge for PyBridge {
         })
     }
 
+    fn export_model(&self, path: &Path, out: &Path) -> Result<String> {
+        Python::attach(|py| {
+            let report = call(py, &self.0, "export_model", path, (path.display().to_string(), out.display().to_string()))?;
+            report.extract::<String>().map_err(|_| Error::usage("the model export did not return its report"))
+        })
+    }
+
     fn validate(&self, path: &Path, json: bool) -> Result<i32> {
         Python::attach(|py| {
             let code = call(py, &self.0, "validate", path, (path.display().to_string(), json))?;
