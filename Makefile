@@ -18,7 +18,7 @@ BIN := $(TARGET_DIR)/release/skelcache
 SKELCACHE := $(VENV)/bin/skelcache
 DEMO := out/demo
 
-.PHONY: setup venv blender-venv build demo test fuzz bench clean-venv
+.PHONY: setup venv blender-venv blender-extension build demo test fuzz bench clean-venv
 
 setup: venv build
 
@@ -33,6 +33,15 @@ $(BLENDER_VENV)/.requirements-installed: requirements-blender.txt
 	$(BLENDER_VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(BLENDER_VENV)/bin/python -m pip install --quiet -r requirements-blender.txt
 	touch $@
+
+# The Blender add-on (dcc/blender) as an extension zip, the skelcache wheel (maturin build: abi3,
+# Blender's Python 3.11) bundled: install it with Preferences > Get Extensions > Install from Disk.
+BLENDER_EXTENSION := $(TARGET_DIR)/blender/skelcache-blender.zip
+
+blender-extension: venv
+	rm -rf $(TARGET_DIR)/blender && mkdir -p $(TARGET_DIR)/blender
+	VIRTUAL_ENV=$(VENV_ABS) $(VENV)/bin/maturin build --release --quiet -i $(PY) -o $(TARGET_DIR)/blender
+	$(PY) dcc/blender/build_extension.py $(TARGET_DIR)/blender/skelcache-*.whl -o $(BLENDER_EXTENSION)
 
 $(VENV)/.requirements-installed: requirements-dev.txt
 	$(PYTHON) -m venv $(VENV)
@@ -58,9 +67,10 @@ demo: setup
 	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted)"
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
-test: setup blender-venv
+test: setup blender-venv blender-extension
 	cargo test --release
 	SKELCACHE_BIN=$(abspath $(BIN)) SKELCACHE_BLENDER_PYTHON=$(abspath $(BLENDER_VENV))/bin/python \
+	  SKELCACHE_BLENDER_EXTENSION=$(abspath $(BLENDER_EXTENSION)) \
 	  $(PY) -m pytest tests/python -q; status=$$?; \
 	  if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; status=0; fi; \
 	  exit $$status

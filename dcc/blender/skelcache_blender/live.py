@@ -1,0 +1,174 @@
+"""Live detail: on every frame change and every pose edit of an armature whose toggle is on, the
+stage's detail model predicts the detail blend-shape weights from the armature's joint rotations
+(skelcache._native.DetailPredictor: the features, model and numbers of `skelcache bake`) and sets
+the mesh's shape-key values.
+
+The model looks back on earlier frames (frames t, t-1, ... : its history). They are evaluated from
+the action at those frames, not remembered from an earlier visit: scrubbing backwards or jumping
+gives the same values as playing forwards, and the look-back is clamped at the action's first frame
+as a bake clamps it at the stage's first frame. Frame t itself is the pose as it is now, so a bone
+rotated but not yet keyed shows its detail at once."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+from bpy.app.handlers import persistent
+
+from .pose import RigLink, action_frames, action_of
+
+# Confidence below this: the pose has left the training motion (flow/bake.rs's LOW_CONFIDENCE).
+LOW_CONFIDENCE = 0.5
+
+# Predictors by (mesh session id, model id): parsing the model (a GP's K^-1) is done once.
+_predictors: dict = {}
+# The last prediction per armature name: frame, confidence (shown by the panel).
+last_prediction: dict = {}
+_updating = False
+
+
+def rig_link(armature) -> RigLink:
+    info = armature["skelcache"]
+    return RigLink(armature, list(info["joints"]), list(info["parents"]), np.asarray(info["bind"], dtype=np.float64))
+
+
+def detail_mesh(armature):
+    mesh = armature.get("skelcache_mesh")
+    if mesh is None or mesh.name not in bpy.data.objects:
+        raise ValueError(f"{armature.name}: the mesh imported with this armature is gone (import the rig again)")
+    return mesh
+
+
+def predictor(mesh):
+    from skelcache import _native
+
+    key = (mesh.session_uid, mesh.get("skelcache_model_id"))
+    if key not in _predictors:
+        info = mesh["skelcache_model"]
+        _predictors.clear()  # one model parsed at a time is plenty for an artist's scene
+        _predictors[key] = _native.DetailPredictor(bytes(info["payload"]), list(info["parents"]), info["source"])
+    return _predictors[key]
+
+
+def joint_history(armature, link: RigLink, history: int, frame: int, pose_bones) -> np.ndarray:
+    """(history, J, 4, 4) local transforms at frames t, t-1, ... (t: the pose now; earlier frames
+    from the action, clamped at its first frame; the rest pose when the armature shows it)."""
+    if armature.data.pose_position == "REST":
+        rest = link.local_transforms(np.tile(np.eye(4), (len(link.joints), 1, 1)))
+        return np.stack([rest] * history)
+    action, channels = action_of(armature)
+    first = action_frames(action)[0] if action is not None else None
+    frames = []
+    for h in range(history):
+        f = frame - h if first is None else max(frame - h, first)
+        # Frame t from the pose itself (keyed or not), the look-back from the action.
+        frames.append(link.local_transforms(link.basis(pose_bones, channels, None if f == frame else f)))
+    return np.stack(frames)
+
+
+def shape_key_indices(mesh) -> np.ndarray:
+    """Index in the mesh's key blocks of each predicted shape (1..k)."""
+    blocks = mesh.data.shape_keys.key_blocks if mesh.data.shape_keys else None
+    names = list(mesh["skelcache_model"]["shapes"])
+    missing = [n for n in names if blocks is None or n not in blocks]
+    if missing:
+        raise ValueError(f"{mesh.name}: the detail shape keys {', '.join(missing[:3])} are gone (import the rig again)")
+    return np.array([blocks.find(n) for n in names])
+
+
+def predict(armature, depsgraph=None, frame: int | None = None) -> tuple[np.ndarray, float]:
+    """The detail weights (shapes 1..k) and confidence of `armature`'s pose at the current frame."""
+    mesh = detail_mesh(armature)
+    model = predictor(mesh)
+    link = rig_link(armature)
+    evaluated = armature.evaluated_get(depsgraph) if depsgraph is not None else armature
+    frame = bpy.context.scene.frame_current if frame is None else frame
+    return model.predict(joint_history(armature, link, model.history, frame, evaluated.pose.bones))
+
+
+def apply(armature, depsgraph=None) -> None:
+    """Predicts the current frame and sets the mesh's shape-key values."""
+    mesh = detail_mesh(armature)
+    weights, confidence = predict(armature, depsgraph)
+    blocks = mesh.data.shape_keys.key_blocks
+    values = np.empty(len(blocks), dtype=np.float32)
+    blocks.foreach_get("value", values)
+    new = values.copy()
+    new[shape_key_indices(mesh)] = weights
+    new[blocks.find(mesh["skelcache_model"]["mean_shape"])] = 1.0
+    if not np.array_equal(new, values):
+        blocks.foreach_set("value", new)
+        mesh.data.shape_keys.update_tag()
+        mesh.update_tag()
+    last_prediction[armature.name] = {"frame": bpy.context.scene.frame_current, "confidence": float(confidence)}
+
+
+def live_armatures(scene):
+    return [o for o in scene.objects if o.type == "ARMATURE" and getattr(o, "skelcache_live", False) and "skelcache" in o]
+
+
+def _update(scene, depsgraph, armatures) -> None:
+    global _updating
+    if _updating:
+        return
+    _updating = True
+    try:
+        for armature in armatures:
+            try:
+                apply(armature, depsgraph)
+            except Exception as e:  # a broken rig must not break every frame change: say it once
+                last_prediction[armature.name] = {"frame": scene.frame_current, "confidence": None, "error": str(e)}
+    finally:
+        _updating = False
+
+
+@persistent
+def on_frame_change(scene, depsgraph=None):
+    _update(scene, depsgraph, live_armatures(scene))
+
+
+@persistent
+def on_depsgraph_update(scene, depsgraph):
+    live = live_armatures(scene)
+    if not live:
+        return
+    touched = set()
+    for update in depsgraph.updates:
+        original = getattr(update.id, "original", update.id)
+        for armature in live:
+            data = armature.animation_data
+            if original == armature or original == armature.data or (data is not None and original == data.action):
+                touched.add(armature.name)
+    _update(scene, depsgraph, [a for a in live if a.name in touched])
+
+
+def set_live(armature, on: bool) -> None:
+    """Turns live detail on (the shape keys' own action set aside, the values predicted) or off
+    (the action given back)."""
+    mesh = detail_mesh(armature)
+    key = mesh.data.shape_keys
+    if on:
+        if key.animation_data and key.animation_data.action is not None:
+            action = key.animation_data.action
+            action.use_fake_user = True
+            mesh["skelcache_shape_action"] = action
+            key.animation_data.action = None
+        apply(armature)
+    else:
+        action = mesh.get("skelcache_shape_action")
+        if action is not None:
+            key.animation_data_create().action = action
+            del mesh["skelcache_shape_action"]
+        last_prediction.pop(armature.name, None)
+
+
+def register():
+    bpy.app.handlers.frame_change_post.append(on_frame_change)
+    bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+
+
+def unregister():
+    for handlers, handler in ((bpy.app.handlers.frame_change_post, on_frame_change), (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)):
+        if handler in handlers:
+            handlers.remove(handler)
+    _predictors.clear()

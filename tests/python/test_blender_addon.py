@@ -1,0 +1,210 @@
+"""The Blender add-on (dcc/blender), in Blender itself (the bpy wheel, .venv-blender): the built
+extension zip is installed, the built-in character's rig imported with it, and the animation
+edited as an artist would edit it (a bone rotated over a frame range; a bone made longer in edit
+mode; the action retimed). The same edits are written independently with pxr, as override layers
+over the rig, and
+
+  (a) the live shape-key values equal the weights `skelcache resolve` writes for that layer (1e-5),
+  (b) Blender's evaluated mesh equals `skelcache bake` of that layer (1e-4 of the diagonal),
+  (c) the add-on's own bake-back (its layer, baked by the command line) equals (b).
+
+One Blender process runs every case (tests/blender/addon_session.py)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, console_script, run
+from test_flow import diagonal, ok, read_pc2
+
+SESSION = ROOT / "tests" / "blender" / "addon_session.py"
+WEIGHT_TOLERANCE = 1e-5
+POINT_TOLERANCE = 1e-4  # of the bounding-box diagonal, largest vertex error
+
+CASES = {
+    # The left arm raised 35 degrees over frames 10-25 (of 40), about the shoulder.
+    "rotate": {"rotate": {"joint": "l_shoulder", "axis": "Z", "degrees": 35.0, "frames": [10, 25]},
+               "check_frames": [0, 9, 10, 11, 17, 25, 26, 30]},
+    # The upper arm (shoulder to elbow) 1.3 times longer, the forearm turned 40 degrees over 5-20.
+    "bone_length": {"move": {"joint": "l_elbow", "factor": 1.3},
+                    "rotate": {"joint": "l_elbow", "axis": "Z", "degrees": 40.0, "frames": [5, 20]},
+                    "check_frames": [0, 4, 5, 12, 20, 21, 33]},
+    # Twice as fast, at 24 frames a second: 20 frames of the 40.
+    "retime": {"retime": {"factor": 0.5, "fps": 24.0}, "check_frames": [0, 1, 7, 13, 19]},
+}
+
+
+@pytest.fixture(scope="module")
+def blender_python() -> str:
+    python = os.environ.get("SKELCACHE_BLENDER_PYTHON") or str(ROOT / ".venv-blender" / "bin" / "python")
+    if not Path(python).exists():
+        pytest.fail(f"{python}: Blender's Python environment is missing (run `make blender-venv`, or set SKELCACHE_BLENDER_PYTHON)")
+    return python
+
+
+@pytest.fixture(scope="module")
+def extension() -> Path:
+    zip_path = Path(os.environ.get("SKELCACHE_BLENDER_EXTENSION") or ROOT / "target" / "blender" / "skelcache-blender.zip")
+    if not zip_path.exists():
+        pytest.fail(f"{zip_path}: the Blender extension is not built (run `make blender-extension`)")
+    return zip_path
+
+
+def skelanimation(stage):
+    from pxr import UsdSkel
+
+    skeleton = next(UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+    anim = UsdSkel.Animation(stage.GetPrimAtPath(UsdSkel.BindingAPI(skeleton.GetPrim()).GetAnimationSourceRel().GetTargets()[0]))
+    return skeleton, anim
+
+
+def write_pxr_edit(rig: Path, out: Path, case: dict, delta=None) -> None:
+    """The case's edit as an override layer over `rig`, by the definitions of the edits alone:
+    skinning matrices S = W B^-1 of the rig (pxr's UsdSkel), a joint moved in the rest pose
+    (S_x' = S_parent' T(d) S_parent^-1 S_x T(-d) over its subtree, Blender's way of keeping a
+    moved bone's mesh where it was bound), a rotation about the joint's posed head (its subtree
+    carried along), a retime as samples taken from the scaled times."""
+    from pxr import Gf, Sdf, Usd, UsdSkel, Vt
+
+    composed = Usd.Stage.Open(str(rig))
+    skeleton, anim = skelanimation(composed)
+    query = UsdSkel.Cache().GetSkelQuery(skeleton)
+    joints = [str(j) for j in query.GetJointOrder()]
+    names = [j.rsplit("/", 1)[-1] for j in joints]
+    parents = list(query.GetTopology().GetParentIndices())
+    bind = np.transpose(np.asarray(skeleton.GetBindTransformsAttr().Get(), dtype=np.float64), (0, 2, 1))
+    start, end = composed.GetStartTimeCode(), composed.GetEndTimeCode()
+    fps = composed.GetTimeCodesPerSecond()
+
+    def subtree(root: int) -> list[int]:
+        out = [root]
+        for j, p in enumerate(parents):
+            if p in out:
+                out.append(j)
+        return out
+
+    def world(time) -> np.ndarray:
+        return np.transpose(np.asarray(query.ComputeJointSkelTransforms(time), dtype=np.float64), (0, 2, 1))
+
+    retime = case.get("retime")
+    times = list(np.arange(start, end + 1))
+    if retime:
+        frames = int(np.floor((end - start) * retime["factor"] + 1e-9)) + 1
+        new_times = [start + k for k in range(frames)]
+        source_times = [start + k / retime["factor"] for k in range(frames)]
+        fps = retime["fps"]
+    else:
+        new_times = source_times = times
+    locals_per_frame = []
+    for t, source in zip(new_times, source_times):
+        w = world(source)
+        skin = w @ np.linalg.inv(bind)
+        if "move" in case:
+            c = names.index(case["move"]["joint"])
+            shift = np.eye(4)
+            shift[:3, 3] = delta
+            moved = skin.copy()
+            for x in subtree(c):
+                p = parents[x]
+                moved[x] = moved[p] @ shift @ np.linalg.inv(skin[p]) @ skin[x] @ np.linalg.inv(shift)
+            skin = moved
+        rotate = case.get("rotate")
+        if rotate and rotate["frames"][0] <= t <= rotate["frames"][1]:
+            c = names.index(rotate["joint"])
+            head = skin[c] @ np.append(bind[c][:3, 3] + (delta if "move" in case else 0.0), 1.0)
+            axis = {"X": (1, 0, 0), "Y": (0, 1, 0), "Z": (0, 0, 1)}[rotate["axis"]]
+            turn = np.eye(4)
+            turn[:3, :3] = np.asarray(Gf.Matrix3d(Gf.Rotation(Gf.Vec3d(*axis), rotate["degrees"]))).T
+            about = np.eye(4)
+            about[:3, :3] = turn[:3, :3]
+            about[:3, 3] = head[:3] - turn[:3, :3] @ head[:3]
+            for x in subtree(c):
+                skin[x] = about @ skin[x]
+        w = skin @ bind
+        locals_per_frame.append(np.stack([np.linalg.inv(w[p]) @ w[j] if p >= 0 else w[j] for j, p in enumerate(parents)]))
+    layer = Usd.Stage.CreateNew(str(out))
+    root = layer.GetRootLayer()
+    root.subLayerPaths.append(os.path.relpath(rig, out.parent))
+    layer.SetStartTimeCode(new_times[0])
+    layer.SetEndTimeCode(new_times[-1])
+    layer.SetTimeCodesPerSecond(fps)
+    layer.SetFramesPerSecond(fps)
+    layer.SetDefaultPrim(layer.OverridePrim(composed.GetDefaultPrim().GetPath()))
+    over = layer.OverridePrim(anim.GetPrim().GetPath())
+    attributes = {name: over.CreateAttribute(name, kind) for name, kind in
+                  (("translations", Sdf.ValueTypeNames.Float3Array), ("rotations", Sdf.ValueTypeNames.QuatfArray), ("scales", Sdf.ValueTypeNames.Half3Array))}
+    for t, local in zip(new_times, locals_per_frame):
+        translations, rotations, scales = UsdSkel.DecomposeTransforms(Vt.Matrix4dArray([Gf.Matrix4d(m.T.tolist()) for m in local]))
+        attributes["translations"].Set(translations, t)
+        attributes["rotations"].Set(rotations, t)
+        attributes["scales"].Set(scales, t)
+    root.Save()
+
+
+@pytest.fixture(scope="module")
+def session(small_rig, blender_python, extension, tmp_path_factory):
+    """Blender's side of every case, run once: its npz (live weights, evaluated mesh), its layer and
+    its bake, per case."""
+    folder = tmp_path_factory.mktemp("blender_addon")
+    rig = folder / "rig.usda"
+    shutil.copy(small_rig, rig)
+    cases = []
+    for name, case in CASES.items():
+        cases.append(dict(case, name=name, out=str(folder / f"{name}.npz"), layer=str(folder / f"{name}_blender.usda"),
+                          baked=str(folder / f"{name}_blender.pc2")))
+    job = folder / "job.json"
+    job.write_text(json.dumps({"extension": str(extension), "command": console_script()[0], "stage": str(rig), "cases": cases}))
+    # Blender's user resources (where the extension installs) in the test's own folder.
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(folder / "blender_user"))
+    result = subprocess.run([blender_python, str(SESSION), str(job)], capture_output=True, text=True, timeout=600, env=env)
+    assert result.returncode == 0, (result.stdout + result.stderr)[-4000:]
+    return folder, rig, {c["name"]: c for c in cases}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_live_detail_and_bake_back_equal_the_command_line_on_the_same_edit(name, session):
+    folder, rig, cases = session
+    case = cases[name]
+    blender = dict(np.load(case["out"]))
+    frames = [int(f) for f in blender["frames"]]
+    edit = folder / f"{name}_pxr.usda"
+    write_pxr_edit(rig, edit, case, blender.get("delta"))
+    cli = console_script()
+    weights_layer, baked = folder / f"{name}_weights.usda", folder / f"{name}_pxr.pc2"
+    ok(run(cli, "--quiet", "resolve", str(edit), "-o", str(weights_layer)))
+    report = json.loads(ok(run(cli, "--quiet", "bake", str(edit), "-o", str(baked), "--json")).stdout)
+    from pxr import Usd
+
+    resolved = Usd.Stage.Open(str(weights_layer))
+    _, anim = skelanimation(resolved)
+    start = resolved.GetStartTimeCode()
+    expected = np.array([np.asarray(anim.GetBlendShapeWeightsAttr().Get(f), dtype=np.float64)[1:] for f in frames])
+    # (a) the live shape keys are the resolved weights.
+    apart = np.abs(blender["weights"] - expected).max(axis=1)
+    assert apart.max() < WEIGHT_TOLERANCE, f"{name}: live weights {dict(zip(frames, apart))} away from skelcache resolve"
+    # The comparison sees the edit: the unedited rig's weights are far from the edited ones.
+    rig_stage = Usd.Stage.Open(str(rig))
+    _, rig_anim = skelanimation(rig_stage)
+    unedited = np.array([np.asarray(rig_anim.GetBlendShapeWeightsAttr().Get(f), dtype=np.float64)[1:] for f in frames])
+    assert np.abs(unedited - expected).max() > 100 * WEIGHT_TOLERANCE, f"{name}: the edit leaves the weights as they were"
+    # (b) Blender's evaluated mesh is the bake of the edit.
+    ours, theirs = read_pc2(baked), read_pc2(Path(case["baked"]))
+    diag = diagonal(ours)
+    index = [int(f - start) for f in frames]
+    error = np.abs(blender["points"] - ours[index]).max(axis=(1, 2)) / diag
+    assert error.max() < POINT_TOLERANCE, f"{name}: Blender's mesh {dict(zip(frames, error))} of the diagonal away from skelcache bake"
+    # (c) the add-on's bake-back (its own layer, baked by the command line) is that bake, on every frame.
+    assert theirs.shape == ours.shape, f"{name}: the bake-back has {theirs.shape[0]} frames, the edit {ours.shape[0]}"
+    back = np.abs(theirs - ours).max() / diag
+    assert back < POINT_TOLERANCE, f"{name}: the bake-back is {back:.2e} of the diagonal away from the edit's bake"
+    # The panel's confidence warns on the frames the bake reports as beyond the training motion.
+    low = {int(round(f["frame"])) for f in report["low_confidence"]}
+    warned = {f for f, c in zip(frames, blender["confidence"]) if c < 0.5}
+    assert warned == low & set(frames), f"{name}: the panel warns on frames {sorted(warned)}, the bake on {sorted(low & set(frames))}"
