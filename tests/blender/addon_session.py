@@ -10,13 +10,17 @@ JOB.json: {"extension": zip, "command": the skelcache console script, "stage": r
 frame a..b, as R in pose mode does it), "move" {"joint", "factor"} (edit mode: the bone from the
 joint's parent to the joint made `factor` times longer, the joint's bone and its children moved
 with it), "retime" {"factor", "fps"} (the action's keys scaled about its first frame, the scene's
-rate changed)}. Edits apply in the order move, rotate, retime.
+rate changed), "pose" {"joint", "axis", "degrees", "frame"} (the bone turned at that frame and
+not keyed; the case's frames are read without a frame change)}. Edits apply in the order move,
+rotate, retime, pose. Then `refusals`: an armature in rest position and a stage moved on disk
+(job's "moved_stage", "refusals": a JSON of the messages).
 
 Each case's npz: `frames`, `weights` (frames, shapes 1..k) the live shape-key values, `confidence`,
 `points` (frames, vertices, 3) Blender's evaluated mesh in the stage's coordinates, `report`s."""
 
 import json
 import math
+import os
 import sys
 
 import bpy
@@ -51,19 +55,23 @@ def move_joint(armature, joint: str, factor: float) -> list:
     return list(delta)
 
 
-def rotate_joint(armature, scene, joint: str, axis, degrees: float, frames) -> None:
+def rotate_bone(armature, joint: str, axis, degrees: float) -> None:
+    """The bone turned about its head, in armature space (R in pose mode)."""
     from mathutils import Matrix
 
-    turn = np.array(Matrix.Rotation(math.radians(degrees), 4, axis), dtype=np.float64)
+    turn = np.array(Matrix.Rotation(math.radians(degrees), 3, axis), dtype=np.float64)
+    m = pose_matrix(armature, joint)
+    about = np.eye(4)
+    about[:3, :3] = turn
+    about[:3, 3] = m[:3, 3] - turn @ m[:3, 3]
+    armature.pose.bones[joint].matrix = Matrix((about @ m).tolist())
+
+
+def rotate_joint(armature, scene, joint: str, axis, degrees: float, frames) -> None:
     bone = armature.pose.bones[joint]
     for f in range(frames[0], frames[1] + 1):
         scene.frame_set(f)
-        m = pose_matrix(armature, joint)
-        head = m[:3, 3].copy()
-        about = np.eye(4)
-        about[:3, :3] = turn[:3, :3]
-        about[:3, 3] = head - turn[:3, :3] @ head
-        bone.matrix = Matrix((about @ m).tolist())
+        rotate_bone(armature, joint, axis, degrees)
         bpy.context.view_layer.update()
         bone.keyframe_insert("rotation_quaternion", frame=f)
         bone.keyframe_insert("location", frame=f)
@@ -117,13 +125,20 @@ def run_case(case: dict, stage: str) -> None:
         retime(armature, scene, case["retime"]["factor"], case["retime"]["fps"])
     armature.skelcache_live = True
     from importlib import import_module
+    if "pose" in case:
+        # Posed at the current frame and not keyed: the depsgraph handler follows the edit.
+        p = case["pose"]
+        scene.frame_set(p["frame"])
+        rotate_bone(armature, p["joint"], p["axis"], p["degrees"])
+        bpy.context.view_layer.update()
 
     live = import_module("bl_ext.user_default.skelcache.live")
     blocks = body.data.shape_keys.key_blocks
     names = list(body["skelcache_model"]["shapes"])
     weights, confidence, points = [], [], []
     for f in case["check_frames"]:
-        scene.frame_set(f)
+        if "pose" not in case:
+            scene.frame_set(f)
         weights.append([blocks[n].value for n in names])
         confidence.append(live.last_prediction[armature.name]["confidence"])
         points.append(stage_points(body, root))
@@ -133,6 +148,36 @@ def run_case(case: dict, stage: str) -> None:
              confidence=np.asarray(confidence), points=np.stack(points), **{k: np.asarray(v) for k, v in record.items()})
 
 
+def refusals(job: dict) -> None:
+    """What the add-on says to an armature left in rest position and to a stage moved on disk."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.skelcache.import_rig(filepath=job["moved_stage"])
+    armature = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    bpy.context.view_layer.objects.active = armature
+    folder = os.path.dirname(job["moved_stage"])
+    messages = {}
+
+    def refused(key, operator, **kwargs):
+        try:
+            operator(**kwargs)
+            messages[key] = None
+        except RuntimeError as e:
+            messages[key] = str(e)
+
+    armature.data.pose_position = "REST"
+    refused("rest", bpy.ops.skelcache.write_layer, filepath=os.path.join(folder, "rest.usda"))
+    armature.data.pose_position = "POSE"
+    os.rename(job["moved_stage"], job["moved_stage"] + ".moved")
+    refused("moved", bpy.ops.skelcache.bake, layer_path=os.path.join(folder, "moved.usda"), filepath=os.path.join(folder, "moved.pc2"))
+    # The model is in the blend file: live detail goes on without the stage.
+    armature.skelcache_live = True
+    bpy.context.scene.frame_set(3)
+    live = __import__("bl_ext.user_default.skelcache.live", fromlist=["live"])
+    messages["live_after_move"] = live.last_prediction[armature.name].get("confidence")
+    messages["files"] = sorted(os.listdir(folder))
+    json.dump(messages, open(job["refusals"], "w"))
+
+
 def main(job_path: str) -> None:
     job = json.load(open(job_path))
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -140,6 +185,7 @@ def main(job_path: str) -> None:
     bpy.context.preferences.addons[package].preferences.command = job["command"]
     for case in job["cases"]:
         run_case(case, job["stage"])
+    refusals(job)
 
 
 if __name__ == "__main__":

@@ -30,8 +30,11 @@ POINT_TOLERANCE = 1e-4  # of the bounding-box diagonal, largest vertex error
 
 CASES = {
     # The left arm raised 35 degrees over frames 10-25 (of 40), about the shoulder.
+    # Read out of order (scrubbing backwards, jumping): the look-back does not depend on the visits.
     "rotate": {"rotate": {"joint": "l_shoulder", "axis": "Z", "degrees": 35.0, "frames": [10, 25]},
-               "check_frames": [0, 9, 10, 11, 17, 25, 26, 30]},
+               "check_frames": [26, 10, 0, 17, 11, 9, 30, 25]},
+    # The right knee bent 25 degrees at frame 14 and not keyed: the pose edit handler follows it.
+    "pose": {"pose": {"joint": "r_knee", "axis": "X", "degrees": 25.0, "frame": 14}, "check_frames": [14]},
     # The upper arm (shoulder to elbow) 1.3 times longer, the forearm turned 40 degrees over 5-20.
     "bone_length": {"move": {"joint": "l_elbow", "factor": 1.3},
                     "rotate": {"joint": "l_elbow", "axis": "Z", "degrees": 40.0, "frames": [5, 20]},
@@ -115,7 +118,7 @@ def write_pxr_edit(rig: Path, out: Path, case: dict, delta=None) -> None:
                 p = parents[x]
                 moved[x] = moved[p] @ shift @ np.linalg.inv(skin[p]) @ skin[x] @ np.linalg.inv(shift)
             skin = moved
-        rotate = case.get("rotate")
+        rotate = case.get("rotate") or (case.get("pose") and dict(case["pose"], frames=[case["pose"]["frame"]] * 2))
         if rotate and rotate["frames"][0] <= t <= rotate["frames"][1]:
             c = names.index(rotate["joint"])
             head = skin[c] @ np.append(bind[c][:3, 3] + (delta if "move" in case else 0.0), 1.0)
@@ -159,8 +162,12 @@ def session(small_rig, blender_python, extension, tmp_path_factory):
     for name, case in CASES.items():
         cases.append(dict(case, name=name, out=str(folder / f"{name}.npz"), layer=str(folder / f"{name}_blender.usda"),
                           baked=str(folder / f"{name}_blender.pc2")))
+    moved = folder / "moved" / "rig.usda"
+    moved.parent.mkdir()
+    shutil.copy(small_rig, moved)
     job = folder / "job.json"
-    job.write_text(json.dumps({"extension": str(extension), "command": console_script()[0], "stage": str(rig), "cases": cases}))
+    job.write_text(json.dumps({"extension": str(extension), "command": console_script()[0], "stage": str(rig), "cases": cases,
+                               "moved_stage": str(moved), "refusals": str(folder / "refusals.json")}))
     # Blender's user resources (where the extension installs) in the test's own folder.
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(folder / "blender_user"))
     result = subprocess.run([blender_python, str(SESSION), str(job)], capture_output=True, text=True, timeout=600, env=env)
@@ -200,7 +207,10 @@ def test_live_detail_and_bake_back_equal_the_command_line_on_the_same_edit(name,
     index = [int(f - start) for f in frames]
     error = np.abs(blender["points"] - ours[index]).max(axis=(1, 2)) / diag
     assert error.max() < POINT_TOLERANCE, f"{name}: Blender's mesh {dict(zip(frames, error))} of the diagonal away from skelcache bake"
-    # (c) the add-on's bake-back (its own layer, baked by the command line) is that bake, on every frame.
+    # (c) the add-on's bake-back (its own layer, baked by the command line) is that bake, on every
+    # frame; it writes the action, which an unkeyed pose is not part of.
+    if "pose" in case:
+        return
     assert theirs.shape == ours.shape, f"{name}: the bake-back has {theirs.shape[0]} frames, the edit {ours.shape[0]}"
     back = np.abs(theirs - ours).max() / diag
     assert back < POINT_TOLERANCE, f"{name}: the bake-back is {back:.2e} of the diagonal away from the edit's bake"
@@ -208,3 +218,14 @@ def test_live_detail_and_bake_back_equal_the_command_line_on_the_same_edit(name,
     low = {int(round(f["frame"])) for f in report["low_confidence"]}
     warned = {f for f, c in zip(frames, blender["confidence"]) if c < 0.5}
     assert warned == low & set(frames), f"{name}: the panel warns on frames {sorted(warned)}, the bake on {sorted(low & set(frames))}"
+
+
+def test_an_armature_in_rest_position_and_a_moved_stage_are_refused_with_the_way_out(session):
+    folder, _, _ = session
+    messages = json.loads((folder / "refusals.json").read_text())
+    assert messages["rest"] and "Rest Position" in messages["rest"] and "Pose Position" in messages["rest"], messages
+    moved = str(folder / "moved" / "rig.usda")
+    assert messages["moved"] and moved in messages["moved"] and "not there" in messages["moved"], messages
+    # Nothing was written by either, and live detail, whose model the blend file holds, goes on.
+    assert messages["files"] == ["rig.usda.moved"], messages["files"]
+    assert messages["live_after_move"] is not None and 0.0 <= messages["live_after_move"] <= 1.0
