@@ -85,7 +85,7 @@ fuzz:
 # example to BENCHES, a script under bench/ (run with the .venv's Python) to PY_BENCHES.
 # docs/BENCHMARKS.md holds the commands and the figures of a run.
 BENCHES := bench_io
-PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/detail_vs_gpy.py bench/rig_vs_dembones.py bench/stage_size.py
+PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/blender_live.py bench/batch_throughput.py bench/detail_vs_gpy.py bench/rig_vs_dembones.py bench/stage_size.py
 
 bench: setup
 	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done

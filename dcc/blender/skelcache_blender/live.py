@@ -6,8 +6,9 @@ the mesh's shape-key values.
 The model looks back on earlier frames (frames t, t-1, ... : its history). They are evaluated from
 the action at those frames, not remembered from an earlier visit: scrubbing backwards or jumping
 gives the same values as playing forwards, and the look-back is clamped at the action's first frame
-as a bake clamps it at the stage's first frame. Frame t itself is the pose as it is now, so a bone
-rotated but not yet keyed shows its detail at once."""
+as a bake clamps it at the stage's first frame. On a frame change frame t comes from the action
+too, before Blender evaluates the frame (the mesh is evaluated once, with the new values); on a
+pose edit it is the pose as it is now, so a bone rotated but not yet keyed shows its detail at once."""
 
 from __future__ import annotations
 
@@ -20,8 +21,9 @@ from .pose import RigLink, action_frames, action_of
 # Confidence below this: the pose has left the training motion (flow/bake.rs's LOW_CONFIDENCE).
 LOW_CONFIDENCE = 0.5
 
-# Predictors by (mesh session id, model id): parsing the model (a GP's K^-1) is done once.
-_predictors: dict = {}
+# What an armature's live update needs, parsed once (the model's GP, the joints, the shape-key
+# order), by armature: rebuilt when the mesh's model or shape keys change.
+_rigs: dict = {}
 # The last prediction per armature name: frame, confidence (shown by the panel).
 last_prediction: dict = {}
 _updating = False
@@ -39,20 +41,39 @@ def detail_mesh(armature):
     return mesh
 
 
-def predictor(mesh):
-    from skelcache import _native
+class LiveRig:
+    """An armature, its mesh's detail model and the mesh's shape keys in the model's order."""
 
-    key = (mesh.session_uid, mesh.get("skelcache_model_id"))
-    if key not in _predictors:
+    def __init__(self, armature, mesh):
+        from skelcache import _native
+
         info = mesh["skelcache_model"]
-        _predictors.clear()  # one model parsed at a time is plenty for an artist's scene
-        _predictors[key] = _native.DetailPredictor(bytes(info["payload"]), list(info["parents"]), info["source"])
-    return _predictors[key]
+        self.model = _native.DetailPredictor(bytes(info["payload"]), list(info["parents"]), info["source"])
+        self.link = rig_link(armature)
+        blocks = mesh.data.shape_keys.key_blocks if mesh.data.shape_keys else []
+        index = {block.name: i for i, block in enumerate(blocks)}
+        names = [info["mean_shape"], *info["shapes"]]
+        missing = [n for n in names if n not in index]
+        if missing:
+            raise ValueError(f"{mesh.name}: the detail shape keys {', '.join(missing[:3])} are gone (import the rig again)")
+        self.mean = index[names[0]]
+        self.shapes = np.array([index[n] for n in names[1:]])
+        self.key_count = len(blocks)
 
 
-def joint_history(armature, link: RigLink, history: int, frame: int, pose_bones) -> np.ndarray:
-    """(history, J, 4, 4) local transforms at frames t, t-1, ... (t: the pose now; earlier frames
-    from the action, clamped at its first frame; the rest pose when the armature shows it)."""
+def live_rig(armature, mesh) -> LiveRig:
+    key = (armature.session_uid, mesh.session_uid, mesh.get("skelcache_model_id"), len(mesh.data.shape_keys.key_blocks) if mesh.data.shape_keys else 0)
+    if key not in _rigs:
+        _rigs.clear()  # an artist's scene holds a rig or two: keep the one in use
+        _rigs[key] = LiveRig(armature, mesh)
+    return _rigs[key]
+
+
+def joint_history(armature, link: RigLink, history: int, frame: int, pose_bones, from_action: bool) -> np.ndarray:
+    """(history, J, 4, 4) local transforms at frames t, t-1, ... : earlier frames from the action,
+    clamped at its first frame; frame t from the action too when `from_action` (a frame change,
+    whose pose the action gives), else the pose as it is (an edit, keyed or not); the rest pose
+    when the armature shows it."""
     if armature.data.pose_position == "REST":
         rest = link.local_transforms(np.tile(np.eye(4), (len(link.joints), 1, 1)))
         return np.stack([rest] * history)
@@ -61,41 +82,30 @@ def joint_history(armature, link: RigLink, history: int, frame: int, pose_bones)
     frames = []
     for h in range(history):
         f = frame - h if first is None else max(frame - h, first)
-        # Frame t from the pose itself (keyed or not), the look-back from the action.
-        frames.append(link.local_transforms(link.basis(pose_bones, channels, None if f == frame else f)))
+        pose_now = f == frame and not (from_action and action is not None)
+        frames.append(link.local_transforms(link.basis(pose_bones, channels, None if pose_now else f)))
     return np.stack(frames)
 
 
-def shape_key_indices(mesh) -> np.ndarray:
-    """Index in the mesh's key blocks of each predicted shape (1..k)."""
-    blocks = mesh.data.shape_keys.key_blocks if mesh.data.shape_keys else None
-    names = list(mesh["skelcache_model"]["shapes"])
-    missing = [n for n in names if blocks is None or n not in blocks]
-    if missing:
-        raise ValueError(f"{mesh.name}: the detail shape keys {', '.join(missing[:3])} are gone (import the rig again)")
-    return np.array([blocks.find(n) for n in names])
-
-
-def predict(armature, depsgraph=None, frame: int | None = None) -> tuple[np.ndarray, float]:
+def predict(armature, depsgraph=None, frame: int | None = None, from_action: bool = False) -> tuple[np.ndarray, float]:
     """The detail weights (shapes 1..k) and confidence of `armature`'s pose at the current frame."""
-    mesh = detail_mesh(armature)
-    model = predictor(mesh)
-    link = rig_link(armature)
+    rig = live_rig(armature, detail_mesh(armature))
     evaluated = armature.evaluated_get(depsgraph) if depsgraph is not None else armature
     frame = bpy.context.scene.frame_current if frame is None else frame
-    return model.predict(joint_history(armature, link, model.history, frame, evaluated.pose.bones))
+    return rig.model.predict(joint_history(armature, rig.link, rig.model.history, frame, evaluated.pose.bones, from_action))
 
 
-def apply(armature, depsgraph=None) -> None:
+def apply(armature, depsgraph=None, from_action: bool = False) -> None:
     """Predicts the current frame and sets the mesh's shape-key values."""
     mesh = detail_mesh(armature)
-    weights, confidence = predict(armature, depsgraph)
+    rig = live_rig(armature, mesh)
+    weights, confidence = predict(armature, depsgraph, from_action=from_action)
     blocks = mesh.data.shape_keys.key_blocks
     values = np.empty(len(blocks), dtype=np.float32)
     blocks.foreach_get("value", values)
     new = values.copy()
-    new[shape_key_indices(mesh)] = weights
-    new[blocks.find(mesh["skelcache_model"]["mean_shape"])] = 1.0
+    new[rig.shapes] = weights
+    new[rig.mean] = 1.0
     if not np.array_equal(new, values):
         blocks.foreach_set("value", new)
         mesh.data.shape_keys.update_tag()
@@ -107,7 +117,7 @@ def live_armatures(scene):
     return [o for o in scene.objects if o.type == "ARMATURE" and getattr(o, "skelcache_live", False) and "skelcache" in o]
 
 
-def _update(scene, depsgraph, armatures) -> None:
+def _update(scene, depsgraph, armatures, from_action: bool = False) -> None:
     global _updating
     if _updating:
         return
@@ -115,7 +125,7 @@ def _update(scene, depsgraph, armatures) -> None:
     try:
         for armature in armatures:
             try:
-                apply(armature, depsgraph)
+                apply(armature, depsgraph, from_action)
             except Exception as e:  # a broken rig must not break every frame change: say it once
                 last_prediction[armature.name] = {"frame": scene.frame_current, "confidence": None, "error": str(e)}
     finally:
@@ -124,7 +134,9 @@ def _update(scene, depsgraph, armatures) -> None:
 
 @persistent
 def on_frame_change(scene, depsgraph=None):
-    _update(scene, depsgraph, live_armatures(scene))
+    # Before the new frame is evaluated: the shape keys are set from the action at that frame, so
+    # Blender evaluates the mesh once, with them (after the evaluation it would be twice).
+    _update(scene, None, live_armatures(scene), from_action=True)
 
 
 @persistent
@@ -163,12 +175,12 @@ def set_live(armature, on: bool) -> None:
 
 
 def register():
-    bpy.app.handlers.frame_change_post.append(on_frame_change)
+    bpy.app.handlers.frame_change_pre.append(on_frame_change)
     bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
 
 
 def unregister():
-    for handlers, handler in ((bpy.app.handlers.frame_change_post, on_frame_change), (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)):
+    for handlers, handler in ((bpy.app.handlers.frame_change_pre, on_frame_change), (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)):
         if handler in handlers:
             handlers.remove(handler)
-    _predictors.clear()
+    _rigs.clear()

@@ -94,6 +94,24 @@ def basis_matrix(mode: str, location, quaternion, euler, axis_angle, scale) -> n
     return m
 
 
+def affine_inverse(m: np.ndarray) -> np.ndarray:
+    """Inverses of (..., 4, 4) affine transforms in closed form: numpy's LAPACK inverse wakes
+    OpenBLAS's threads, which costs milliseconds a call on a busy machine, per frame."""
+    a = m[..., :3, :3]
+    cofactor = np.stack([np.cross(a[..., :, 1], a[..., :, 2]), np.cross(a[..., :, 2], a[..., :, 0]), np.cross(a[..., :, 0], a[..., :, 1])], axis=-2)
+    det = np.einsum("...i,...i->...", cofactor[..., 0, :], a[..., :, 0])
+    out = np.zeros_like(m)
+    out[..., :3, :3] = cofactor / det[..., None, None]
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b over stacks of 4x4 transforms (einsum: no BLAS for these small products either)."""
+    return np.einsum("...ij,...jk->...ik", a, b)
+
+
 class RigLink:
     """An imported armature tied to its rig stage's joints (the order the detail model knows them):
     bind transforms and parents from the stage, rest matrices from the armature as it is now."""
@@ -106,7 +124,8 @@ class RigLink:
         self.joints = joints
         self.parents = parents
         self.bind = np.asarray(bind, dtype=np.float64).reshape(-1, 4, 4)
-        self.bind_inverse = np.linalg.inv(self.bind)
+        bind_inverse = affine_inverse(self.bind)
+        self.parent_bind_inverse = np.array([bind_inverse[p] if p >= 0 else np.eye(4) for p in parents])
 
     def rest(self) -> np.ndarray:
         bones = self.armature.data.bones
@@ -115,9 +134,8 @@ class RigLink:
     def local_transforms(self, basis: np.ndarray) -> np.ndarray:
         """(J, 4, 4) local transforms of the joints from their bones' (J, 4, 4) basis matrices."""
         rest = self.rest()
-        own = rest @ basis @ np.linalg.inv(rest) @ self.bind
-        parent_bind_inverse = np.array([self.bind_inverse[p] if p >= 0 else np.eye(4) for p in self.parents])
-        return parent_bind_inverse @ own
+        own = compose(compose(compose(rest, basis), affine_inverse(rest)), self.bind)
+        return compose(self.parent_bind_inverse, own)
 
     def basis(self, pose_bones, channels: dict, frame: float | None) -> np.ndarray:
         """(J, 4, 4) basis matrices: `pose_bones`' channels (the pose now), with those the action
