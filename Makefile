@@ -87,7 +87,7 @@ fuzz:
 BENCHES := bench_io
 PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/blender_live.py bench/batch_throughput.py bench/detail_vs_gpy.py bench/rig_vs_dembones.py bench/stage_size.py
 
-bench: setup
+bench: setup blender-venv blender-extension
 	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done
 	@for s in $(PY_BENCHES); do echo "== $$s"; \
 	  CARGO_TARGET_DIR=$(abspath $(TARGET_DIR)) $(PY) $$s || exit $$?; done

@@ -26,6 +26,8 @@ import sys
 import bpy
 import numpy as np
 
+from evaluate_usd import stage_points  # this folder is the script's: sys.path[0]
+
 
 def install(extension: str) -> str:
     bpy.ops.extensions.package_install_files(filepath=extension, repo="user_default", enable_on_install=True)
@@ -90,18 +92,6 @@ def retime(armature, scene, factor: float, fps: float) -> None:
         fcurve.update()
     scene.render.fps, scene.render.fps_base = int(fps), 1.0
     scene.frame_end = int(math.floor(first + (scene.frame_end - first) * factor))
-
-
-def stage_points(body, root) -> np.ndarray:
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    evaluated = body.evaluated_get(depsgraph)
-    mesh = evaluated.to_mesh()
-    co = np.empty(3 * len(mesh.vertices), dtype=np.float64)
-    mesh.vertices.foreach_get("co", co)
-    evaluated.to_mesh_clear()
-    # Into the stage's own axes: undo the root's transform (the importer's Y-up to Z-up turn).
-    to_stage = np.asarray(root.matrix_world.inverted() @ evaluated.matrix_world, dtype=np.float64)
-    return co.reshape(-1, 3) @ to_stage[:3, :3].T + to_stage[:3, 3]
 
 
 def run_case(case: dict, stage: str) -> None:

@@ -16,6 +16,19 @@ import bpy
 import numpy as np
 
 
+def stage_points(body, root) -> np.ndarray:
+    """`body`'s evaluated mesh (V, 3) float64 in the stage's coordinates, as Blender draws it now."""
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = body.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    co = np.empty(3 * len(mesh.vertices), dtype=np.float64)
+    mesh.vertices.foreach_get("co", co)
+    evaluated.to_mesh_clear()
+    # Into the stage's own axes: undo the root's transform (the importer's Y-up to Z-up turn).
+    to_stage = np.asarray(root.matrix_world.inverted() @ evaluated.matrix_world, dtype=np.float64)
+    return co.reshape(-1, 3) @ to_stage[:3, :3].T + to_stage[:3, 3]
+
+
 def main(stage: str, out: str, frames: list[float]) -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.wm.usd_import(filepath=stage)
@@ -31,16 +44,7 @@ def main(stage: str, out: str, frames: list[float]) -> None:
     points, values = [], []
     for frame in frames:
         scene.frame_set(int(round(frame)))
-        depsgraph = bpy.context.evaluated_depsgraph_get()
-        evaluated = body.evaluated_get(depsgraph)
-        mesh = evaluated.to_mesh()
-        co = np.empty(3 * len(mesh.vertices), dtype=np.float64)
-        mesh.vertices.foreach_get("co", co)
-        evaluated.to_mesh_clear()
-        # Into the stage's own axes: undo the root's transform (the importer's Y-up to Z-up turn).
-        to_stage = np.asarray(root.matrix_world.inverted() @ evaluated.matrix_world, dtype=np.float64)
-        co = co.reshape(-1, 3) @ to_stage[:3, :3].T + to_stage[:3, 3]
-        points.append(co)
+        points.append(stage_points(body, root))
         values.append([k.value for k in keys])
     slider = np.asarray([[k.slider_min, k.slider_max] for k in keys], dtype=np.float64).reshape(-1, 2)
     np.savez(out, points=np.stack(points), frames=np.asarray(frames), shape_keys=np.asarray(values, dtype=np.float64), slider=slider)

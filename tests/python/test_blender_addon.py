@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, console_script, run
+from test_blender import blender_python  # noqa: F401 (the fixture)
 from test_flow import diagonal, ok, read_pc2
 
 SESSION = ROOT / "tests" / "blender" / "addon_session.py"
@@ -42,14 +43,6 @@ CASES = {
     # Twice as fast, at 24 frames a second: 20 frames of the 40.
     "retime": {"retime": {"factor": 0.5, "fps": 24.0}, "check_frames": [0, 1, 7, 13, 19]},
 }
-
-
-@pytest.fixture(scope="module")
-def blender_python() -> str:
-    python = os.environ.get("SKELCACHE_BLENDER_PYTHON") or str(ROOT / ".venv-blender" / "bin" / "python")
-    if not Path(python).exists():
-        pytest.fail(f"{python}: Blender's Python environment is missing (run `make blender-venv`, or set SKELCACHE_BLENDER_PYTHON)")
-    return python
 
 
 @pytest.fixture(scope="module")
