@@ -12,8 +12,8 @@ joint's parent to the joint made `factor` times longer, the joint's bone and its
 with it), "retime" {"factor", "fps"} (the action's keys scaled about its first frame, the scene's
 rate changed), "pose" {"joint", "axis", "degrees", "frame"} (the bone turned at that frame and
 not keyed; the case's frames are read without a frame change)}. Edits apply in the order move,
-rotate, retime, pose. Then `refusals`: an armature in rest position and a stage moved on disk
-(job's "moved_stage", "refusals": a JSON of the messages).
+rotate, retime, pose. Then `refusals`: a pose edit undone (at job's "undo_frame"), an armature in
+rest position and a stage moved on disk (job's "moved_stage"; "refusals": a JSON of what was seen).
 
 Each case's npz: `frames`, `weights` (frames, shapes 1..k) the live shape-key values, `confidence`,
 `points` (frames, vertices, 3) Blender's evaluated mesh in the stage's coordinates, `report`s."""
@@ -139,7 +139,8 @@ def run_case(case: dict, stage: str) -> None:
 
 
 def refusals(job: dict) -> None:
-    """What the add-on says to an armature left in rest position and to a stage moved on disk."""
+    """Undo of a pose edit, and what the add-on says to an armature left in rest position and to a
+    stage moved on disk."""
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.skelcache.import_rig(filepath=job["moved_stage"])
     armature = next(o for o in bpy.data.objects if o.type == "ARMATURE")
@@ -154,6 +155,23 @@ def refusals(job: dict) -> None:
         except RuntimeError as e:
             messages[key] = str(e)
 
+    # Undo: a pose edit taken back takes its detail back with it.
+    armature.skelcache_live = True
+    scene = bpy.context.scene
+    scene.frame_set(job["undo_frame"])
+    bpy.ops.ed.undo_push(message="before the edit")
+    rotate_bone(armature, "l_knee", "X", 30.0)
+    bpy.context.view_layer.update()
+    bpy.ops.ed.undo_push(message="the edit")
+    body = armature["skelcache_mesh"]
+    names = list(body["skelcache_model"]["shapes"])
+    messages["edited"] = [body.data.shape_keys.key_blocks[n].value for n in names]
+    bpy.ops.ed.undo()
+    armature = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    body = armature["skelcache_mesh"]
+    messages["undone"] = [body.data.shape_keys.key_blocks[n].value for n in names]
+    armature.skelcache_live = False
+    bpy.context.view_layer.objects.active = armature
     armature.data.pose_position = "REST"
     refused("rest", bpy.ops.skelcache.write_layer, filepath=os.path.join(folder, "rest.usda"))
     armature.data.pose_position = "POSE"
@@ -164,6 +182,7 @@ def refusals(job: dict) -> None:
     bpy.context.scene.frame_set(3)
     live = __import__("bl_ext.user_default.skelcache.live", fromlist=["live"])
     messages["live_after_move"] = live.last_prediction[armature.name].get("confidence")
+    messages["live_error"] = live.last_prediction[armature.name].get("error")
     messages["files"] = sorted(os.listdir(folder))
     json.dump(messages, open(job["refusals"], "w"))
 

@@ -45,6 +45,9 @@ CASES = {
 }
 
 
+UNDO_FRAME = 12
+
+
 @pytest.fixture(scope="module")
 def extension() -> Path:
     zip_path = Path(os.environ.get("SKELCACHE_BLENDER_EXTENSION") or ROOT / "target" / "blender" / "skelcache-blender.zip")
@@ -160,7 +163,7 @@ def session(small_rig, blender_python, extension, tmp_path_factory):
     shutil.copy(small_rig, moved)
     job = folder / "job.json"
     job.write_text(json.dumps({"extension": str(extension), "command": console_script()[0], "stage": str(rig), "cases": cases,
-                               "moved_stage": str(moved), "refusals": str(folder / "refusals.json")}))
+                               "moved_stage": str(moved), "refusals": str(folder / "refusals.json"), "undo_frame": UNDO_FRAME}))
     # Blender's user resources (where the extension installs) in the test's own folder.
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(folder / "blender_user"))
     result = subprocess.run([blender_python, str(SESSION), str(job)], capture_output=True, text=True, timeout=600, env=env)
@@ -221,4 +224,19 @@ def test_an_armature_in_rest_position_and_a_moved_stage_are_refused_with_the_way
     assert messages["moved"] and moved in messages["moved"] and "not there" in messages["moved"], messages
     # Nothing was written by either, and live detail, whose model the blend file holds, goes on.
     assert messages["files"] == ["rig.usda.moved"], messages["files"]
-    assert messages["live_after_move"] is not None and 0.0 <= messages["live_after_move"] <= 1.0
+    # (the unedited motion: the training motion itself, confidence near 1)
+    assert messages["live_after_move"] is not None and messages["live_after_move"] > 0.9, messages["live_error"]
+
+
+def test_undoing_a_pose_edit_takes_its_live_detail_back(session, small_rig):
+    from pxr import Usd
+
+    folder, _, _ = session
+    seen = json.loads((folder / "refusals.json").read_text())
+    stage = Usd.Stage.Open(str(small_rig))
+    _, anim = skelanimation(stage)
+    # The rig's own weights at that frame: the model's prediction for the unedited motion.
+    authored = np.asarray(anim.GetBlendShapeWeightsAttr().Get(UNDO_FRAME), dtype=np.float64)[1:]
+    edited, undone = np.asarray(seen["edited"]), np.asarray(seen["undone"])
+    assert np.abs(edited - authored).max() > 100 * WEIGHT_TOLERANCE, "the pose edit left the detail as it was"
+    assert np.abs(undone - authored).max() < WEIGHT_TOLERANCE, f"after undo the detail is {np.abs(undone - authored).max():.2e} from the unedited pose's"

@@ -108,7 +108,7 @@ def layer_text(armature, scene, layer_path: Path, progress=None) -> str:
     _, channels = action_of(armature)
     translations, rotations, scales = [], [], []
     for i, frame in enumerate(frames):
-        t, r, s = decompose(link.local_transforms(link.basis(armature.pose.bones, channels, frame)))
+        t, r, s = decompose(link.local_transforms(armature, link.basis(armature.pose.bones, channels, frame)))
         translations.append(t)
         rotations.append(r)
         scales.append(s)

@@ -31,7 +31,8 @@ _updating = False
 
 def rig_link(armature) -> RigLink:
     info = armature["skelcache"]
-    return RigLink(armature, list(info["joints"]), list(info["parents"]), np.asarray(info["bind"], dtype=np.float64))
+    # Copied out (np.array of a list): numpy would share an ID property's memory, which an undo frees.
+    return RigLink(armature, list(info["joints"]), list(info["parents"]), np.array(list(info["bind"]), dtype=np.float64))
 
 
 def detail_mesh(armature):
@@ -75,7 +76,7 @@ def joint_history(armature, link: RigLink, history: int, frame: int, pose_bones,
     whose pose the action gives), else the pose as it is (an edit, keyed or not); the rest pose
     when the armature shows it."""
     if armature.data.pose_position == "REST":
-        rest = link.local_transforms(np.tile(np.eye(4), (len(link.joints), 1, 1)))
+        rest = link.local_transforms(armature, np.tile(np.eye(4), (len(link.joints), 1, 1)))
         return np.stack([rest] * history)
     action, channels = action_of(armature)
     first = action_frames(action)[0] if action is not None else None
@@ -83,7 +84,7 @@ def joint_history(armature, link: RigLink, history: int, frame: int, pose_bones,
     for h in range(history):
         f = frame - h if first is None else max(frame - h, first)
         pose_now = f == frame and not (from_action and action is not None)
-        frames.append(link.local_transforms(link.basis(pose_bones, channels, None if pose_now else f)))
+        frames.append(link.local_transforms(armature, link.basis(pose_bones, channels, None if pose_now else f)))
     return np.stack(frames)
 
 

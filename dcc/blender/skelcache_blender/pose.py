@@ -113,27 +113,27 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class RigLink:
-    """An imported armature tied to its rig stage's joints (the order the detail model knows them):
-    bind transforms and parents from the stage, rest matrices from the armature as it is now."""
+    """A rig stage's joints (in the order the detail model knows them) tied to an imported
+    armature's bones: bind transforms and parents from the stage, rest matrices from the armature
+    as it is now. It keeps no reference to the armature, which an undo replaces."""
 
     def __init__(self, armature, joints: list[str], parents: list[int], bind: np.ndarray):
         missing = [j for j in joints if j not in armature.pose.bones]
         if missing:
             raise ValueError(f"{armature.name}: the rig's joints {', '.join(missing[:5])} are not bones of the armature (renamed or deleted?)")
-        self.armature = armature
         self.joints = joints
         self.parents = parents
-        self.bind = np.asarray(bind, dtype=np.float64).reshape(-1, 4, 4)
+        self.bind = np.array(bind, dtype=np.float64).reshape(-1, 4, 4)
         bind_inverse = affine_inverse(self.bind)
         self.parent_bind_inverse = np.array([bind_inverse[p] if p >= 0 else np.eye(4) for p in parents])
 
-    def rest(self) -> np.ndarray:
-        bones = self.armature.data.bones
+    def rest(self, armature) -> np.ndarray:
+        bones = armature.data.bones
         return np.array([np.array(bones[j].matrix_local, dtype=np.float64) for j in self.joints])
 
-    def local_transforms(self, basis: np.ndarray) -> np.ndarray:
+    def local_transforms(self, armature, basis: np.ndarray) -> np.ndarray:
         """(J, 4, 4) local transforms of the joints from their bones' (J, 4, 4) basis matrices."""
-        rest = self.rest()
+        rest = self.rest(armature)
         own = compose(compose(compose(rest, basis), affine_inverse(rest)), self.bind)
         return compose(self.parent_bind_inverse, own)
 
