@@ -240,3 +240,32 @@ def test_undoing_a_pose_edit_takes_its_live_detail_back(session, small_rig):
     edited, undone = np.asarray(seen["edited"]), np.asarray(seen["undone"])
     assert np.abs(edited - authored).max() > 100 * WEIGHT_TOLERANCE, "the pose edit left the detail as it was"
     assert np.abs(undone - authored).max() < WEIGHT_TOLERANCE, f"after undo the detail is {np.abs(undone - authored).max():.2e} from the unedited pose's"
+
+
+def test_export_model_gives_the_stage_s_payload_and_rig_and_refuses_what_it_cannot_give(small_rig, tmp_path):
+    from pxr import Usd, UsdSkel
+
+    cli = console_script()
+    out = tmp_path / "model.skdetail"
+    report = json.loads(ok(run(cli, "--quiet", "export-model", str(small_rig), "-o", str(out), "--json")).stdout)
+    stage = Usd.Stage.Open(str(small_rig))
+    model = next(p for p in stage.Traverse() if p.GetTypeName() == "SkelcacheDetailModel")
+    assert out.read_bytes() == bytes(model.GetAttribute("skelcache:payload").Get())
+    skeleton, _ = skelanimation(stage)
+    query = UsdSkel.Cache().GetSkelQuery(skeleton)
+    assert report["joint_names"] == [str(j).rsplit("/", 1)[-1] for j in query.GetJointOrder()]
+    assert report["parents"] == list(query.GetTopology().GetParentIndices())
+    bind = np.transpose(np.asarray(skeleton.GetBindTransformsAttr().Get(), dtype=np.float64), (0, 2, 1))
+    assert np.array_equal(np.asarray(report["bind_transforms"]), bind)
+    mesh = next(p for p in stage.Traverse() if p.GetTypeName() == "Mesh")
+    assert report["mesh_path"] == str(mesh.GetPath())
+    assert report["blend_shape_names"] == [str(t).rsplit("/", 1)[-1] for t in UsdSkel.BindingAPI(mesh).GetBlendShapeTargetsRel().GetTargets()]
+    assert (report["start_frame"], report["end_frame"], report["fps"]) == (stage.GetStartTimeCode(), stage.GetEndTimeCode(), stage.GetTimeCodesPerSecond())
+    # The stage itself as the output, and a stage without a rig: refused, one line, nothing written.
+    refused = run(cli, "export-model", str(small_rig), "-o", str(small_rig))
+    assert refused.returncode == 1 and "input" in refused.stderr and "Traceback" not in refused.stderr
+    cache = tmp_path / "cache.usda"
+    ok(run(cli, "--quiet", "bake", str(small_rig), "-o", str(cache)))
+    refused = run(cli, "export-model", str(cache), "-o", str(tmp_path / "none.skdetail"))
+    assert refused.returncode == 1 and str(cache) in refused.stderr and "SkelRoot" in refused.stderr, refused.stderr
+    assert not (tmp_path / "none.skdetail").exists()

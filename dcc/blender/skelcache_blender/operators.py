@@ -48,6 +48,10 @@ def import_rig(context, stage: Path):
     missing = [n for n in names if n not in blocks]
     if missing:
         raise ValueError(f"{stage}: {mesh.name} has no shape keys {', '.join(missing[:3])} of the detail blend shapes")
+    # Blender clamps a shape key to its slider (0..1 by default), `bake` does not: an edit the model
+    # extrapolates shows as it bakes.
+    for name in names[1:]:
+        blocks[name].slider_min, blocks[name].slider_max = -10.0, 10.0
     armature["skelcache"] = {
         "joints": report["joint_names"],
         "parents": report["parents"],
