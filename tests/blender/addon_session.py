@@ -4,7 +4,8 @@ rig stage with it and edits the animation as an artist would, then records what 
     python addon_session.py JOB.json
 
 JOB.json: {"extension": zip, "command": the skelcache console script, "stage": rig stage,
-"user": a folder for Blender's user resources, "cases": [case, ...]}; a case: {"name", "out" (npz),
+"cases": [case, ...], ...} (run it with BLENDER_USER_RESOURCES set to a folder of the test's: the
+extension installs there); a case: {"name", "out" (npz),
 "layer" (.usda), "baked" (point cache), "check_frames", and edits: "rotate" {"joint", "axis",
 "degrees", "frames": [a, b]} (a rotation about the joint's head in armature space, keyed on every
 frame a..b, as R in pose mode does it), "move" {"joint", "factor"} (edit mode: the bone from the
@@ -139,13 +140,12 @@ def run_case(case: dict, stage: str) -> None:
 
 
 def refusals(job: dict) -> None:
-    """Undo of a pose edit, and what the add-on says to an armature left in rest position and to a
+    """Undo of a pose edit, the blend file saved and opened again, and what the add-on says to an armature left in rest position and to a
     stage moved on disk."""
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.skelcache.import_rig(filepath=job["moved_stage"])
     armature = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     bpy.context.view_layer.objects.active = armature
-    folder = os.path.dirname(job["moved_stage"])
     messages = {}
 
     def refused(key, operator, **kwargs):
@@ -170,6 +170,16 @@ def refusals(job: dict) -> None:
     armature = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     body = armature["skelcache_mesh"]
     messages["undone"] = [body.data.shape_keys.key_blocks[n].value for n in names]
+    # Saved and opened again: the blend file holds the model, live detail picks up where it was.
+    folder = os.path.dirname(job["moved_stage"])
+    blend = os.path.join(os.path.dirname(folder), "saved.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    bpy.context.scene.frame_set(job["undo_frame"] + 1)
+    bpy.context.scene.frame_set(job["undo_frame"])
+    armature = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    body = armature["skelcache_mesh"]
+    messages["reopened"] = [body.data.shape_keys.key_blocks[n].value for n in names]
     armature.skelcache_live = False
     bpy.context.view_layer.objects.active = armature
     armature.data.pose_position = "REST"

@@ -228,7 +228,7 @@ def test_an_armature_in_rest_position_and_a_moved_stage_are_refused_with_the_way
     assert messages["live_after_move"] is not None and messages["live_after_move"] > 0.9, messages["live_error"]
 
 
-def test_undoing_a_pose_edit_takes_its_live_detail_back(session, small_rig):
+def test_undoing_a_pose_edit_takes_its_live_detail_back_and_the_blend_file_keeps_the_model(session, small_rig):
     from pxr import Usd
 
     folder, _, _ = session
@@ -240,6 +240,9 @@ def test_undoing_a_pose_edit_takes_its_live_detail_back(session, small_rig):
     edited, undone = np.asarray(seen["edited"]), np.asarray(seen["undone"])
     assert np.abs(edited - authored).max() > 100 * WEIGHT_TOLERANCE, "the pose edit left the detail as it was"
     assert np.abs(undone - authored).max() < WEIGHT_TOLERANCE, f"after undo the detail is {np.abs(undone - authored).max():.2e} from the unedited pose's"
+    # Saved and opened again, the blend file predicts the same (the model is in it).
+    reopened = np.asarray(seen["reopened"])
+    assert np.abs(reopened - authored).max() < WEIGHT_TOLERANCE, f"after reopening the detail is {np.abs(reopened - authored).max():.2e} away"
 
 
 def test_export_model_gives_the_stage_s_payload_and_rig_and_refuses_what_it_cannot_give(small_rig, tmp_path):
