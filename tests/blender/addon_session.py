@@ -95,6 +95,40 @@ def retime(armature, scene, factor: float, fps: float) -> None:
     scene.frame_end = int(math.floor(first + (scene.frame_end - first) * factor))
 
 
+class TextLayout:
+    """A stand-in for Blender's UILayout, which exists only with a window: what a panel's draw()
+    puts in it, as lines of text."""
+
+    def __init__(self, lines=None):
+        self.lines = [] if lines is None else lines
+
+    def column(self, **_):
+        return self
+
+    def row(self, **_):
+        return self
+
+    def label(self, text="", icon="NONE"):
+        self.lines.append(f"{icon}: {text}" if icon != "NONE" else text)
+
+    def prop(self, data, name, text=None, **_):
+        self.lines.append(f"[{text or name}: {getattr(data, name)}]")
+
+    def operator(self, idname, **_):
+        self.lines.append(f"<{idname}>")
+
+
+def panel_text(armature) -> list:
+    from types import SimpleNamespace
+
+    panel = next(c for c in bpy.types.Panel.__subclasses__() if c.__name__ == "SKELCACHE_PT_armature")
+    bpy.context.view_layer.objects.active = armature
+    layout = TextLayout()
+    if panel.poll(bpy.context):
+        panel.draw(SimpleNamespace(layout=layout), bpy.context)
+    return layout.lines
+
+
 def run_case(case: dict, stage: str) -> None:
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -133,6 +167,7 @@ def run_case(case: dict, stage: str) -> None:
         weights.append([blocks[n].value for n in names])
         confidence.append(live.last_prediction[armature.name]["confidence"])
         points.append(stage_points(body, root))
+    record["panel"] = panel_text(armature)
     result = bpy.ops.skelcache.bake(layer_path=case["layer"], filepath=case["baked"])
     assert "FINISHED" in result, result
     np.savez(case["out"], frames=np.asarray(case["check_frames"]), weights=np.asarray(weights, dtype=np.float64),

@@ -39,7 +39,7 @@ CASES = {
     # The upper arm (shoulder to elbow) 1.3 times longer, the forearm turned 40 degrees over 5-20.
     "bone_length": {"move": {"joint": "l_elbow", "factor": 1.3},
                     "rotate": {"joint": "l_elbow", "axis": "Z", "degrees": 40.0, "frames": [5, 20]},
-                    "check_frames": [0, 4, 5, 12, 20, 21, 33]},
+                    "check_frames": [0, 4, 33, 21, 5, 20, 12]},
     # Twice as fast, at 24 frames a second: 20 frames of the 40.
     "retime": {"retime": {"factor": 0.5, "fps": 24.0}, "check_frames": [0, 1, 7, 13, 19]},
 }
@@ -214,6 +214,13 @@ def test_live_detail_and_bake_back_equal_the_command_line_on_the_same_edit(name,
     low = {int(round(f["frame"])) for f in report["low_confidence"]}
     warned = {f for f, c in zip(frames, blender["confidence"]) if c < 0.5}
     assert warned == low & set(frames), f"{name}: the panel warns on frames {sorted(warned)}, the bake on {sorted(low & set(frames))}"
+    # The panel as drawn at the last frame read: the toggle, that frame's confidence, the warning
+    # when it is low, the two operators.
+    panel = [str(line) for line in blender["panel"]]
+    last, confidence = frames[-1], blender["confidence"][-1]
+    assert "[Live Detail: True]" in panel and f"Confidence at frame {last}: {confidence:.2f}" in panel, panel
+    assert any("leaves the training motion" in line for line in panel) == (confidence < 0.5), panel
+    assert "<skelcache.write_layer>" in panel and "<skelcache.bake>" in panel, panel
 
 
 def test_an_armature_in_rest_position_and_a_moved_stage_are_refused_with_the_way_out(session):
