@@ -239,7 +239,8 @@ def main(job_path: str) -> None:
     bpy.context.preferences.addons[package].preferences.command = job["command"]
     for case in job["cases"]:
         run_case(case, job["stage"])
-    refusals(job)
+    if "moved_stage" in job:
+        refusals(job)
 
 
 if __name__ == "__main__":

@@ -147,28 +147,32 @@ def write_pxr_edit(rig: Path, out: Path, case: dict, delta=None) -> None:
     root.Save()
 
 
+def blender_session(blender_python: str, extension: Path, folder: Path, rig: Path, cases: dict, **job) -> dict:
+    """Runs the cases in Blender (tests/blender/addon_session.py); returns them with their files."""
+    cases = [dict(case, name=name, out=str(folder / f"{name}.npz"), layer=str(folder / f"{name}_blender.usda"),
+                  baked=str(folder / f"{name}_blender.pc2")) for name, case in cases.items()]
+    path = folder / "job.json"
+    path.write_text(json.dumps({"extension": str(extension), "command": console_script()[0], "stage": str(rig), "cases": cases, **job}))
+    # Blender's user resources (where the extension installs) in the test's own folder.
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(folder / "blender_user"))
+    result = subprocess.run([blender_python, str(SESSION), str(path)], capture_output=True, text=True, timeout=600, env=env)
+    assert result.returncode == 0, (result.stdout + result.stderr)[-4000:]
+    return {c["name"]: c for c in cases}
+
+
 @pytest.fixture(scope="module")
 def session(small_rig, blender_python, extension, tmp_path_factory):
     """Blender's side of every case, run once: its npz (live weights, evaluated mesh), its layer and
-    its bake, per case."""
+    its bake, per case; then the refusals, undo and a saved blend file."""
     folder = tmp_path_factory.mktemp("blender_addon")
     rig = folder / "rig.usda"
     shutil.copy(small_rig, rig)
-    cases = []
-    for name, case in CASES.items():
-        cases.append(dict(case, name=name, out=str(folder / f"{name}.npz"), layer=str(folder / f"{name}_blender.usda"),
-                          baked=str(folder / f"{name}_blender.pc2")))
     moved = folder / "moved" / "rig.usda"
     moved.parent.mkdir()
     shutil.copy(small_rig, moved)
-    job = folder / "job.json"
-    job.write_text(json.dumps({"extension": str(extension), "command": console_script()[0], "stage": str(rig), "cases": cases,
-                               "moved_stage": str(moved), "refusals": str(folder / "refusals.json"), "undo_frame": UNDO_FRAME}))
-    # Blender's user resources (where the extension installs) in the test's own folder.
-    env = dict(os.environ, BLENDER_USER_RESOURCES=str(folder / "blender_user"))
-    result = subprocess.run([blender_python, str(SESSION), str(job)], capture_output=True, text=True, timeout=600, env=env)
-    assert result.returncode == 0, (result.stdout + result.stderr)[-4000:]
-    return folder, rig, {c["name"]: c for c in cases}
+    cases = blender_session(blender_python, extension, folder, rig, CASES, moved_stage=str(moved),
+                            refusals=str(folder / "refusals.json"), undo_frame=UNDO_FRAME)
+    return folder, rig, cases
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -279,3 +283,38 @@ def test_export_model_gives_the_stage_s_payload_and_rig_and_refuses_what_it_cann
     refused = run(cli, "export-model", str(cache), "-o", str(tmp_path / "none.skdetail"))
     assert refused.returncode == 1 and str(cache) in refused.stderr and "SkelRoot" in refused.stderr, refused.stderr
     assert not (tmp_path / "none.skdetail").exists()
+
+
+# CesiumMan with its own skeleton: bind transforms with rotations, which the importer turns into
+# bones of other frames. Blender holds the imported motion as float32 channels of those bones, a
+# rounding of its own that this sharp model (0.0005 % hybrid error) feels: live and resolve agree
+# to about 3e-5 here, against 6e-8 on the built-in character, whose binds are translations.
+CESIUM_WEIGHT_TOLERANCE = 1e-4
+
+
+def test_a_rig_with_rotated_bind_transforms_shows_its_bake_live(blender_python, extension, tmp_path):
+    from conftest import DATA
+
+    cli = console_script()
+    rig = tmp_path / "cesium.usdc"
+    gltf = DATA / "gltf" / "CesiumMan.gltf"
+    ok(run(cli, "--quiet", "convert", str(gltf), "--skeleton", str(gltf), "-o", str(rig)))
+    frames = [0, 1, 17, 30, 48]
+    case = blender_session(blender_python, extension, tmp_path, rig, {"unedited": {"check_frames": frames}})["unedited"]
+    blender = dict(np.load(case["out"]))
+    weights_layer, baked = tmp_path / "weights.usda", tmp_path / "baked.pc2"
+    ok(run(cli, "--quiet", "resolve", str(rig), "-o", str(weights_layer)))
+    ok(run(cli, "--quiet", "bake", str(rig), "-o", str(baked)))
+    from pxr import Usd
+
+    resolved = Usd.Stage.Open(str(weights_layer))
+    _, anim = skelanimation(resolved)
+    expected = np.array([np.asarray(anim.GetBlendShapeWeightsAttr().Get(f), dtype=np.float64)[1:] for f in frames])
+    apart = np.abs(blender["weights"] - expected).max()
+    assert apart < CESIUM_WEIGHT_TOLERANCE, f"CesiumMan: live weights {apart:.2e} away from skelcache resolve"
+    ours, theirs = read_pc2(baked), read_pc2(Path(case["baked"]))
+    diag = diagonal(ours)
+    error = np.abs(blender["points"] - ours[frames]).max() / diag
+    assert error < POINT_TOLERANCE, f"CesiumMan: Blender's mesh is {error:.2e} of the diagonal away from skelcache bake"
+    back = np.abs(theirs - ours).max() / diag
+    assert back < POINT_TOLERANCE, f"CesiumMan: the bake-back is {back:.2e} of the diagonal away from the rig's bake"
