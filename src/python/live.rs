@@ -68,7 +68,7 @@ impl DetailPredictor {
             if shape != [history, joints, 4, 4] {
                 return Err(Error::invalid(&self.source, format!("joint_local must have shape ({history}, {joints}, 4, 4), got {shape:?}")));
             }
-            Ok(flat.chunks_exact(16 * joints).map(|frame| frame.chunks_exact(16).map(|m| Transform::from_row_slice(m)).collect()).collect::<Vec<Vec<Transform>>>())
+            Ok(flat.chunks_exact(16 * joints).map(|frame| frame.chunks_exact(16).map(Transform::from_row_slice).collect()).collect::<Vec<Vec<Transform>>>())
         })
         .map_err(to_py_err)?;
         let prediction = py.detach(|| guarded(|| self.inner.predict(&local))).map_err(to_py_err)?;
