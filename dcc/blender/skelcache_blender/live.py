@@ -22,7 +22,7 @@ from .pose import RigLink, action_frames, action_of
 LOW_CONFIDENCE = 0.5
 
 # What an armature's live update needs, parsed once (the model's GP, the joints, the shape-key
-# order), by armature: rebuilt when the mesh's model or shape keys change.
+# order), by the armature's session id.
 _rigs: dict = {}
 # The last prediction per armature name: frame, confidence (shown by the panel).
 last_prediction: dict = {}
@@ -59,15 +59,15 @@ class LiveRig:
             raise ValueError(f"{mesh.name}: the detail shape keys {', '.join(missing[:3])} are gone (import the rig again)")
         self.mean = index[names[0]]
         self.shapes = np.array([index[n] for n in names[1:]])
-        self.key_count = len(blocks)
 
 
 def live_rig(armature, mesh) -> LiveRig:
-    key = (armature.session_uid, mesh.session_uid, mesh.get("skelcache_model_id"), len(mesh.data.shape_keys.key_blocks) if mesh.data.shape_keys else 0)
-    if key not in _rigs:
-        _rigs.clear()  # an artist's scene holds a rig or two: keep the one in use
-        _rigs[key] = LiveRig(armature, mesh)
-    return _rigs[key]
+    """The armature's LiveRig, parsed again when its mesh, model or shape keys changed."""
+    key = (mesh.session_uid, mesh.get("skelcache_model_id"), len(mesh.data.shape_keys.key_blocks) if mesh.data.shape_keys else 0)
+    known = _rigs.get(armature.session_uid)
+    if known is None or known[0] != key:
+        known = _rigs[armature.session_uid] = (key, LiveRig(armature, mesh))
+    return known[1]
 
 
 def joint_history(armature, link: RigLink, history: int, frame: int, pose_bones, from_action: bool) -> np.ndarray:
