@@ -154,6 +154,7 @@ class SKELCACHE_OT_bake(bpy.types.Operator):
     _process = None
     _timer = None
     _started = 0.0
+    _what = "the edit"
 
     @classmethod
     def poll(cls, context):
@@ -164,6 +165,7 @@ class SKELCACHE_OT_bake(bpy.types.Operator):
         layer_path = bpy.path.abspath(self.layer_path or _default_path(armature, "_edit.usda"))
         output = bpy.path.abspath(self.filepath or _default_path(armature, "_baked.usdc"))
         written = layer.write_edit_layer(armature, context.scene, layer_path)
+        self._what = f"{len(layer.edit_frames(armature, context.scene)[0])} frames of the edit into {Path(output).name}"
         self.report({"INFO"}, f"wrote {written}; baking {output}")
         return command.start("bake", str(written), "-o", output)
 
@@ -194,19 +196,17 @@ class SKELCACHE_OT_bake(bpy.types.Operator):
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.25, window=context.window)
         wm.modal_handler_add(self)
-        wm.progress_begin(0, 1)
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         elapsed = time.monotonic() - self._started
-        context.workspace.status_text_set(f"skelcache: baking the edit ({elapsed:.0f} s)")
+        context.workspace.status_text_set(f"skelcache: baking {self._what} ({elapsed:.0f} s)")
         if self._process.poll() is None:
             return {"RUNNING_MODAL"}
         wm = context.window_manager
         wm.event_timer_remove(self._timer)
-        wm.progress_end()
         context.workspace.status_text_set(None)
         try:
             self._finished(context, command.finish(self._process))
