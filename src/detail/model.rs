@@ -15,6 +15,7 @@ use crate::detail::shapes::ShapeBasis;
 use crate::detail::residuals::{apply_offsets, check_rig, residual_matrix, ResidualSpace};
 use crate::detail::sgplvm::{Sgplvm, SgplvmOptions};
 use crate::error::{Error, Result};
+use crate::progress::phase;
 use crate::model::{check_frames, MeshAnimation, Rig};
 use crate::rig::weights::dominant_bone;
 
@@ -212,6 +213,7 @@ fn rows(y: &Mat<f64>, pick: &[usize]) -> Mat<f64> {
 /// One candidate's held-out residual error on one validation split, per region of the basis:
 /// with the first k components of region r kept, the squared error summed over the test frames
 /// is `base[r] - gains[r][..k].sum()`.
+#[derive(Clone)]
 struct SplitErrors {
     base: Vec<f64>,
     gains: Vec<Vec<f64>>,
@@ -323,23 +325,45 @@ fn split_data(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], held: &[boo
     let (d, basis) = (y.ncols(), &pca.basis);
     // A component is zero outside its region: project over the region's values only.
     let columns: Vec<Vec<usize>> = regions.iter().map(|r| r.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect()).collect();
+    // Region by region, as one matrix product each (test rows x region values x its components).
     let mut base = vec![0.0; regions.len()];
-    let truth = test
-        .iter()
-        .map(|&i| {
-            for (r, cols) in columns.iter().enumerate() {
-                base[r] += cols.iter().map(|&j| (y[(i, j)] - basis.mean[j]).powi(2)).sum::<f64>();
+    let mut truth = vec![vec![0.0; pca.component_regions.len()]; test.len()];
+    for (r, cols) in columns.iter().enumerate() {
+        let centred = Mat::from_fn(test.len(), cols.len(), |t, j| y[(test[t], cols[j])] - basis.mean[cols[j]]);
+        base[r] = centred.squared_norm_l2();
+        let own: Vec<usize> = (0..pca.component_regions.len()).filter(|&k| pca.component_regions[k] == r).collect();
+        if own.is_empty() {
+            continue;
+        }
+        let components = Mat::from_fn(cols.len(), own.len(), |j, c| basis.components[own[c] * d + cols[j]] as f64);
+        let coefficients = &centred * &components;
+        for (t, row) in truth.iter_mut().enumerate() {
+            for (c, &k) in own.iter().enumerate() {
+                row[k] = coefficients[(t, c)];
             }
-            pca.component_regions
-                .iter()
-                .enumerate()
-                .map(|(k, &r)| columns[r].iter().map(|&j| basis.components[k * d + j] as f64 * (y[(i, j)] - basis.mean[j])).sum())
-                .collect()
-        })
-        .collect();
+        }
+    }
     let mut seen = vec![0; regions.len()];
     let slot = pca.component_regions.iter().map(|&r| { seen[r] += 1; seen[r] - 1 }).collect();
     Ok(Split { train_frames: train.iter().map(|&i| frames[i]).collect(), pca, z_train, z_test, truth, base, slot, count: test.len() * d / 3 })
+}
+
+/// The held-out gains of `kind` trained on one split (None when it cannot be trained there).
+fn split_errors(kind: ModelKind, split: &Split, p: usize, region_count: usize, options: &DetailOptions) -> Option<SplitErrors> {
+    let regressor = Regressor::train(kind, &split.z_train, p, &split.pca, &split.train_frames, options).ok()?;
+    let predicted: Vec<Vec<f64>> = regressor.predict_all(&split.z_test, p).into_iter().map(|(c, _)| c).collect();
+    // With an orthonormal basis, keeping component k lowers the squared error of a row by
+    // 2 a_k c_k - c_k^2 (a: the row's true coefficient, c: the predicted one).
+    let mut errors = SplitErrors { base: split.base.clone(), gains: vec![Vec::new(); region_count], count: split.count };
+    for &r in &split.pca.component_regions {
+        errors.gains[r].push(0.0);
+    }
+    for (a, c) in split.truth.iter().zip(&predicted) {
+        for (k, (&r, &s)) in split.pca.component_regions.iter().zip(&split.slot).enumerate() {
+            errors.gains[r][s] += 2.0 * a[k] * c[k] - c[k] * c[k];
+        }
+    }
+    Some(errors)
 }
 
 /// Trains each of `kinds` on part of the training frames and measures it on the rest, over two
@@ -349,31 +373,21 @@ fn validate_candidates(y: &Mat<f64>, raw: &[f64], p: usize, frames: &[usize], ki
     let n = frames.len();
     let every5: Vec<bool> = (0..n).map(|i| i % 5 == 4).collect();
     let last: Vec<bool> = (0..n).map(|i| i >= n - (n / 5).max(1)).collect();
-    let splits = [split_data(y, raw, p, frames, &every5, regions, caps)?, split_data(y, raw, p, frames, &last, regions, caps)?];
+    let splits = phase("validation splits", || -> Result<_> {
+        Ok([split_data(y, raw, p, frames, &every5, regions, caps)?, split_data(y, raw, p, frames, &last, regions, caps)?])
+    })?;
+    // Every (candidate, split) training at once: each is a chain of small dense solves that one
+    // core runs about as fast as two, so side by side they take the longest one's time.
+    let jobs: Vec<(usize, usize)> = (0..kinds.len()).flat_map(|k| (0..splits.len()).map(move |s| (k, s))).collect();
+    let trained: Vec<Option<SplitErrors>> = phase("detail candidates", || {
+        jobs.par_iter().map(|&(k, s)| split_errors(kinds[k], &splits[s], p, regions.len(), options)).collect()
+    });
     let mut out = Vec::new();
-    for &kind in kinds {
-        let mut candidate = Candidate { kind, splits: Vec::new() };
-        for split in &splits {
-            // A candidate that cannot be trained on this split (a covariance that is not positive
-            // definite, say) is out of the running rather than a failure of the validation.
-            let Ok(regressor) = Regressor::train(kind, &split.z_train, p, &split.pca, &split.train_frames, options) else {
-                candidate.splits.clear();
-                break;
-            };
-            let predicted: Vec<Vec<f64>> = regressor.predict_all(&split.z_test, p).into_iter().map(|(c, _)| c).collect();
-            // With an orthonormal basis, keeping component k lowers the squared error of a row by
-            // 2 a_k c_k - c_k^2 (a: the row's true coefficient, c: the predicted one).
-            let mut errors = SplitErrors { base: split.base.clone(), gains: vec![Vec::new(); regions.len()], count: split.count };
-            for &r in &split.pca.component_regions {
-                errors.gains[r].push(0.0);
-            }
-            for (a, c) in split.truth.iter().zip(&predicted) {
-                for (k, (&r, &s)) in split.pca.component_regions.iter().zip(&split.slot).enumerate() {
-                    errors.gains[r][s] += 2.0 * a[k] * c[k] - c[k] * c[k];
-                }
-            }
-            candidate.splits.push(errors);
-        }
+    for (k, &kind) in kinds.iter().enumerate() {
+        // A candidate that cannot be trained on a split (a covariance that is not positive
+        // definite, say) is out of the running rather than a failure of the validation.
+        let errors: Option<Vec<SplitErrors>> = jobs.iter().zip(&trained).filter(|((job_kind, _), _)| *job_kind == k).map(|(_, e)| e.clone()).collect();
+        let mut candidate = Candidate { kind, splits: errors.unwrap_or_default() };
         // A region may keep fewer components on one split than on the other: there, the missing
         // ones change nothing.
         for r in 0..regions.len() {
@@ -396,9 +410,9 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
             format!("{} training frames; the {} detail model needs at least {minimum}", frames.len(), options.model.name()),
         ));
     }
-    let y = residual_matrix(animation, rig, frames, options.space)?;
+    let y = phase("residuals", || residual_matrix(animation, rig, frames, options.space))?;
     let p = feature_dimension(&rig.skeleton, &options.features);
-    let raw = joint_features(rig, frames, &options.features)?;
+    let raw = phase("features", || joint_features(rig, frames, &options.features))?;
     let candidates: &[ModelKind] = match &options.model {
         ModelChoice::Auto => &ModelKind::ALL,
         ModelChoice::Fixed(kind) => std::slice::from_ref(kind),
@@ -421,7 +435,11 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
     };
     let caps = vec![if options.basis == BasisSize::Predicted { VALIDATION_BASIS } else { options.basis }; regions.len()];
     let validate = frames.len() >= MINIMUM_VALIDATION_FRAMES && (options.model == ModelChoice::Auto || options.basis == BasisSize::Predicted);
-    let tested = if validate { validate_candidates(&y, &raw, p, frames, candidates, &regions, &caps, options)? } else { Vec::new() };
+    let tested = if validate {
+        validate_candidates(&y, &raw, p, frames, candidates, &regions, &caps, options)?
+    } else {
+        Vec::new()
+    };
     let chosen = tested.iter().filter(|c| c.full_rms().is_finite()).min_by(|a, b| a.full_rms().total_cmp(&b.full_rms()));
     let kind = match options.model {
         ModelChoice::Auto => chosen.map_or(ModelKind::None, |c| c.kind),
@@ -433,14 +451,14 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         }
         _ => caps,
     };
-    let pca = fit_regional_pca(y.as_ref(), &regions, &sizes)?;
+    let pca = phase("detail basis", || fit_regional_pca(y.as_ref(), &regions, &sizes))?;
     // Residuals that do not vary, or vary unpredictably, leave nothing to regress: the mean
     // offset is the whole model.
     let kind = if pca.basis.component_count() == 0 { ModelKind::None } else { kind };
     let normalisation = FeatureNormalisation::fit(&raw, p);
     let mut z = raw;
     normalisation.apply(&mut z);
-    let regressor = Regressor::train(kind, &z, p, &pca, frames, options)?;
+    let regressor = phase("detail training", || Regressor::train(kind, &z, p, &pca, frames, options))?;
     let learned = match &control {
         Some(mesh) => mesh.lift_basis(pca.basis),
         None => pca.basis,
