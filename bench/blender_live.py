@@ -1,7 +1,7 @@
 """Live detail in Blender: milliseconds per frame of the add-on's live update (the pose read, the
-prediction, the shape keys set) on the built-in character at full size (9,354 vertices, 17 joints,
-400 frames), against the 5 ms budget a frame (interactive scrubbing), beside the native predictor
-alone and Blender's whole frame change with live detail off and on.
+prediction, the shape keys set) on the built-in character at about 10,000 vertices (`synth
+--vertices 10000`: 17 joints, 400 frames), against the 5 ms budget a frame (interactive scrubbing),
+beside the native predictor alone and Blender's whole frame change with live detail off and on.
 
     python bench/blender_live.py [--blender-python .venv-blender/bin/python] [--extension ZIP] [--skelcache SCRIPT]
 
@@ -26,6 +26,8 @@ from bench_common import find_skelcache, native_build
 
 ROOT = Path(__file__).resolve().parent.parent
 BUDGET_MS = 5.0
+# The issue's size: the built-in character tessellated to about 10,000 vertices (synth --vertices).
+VERTICES = 10000
 
 
 def predictor_alone_ms(stage: Path) -> tuple[float, int]:
@@ -59,7 +61,7 @@ def main() -> int:
         folder = Path(folder)
         run = lambda *a: subprocess.run([skelcache, "--quiet", *a], check=True, capture_output=True)  # noqa: E731
         character = folder / "character"
-        run("synth", "--out", str(character))
+        run("synth", "--out", str(character), "--vertices", str(VERTICES))
         stage = folder / "rig.usdc"
         run("convert", str(character / "character.pc2"), "--topology", str(character / "character.obj"), "--skeleton", str(character / "truth.json"), "-o", str(stage))
         alone, frames = predictor_alone_ms(stage)
@@ -70,7 +72,7 @@ def main() -> int:
         if result.returncode != 0:
             sys.exit(f"Blender failed:\n{result.stderr[-3000:]}")
         b = json.loads(out.read_text())
-    print(f"built-in character: {b['vertices']} vertices, {b['shape_keys']} detail shape keys, {b['model']} model, {b['frames']} frames timed")
+    print(f"built-in character (synth --vertices {VERTICES}): {b['vertices']} vertices, {b['shape_keys']} detail shape keys, {b['model']} model, {b['frames']} frames timed")
     print("| case | ms per frame (median) | budget ms | ratio to budget |")
     print("|---|---|---|---|")
     print(f"| native predictor alone (DetailPredictor.predict, .venv Python) | {alone:.3f} | {BUDGET_MS:g} | {alone / BUDGET_MS:.3f} |")
