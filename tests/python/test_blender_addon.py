@@ -318,3 +318,25 @@ def test_a_rig_with_rotated_bind_transforms_shows_its_bake_live(blender_python, 
     assert error < POINT_TOLERANCE, f"CesiumMan: Blender's mesh is {error:.2e} of the diagonal away from skelcache bake"
     back = np.abs(theirs - ours).max() / diag
     assert back < POINT_TOLERANCE, f"CesiumMan: the bake-back is {back:.2e} of the diagonal away from the rig's bake"
+
+
+def test_the_extension_takes_only_a_wheel_blender_can_load_and_names_it_in_its_manifest(extension):
+    import importlib.util
+    import tomllib
+    import zipfile
+
+    spec = importlib.util.spec_from_file_location("build_extension", ROOT / "dcc" / "blender" / "build_extension.py")
+    build = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build)
+    build.check_wheel(Path("skelcache-0.1.0-cp311-abi3-manylinux_2_34_x86_64.whl"))
+    for name, reason in (("skelcache-0.1.0-cp312-abi3-manylinux_2_34_x86_64.whl", "3.12"),
+                         ("skelcache-0.1.0-cp311-cp311-manylinux_2_34_x86_64.whl", "abi3"),
+                         ("skelcache-0.1.0-cp311-abi3-macosx_11_0_arm64.whl", "x86-64 Linux")):
+        with pytest.raises(SystemExit, match=reason):
+            build.check_wheel(Path(name))
+    # The built zip: its manifest names the wheel it holds, for the Python Blender runs.
+    with zipfile.ZipFile(extension) as archive:
+        manifest = tomllib.loads(archive.read("blender_manifest.toml").decode())
+        wheels = [n for n in archive.namelist() if n.startswith("wheels/")]
+    assert manifest["wheels"] == [f"./{w}" for w in wheels] and len(wheels) == 1, (manifest, wheels)
+    assert manifest["id"] == "skelcache" and manifest["blender_version_min"] == "4.2.0"
