@@ -217,6 +217,9 @@ def refusals(job: dict) -> None:
     messages["reopened"] = [body.data.shape_keys.key_blocks[n].value for n in names]
     armature.skelcache_live = False
     bpy.context.view_layer.objects.active = armature
+    # A constraint moves a bone beyond its channels: the panel says live detail does not follow it.
+    armature.pose.bones["l_elbow"].constraints.new("COPY_ROTATION")
+    messages["constrained_panel"] = panel_text(armature)
     armature.data.pose_position = "REST"
     refused("rest", bpy.ops.skelcache.write_layer, filepath=os.path.join(folder, "rest.usda"))
     armature.data.pose_position = "POSE"

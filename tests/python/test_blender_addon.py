@@ -235,6 +235,7 @@ def test_an_armature_in_rest_position_and_a_moved_stage_are_refused_with_the_way
     assert messages["moved"] and moved in messages["moved"] and "not there" in messages["moved"], messages
     # Nothing was written by either, and live detail, whose model the blend file holds, goes on.
     assert messages["files"] == ["rig.usda.moved"], messages["files"]
+    assert any("Not followed" in line and "l_elbow" in line for line in messages["constrained_panel"]), messages["constrained_panel"]
     # (the unedited motion: the training motion itself, confidence near 1)
     assert messages["live_after_move"] is not None and messages["live_after_move"] > 0.9, messages["live_error"]
 

@@ -49,6 +49,21 @@ def action_of(armature):
     return action, channels
 
 
+def unfollowed(armature) -> list[str]:
+    """What moves the armature's bones beyond their own channels, which live detail and the edit
+    layer do not follow (the panel says so)."""
+    out = []
+    constrained = [b.name for b in armature.pose.bones if b.constraints]
+    if constrained:
+        out.append(f"bone constraints ({', '.join(constrained[:3])}{', ...' if len(constrained) > 3 else ''})")
+    data = armature.animation_data
+    if data and data.drivers:
+        out.append("drivers")
+    if data and any(not t.mute for t in data.nla_tracks):
+        out.append("NLA strips")
+    return out
+
+
 def action_frames(action) -> tuple[int, int]:
     """The whole frames of an action's range (its manual range when set, else its keys')."""
     start, end = action.frame_range

@@ -7,6 +7,7 @@ import bpy
 from bpy.props import BoolProperty, StringProperty
 
 from . import live
+from .pose import unfollowed
 from .operators import SKELCACHE_OT_bake, SKELCACHE_OT_import_rig, SKELCACHE_OT_write_layer
 
 
@@ -45,6 +46,8 @@ class SKELCACHE_PT_armature(bpy.types.Panel):
                 row.label(text=f"Confidence at frame {state['frame']}: {confidence:.2f}")
                 if confidence < live.LOW_CONFIDENCE:
                     column.label(text="This pose leaves the training motion: the detail is extrapolated", icon="ERROR")
+        for what in unfollowed(armature):
+            column.label(text=f"Not followed by live detail and the edit layer: {what}", icon="INFO")
         if armature.data.pose_position == "REST":
             column.label(text="Rest Position: switch to Pose Position to bake the animation", icon="INFO")
         row = column.row(align=True)
