@@ -208,7 +208,8 @@ def test_live_detail_and_bake_back_equal_the_command_line_on_the_same_edit(name,
     error = np.abs(blender["points"] - ours[index]).max(axis=(1, 2)) / diag
     assert error.max() < POINT_TOLERANCE, f"{name}: Blender's mesh {dict(zip(frames, error))} of the diagonal away from skelcache bake"
     # (c) the add-on's bake-back (its own layer, baked by the command line) is that bake, on every
-    # frame; it writes the action, which an unkeyed pose is not part of.
+    # frame; it writes the action, which an unkeyed pose is not part of. The layer passes validate.
+    ok(run(cli, "--quiet", "validate", case["layer"]))
     if "pose" in case:
         return
     assert theirs.shape == ours.shape, f"{name}: the bake-back has {theirs.shape[0]} frames, the edit {ours.shape[0]}"
