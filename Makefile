@@ -20,9 +20,21 @@ BIN := $(TARGET_DIR)/release/skelcache
 SKELCACHE := $(VENV)/bin/skelcache
 DEMO := out/demo
 
-.PHONY: setup venv dev-venv blender-venv blender-extension build binary demo test fuzz bench clean-venv
+.PHONY: setup venv dev-venv blender-venv blender-extension build binary player chromium demo test fuzz bench clean-venv
 
-setup: venv build
+setup: venv build player
+
+# The report's 3D player: three.js and web/src/player.js bundled (esbuild, both from npm) into the
+# script the report inlines; rebuilt when the sources or the lock file change.
+PLAYER_BUNDLE := python/skelcache/review/player.bundle.js
+player: $(PLAYER_BUNDLE)
+
+$(PLAYER_BUNDLE): web/package.json web/package-lock.json web/src/player.js
+	cd web && npm ci --no-audit --no-fund --loglevel=error && npm run --silent build
+
+# Headless Chromium for the report's tests (Debian's package), installed when missing.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium fonts-dejavu-core; }
 
 # The environment is rebuilt when the requirements change.
 venv: $(VENV)/.requirements-installed
@@ -72,12 +84,14 @@ demo: setup
 	$(SKELCACHE) bake $(DEMO)/rig.usdc -o $(DEMO)/unedited_baked.pc2
 	$(SKELCACHE) validate $(DEMO)/rig.usdc
 	$(SKELCACHE) validate $(DEMO)/edit_baked.usdc
+	$(SKELCACHE) report $(DEMO)/rig.usdc --input $(DEMO)/character.pc2 --topology $(DEMO)/character.obj --edit $(DEMO)/edit.usda -o $(DEMO)/report.html
 	@echo "results in $(DEMO)/: rig.usdc (rig + detail model), edit.usda (the edit layer),"
-	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted)"
+	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted),"
+	@echo "  report.html (the review report: open it in a browser)"
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
 # `cargo test` builds the binary the Python tests run beside the console script.
-test: setup dev-venv blender-venv blender-extension
+test: setup dev-venv blender-venv blender-extension chromium
 	cargo test --release
 	SKELCACHE_BIN=$(abspath $(BIN)) SKELCACHE_BLENDER_PYTHON=$(abspath $(BLENDER_VENV))/bin/python \
 	  SKELCACHE_BLENDER_EXTENSION=$(abspath $(BLENDER_EXTENSION)) \
@@ -95,7 +109,7 @@ fuzz:
 # example to BENCHES, a script under bench/ (run with the .venv's Python) to PY_BENCHES.
 # docs/BENCHMARKS.md holds the commands and the figures of a run.
 BENCHES := bench_io
-PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/blender_live.py bench/convert_speed.py bench/detail_vs_gpy.py bench/rig_vs_dembones.py bench/stage_size.py
+PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/blender_live.py bench/convert_speed.py bench/detail_vs_gpy.py bench/report_size.py bench/rig_vs_dembones.py bench/stage_size.py
 
 bench: setup dev-venv binary blender-venv blender-extension
 	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done

@@ -9,6 +9,7 @@ mod export_model;
 mod fit_pose;
 mod info;
 pub(crate) mod options;
+mod report;
 mod resolve;
 pub mod signals;
 mod synth;
@@ -52,6 +53,8 @@ enum Command {
     FitPose(fit_pose::FitPoseArgs),
     /// Write a rig stage's detail model and what a DCC needs to predict its detail live (needs the Python package).
     ExportModel(export_model::ExportModelArgs),
+    /// Write a review report of a rig stage: plots, heat maps, a 3D player, in one HTML file (needs the Python package).
+    Report(report::ReportArgs),
     /// Validate a stage: pxr's UsdValidation plus skelcache's rig checks (exit 0 clean, 1 problems, 2 unreadable).
     Validate(validate::ValidateArgs),
     /// Convert, bake and validate whole shot lists from a manifest, here or on a farm (needs the Python package).
@@ -156,6 +159,10 @@ fn dispatch(cli: Cli) -> Result<i32> {
         Command::Resolve(args) => resolve::run(&args),
         Command::FitPose(args) => fit_pose::run(&args),
         Command::ExportModel(args) => export_model::run(&args),
+        Command::Report(args) => {
+            crate::progress::set_quiet(cli.quiet || args.json);
+            report::run(&args)
+        }
         Command::Validate(args) => validate::run(&args),
         Command::Batch(args) => batch::run(&args, cli.quiet),
     }

@@ -11,13 +11,15 @@ use serde::Serialize;
 use crate::detail::io::{self as model_io, BasisStorage};
 use crate::detail::{fit_detail_model, DetailModel, DetailOptions, ResidualSpace};
 use crate::error::{Error, Result};
+use crate::flow::bake::{bake_stage, StageFrames};
+use crate::flow::report::{check_output, write_report, ReportSources, ReportSummary};
 use crate::flow::{read_given_skeleton, GivenSkeleton, InputSpec};
 use crate::formats::bridge::StageBytes;
 use crate::formats::{self, bridge};
 use crate::math::skinning::skin_with_offsets;
-use crate::math::metrics::{compare, ErrorReport};
+use crate::math::metrics::{compare_each, ErrorReport};
 use crate::model::rig_stage::usd_joint_names;
-use crate::model::{DetailLayer, MeshAnimation, Rig, RigStage};
+use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage};
 use crate::progress::{phase, timed, Phase};
 use crate::rig::{fit_rig, FitOptions, SkeletonSource};
 
@@ -73,13 +75,9 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
     let model = fit_detail_model(anim, &rig, &frames, &options.detail)?;
     let prediction = phase("detail prediction", || model.predict(&rig, &frames))?;
     let (coarse, hybrid) = phase("measure", || {
-        let mut coarse_anim = anim.clone();
-        let mut hybrid_anim = anim.clone();
-        for (i, &f) in frames.iter().enumerate() {
-            coarse_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, None, ResidualSpace::Rest));
-            hybrid_anim.frame_mut(f).copy_from_slice(&skin_with_offsets(&rig, f, Some(prediction.frame_offsets(i)), ResidualSpace::Rest));
-        }
-        (compare(anim, &coarse_anim, None), compare(anim, &hybrid_anim, None))
+        let coarse = compare_each(anim, &frames, |i| skin_with_offsets(&rig, frames[i], None, ResidualSpace::Rest));
+        let hybrid = compare_each(anim, &frames, |i| skin_with_offsets(&rig, frames[i], Some(prediction.frame_offsets(i)), ResidualSpace::Rest));
+        (coarse, hybrid)
     });
     let (shape_offsets, shape_weights) = (model.basis.shapes(), detail_shape_weights(&prediction.weights));
     let detail = DetailLayer {
@@ -122,6 +120,8 @@ pub struct ConvertRequest {
     /// Skeleton file (glTF skin, BVH, rig JSON) instead of finding one.
     pub skeleton: Option<PathBuf>,
     pub options: ConvertOptions,
+    /// Also write the review report of the stage written (flow::report), measured against the input.
+    pub report: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -159,6 +159,9 @@ pub struct ConvertReport {
     /// Wall time per phase of the whole command (reading and writing included), in run order.
     pub phases: Vec<Phase>,
     pub warnings: Vec<String>,
+    /// The review report written with `report`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report: Option<ReportSummary>,
 }
 
 pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
@@ -168,6 +171,10 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
     let mut inputs = request.input.files();
     inputs.extend(request.skeleton.as_deref());
     super::refuse_overwriting_inputs(&request.output, &inputs)?;
+    if let Some(report) = &request.report {
+        inputs.push(&request.output);
+        check_output(report, &inputs)?;
+    }
     let bridge = bridge::get("convert")?;
     let started = std::time::Instant::now();
     let (converted, phases) = timed(|| -> Result<_> {
@@ -181,6 +188,15 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
         Ok((anim, conversion, stage_bytes))
     });
     let (anim, conversion, stage_bytes) = converted?;
+    // The report shows the stage as written, read back and baked as `bake` would (its own phases
+    // are not the conversion's).
+    let report = match &request.report {
+        Some(out) => {
+            let (baked, _) = timed(|| bake_stage(&StageFrames { stage: request.output.clone(), frames: None }, BlendShapeData::UnlessModelled, true));
+            Some(write_report(&ReportSources { stage: &request.output, baked: &baked?, input: Some(&anim), edit: None }, out, None, None)?)
+        }
+        None => None,
+    };
     let rig = &conversion.stage.rig;
     let point_cache_bytes = 32 + 12 * (anim.vertex_count * anim.frame_count()) as u64;
     Ok(ConvertReport {
@@ -200,5 +216,6 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
         seconds: started.elapsed().as_secs_f64(),
         phases,
         warnings: conversion.warnings,
+        report,
     })
 }
