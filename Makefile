@@ -20,7 +20,7 @@ BIN := $(TARGET_DIR)/release/skelcache
 SKELCACHE := $(VENV)/bin/skelcache
 DEMO := out/demo
 
-.PHONY: setup venv dev-venv blender-venv build binary player chromium demo test fuzz bench clean-venv
+.PHONY: setup venv dev-venv blender-venv blender-extension build binary player chromium demo test fuzz bench clean-venv
 
 setup: venv build player
 
@@ -48,6 +48,15 @@ $(BLENDER_VENV)/.requirements-installed: requirements-blender.txt
 	$(BLENDER_VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(BLENDER_VENV)/bin/python -m pip install --quiet -r requirements-blender.txt
 	touch $@
+
+# The Blender add-on (dcc/blender) as an extension zip, the skelcache wheel (maturin build: abi3,
+# Blender's Python 3.11) bundled: install it with Preferences > Get Extensions > Install from Disk.
+BLENDER_EXTENSION := $(TARGET_DIR)/blender/skelcache-blender.zip
+
+blender-extension: venv
+	rm -rf $(TARGET_DIR)/blender && mkdir -p $(TARGET_DIR)/blender
+	VIRTUAL_ENV=$(VENV_ABS) $(VENV)/bin/maturin build --release --quiet -i $(PY) -o $(TARGET_DIR)/blender
+	$(PY) dcc/blender/build_extension.py $(TARGET_DIR)/blender/skelcache-*.whl -o $(BLENDER_EXTENSION)
 
 $(VENV)/.requirements-installed: requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -82,9 +91,10 @@ demo: setup
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
 # `cargo test` builds the binary the Python tests run beside the console script.
-test: setup dev-venv blender-venv chromium
+test: setup dev-venv blender-venv blender-extension chromium
 	cargo test --release
 	SKELCACHE_BIN=$(abspath $(BIN)) SKELCACHE_BLENDER_PYTHON=$(abspath $(BLENDER_VENV))/bin/python \
+	  SKELCACHE_BLENDER_EXTENSION=$(abspath $(BLENDER_EXTENSION)) \
 	  $(PY) -m pytest tests/python -q; status=$$?; \
 	  if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; status=0; fi; \
 	  exit $$status
@@ -99,9 +109,9 @@ fuzz:
 # example to BENCHES, a script under bench/ (run with the .venv's Python) to PY_BENCHES.
 # docs/BENCHMARKS.md holds the commands and the figures of a run.
 BENCHES := bench_io
-PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/convert_speed.py bench/detail_vs_gpy.py bench/report_size.py bench/rig_vs_dembones.py bench/stage_size.py
+PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/blender_live.py bench/convert_speed.py bench/detail_vs_gpy.py bench/report_size.py bench/rig_vs_dembones.py bench/stage_size.py
 
-bench: setup dev-venv binary
+bench: setup dev-venv binary blender-venv blender-extension
 	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done
 	@for s in $(PY_BENCHES); do echo "== $$s"; \
 	  CARGO_TARGET_DIR=$(abspath $(TARGET_DIR)) $(PY) $$s || exit $$?; done

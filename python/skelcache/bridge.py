@@ -99,6 +99,12 @@ class Bridge:
         return code
 
     @_collecting_pxr_diagnostics
+    def export_model(self, path: str, out: str) -> str:
+        from .usd.model_export import export_model
+
+        return json.dumps(export_model(path, out))
+
+    @_collecting_pxr_diagnostics
     def write_report(self, output: str, png_dir, stage: str, document_json: str, blobs: dict) -> list:
         from .review import write_report
 

@@ -5,6 +5,7 @@ mod bake;
 mod batch;
 mod convert;
 mod evaluate;
+mod export_model;
 mod fit_pose;
 mod info;
 pub(crate) mod options;
@@ -50,6 +51,8 @@ enum Command {
     Resolve(resolve::ResolveArgs),
     /// Solve the joint motion of a new performance of the same mesh, as a layer over the rig.
     FitPose(fit_pose::FitPoseArgs),
+    /// Write a rig stage's detail model and what a DCC needs to predict its detail live (needs the Python package).
+    ExportModel(export_model::ExportModelArgs),
     /// Write a review report of a rig stage: plots, heat maps, a 3D player, in one HTML file (needs the Python package).
     Report(report::ReportArgs),
     /// Validate a stage: pxr's UsdValidation plus skelcache's rig checks (exit 0 clean, 1 problems, 2 unreadable).
@@ -155,6 +158,7 @@ fn dispatch(cli: Cli) -> Result<i32> {
         }
         Command::Resolve(args) => resolve::run(&args),
         Command::FitPose(args) => fit_pose::run(&args),
+        Command::ExportModel(args) => export_model::run(&args),
         Command::Report(args) => {
             crate::progress::set_quiet(cli.quiet || args.json);
             report::run(&args)

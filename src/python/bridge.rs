@@ -327,6 +327,13 @@ impl Bridge for PyBridge {
         })
     }
 
+    fn export_model(&self, path: &Path, out: &Path) -> Result<String> {
+        Python::attach(|py| {
+            let report = call(py, &self.0, "export_model", path, (path.display().to_string(), out.display().to_string()))?;
+            report.extract::<String>().map_err(|_| Error::usage("the model export did not return its report"))
+        })
+    }
+
     fn write_report(&self, output: &Path, png: Option<&Path>, stage: &Path, document_json: &str, blobs: &[(String, Vec<u8>)]) -> Result<Vec<PathBuf>> {
         Python::attach(|py| {
             let named = PyDict::new(py);
