@@ -66,9 +66,31 @@ impl<'a> ByteReader<'a> {
     }
 }
 
-/// Reads a whole file; caches are read in one go because every point is needed anyway.
-pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| Error::io(path, e))
+/// The first `n` bytes of `file` (fewer when it is shorter): a header, read without the rest.
+pub(crate) fn read_head(path: &Path, file: &mut std::fs::File, n: usize) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let mut head = Vec::with_capacity(n);
+    file.by_ref().take(n as u64).read_to_end(&mut head).map_err(|e| Error::io(path, e))?;
+    Ok(head)
+}
+
+/// Reads `count` packed xyz float32 triples from `file`'s current position in chunks of a few
+/// megabytes, decoding as it goes: the points are the only copy of the data in memory (reading the
+/// whole file first held a production cache twice).
+pub(crate) fn read_points(path: &Path, file: &mut std::fs::File, count: usize, endian: Endian) -> Result<Vec<[f32; 3]>> {
+    use std::io::Read;
+    const CHUNK_POINTS: usize = 1 << 20;
+    let mut points = Vec::with_capacity(count);
+    let mut buffer = vec![0u8; 12 * CHUNK_POINTS.min(count)];
+    let mut left = count;
+    while left > 0 {
+        let n = left.min(CHUNK_POINTS);
+        let offset = (count - left) as u64 * 12;
+        file.read_exact(&mut buffer[..12 * n]).map_err(|e| Error::format(path, None, format!("reading the samples after {offset} bytes of them: {e}")))?;
+        decode_points(&buffer[..12 * n], endian, &mut points);
+        left -= n;
+    }
+    Ok(points)
 }
 
 /// Decodes packed xyz float32 triples.

@@ -15,7 +15,7 @@ use std::io::Write;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::formats::binary::{decode_points, encode_points, header_count, read_file, ByteReader, Endian};
+use crate::formats::binary::{encode_points, header_count, read_head, read_points, ByteReader, Endian};
 use crate::formats::pc2::{count_i32, stem};
 use crate::formats::{atomic, check_read, obj, DEFAULT_FPS};
 use crate::model::MeshAnimation;
@@ -38,28 +38,36 @@ pub fn read(path: &Path, topology: Option<&Path>) -> Result<MeshAnimation> {
 /// Reads an MDD cache and its rest frame, if any. The rate is derived from the times, which must
 /// be evenly spaced; files whose times are all equal (some exporters write zeros) get `fallback_fps`.
 pub fn read_full(path: &Path, topology: Option<&Path>, fallback_fps: f64) -> Result<MddRead> {
-    let bytes = read_file(path)?;
-    let mut r = ByteReader::new(path, &bytes, Endian::Big);
+    // The header and the frame times first; the frames are then decoded straight from the file.
+    let mut handle = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_bytes = handle.metadata().map_err(|e| Error::io(path, e))?.len();
+    let counts = read_head(path, &mut handle, 8)?;
+    let mut r = ByteReader::new(path, &counts, Endian::Big);
     let frames = header_count(path, r.i32("the frame count")?, 0, "the frame count")?;
     let points = header_count(path, r.i32("the point count")?, 4, "the point count")?;
     if points == 0 {
         return Err(Error::format(path, Some(4), "the header says the cache has 0 points"));
     }
     // Sizes from the header are compared with the file before anything is allocated for them.
-    let file = bytes.len() as u128;
+    let file = file_bytes as u128;
     let times_end = 8 + 4 * frames as u128;
     let frame_bytes = 12 * points as u128;
     if times_end + frames as u128 * frame_bytes > file {
         let whole = file.saturating_sub(times_end) / frame_bytes;
         return Err(Error::format(
             path,
-            Some(bytes.len() as u64),
+            Some(file_bytes),
             format!(
                 "truncated or corrupt: the header claims {frames} frames of {points} points ({} bytes) but the file has {file} bytes, {whole} whole frames",
                 times_end + frames as u128 * frame_bytes
             ),
         ));
     }
+    // The times fit in the file (checked above); read them with their offsets in the file.
+    let mut head = counts.clone();
+    head.extend(read_head(path, &mut handle, 4 * frames)?);
+    let mut r = ByteReader::new(path, &head, Endian::Big);
+    r.take(8, "the header")?;
     let mut times = Vec::with_capacity(frames);
     for f in 0..frames {
         let at = r.position();
@@ -75,7 +83,7 @@ pub fn read_full(path: &Path, topology: Option<&Path>, fallback_fps: f64) -> Res
         let starts = times_end + stored * frame_bytes;
         return Err(Error::format(
             path,
-            Some(bytes.len() as u64),
+            Some(file_bytes),
             format!("truncated or corrupt: the file ends inside stored frame {stored}, which starts at byte {starts}"),
         ));
     }
@@ -93,15 +101,8 @@ pub fn read_full(path: &Path, topology: Option<&Path>, fallback_fps: f64) -> Res
             ),
         ));
     };
-    let rest = if has_rest {
-        let mut rest = Vec::with_capacity(points);
-        decode_points(r.take(frame_bytes as usize, "the rest frame")?, Endian::Big, &mut rest);
-        Some(rest)
-    } else {
-        None
-    };
-    let mut positions = Vec::with_capacity(frames * points);
-    decode_points(r.take(frames * frame_bytes as usize, "the frames")?, Endian::Big, &mut positions);
+    let rest = if has_rest { Some(read_points(path, &mut handle, points, Endian::Big)?) } else { None };
+    let positions = read_points(path, &mut handle, frames * points, Endian::Big)?;
 
     let (fps, start_frame, rate_assumed) = rate_of_times(path, &times, fallback_fps)?;
     let topology = match topology {

@@ -14,7 +14,7 @@ use std::io::Write;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::formats::binary::{decode_points, encode_points, header_count, read_file, ByteReader, Endian};
+use crate::formats::binary::{encode_points, header_count, read_head, read_points, ByteReader, Endian};
 use crate::formats::{atomic, check_read, obj, DEFAULT_FPS};
 use crate::model::MeshAnimation;
 
@@ -29,8 +29,11 @@ pub fn read(path: &Path, topology: Option<&Path>) -> Result<MeshAnimation> {
 /// Reads a PC2 cache whose frames are at `scene_fps`; the result's `fps` is the rate of the samples
 /// (`scene_fps / step`) and its `start_frame` the first sample's time in those samples.
 pub fn read_at_rate(path: &Path, topology: Option<&Path>, scene_fps: f64) -> Result<MeshAnimation> {
-    let bytes = read_file(path)?;
-    let mut r = ByteReader::new(path, &bytes, Endian::Little);
+    // The header first; the samples are then decoded straight from the file.
+    let mut handle = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_bytes = handle.metadata().map_err(|e| Error::io(path, e))?.len();
+    let header = read_head(path, &mut handle, HEADER_BYTES)?;
+    let mut r = ByteReader::new(path, &header, Endian::Little);
     let signature = r.take(12, "the PC2 signature")?;
     if signature != SIGNATURE {
         return Err(Error::format(
@@ -58,14 +61,14 @@ pub fn read_at_rate(path: &Path, topology: Option<&Path>, scene_fps: f64) -> Res
     }
     // Compare the claimed size with the real one before allocating anything for it.
     let data = (samples as u128) * (points as u128) * 12;
-    let file = bytes.len() as u128;
+    let file = file_bytes as u128;
     let expected = HEADER_BYTES as u128 + data;
     if expected > file {
         let sample_bytes = points as u128 * 12;
         let whole = (file - HEADER_BYTES as u128) / sample_bytes;
         return Err(Error::format(
             path,
-            Some(bytes.len() as u64),
+            Some(file_bytes),
             format!(
                 "truncated or corrupt: the header claims {samples} samples of {points} points ({expected} bytes) but the file has {file} bytes, {whole} whole samples"
             ),
@@ -78,8 +81,7 @@ pub fn read_at_rate(path: &Path, topology: Option<&Path>, scene_fps: f64) -> Res
             format!("corrupt: {} bytes after the last of the header's {samples} samples", file - expected),
         ));
     }
-    let mut positions = Vec::with_capacity(samples * points);
-    decode_points(r.take(data as usize, "the samples")?, Endian::Little, &mut positions);
+    let positions = read_points(path, &mut handle, samples * points, Endian::Little)?;
     let topology = match topology {
         Some(mesh) => Some(obj::topology_for_cache(mesh, path, points)?),
         None => None,
