@@ -527,6 +527,21 @@ impl DetailModel {
 
     /// Blend-shape weights (shapes 1..k) and relative variance of `frames` rows of raw features
     /// (`joint_features`, or `joint_features_of_local` for a DCC's pose).
+    /// `predict_weights` for `frames` of `rig`'s motion: the blend-shape weights and the variance
+    /// per frame, without the offsets (`offsets_of` makes them, a chunk of frames at a time).
+    pub fn predict_rig_weights(&self, rig: &Rig, frames: &[usize]) -> Result<(Vec<Vec<f64>>, Vec<f64>)> {
+        self.check_rig(rig)?;
+        check_frames(frames, rig.frame_count(), "rig")?;
+        self.predict_weights(joint_features(rig, frames, &self.features)?, frames.len())
+    }
+
+    /// The residual offsets of frames with these blend-shape weights, frame after frame (`V` each).
+    pub fn offsets_of(&self, weights: &[Vec<f64>]) -> Vec<[f32; 3]> {
+        let mut offsets = vec![[0.0f32; 3]; weights.len() * self.vertex_count];
+        self.basis.reconstruct_all_into(weights, offsets.as_flattened_mut());
+        offsets
+    }
+
     pub fn predict_weights(&self, mut features: Vec<f64>, frames: usize) -> Result<(Vec<Vec<f64>>, Vec<f64>)> {
         let p = self.normalisation.dimension();
         if features.len() != frames * p {
@@ -544,11 +559,8 @@ impl DetailModel {
     /// of `frames` of `rig` (any rig with the same vertices and joints: the one trained on, or an
     /// edit of it).
     pub fn predict(&self, rig: &Rig, frames: &[usize]) -> Result<DetailPrediction> {
-        self.check_rig(rig)?;
-        check_frames(frames, rig.frame_count(), "rig")?;
-        let (weights, variance) = self.predict_weights(joint_features(rig, frames, &self.features)?, frames.len())?;
-        let mut offsets = vec![[0.0f32; 3]; frames.len() * self.vertex_count];
-        self.basis.reconstruct_all_into(&weights, offsets.as_flattened_mut());
+        let (weights, variance) = self.predict_rig_weights(rig, frames)?;
+        let offsets = self.offsets_of(&weights);
         Ok(DetailPrediction {
             frames: frames.to_vec(),
             space: self.space,

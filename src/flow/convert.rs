@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::detail::io::{self as model_io, BasisStorage};
@@ -17,11 +18,14 @@ use crate::flow::{read_given_skeleton, GivenSkeleton, InputSpec};
 use crate::formats::bridge::StageBytes;
 use crate::formats::{self, bridge};
 use crate::math::skinning::skin_with_offsets;
-use crate::math::metrics::{compare_each, ErrorReport};
+use crate::math::metrics::{compare_in_chunks, ErrorReport};
 use crate::model::rig_stage::usd_joint_names;
 use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage};
 use crate::progress::{phase, timed, Phase};
 use crate::rig::{fit_rig, FitOptions, SkeletonSource};
+
+/// Frames whose detail offsets `convert` makes at once to measure the hybrid error.
+const MEASURE_CHUNK: usize = 256;
 
 #[derive(Debug, Clone, Default)]
 pub struct ConvertOptions {
@@ -73,13 +77,21 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
     rig.skeleton.joint_names = usd_joint_names(&rig.skeleton.joint_names);
     let frames: Vec<usize> = (0..anim.frame_count()).collect();
     let model = fit_detail_model(anim, &rig, &frames, &options.detail)?;
-    let prediction = phase("detail prediction", || model.predict(&rig, &frames))?;
+    let (weights, _) = phase("detail prediction", || model.predict_rig_weights(&rig, &frames))?;
+    // The offsets a chunk of frames at a time: all of them at once would hold the cache again.
     let (coarse, hybrid) = phase("measure", || {
-        let coarse = compare_each(anim, &frames, |i| skin_with_offsets(&rig, frames[i], None, ResidualSpace::Rest));
-        let hybrid = compare_each(anim, &frames, |i| skin_with_offsets(&rig, frames[i], Some(prediction.frame_offsets(i)), ResidualSpace::Rest));
+        let skinned = |range: std::ops::Range<usize>, offsets: Option<&[[f32; 3]]>| -> Vec<Vec<[f32; 3]>> {
+            let v = anim.vertex_count;
+            range.clone().into_par_iter().map(|i| skin_with_offsets(&rig, frames[i], offsets.map(|o| &o[(i - range.start) * v..(i - range.start + 1) * v]), ResidualSpace::Rest)).collect()
+        };
+        let coarse = compare_in_chunks(anim, &frames, MEASURE_CHUNK, |range| skinned(range, None));
+        let hybrid = compare_in_chunks(anim, &frames, MEASURE_CHUNK, |range| {
+            let offsets = model.offsets_of(&weights[range.clone()]);
+            skinned(range, Some(&offsets))
+        });
         (coarse, hybrid)
     });
-    let (shape_offsets, shape_weights) = (model.basis.shapes(), detail_shape_weights(&prediction.weights));
+    let (shape_offsets, shape_weights) = (model.basis.shapes(), detail_shape_weights(&weights));
     let detail = DetailLayer {
         shape_count: shape_offsets.len(),
         shape_offsets,

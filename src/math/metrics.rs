@@ -23,23 +23,30 @@ pub fn compare(reference: &MeshAnimation, approx: &MeshAnimation, frames: Option
     compare_vertices(reference, approx, frames, &all)
 }
 
-/// `compare` on `frames` against points made frame by frame, `approx(i)` being the points of
-/// `frames[i]`: no second animation is held (a production cache's size), frames run in parallel.
-pub fn compare_each(reference: &MeshAnimation, frames: &[usize], approx: impl Fn(usize) -> Vec<[f32; 3]> + Sync) -> ErrorReport {
+/// `compare` on `frames` against points made a chunk of frames at a time: `approx(range)` returns
+/// the points of `frames[range]`, one Vec per frame, and at most `chunk` frames of them are held at
+/// once (a production cache's size is not held twice); each chunk's frames are compared in parallel.
+pub fn compare_in_chunks(
+    reference: &MeshAnimation,
+    frames: &[usize],
+    chunk: usize,
+    approx: impl Fn(std::ops::Range<usize>) -> Vec<Vec<[f32; 3]>>,
+) -> ErrorReport {
     use rayon::prelude::*;
     let diagonal = reference.diagonal().max(f64::MIN_POSITIVE);
     let v = reference.vertex_count;
-    let per_frame: Vec<(f64, f64)> = frames
-        .par_iter()
-        .enumerate()
-        .map(|(i, &f)| {
-            let (a, b) = (reference.frame(f), approx(i));
-            a.iter().zip(&b).fold((0.0f64, 0.0f64), |(sum, max), (p, q)| {
+    let mut per_frame: Vec<(f64, f64)> = Vec::with_capacity(frames.len());
+    for start in (0..frames.len()).step_by(chunk.max(1)) {
+        let range = start..(start + chunk.max(1)).min(frames.len());
+        let points = approx(range.clone());
+        assert_eq!(points.len(), range.len(), "compare_in_chunks: {} frames made for a chunk of {}", points.len(), range.len());
+        per_frame.par_extend(frames[range].par_iter().zip(points.par_iter()).map(|(&f, b)| {
+            reference.frame(f).iter().zip(b).fold((0.0f64, 0.0f64), |(sum, max), (p, q)| {
                 let d2: f64 = (0..3).map(|k| ((p[k] - q[k]) as f64).powi(2)).sum();
                 (sum + d2, max.max(d2))
             })
-        })
-        .collect();
+        }));
+    }
     let total: f64 = per_frame.iter().map(|p| p.0).sum();
     let max = per_frame.iter().map(|p| p.1).fold(0.0, f64::max).sqrt();
     let count = (frames.len() * v).max(1) as f64;
