@@ -847,14 +847,18 @@ fn the_predicted_regional_basis_is_no_bigger_and_as_good_on_held_out_frames() {
     assert!((sparse_error - predicted_error).abs() < 1e-3 * predicted_error.max(1e-9) + 1e-6 * anim.diagonal(), "{sparse_error} vs {predicted_error}");
 }
 
+/// The rest-space residual matrix of the test character's first `frames` frames, and its joint regions.
+fn regional_residuals(frames: usize) -> (Mat<f64>, Vec<Vec<usize>>) {
+    let (anim, rig) = character(frames);
+    let all: Vec<usize> = (0..frames).collect();
+    (residual_matrix(&anim, &rig, &all, ResidualSpace::Rest).unwrap(), skelcache::detail::model::joint_regions(&rig))
+}
+
 #[test]
 fn a_regional_basis_is_rebuilt_point_by_point_as_the_dense_product_would() {
     // Regional components move their region's points only: the reconstruction takes the sparse
     // path, checked here against the plain f64 sum mean + sum_k w_k shape_k.
-    let (anim, rig) = character(60);
-    let frames: Vec<usize> = (0..60).collect();
-    let y = residual_matrix(&anim, &rig, &frames, ResidualSpace::Rest).unwrap();
-    let regions = skelcache::detail::model::joint_regions(&rig);
+    let (y, regions) = regional_residuals(60);
     assert!(regions.len() >= 3);
     let pca = skelcache::detail::pca::fit_regional_pca(y.as_ref(), &regions, &vec![BasisSize::Count(2); regions.len()]).unwrap();
     let shapes = ShapeBasis::from_pca(pca.basis.clone(), &pca.coefficients);
@@ -912,10 +916,7 @@ fn a_validation_split_from_the_gram_matrices_is_the_pca_of_its_training_rows() {
     // The split's PCA is computed from the regions' Gram matrices alone; here it is checked against
     // the PCA fitted to the training rows' values, with the test rows projected by hand (the
     // difference of each test row to the training mean, dotted with each component).
-    let (anim, rig) = character(60);
-    let frames: Vec<usize> = (0..60).collect();
-    let y = residual_matrix(&anim, &rig, &frames, ResidualSpace::Rest).unwrap();
-    let regions = skelcache::detail::model::joint_regions(&rig);
+    let (y, regions) = regional_residuals(60);
     let sizes = vec![BasisSize::Count(3); regions.len()];
     let train: Vec<usize> = (0..60).filter(|i| i % 5 != 4).collect();
     let test: Vec<usize> = (0..60).filter(|i| i % 5 == 4).collect();

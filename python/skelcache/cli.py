@@ -20,6 +20,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         # Rust writes to the same file descriptors: let Python's buffered output go first.
         sys.stdout.flush()
         sys.stderr.flush()
+        _hand_signals_to_native()
         return int(_native.run_cli(["skelcache", *args]))
     except KeyboardInterrupt:
         print("skelcache: interrupted", file=sys.stderr)
@@ -28,6 +29,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         text = str(e).strip().splitlines()
         print(f"skelcache: error: {text[0] if text else type(e).__name__}", file=sys.stderr)
         return 1
+
+
+def _hand_signals_to_native() -> None:
+    """The native command line takes SIGINT and SIGTERM over (src/cli/signals.rs, installed as
+    run_cli starts). Python's own table is set back to the default first: at finalisation Python
+    resets every signal it still handles to the default action, which would undo the native stop
+    while the process ends (a stop then killed it, with no line, after the output was whole).
+    Between the two a signal has its default action: nothing is written yet."""
+    import signal
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_DFL)
 
 
 if __name__ == "__main__":

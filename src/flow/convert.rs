@@ -43,7 +43,6 @@ pub struct Conversion {
     pub hybrid: ErrorReport,
     pub model: DetailModel,
     pub warnings: Vec<String>,
-    pub seconds: f64,
 }
 
 /// The skeleton source for `given` (None: auto), checking that a kept rig fits `anim`.
@@ -69,7 +68,6 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
     if options.detail.space != ResidualSpace::Rest {
         return Err(Error::usage("a rig stage stores the detail as rest-space blend shapes: convert needs --space rest"));
     }
-    let start = Instant::now();
     let source = skeleton_source(given, options.keep_weights, anim)?;
     let fit = fit_rig(anim, None, &options.fit, source)?;
     let mut rig: Rig = fit.rig;
@@ -120,7 +118,7 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         name: anim.name.clone(),
         detail: Some(detail),
     };
-    Ok(Conversion { stage, coarse, hybrid, model, warnings: fit.warnings, seconds: start.elapsed().as_secs_f64() })
+    Ok(Conversion { stage, coarse, hybrid, model, warnings: fit.warnings })
 }
 
 /// A whole conversion: read the cache, convert it, write the rig stage.
@@ -188,7 +186,7 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
         check_output(report, &inputs)?;
     }
     let bridge = bridge::get("convert")?;
-    let started = std::time::Instant::now();
+    let started = Instant::now();
     let (converted, phases) = timed(|| -> Result<_> {
         let anim = phase("read", || formats::read(&request.input.path, &request.input.read))?;
         let given = phase("read", || request.skeleton.as_deref().map(read_given_skeleton).transpose())?;
@@ -200,12 +198,12 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
         Ok((anim, conversion, stage_bytes))
     });
     let (anim, conversion, stage_bytes) = converted?;
-    // The report shows the stage as written, read back and baked as `bake` would (its own phases
-    // are not the conversion's).
+    // The report shows the stage as written, read back and baked as `bake` would (outside `timed`:
+    // its phases are not the conversion's).
     let report = match &request.report {
         Some(out) => {
-            let (baked, _) = timed(|| bake_stage(&StageFrames { stage: request.output.clone(), frames: None }, BlendShapeData::UnlessModelled, true));
-            Some(write_report(&ReportSources { stage: &request.output, baked: &baked?, input: Some(&anim), edit: None }, out, None, None)?)
+            let baked = bake_stage(&StageFrames { stage: request.output.clone(), frames: None }, BlendShapeData::UnlessModelled, true)?;
+            Some(write_report(&ReportSources { stage: &request.output, baked: &baked, input: Some(&anim), edit: None }, out, None, None)?)
         }
         None => None,
     };

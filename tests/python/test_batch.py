@@ -75,15 +75,10 @@ def digest(path: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def cli():
-    return console_script()
-
-
-@pytest.fixture(scope="module")
-def shots(tmp_path_factory, cli) -> Path:
+def shots(tmp_path_factory, skelcache_cli) -> Path:
     folder = tmp_path_factory.mktemp("batch")
     for seed in (1, 2):
-        assert run(cli, "--quiet", "synth", "--small", "--seed", str(seed), "--out", str(folder / f"synth{seed}")).returncode == 0
+        assert run(skelcache_cli, "--quiet", "synth", "--small", "--seed", str(seed), "--out", str(folder / f"synth{seed}")).returncode == 0
     broken = folder / "broken.pc2"
     broken.write_bytes((folder / "synth1" / "character.pc2").read_bytes()[:100])  # truncated
     (folder / "shots.toml").write_text(manifest_text(broken))
@@ -99,8 +94,8 @@ def by_name(summary: dict) -> dict:
     return {s["shot"]: s for s in summary["shots"]}
 
 
-def test_a_manifest_runs_a_broken_shot_fails_alone_and_finished_shots_are_skipped(cli, shots):
-    first = run(cli, "--quiet", "batch", "run", str(shots), "--jobs", "2", "--json")
+def test_a_manifest_runs_a_broken_shot_fails_alone_and_finished_shots_are_skipped(skelcache_cli, shots):
+    first = run(skelcache_cli, "--quiet", "batch", "run", str(shots), "--jobs", "2", "--json")
     summary = summary_of(first)
     assert first.returncode == 1 and not summary["succeeded"]
     results = by_name(summary)
@@ -124,7 +119,7 @@ def test_a_manifest_runs_a_broken_shot_fails_alone_and_finished_shots_are_skippe
     rigs = {name: Path(r["outputs"][0]).stat().st_mtime_ns for name, r in results.items() if name != "broken"}
 
     # Second run: every finished shot is skipped (its rig is not rewritten), the broken one fails again.
-    summary = summary_of(run(cli, "--quiet", "batch", "run", str(shots), "--json"))
+    summary = summary_of(run(skelcache_cli, "--quiet", "batch", "run", str(shots), "--json"))
     again = by_name(summary)
     assert {n for n, r in again.items() if r["status"] == "skipped"} == set(rigs)
     assert all(Path(again[n]["outputs"][0]).stat().st_mtime_ns == t for n, t in rigs.items())
@@ -132,18 +127,18 @@ def test_a_manifest_runs_a_broken_shot_fails_alone_and_finished_shots_are_skippe
     # Fixed: only it runs.
     broken = Path(results["broken"]["outputs"][0]).parents[2] / "broken.pc2"
     shutil.copy(shots.parent / "synth1" / "character.pc2", broken)
-    fixed = run(cli, "--quiet", "batch", "run", str(shots), "--json")
+    fixed = run(skelcache_cli, "--quiet", "batch", "run", str(shots), "--json")
     summary = summary_of(fixed)
     assert fixed.returncode == 0 and summary["ok"] == 1 and summary["skipped"] == 6
 
     # A changed option re-runs that shot only.
     text = shots.read_text().replace('name = "cesium"\n', 'name = "cesium"\nconvert = { bones = 6 }\n')
     shots.write_text(text)
-    summary = summary_of(run(cli, "--quiet", "batch", "run", str(shots), "--json"))
+    summary = summary_of(run(skelcache_cli, "--quiet", "batch", "run", str(shots), "--json"))
     assert {n for n, r in by_name(summary).items() if r["status"] == "ok"} == {"cesium"}
 
 
-def test_a_bad_manifest_is_refused_before_anything_runs(cli, tmp_path):
+def test_a_bad_manifest_is_refused_before_anything_runs(skelcache_cli, tmp_path):
     cases = {
         'shot = [{ name = "a", input = "x.pc2", convert = { bonez = 3 } }]': ["shot 'a'", "convert", "bonez"],
         'shot = [{ name = "a", input = "missing.pc2" }]': ["shot 'a'", "input", "missing.pc2"],
@@ -156,21 +151,21 @@ def test_a_bad_manifest_is_refused_before_anything_runs(cli, tmp_path):
     for text, words in cases.items():
         path = tmp_path / "m.toml"
         path.write_text(text)
-        result = run(cli, "--quiet", "batch", "run", str(path))
+        result = run(skelcache_cli, "--quiet", "batch", "run", str(path))
         assert result.returncode == 1, result.stderr
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and all(w in lines[0] for w in words), (text, lines)
         assert not (tmp_path / "out").exists() and not (tmp_path / "logs").exists()
 
 
-def test_a_killed_batch_leaves_nothing_partial_and_the_next_run_completes(cli, shots, tmp_path):
+def test_a_killed_batch_leaves_nothing_partial_and_the_next_run_completes(skelcache_cli, shots, tmp_path):
     folder = tmp_path / "killed"
     shutil.copytree(shots.parent / "synth1", folder / "synth1")
     shutil.copytree(shots.parent / "synth2", folder / "synth2")
     manifest = folder / "shots.toml"
     text = shots.read_text().split('[[shot]]\nname = "broken"')[0]
     manifest.write_text(text.replace('bones = 8, model = "linear"', 'bones = 8, model = "gp"'))
-    process = subprocess.Popen([*cli, "--quiet", "batch", "run", str(manifest), "--jobs", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen([*skelcache_cli, "--quiet", "batch", "run", str(manifest), "--jobs", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stamps = lambda: sorted(folder.glob("out/*/.*.skelcache-shot.json"))  # noqa: E731
     deadline = time.monotonic() + 240
     while not stamps() and time.monotonic() < deadline and process.poll() is None:
@@ -186,16 +181,16 @@ def test_a_killed_batch_leaves_nothing_partial_and_the_next_run_completes(cli, s
     for shot_dir in (folder / "out").iterdir():
         if shot_dir.name not in finished:
             assert not any(p.suffix in (".usdc", ".pc2") for p in shot_dir.iterdir()), f"{shot_dir.name}: an output of an unfinished shot"
-    resumed = summary_of(run(cli, "--quiet", "batch", "run", str(manifest), "--json"))
+    resumed = summary_of(run(skelcache_cli, "--quiet", "batch", "run", str(manifest), "--json"))
     assert resumed["succeeded"]
     assert {s["shot"] for s in resumed["shots"] if s["status"] == "skipped"} == finished
 
 
-def test_the_openjd_template_checks_and_runs_a_task(cli, shots, tmp_path):
+def test_the_openjd_template_checks_and_runs_a_task(skelcache_cli, shots, tmp_path):
     openjd = Path(sys.executable).with_name("openjd")
     template = tmp_path / "job.yaml"
     cuecmd = tmp_path / "shots.cuecmd"
-    result = run(cli, "--quiet", "batch", "export", str(shots), "--openjd", str(template), "--cuecmd", str(cuecmd))
+    result = run(skelcache_cli, "--quiet", "batch", "export", str(shots), "--openjd", str(template), "--cuecmd", str(cuecmd))
     assert result.returncode == 0, result.stderr
     checked = subprocess.run([str(openjd), "check", str(template)], capture_output=True, text=True)
     assert checked.returncode == 0, checked.stdout + checked.stderr
@@ -239,13 +234,13 @@ def ray_cluster(ray_env):
     subprocess.run([str(ray), "stop", "--force"], capture_output=True, env=env, timeout=120)
 
 
-def test_the_ray_engine_gives_the_local_engines_bytes_and_retries_a_lost_worker(cli, shots, ray_cluster, ray_env, tmp_path):
+def test_the_ray_engine_gives_the_local_engines_bytes_and_retries_a_lost_worker(skelcache_cli, shots, ray_cluster, ray_env, tmp_path):
     folder = tmp_path / "ray"
     shutil.copytree(shots.parent / "synth1", folder / "synth1")
     shutil.copytree(shots.parent / "synth2", folder / "synth2")
     manifest = folder / "shots.toml"
     manifest.write_text(shots.read_text().split('[[shot]]\nname = "broken"')[0])
-    process = subprocess.Popen([*cli, "--quiet", "batch", "run", str(manifest), "--engine", "ray", "--address", ray_cluster, "--json"],
+    process = subprocess.Popen([*skelcache_cli, "--quiet", "batch", "run", str(manifest), "--engine", "ray", "--address", ray_cluster, "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ray_env)
     # Kill the Ray worker that runs the first shot's process, while it runs.
     killed = None
@@ -275,7 +270,7 @@ def test_the_ray_engine_gives_the_local_engines_bytes_and_retries_a_lost_worker(
     shutil.copytree(folder / "synth1", local / "synth1")
     shutil.copytree(folder / "synth2", local / "synth2")
     (local / "shots.toml").write_text(manifest.read_text())
-    assert summary_of(run(cli, "--quiet", "batch", "run", str(local / "shots.toml"), "--jobs", "2", "--json"))["succeeded"]
+    assert summary_of(run(skelcache_cli, "--quiet", "batch", "run", str(local / "shots.toml"), "--jobs", "2", "--json"))["succeeded"]
     for shot in summary["shots"]:
         for output in shot["outputs"][1:]:  # the baked caches
             twin = local / Path(output).relative_to(folder)

@@ -41,15 +41,10 @@ def leftovers(folder: Path) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def cli():
-    return console_script()
-
-
-@pytest.fixture(scope="module")
-def rig(tmp_path_factory, cli) -> Path:
+def rig(tmp_path_factory, skelcache_cli) -> Path:
     folder = tmp_path_factory.mktemp("reliability")
     out = folder / "rig.usda"
-    result = run(cli, "--quiet", "convert", str(CACHE), "--topology", str(MESH), "--skeleton", str(TRUTH), "-o", str(out))
+    result = run(skelcache_cli, "--quiet", "convert", str(CACHE), "--topology", str(MESH), "--skeleton", str(TRUTH), "-o", str(out))
     assert result.returncode == 0, result.stderr
     return out
 
@@ -59,7 +54,7 @@ def rig(tmp_path_factory, cli) -> Path:
 
 @pytest.mark.parametrize("arc", ["sublayer", "reference", "payload"])
 @pytest.mark.parametrize("command", ["bake", "resolve"])
-def test_a_layer_the_stage_composes_is_an_input(cli, rig, tmp_path, arc, command):
+def test_a_layer_the_stage_composes_is_an_input(skelcache_cli, rig, tmp_path, arc, command):
     local = tmp_path / "rig.usda"
     local.write_bytes(rig.read_bytes())
     before = digest(local)
@@ -69,19 +64,19 @@ def test_a_layer_the_stage_composes_is_an_input(cli, rig, tmp_path, arc, command
     else:
         keyword = {"reference": "references", "payload": "payload"}[arc]
         edit.write_text(f'#usda 1.0\n\ndef "Character" (\n    prepend {keyword} = @./rig.usda@\n)\n{{\n}}\n')
-    result = run(cli, "--quiet", command, str(edit), "-o", str(local))
+    result = run(skelcache_cli, "--quiet", command, str(edit), "-o", str(local))
     one_error_line(result, "refusing to write", str(local))
     assert digest(local) == before
 
 
-def test_a_hard_link_to_the_rig_is_the_rig(cli, rig, tmp_path):
+def test_a_hard_link_to_the_rig_is_the_rig(skelcache_cli, rig, tmp_path):
     local = tmp_path / "rig.usda"
     local.write_bytes(rig.read_bytes())
     before = digest(local)
     os.link(local, tmp_path / "alias.usda")
-    one_error_line(run(cli, "--quiet", "bake", str(local), "-o", str(tmp_path / "alias.usda")), "refusing to write")
+    one_error_line(run(skelcache_cli, "--quiet", "bake", str(local), "-o", str(tmp_path / "alias.usda")), "refusing to write")
     (tmp_path / "link.usda").symlink_to(local)
-    one_error_line(run(cli, "--quiet", "bake", str(tmp_path / "link.usda"), "-o", str(local)), "refusing to write")
+    one_error_line(run(skelcache_cli, "--quiet", "bake", str(tmp_path / "link.usda"), "-o", str(local)), "refusing to write")
     assert digest(local) == before
 
 
@@ -89,17 +84,17 @@ def test_a_hard_link_to_the_rig_is_the_rig(cli, rig, tmp_path):
 
 
 @pytest.mark.parametrize("frames", ["0:99999", "1e9:2e9", "-50:3"])
-def test_frames_outside_the_stage_are_refused_before_any_work(cli, rig, tmp_path, frames):
+def test_frames_outside_the_stage_are_refused_before_any_work(skelcache_cli, rig, tmp_path, frames):
     out = tmp_path / "out.pc2"
     start = time.monotonic()
-    result = run(cli, "--quiet", "bake", str(rig), "--frames", frames, "-o", str(out))
+    result = run(skelcache_cli, "--quiet", "bake", str(rig), "--frames", frames, "-o", str(out))
     one_error_line(result, "--frames", "outside", rig.name)
     assert not out.exists() and time.monotonic() - start < 60
 
 
-def test_frames_inside_the_stage_bake_exactly_those_frames(cli, rig, tmp_path):
+def test_frames_inside_the_stage_bake_exactly_those_frames(skelcache_cli, rig, tmp_path):
     out = tmp_path / "out.pc2"
-    result = run(cli, "--quiet", "bake", str(rig), "--frames", "3:7", "-o", str(out))
+    result = run(skelcache_cli, "--quiet", "bake", str(rig), "--frames", "3:7", "-o", str(out))
     assert result.returncode == 0, result.stderr
     samples = np.frombuffer(out.read_bytes()[28:32], dtype="<i4")[0]
     assert samples == 5
@@ -135,13 +130,13 @@ def start_and_stop(command: list[str], folder: Path, output: Path, sig: int, aft
 
 
 @pytest.fixture(scope="module")
-def long_rig(tmp_path_factory, cli) -> Path:
+def long_rig(tmp_path_factory, skelcache_cli) -> Path:
     """A rig with enough frames that a bake to USD takes a few seconds (the stop must land inside it)."""
     folder = tmp_path_factory.mktemp("long")
     synth = folder / "synth"
-    assert run(cli, "--quiet", "synth", "--out", str(synth), "--frames", "240").returncode == 0
+    assert run(skelcache_cli, "--quiet", "synth", "--out", str(synth), "--frames", "240").returncode == 0
     out = folder / "rig.usdc"
-    result = run(cli, "--quiet", "convert", str(synth / "character.pc2"), "--topology", str(synth / "character.obj"),
+    result = run(skelcache_cli, "--quiet", "convert", str(synth / "character.pc2"), "--topology", str(synth / "character.obj"),
                  "--skeleton", str(synth / "truth.json"), "--model", "linear", "-o", str(out))
     assert result.returncode == 0, result.stderr
     return out
@@ -156,16 +151,16 @@ def shape(path: Path):
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 @pytest.mark.parametrize("output", ["baked.usdc", "baked.abc", "baked.pc2", "baked.glb", "baked_frames"])
-def test_a_stopped_bake_leaves_nothing_unfinished(cli, long_rig, tmp_path, sig, code, output):
+def test_a_stopped_bake_leaves_nothing_unfinished(skelcache_cli, long_rig, tmp_path, sig, code, output):
     reference = tmp_path / "reference" / output
     reference.parent.mkdir()
-    assert run(cli, "--quiet", "bake", str(long_rig), "-o", str(reference)).returncode == 0
+    assert run(skelcache_cli, "--quiet", "bake", str(long_rig), "-o", str(reference)).returncode == 0
     work = tmp_path / "work"
     work.mkdir()
     target = work / output
     stops = 0
     for after in (0.1, 0.5, 0.9):
-        early, returncode, stderr = start_and_stop([*cli, "--quiet", "bake", str(long_rig), "-o", str(target)], work, target, sig, after)
+        early, returncode, stderr = start_and_stop([*skelcache_cli, "--quiet", "bake", str(long_rig), "-o", str(target)], work, target, sig, after)
         if early:
             break  # the bake beat the signal: later points would too
         assert "Traceback" not in stderr and "internal error" not in stderr, stderr
@@ -175,10 +170,7 @@ def test_a_stopped_bake_leaves_nothing_unfinished(cli, long_rig, tmp_path, sig, 
             assert shape(target) == shape(reference), f"a partial {output} from a bake that exited 0"
             break
         stops += 1
-        # 128 + the signal from skelcache's stop; or killed by the signal itself, when it landed as
-        # Python was finalising after the bake (finalisation restores the default handlers), which
-        # a shell reports as the same 128 + signal: either way nothing partial is left (checked here).
-        assert returncode in (code, -sig), stderr
+        assert returncode == code, stderr
         # A stop after the output was renamed into place finds it whole; before, absent.
         if target.exists():
             assert shape(target) == shape(reference), f"a partial {output} after a stop at {after} s"
@@ -187,22 +179,20 @@ def test_a_stopped_bake_leaves_nothing_unfinished(cli, long_rig, tmp_path, sig, 
 
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_stopped_resolve_and_the_rust_binary_leave_nothing(cli, long_rig, tmp_path, sig, code):
+def test_a_stopped_resolve_and_the_rust_binary_leave_nothing(skelcache_cli, long_rig, tmp_path, sig, code):
     layer = tmp_path / "weights.usda"
-    early, returncode, stderr = start_and_stop([*cli, "--quiet", "resolve", str(long_rig), "-o", str(layer)], tmp_path, layer, sig, 1.0)
+    early, returncode, stderr = start_and_stop([*skelcache_cli, "--quiet", "resolve", str(long_rig), "-o", str(layer)], tmp_path, layer, sig, 1.0)
     if not early:
-        assert returncode in (code, -sig), stderr
-        assert leftovers(tmp_path) == []
-        if layer.exists():
-            assert returncode == -sig, "a layer left by a stop that skelcache handled"
+        assert returncode == code, stderr
+        assert not layer.exists() and leftovers(tmp_path) == []
     pc2 = tmp_path / "binary.pc2"
     early, returncode, stderr = start_and_stop([str(rust_binary()), "--quiet", "synth", "--out", str(tmp_path / "synth"), "--frames", "2000"], tmp_path, pc2, sig, 1.0)
     assert not early and returncode == code, stderr
     assert not (tmp_path / "synth").exists() and leftovers(tmp_path) == []
 
 
-def test_a_closed_pipe_ends_the_console_script_quietly(cli):
-    process = subprocess.Popen([*cli, "--help"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+def test_a_closed_pipe_ends_the_console_script_quietly(skelcache_cli):
+    process = subprocess.Popen([*skelcache_cli, "--help"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     process.stdout.close()  # the reader went away (`skelcache ... | head -0`)
     _, stderr = process.communicate(timeout=60)
     assert b"internal error" not in stderr and b"Traceback" not in stderr
@@ -211,27 +201,27 @@ def test_a_closed_pipe_ends_the_console_script_quietly(cli):
 # 7. Messages that help.
 
 
-def test_a_path_that_is_not_utf8_is_named(cli, tmp_path):
+def test_a_path_that_is_not_utf8_is_named(skelcache_cli, tmp_path):
     name = os.fsdecode(b"shot_\xff.pc2")
     path = tmp_path / name
     path.write_bytes(b"POINTCACHE2\0")  # a truncated header
-    result = run(cli, "info", str(path))
+    result = run(skelcache_cli, "info", str(path))
     line = one_error_line(result)
     assert "shot_" in line and "codec" not in line
 
 
-def test_a_usda_syntax_error_keeps_pxrs_line_and_column(cli, tmp_path):
+def test_a_usda_syntax_error_keeps_pxrs_line_and_column(skelcache_cli, tmp_path):
     path = tmp_path / "broken.usda"
     path.write_text('#usda 1.0\ndef Mesh "m" {\n    int x = \n}\n')
-    line = one_error_line(run(cli, "info", str(path)), "broken.usda")
+    line = one_error_line(run(skelcache_cli, "info", str(path)), "broken.usda")
     assert "broken.usda:4:" in line or "broken.usda:3:" in line, line
 
 
-def test_a_missing_or_read_only_output_folder_is_named(cli, rig, tmp_path):
+def test_a_missing_or_read_only_output_folder_is_named(skelcache_cli, rig, tmp_path):
     missing = tmp_path / "no" / "such" / "out.usdc"
-    line = one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(missing)), "does not exist")
+    line = one_error_line(run(skelcache_cli, "--quiet", "bake", str(rig), "-o", str(missing)), "does not exist")
     assert str(missing.parent) in line and ".tmp-" not in line
-    line = one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(tmp_path / "no" / "out.pc2")), "does not exist")
+    line = one_error_line(run(skelcache_cli, "--quiet", "bake", str(rig), "-o", str(tmp_path / "no" / "out.pc2")), "does not exist")
     assert ".tmp-" not in line
     if os.geteuid() == 0:
         pytest.skip("root writes into read-only folders")
@@ -239,7 +229,7 @@ def test_a_missing_or_read_only_output_folder_is_named(cli, rig, tmp_path):
     locked.mkdir()
     locked.chmod(0o500)
     try:
-        line = one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(locked / "out.usdc")), "out.usdc")
+        line = one_error_line(run(skelcache_cli, "--quiet", "bake", str(rig), "-o", str(locked / "out.usdc")), "out.usdc")
         assert "ermission" in line
     finally:
         locked.chmod(0o700)
@@ -248,13 +238,13 @@ def test_a_missing_or_read_only_output_folder_is_named(cli, rig, tmp_path):
 # 8. Minor.
 
 
-def test_an_obj_sequence_with_a_hole_is_refused(cli, tmp_path):
+def test_an_obj_sequence_with_a_hole_is_refused(skelcache_cli, tmp_path):
     folder = tmp_path / "seq"
     folder.mkdir()
     triangle = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
     for frame in (1, 2, 3, 5, 6):
         (folder / f"shot.{frame:04d}.obj").write_text(triangle)
-    one_error_line(run(cli, "info", str(folder)), "missing", "shot.0003.obj", "shot.0005.obj")
+    one_error_line(run(skelcache_cli, "info", str(folder)), "missing", "shot.0003.obj", "shot.0005.obj")
     # A constant step is a sequence (every other frame rendered).
     for frame in (3, 5):
         (folder / f"shot.{frame:04d}.obj").unlink()
@@ -262,7 +252,7 @@ def test_an_obj_sequence_with_a_hole_is_refused(cli, tmp_path):
     for frame in (1, 6):
         (folder / f"shot.{frame:04d}.obj").unlink()
     (folder / "shot.0008.obj").write_text(triangle)
-    assert run(cli, "info", str(folder)).returncode == 0
+    assert run(skelcache_cli, "info", str(folder)).returncode == 0
 
 
 @pytest.mark.parametrize("flags,words", [
@@ -271,24 +261,24 @@ def test_an_obj_sequence_with_a_hole_is_refused(cli, tmp_path):
     (["--fps", "-24"], ["--fps", "-24"]),
     (["--fps", "0"], ["--fps"]),
 ])
-def test_numbers_that_mean_nothing_are_refused_by_name(cli, flags, words):
-    result = run(cli, "evaluate", str(CACHE), "--topology", str(MESH), *flags)
+def test_numbers_that_mean_nothing_are_refused_by_name(skelcache_cli, flags, words):
+    result = run(skelcache_cli, "evaluate", str(CACHE), "--topology", str(MESH), *flags)
     assert result.returncode == 2, result.stderr
     for word in words:
         assert word in result.stderr
 
 
-def test_a_bad_output_is_refused_before_the_bake(cli, rig, tmp_path):
+def test_a_bad_output_is_refused_before_the_bake(skelcache_cli, rig, tmp_path):
     start = time.monotonic()
-    one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(tmp_path / "out.xyz")), "out.xyz", ".pc2")
+    one_error_line(run(skelcache_cli, "--quiet", "bake", str(rig), "-o", str(tmp_path / "out.xyz")), "out.xyz", ".pc2")
     folder = tmp_path / "out.pc2"
     folder.mkdir()
-    one_error_line(run(cli, "--quiet", "bake", str(rig), "-o", str(folder)), "existing folder")
+    one_error_line(run(skelcache_cli, "--quiet", "bake", str(rig), "-o", str(folder)), "existing folder")
     assert list(folder.iterdir()) == []
     assert time.monotonic() - start < 30
 
 
-def test_a_nan_rotation_names_the_file_the_joint_and_the_time(cli, rig, tmp_path):
+def test_a_nan_rotation_names_the_file_the_joint_and_the_time(skelcache_cli, rig, tmp_path):
     from pxr import Gf, Usd, UsdSkel, Vt
 
     stage_path = tmp_path / "nan.usda"
@@ -302,14 +292,14 @@ def test_a_nan_rotation_names_the_file_the_joint_and_the_time(cli, rig, tmp_path
     attr.Set(Vt.QuatfArray(rotations), time_code)
     stage.Save()
     joint = str(anim.GetJointsAttr().Get()[2]).rsplit("/", 1)[-1]
-    line = one_error_line(run(cli, "--quiet", "bake", str(stage_path), "-o", str(tmp_path / "out.pc2")), "nan.usda", "not finite", f"time {time_code:g}")
+    line = one_error_line(run(skelcache_cli, "--quiet", "bake", str(stage_path), "-o", str(tmp_path / "out.pc2")), "nan.usda", "not finite", f"time {time_code:g}")
     assert joint in line
     assert not (tmp_path / "out.pc2").exists()
 
 
-def test_validate_names_a_syntax_error_that_quotes_bytes_that_are_not_utf8(cli, tmp_path):
+def test_validate_names_a_syntax_error_that_quotes_bytes_that_are_not_utf8(skelcache_cli, tmp_path):
     path = tmp_path / "broken.usda"
     path.write_bytes(b'#usda 1.0\ndef Mesh "m" {\n    int x = \xff\xfe\n}\n')
-    result = run(cli, "validate", str(path))
+    result = run(skelcache_cli, "validate", str(path))
     assert result.returncode == 2, result.stdout + result.stderr
     assert "internal error" not in result.stdout + result.stderr and "broken.usda" in result.stdout
