@@ -20,7 +20,7 @@ BIN := $(TARGET_DIR)/release/skelcache
 SKELCACHE := $(VENV)/bin/skelcache
 DEMO := out/demo
 
-.PHONY: setup venv dev-venv blender-venv blender-extension build binary player chromium demo test fuzz bench clean-venv
+.PHONY: setup venv dev-venv bench-venv blender-venv blender-extension build binary player chromium demo test fuzz bench clean-venv
 
 setup: venv build player
 
@@ -39,6 +39,7 @@ chromium:
 # The environment is rebuilt when the requirements change.
 venv: $(VENV)/.requirements-installed
 dev-venv: $(VENV)/.dev-requirements-installed
+bench-venv: $(VENV)/.bench-requirements-installed
 
 # Blender (the bpy wheel) in its own environment, for the tests that import rig stages into it.
 blender-venv: $(BLENDER_VENV)/.requirements-installed
@@ -66,6 +67,10 @@ $(VENV)/.requirements-installed: requirements.txt
 
 $(VENV)/.dev-requirements-installed: requirements-dev.txt $(VENV)/.requirements-installed
 	$(PY) -m pip install --quiet -r requirements-dev.txt
+	touch $@
+
+$(VENV)/.bench-requirements-installed: requirements-bench.txt $(VENV)/.dev-requirements-installed
+	$(PY) -m pip install --quiet -r requirements-bench.txt
 	touch $@
 
 build: venv
@@ -111,7 +116,7 @@ fuzz:
 BENCHES := bench_io
 PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/blender_live.py bench/convert_speed.py bench/detail_vs_gpy.py bench/report_size.py bench/rig_vs_dembones.py bench/stage_size.py
 
-bench: setup dev-venv binary blender-venv blender-extension
+bench: setup bench-venv binary blender-venv blender-extension
 	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done
 	@for s in $(PY_BENCHES); do echo "== $$s"; \
 	  CARGO_TARGET_DIR=$(abspath $(TARGET_DIR)) $(PY) $$s || exit $$?; done

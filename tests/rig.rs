@@ -5,7 +5,7 @@
 mod rig_common;
 
 use nalgebra::{Rotation3, Vector3};
-use rig_common::{chain_rig, rigid_pieces};
+use rig_common::{chain_rig, chain_rig_stretching, rigid_pieces};
 use skelcache::math::metrics::compare;
 use skelcache::math::skinning::skin;
 use skelcache::model::{MeshAnimation, Rig, SkinningMethod, Topology};
@@ -34,9 +34,15 @@ fn translation(t: &nalgebra::Matrix4<f64>) -> Vector3<f64> {
 
 /// The invariants every fitted rig must keep: a tree (parents first), constant bone lengths in
 /// every frame (equal to the rest lengths in auto mode), weights non-negative, summing to one, at
-/// most K per vertex. `translating` joints (of a given skeleton whose clip moves them) are exempt.
+/// most K per vertex. `translating` joints (of a given skeleton whose clip moves them, or those
+/// auto mode lets translate) are exempt.
 fn assert_rig_invariants(rig: &Rig, influences: usize) {
     assert_rig_invariants_except(rig, influences, &[], true)
+}
+
+/// `assert_rig_invariants` for a fit, its translating joints exempt.
+fn assert_fit_invariants(fit: &skelcache::rig::RigFit, influences: usize) {
+    assert_rig_invariants_except(&fit.rig, influences, &fit.translating_joints, true)
 }
 
 fn assert_rig_invariants_except(rig: &Rig, influences: usize, translating: &[usize], rest_lengths: bool) {
@@ -100,7 +106,7 @@ fn given_skeleton_and_weights_recovers_the_motion_exactly() {
     for (i, (a, b)) in fit.rig.joint_world.iter().zip(&truth.joint_world).enumerate() {
         assert!((a - b).norm() < 1e-5, "joint transform {i} differs: {a} vs {b}");
     }
-    assert_rig_invariants(&fit.rig, 4);
+    assert_fit_invariants(&fit, 4);
 }
 
 #[test]
@@ -125,6 +131,8 @@ fn auto_mode_recovers_a_known_chain() {
     assert!(report.rmse_pct < 0.2, "{report:?}");
     assert!(rig.skeleton.depth() > 2, "depth {}", rig.skeleton.depth());
     assert_eq!(rig.skeleton.parents.iter().filter(|p| p.is_none()).count(), 1, "one connected mesh, one root");
+    // Constant bone lengths reproduce this motion: no joint needs to translate.
+    assert!(fit.translating_joints.is_empty(), "translating {:?}", fit.translating_joints);
     assert_rig_invariants(rig, 4);
     // Every true joint between two segments is found: the rest pose is frame 0, where the true
     // joints sit at the translations of the true world transforms.
@@ -189,7 +197,31 @@ fn separate_pieces_and_still_vertices_each_follow_a_bone() {
     assert_eq!(roots.len(), 2, "parents {:?}", fit.rig.skeleton.parents);
     assert!(roots.contains(&bone_of_piece[pieces - 1]), "the still piece's bone is not a root: {:?}", fit.rig.skeleton.parents);
     assert!(fit.rig.skeleton.depth() >= 3, "depth {}", fit.rig.skeleton.depth());
-    assert_rig_invariants(&fit.rig, 4);
+    assert_fit_invariants(&fit, 4);
+}
+
+#[test]
+fn a_stretching_joint_translates_and_the_others_keep_their_length() {
+    let segments = 5;
+    let (anim, truth) = chain_rig_stretching(segments, 60, 8, 16, Some((3, 0.2)));
+    let frames = all_frames(&anim);
+    let options = FitOptions { bones: segments, ..Default::default() };
+    let fit = fit_rig(&anim, None, &options, SkeletonSource::Auto).expect("fit");
+    let constant = fit_rig(&anim, None, &FitOptions { translation_tolerance: None, ..options }, SkeletonSource::Auto).expect("fit");
+    assert!(constant.translating_joints.is_empty());
+    assert_fit_invariants(&fit, 4);
+    assert_rig_invariants(&constant.rig, 4);
+    let with = compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None);
+    let without = compare(&anim, &reconstruct(&constant.rig, &anim, &frames), None);
+    assert!(with.rmse_pct < 0.5 * without.rmse_pct, "translating {:?}: {with:?} against constant lengths {without:?}", fit.translating_joints);
+    // The joint found nearest the true sliding joint (at rest, frame 0) is the first to translate;
+    // the found bones do not split the tube exactly where the true ones do, so one more may follow.
+    let sliding = translation(&truth.joint_world_of_frame(0)[3]);
+    let nearest = (0..fit.rig.skeleton.joint_count())
+        .min_by(|&a, &b| (translation(&fit.rig.skeleton.bind_transforms[a]) - sliding).norm().total_cmp(&(translation(&fit.rig.skeleton.bind_transforms[b]) - sliding).norm()))
+        .expect("joints");
+    assert_eq!(fit.translating_joints.first(), Some(&nearest), "translating {:?}, nearest to the sliding joint {nearest}", fit.translating_joints);
+    assert!(fit.translating_joints.len() <= 2, "translating {:?}: most joints keep their length", fit.translating_joints);
 }
 
 #[test]
@@ -201,7 +233,7 @@ fn held_out_frames_are_solved_with_the_rig_fixed() {
     let world = solve_motion(&fit.rig, &anim, &test).expect("pose solve");
     let mut rig = fit.rig.clone();
     rig.joint_world = world;
-    assert_rig_invariants(&rig, 4);
+    assert_rig_invariants_except(&rig, 4, &fit.translating_joints, true);
     let report = compare(&anim, &reconstruct(&rig, &anim, &test), Some(&test));
     let train_report = compare(&anim, &reconstruct(&fit.rig, &anim, &train), Some(&train));
     // The test frames are new poses of the same motion: close to the training error.
@@ -225,7 +257,7 @@ fn two_frames_are_enough() {
     let fit = fit_rig(&anim, None, &FitOptions { bones: 3, ..Default::default() }, SkeletonSource::Auto).expect("fit");
     let report = compare(&anim, &reconstruct(&fit.rig, &anim, &all_frames(&anim)), None);
     assert!(report.rmse_pct < 0.5, "{report:?}");
-    assert_rig_invariants(&fit.rig, 4);
+    assert_fit_invariants(&fit, 4);
 }
 
 #[test]
@@ -349,7 +381,7 @@ fn auto_mode_reproduces(relative: &str) {
     let report = compare(&anim, &reconstruct(&fit.rig, &anim, &all_frames(&anim)), None);
     assert!(report.rmse_pct < 0.5, "{relative}, auto with {bones} bones: {report:?}");
     assert!(fit.rig.skeleton.depth() > 2, "{relative}: depth {}", fit.rig.skeleton.depth());
-    assert_rig_invariants(&fit.rig, 4);
+    assert_fit_invariants(&fit, 4);
 }
 
 #[test]
@@ -396,7 +428,7 @@ fn brainstem_pieces_each_follow_their_bone() {
         let report = skelcache::math::metrics::compare_vertices(&anim, &rec, None, &vertices);
         assert!(report.max_pct < 0.01, "piece {piece} ({} vertices): {report:?}", vertices.len());
     }
-    assert_rig_invariants(&fit.rig, 4);
+    assert_fit_invariants(&fit, 4);
 }
 
 #[test]
@@ -406,15 +438,23 @@ fn synthetic_character_error_is_dominated_by_skirt_and_jiggle() {
     let anim = skelcache::formats::read(&dir.join("character.pc2"), &options).expect("the fixture reads");
     let regions: std::collections::BTreeMap<String, Vec<usize>> =
         serde_json::from_str(&std::fs::read_to_string(dir.join("regions.json")).expect("regions")).expect("regions JSON");
-    let fit = fit_rig(&anim, None, &FitOptions { bones: 20, ..Default::default() }, SkeletonSource::Auto).expect("fit");
+    // Constant bone lengths: skinning explains the body; what it cannot explain is the
+    // motion-dependent detail.
+    let options = FitOptions { bones: 20, translation_tolerance: None, ..Default::default() };
+    let fit = fit_rig(&anim, None, &options, SkeletonSource::Auto).expect("fit");
     assert!(fit.rig.skeleton.depth() > 2, "depth {}", fit.rig.skeleton.depth());
-    assert_rig_invariants(&fit.rig, 4);
+    assert_fit_invariants(&fit, 4);
     let rec = reconstruct(&fit.rig, &anim, &all_frames(&anim));
     let region = |name: &str| skelcache::math::metrics::compare_vertices(&anim, &rec, None, &regions[name]).rmse_pct;
     let (body, skirt, jiggle) = (region("body"), region("skirt"), region("jiggle"));
-    // Skinning explains the body; what it cannot explain is the motion-dependent detail.
     assert!(skirt > 1.5 * body && jiggle > 1.5 * body, "body {body}% skirt {skirt}% jiggle {jiggle}%");
-    assert!(compare(&anim, &rec, None).rmse_pct < 0.5);
+    let constant = compare(&anim, &rec, None).rmse_pct;
+    assert!(constant < 0.5);
+    // Joints that translate where the lengths cost most (the default) follow more of it.
+    let free = fit_rig(&anim, None, &FitOptions { translation_tolerance: Some(0.05), ..options }, SkeletonSource::Auto).expect("fit");
+    assert_fit_invariants(&free, 4);
+    let translating = compare(&anim, &reconstruct(&free.rig, &anim, &all_frames(&anim)), None).rmse_pct;
+    assert!(translating < constant, "translating joints {:?}: {translating}% against {constant}%", free.translating_joints);
 }
 
 #[test]

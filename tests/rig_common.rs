@@ -11,6 +11,12 @@ use skelcache::model::{MeshAnimation, Rig, Skeleton, SkinWeights, SkinningMethod
 /// rings of `around` vertices each; joint j sits at x = j * length. Weights blend linearly over the
 /// last fifth of each segment into the next bone.
 pub fn chain_rig(segments: usize, frames: usize, rings_per_segment: usize, around: usize) -> (MeshAnimation, Rig) {
+    chain_rig_stretching(segments, frames, rings_per_segment, around, None)
+}
+
+/// `chain_rig` whose joint `stretch.0` slides along its parent bone: its distance to the parent
+/// is the bone length times 1 + `stretch.1` sin(2t), so no constant-length skeleton reproduces it.
+pub fn chain_rig_stretching(segments: usize, frames: usize, rings_per_segment: usize, around: usize, stretch: Option<(usize, f64)>) -> (MeshAnimation, Rig) {
     let length = 1.0f64;
     let radius = 0.25f64;
     let rings = segments * rings_per_segment + 1;
@@ -54,7 +60,11 @@ pub fn chain_rig(segments: usize, frames: usize, rings_per_segment: usize, aroun
                     * Rotation3::from_euler_angles(0.2 * t.sin(), 0.3 * t.cos(), 0.25 * (t * 0.5).sin()).to_homogeneous()
             } else {
                 let phase = j as f64 * 1.3;
-                Translation3::new(length, 0.0, 0.0).to_homogeneous()
+                let scale = match stretch {
+                    Some((joint, amplitude)) if joint == j => 1.0 + amplitude * (2.0 * t).sin(),
+                    _ => 1.0,
+                };
+                Translation3::new(length * scale, 0.0, 0.0).to_homogeneous()
                     * Rotation3::from_euler_angles(0.4 * (t + phase).sin(), 0.5 * (1.5 * t + phase).sin(), 0.6 * (t * 2.0 + phase).cos())
                         .to_homogeneous()
             };

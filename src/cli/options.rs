@@ -39,6 +39,13 @@ pub struct FitArgs {
     /// Dual-quaternion skinning instead of linear blend skinning.
     #[arg(long)]
     pub dual_quaternion: bool,
+    /// Auto mode: joints translate per frame where constant bone lengths leave more than this
+    /// fraction of free bones' squared error on top of it (0: wherever they gain).
+    #[arg(long, default_value_t = crate::rig::fit::DEFAULT_TRANSLATION_TOLERANCE, value_parser = non_negative)]
+    pub translation_tolerance: f64,
+    /// Auto mode: every bone keeps its length in every frame (no translating joints).
+    #[arg(long)]
+    pub constant_bone_lengths: bool,
 }
 
 fn non_negative(text: &str) -> std::result::Result<f64, String> {
@@ -90,6 +97,7 @@ impl FitArgs {
             smoothness: self.smoothness,
             seed: self.seed,
             method: if self.dual_quaternion { SkinningMethod::DualQuaternion } else { SkinningMethod::Linear },
+            translation_tolerance: (!self.constant_bone_lengths).then_some(self.translation_tolerance),
             ..FitOptions::default()
         }
     }

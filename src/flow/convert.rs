@@ -13,6 +13,7 @@ use crate::detail::io::{self as model_io, BasisStorage};
 use crate::detail::{fit_detail_model, DetailModel, DetailOptions, ResidualSpace};
 use crate::error::{Error, Result};
 use crate::flow::bake::{bake_stage, StageFrames};
+use crate::flow::joints::{translation_use, JointTranslation};
 use crate::flow::report::{check_output, write_report, ReportSources, ReportSummary};
 use crate::flow::{read_given_skeleton, GivenSkeleton, InputSpec};
 use crate::formats::bridge::StageBytes;
@@ -42,6 +43,8 @@ pub struct Conversion {
     /// Skinning plus the predicted detail against the input, every frame.
     pub hybrid: ErrorReport,
     pub model: DetailModel,
+    /// Joints whose distance to their parent is solved per frame (`RigFit::translating_joints`).
+    pub translating_joints: Vec<usize>,
     pub warnings: Vec<String>,
 }
 
@@ -118,7 +121,7 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         name: anim.name.clone(),
         detail: Some(detail),
     };
-    Ok(Conversion { stage, coarse, hybrid, model, warnings: fit.warnings })
+    Ok(Conversion { stage, coarse, hybrid, model, translating_joints: fit.translating_joints, warnings: fit.warnings })
 }
 
 /// A whole conversion: read the cache, convert it, write the rig stage.
@@ -154,6 +157,8 @@ pub struct ConvertReport {
     pub vertices: usize,
     pub bones: usize,
     pub depth: usize,
+    /// The joints whose distance to their parent varies per frame, and by how much.
+    pub translating_joints: Vec<JointTranslation>,
     pub model: String,
     pub blend_shapes: usize,
     /// The stage's bytes, per part.
@@ -216,6 +221,7 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
         vertices: anim.vertex_count,
         bones: rig.skeleton.joint_count(),
         depth: rig.skeleton.depth(),
+        translating_joints: translation_use(rig, &conversion.translating_joints, anim.diagonal()),
         model: conversion.model.kind().name().to_string(),
         blend_shapes: conversion.stage.detail.as_ref().map_or(0, |d| d.shape_offsets.len()),
         stage_bytes,

@@ -13,6 +13,7 @@ use crate::detail::{fit_detail_model, DetailModel};
 use crate::error::{Error, Result};
 use crate::flow::bake::LOW_CONFIDENCE;
 use crate::flow::convert::{skeleton_source, ConvertOptions};
+use crate::flow::joints::{joint_errors, joint_regions, translation_use, JointErrors, JointTranslation};
 use crate::flow::{read_given_skeleton, skinned_copy, InputSpec};
 use crate::formats;
 use crate::math::metrics::{compare, compare_vertices, ErrorReport};
@@ -128,6 +129,10 @@ pub struct Evaluation {
     pub regions: BTreeMap<String, RegionErrors>,
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub hybrid_regions: BTreeMap<String, RegionErrors>,
+    /// Errors of each joint's region (the vertices it moves most), on the same frames as `coarse`.
+    pub joints: Vec<JointErrors>,
+    /// The joints whose distance to their parent varies per frame, and by how much.
+    pub translating_joints: Vec<JointTranslation>,
     /// Time of the rig fit and the test frames' pose solve (reading excluded).
     pub seconds: f64,
     /// Time of the detail model's training and prediction.
@@ -218,6 +223,8 @@ pub fn evaluate(options: &EvaluateOptions) -> Result<Evaluation> {
     };
     let region_errors = per_region(&approx);
     let hybrid_regions = per_region(&hybrid_anim);
+    let joints = joint_errors(&full.skeleton.joint_names, &joint_regions(&full), &anim, &approx, &hybrid_anim, Some(measured));
+    let translating_joints = translation_use(&full, &fit.translating_joints, anim.diagonal());
     bar.finish_and_clear();
     let rig = &fit.rig;
     Ok(Evaluation {
@@ -240,6 +247,8 @@ pub fn evaluate(options: &EvaluateOptions) -> Result<Evaluation> {
         confidence: ConfidenceSummary::of(confidence),
         regions: region_errors,
         hybrid_regions,
+        joints,
+        translating_joints,
         seconds,
         detail_seconds,
         warnings: fit.warnings,

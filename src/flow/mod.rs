@@ -9,6 +9,7 @@ pub mod bake;
 pub mod convert;
 pub mod evaluate;
 pub mod fit_pose;
+pub mod joints;
 pub mod report;
 pub mod resolve;
 

@@ -16,11 +16,11 @@ use crate::flow::evaluate::Errors;
 use crate::flow::InputSpec;
 use crate::formats::{self, bridge};
 use crate::math::decimate::decimate;
-use crate::math::metrics::{compare, compare_vertices, vertex_errors_pct};
+use crate::math::metrics::{compare, vertex_errors_pct};
 use crate::math::raster::{render_heat_map, Side, COLOUR_MAP};
 use crate::math::skinning::{skin_all_with_offsets, ResidualSpace};
 use crate::model::{BlendShapeData, MeshAnimation, RigStage, UpAxis};
-use crate::rig::weights::dominant_bone;
+use crate::flow::joints::{joint_errors, joint_regions, JointErrors};
 
 /// What the player's positions may take, before base64, when the vertex count is not given: the
 /// page stays near 10 MB whatever the cache (2 bytes per coordinate).
@@ -72,16 +72,6 @@ struct JointNode {
     depth: usize,
     /// Vertices this joint moves most (its region).
     vertices: usize,
-}
-
-#[derive(Serialize)]
-struct JointErrors {
-    joint: String,
-    vertices: usize,
-    coarse_rmse_pct: f64,
-    coarse_max_pct: f64,
-    hybrid_rmse_pct: f64,
-    hybrid_max_pct: f64,
 }
 
 #[derive(Serialize)]
@@ -228,19 +218,6 @@ fn quantised(anim: &MeshAnimation, kept: &[usize], origin: &[f64; 3], step: &[f6
     out
 }
 
-/// Coarse and hybrid errors of each joint's region (the vertices it moves most), every frame.
-fn joint_errors(names: &[String], regions: &[Vec<usize>], input: &MeshAnimation, coarse: &MeshAnimation, hybrid: &MeshAnimation) -> Vec<JointErrors> {
-    regions
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| !r.is_empty())
-        .map(|(j, region)| {
-            let (c, h) = (compare_vertices(input, coarse, None, region), compare_vertices(input, hybrid, None, region));
-            JointErrors { joint: names[j].clone(), vertices: region.len(), coarse_rmse_pct: c.rmse_pct, coarse_max_pct: c.max_pct, hybrid_rmse_pct: h.rmse_pct, hybrid_max_pct: h.max_pct }
-        })
-        .collect()
-}
-
 /// Heat maps of the per-vertex error of each of `approximations` at the `worst` frames, drawn on
 /// the input's shape of the frame, one colour scale per approximation; the images go to `blobs`.
 fn heat_maps(input: &MeshAnimation, approximations: &[(&'static str, &MeshAnimation)], worst: &[usize], triangles: &[[u32; 3]], stage: &RigStage, blobs: &mut Vec<(String, Vec<u8>)>) -> Vec<HeatMap> {
@@ -337,14 +314,10 @@ pub fn write_report(sources: &ReportSources, output: &Path, png: Option<&Path>, 
         .transpose()?;
     let measured = sources.input.zip(coarse_anim.as_ref());
     let figures = measured.map(|(input, coarse)| (compare(input, coarse, None), compare(input, anim, None)));
-    let joint_count = rig.skeleton.joint_count();
-    let mut regions = vec![Vec::new(); joint_count];
-    for (v, &j) in dominant_bone(&rig.weights).iter().enumerate() {
-        regions[j.min(joint_count.saturating_sub(1))].push(v);
-    }
+    let regions = joint_regions(rig);
     let depth = rig.skeleton.joint_depths();
     let skeleton = rig.skeleton.joint_names.iter().enumerate().map(|(j, name)| JointNode { name: name.clone(), parent: rig.skeleton.parents[j], depth: depth[j], vertices: regions[j].len() }).collect();
-    let joints = measured.map_or_else(Vec::new, |(input, coarse)| joint_errors(&rig.skeleton.joint_names, &regions, input, coarse, anim));
+    let joints = measured.map_or_else(Vec::new, |(input, coarse)| joint_errors(&rig.skeleton.joint_names, &regions, input, coarse, anim, None));
     bar.inc(1);
 
     let triangles = stage.topology.triangles();

@@ -94,6 +94,12 @@ impl<'py> Options<'py> {
         if self.flag("dual_quaternion")? {
             fit.method = SkinningMethod::DualQuaternion;
         }
+        if let Some(tolerance) = self.take("translation_tolerance")? {
+            fit.translation_tolerance = Some(tolerance);
+        }
+        if self.flag("constant_bone_lengths")? {
+            fit.translation_tolerance = None;
+        }
         o.keep_weights = self.flag("keep_weights")?;
         let detail = &mut o.detail;
         if let Some(model) = self.choice::<ModelArg>("model")? {

@@ -11,9 +11,15 @@ use crate::rig::hierarchy;
 use crate::rig::mesh_graph::vertex_neighbours;
 use crate::rig::pose::{PivotSkeleton, PoseSolver};
 use crate::rig::rigid::RigidMotion;
+use crate::rig::translation;
 use crate::rig::weights::{self, WeightOptions};
 use crate::progress::phase;
 use crate::rig::{point, Samples};
+
+/// See `FitOptions::translation_tolerance`.
+pub const DEFAULT_TRANSLATION_TOLERANCE: f64 = 0.05;
+/// Rounds of choosing translating joints and solving with them free (`rig::translation`).
+const TRANSLATION_ROUNDS: usize = 4;
 
 #[derive(Debug, Clone)]
 pub struct FitOptions {
@@ -32,6 +38,10 @@ pub struct FitOptions {
     pub smoothness: f64,
     /// Most frames the segmentation looks at (evenly spaced); the later stages use every frame.
     pub segmentation_frames: usize,
+    /// Auto mode: how much more squared error than free bones (a fraction of theirs) the
+    /// constant-length skeleton may leave before joints translate per frame (`rig::translation`);
+    /// None keeps every bone length constant.
+    pub translation_tolerance: Option<f64>,
 }
 
 impl Default for FitOptions {
@@ -45,6 +55,7 @@ impl Default for FitOptions {
             method: SkinningMethod::Linear,
             smoothness: 1e-6,
             segmentation_frames: 48,
+            translation_tolerance: Some(DEFAULT_TRANSLATION_TOLERANCE),
         }
     }
 }
@@ -68,8 +79,8 @@ pub struct RigFit {
     pub frames: Vec<usize>,
     /// Things the caller should know (a static animation, joints without vertices...).
     pub warnings: Vec<String>,
-    /// Joints of a given skeleton that its animation translates: their distance to the parent is
-    /// solved per frame. Empty in auto mode, where every bone length is constant.
+    /// Joints whose distance to their parent is solved per frame: those a given skeleton's
+    /// animation translates, or in auto mode those whose constant length cost too much accuracy.
     pub translating_joints: Vec<usize>,
 }
 
@@ -174,7 +185,7 @@ impl<'a> FitInputs<'a> {
             warnings.push(format!("{}: the animation does not move over the fitted frames; the rig has a single bone", anim.name));
         }
         let weight_options =
-            WeightOptions { influences: options.influences, max_candidates: (3 * options.influences).max(8), smoothness: options.smoothness };
+            WeightOptions { influences: options.influences, max_candidates: (3 * options.influences).max(8), smoothness: options.smoothness, ..WeightOptions::default() };
         Ok(FitInputs { anim, options, samples, neighbours, diagonal, moving, weight_options })
     }
 
@@ -186,14 +197,44 @@ impl<'a> FitInputs<'a> {
         if pivots.parents.len() < bones {
             warnings.push(format!("{}: the motion supports only {} near-rigid bones of the {} asked for", anim.name, pivots.parents.len(), bones));
         }
-        let (weights, motions) =
-            alternate(&self.samples, &self.neighbours, &pivots, &pivots.parents, &initial, &free, options.iterations, &self.weight_options);
+        let samples = &self.samples;
+        let (mut weights, mut motions) =
+            alternate(samples, &self.neighbours, &pivots, &pivots.parents, &initial, &free, options.iterations, &self.weight_options);
+        let mut translating: Vec<translation::TranslatingJoint> = Vec::new();
+        if let (Some(tolerance), true) = (options.translation_tolerance, self.moving) {
+            let bones = pivots.parents.len();
+            let mut solve = pivots.clone();
+            for _round in 0..TRANSLATION_ROUNDS {
+                let chosen = phase("translation", || {
+                    let (free, _) = PoseSolver::new(&samples.rest, &weights, &PivotSkeleton::free(bones)).solve_frames(&samples.frames, &motions);
+                    let constrained_errors = translation::vertex_errors(samples, &weights, &motions, bones);
+                    let free_errors = translation::vertex_errors(samples, &weights, &free, bones);
+                    translation::joints_to_translate(&weights, &constrained_errors, &free_errors, &solve.parents, tolerance)
+                });
+                if chosen.is_empty() {
+                    break;
+                }
+                chosen.iter().for_each(|c| solve.parents[c.joint] = None);
+                (weights, motions) =
+                    alternate(samples, &self.neighbours, &solve, &pivots.parents, &weights, &motions, options.iterations, &self.weight_options);
+                translating.extend(chosen);
+            }
+        }
+        if !translating.is_empty() {
+            let shares: Vec<String> = translating.iter().map(|c| format!("bone_{} ({:.0} %)", c.joint, 100.0 * c.share)).collect();
+            warnings.push(format!(
+                "{}: constant bone lengths cannot follow this motion near joint(s) {} (share of the extra error when chosen): they translate per frame",
+                anim.name,
+                shares.join(", ")
+            ));
+        }
+        let translating: Vec<usize> = translating.iter().map(|c| c.joint).collect();
         let skeleton = Skeleton {
             joint_names: (0..pivots.parents.len()).map(|j| format!("bone_{j}")).collect(),
             parents: pivots.parents.clone(),
             bind_transforms: pivots.pivots.iter().map(Matrix4::new_translation).collect(),
         };
-        Found { skeleton, weights, motions, translating: Vec::new() }
+        Found { skeleton, weights, motions, translating }
     }
 
     /// Weights and motion for a given skeleton.

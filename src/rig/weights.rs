@@ -15,6 +15,10 @@ pub struct WeightOptions {
     pub influences: usize,
     /// Most candidate bones considered per vertex (the best single-bone fits are kept).
     pub max_candidates: usize,
+    /// Bones that are not near a vertex on the mesh but follow it best (a loose dress's hem and
+    /// the thigh it swings with), added to its candidates: the best single-bone fits among the
+    /// others, ranked on a few frames.
+    pub distant_candidates: usize,
     /// Pull towards the neighbours' average weights: a weight difference of 1 costs as much as a
     /// per-frame error of sqrt(smoothness) times the rest diagonal.
     pub smoothness: f64,
@@ -22,7 +26,7 @@ pub struct WeightOptions {
 
 impl Default for WeightOptions {
     fn default() -> Self {
-        WeightOptions { influences: 4, max_candidates: 8, smoothness: 1e-6 }
+        WeightOptions { influences: 4, max_candidates: 8, distant_candidates: 2, smoothness: 1e-6 }
     }
 }
 
@@ -118,6 +122,8 @@ pub fn solve_weights(
         })
         .collect();
     let moment = |i: u32, l: u32| &moments[i as usize * bone_count + l as usize];
+    const RANKING_FRAMES: usize = 24;
+    let ranking_frames: Vec<usize> = (0..frames.min(RANKING_FRAMES)).map(|i| i * frames / frames.min(RANKING_FRAMES).max(1)).collect();
     let per_vertex: Vec<Vec<(u32, f32)>> = (0..samples.vertex_count())
         .into_par_iter()
         .map(|v| {
@@ -127,6 +133,15 @@ pub fn solve_weights(
             }
             let x = samples.rest[v];
             let xh = Vector4::new(x.x, x.y, x.z, 1.0);
+            if options.distant_candidates > 0 && cands.len() < bone_count {
+                let frame_of = |f: usize| point(&samples.frames[f][v]);
+                let single_fit = |j: usize| ranking_frames.iter().map(|&f| (motions[f * bone_count + j] * xh - frame_of(f)).norm_squared()).sum::<f64>();
+                let mut others: Vec<(f64, u32)> =
+                    (0..bone_count as u32).filter(|j| !cands.contains(j)).map(|j| (single_fit(j as usize), j)).collect();
+                others.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                cands.extend(others.iter().take(options.distant_candidates).map(|o| o.1));
+                cands.sort_unstable();
+            }
             // sum_f M_fj^T y_f for each candidate j: b_j = its dot with x.
             let pulled: Vec<Vector4<f64>> = cands
                 .iter()
