@@ -8,11 +8,14 @@ through the py-dem-bones 0.13.1 wheel (`pip install py-dem-bones==0.13.1`) on th
 frames, in percent of frame 0's bounding-box diagonal. One row per input, with the ratios; each
 side runs --repeat times (default 3) and its fastest time counts.
 
-    python bench/rig_vs_dembones.py                      # synthetic character, Fox, CesiumMan
+    python bench/rig_vs_dembones.py                      # every built-in and shared character
     python bench/rig_vs_dembones.py --bones 20 a.pc2:a.obj b.glb
 
-Inputs are paths, optionally `cache.pc2:topology.obj`. Without arguments the synthetic character
-is written first (`skelcache synth`) and the shared glTF characters are used.
+Inputs are paths, optionally `cache.pc2:topology.obj`. Without arguments the built-in characters are
+written first (`skelcache synth`: the procedural one, the one driven by the shared motion capture, the
+quadruped) and the shared glTF characters follow (Fox, CesiumMan, RobotExpressive, BrainStem).
+Ours runs twice per input: the default (joints translate where constant lengths cost accuracy) and
+`--constant-bone-lengths`, whose error is shown beside it; the time ratio is the default's.
 """
 
 from __future__ import annotations
@@ -119,9 +122,9 @@ def run_dem_bones(positions: np.ndarray, faces: list[list[int]], bones: int, ite
     return approx, seconds
 
 
-def run_skelcache(binary: str, path: Path, topology: Path | None, regions: Path | None, bones: int) -> tuple[dict, float]:
+def run_skelcache(binary: str, path: Path, topology: Path | None, regions: Path | None, bones: int, *extra: str) -> tuple[dict, float]:
     # --model none: this bench compares the rig; the detail model is the other benches' business.
-    cmd = [binary, "evaluate", str(path), "--bones", str(bones), "--influences", "4", "--model", "none", "--json"]
+    cmd = [binary, "evaluate", str(path), "--bones", str(bones), "--influences", "4", "--model", "none", "--json", *extra]
     if topology:
         cmd += ["--topology", str(topology)]
     if regions:
@@ -154,13 +157,21 @@ def main() -> int:
             inputs.append((Path(path).name, Path(path), Path(topo) if topo else None, None))
     else:
         temp = tempfile.TemporaryDirectory(prefix="skelcache-bench-")
-        synth = Path(temp.name) / "synth"
-        subprocess.run([binary, "--quiet", "synth", "--out", str(synth), "--frames", str(args.frames)], check=True)
-        regions = synth / "regions.json"
-        inputs.append(("synth", synth / "character.pc2", synth / "character.obj", regions if regions.exists() else None))
+        bvh = shared_data() / "bvh" / "test_mocapbank.bvh"
+        for name, flags in (
+            ("synth", ["--frames", str(args.frames)]),
+            ("synth-mocap", ["--motion", str(bvh)]),
+            ("quadruped", ["--quadruped", "--frames", str(args.frames)]),
+        ):
+            synth = Path(temp.name) / name
+            subprocess.run([binary, "--quiet", "synth", "--out", str(synth), *flags], check=True)
+            regions = synth / "regions.json"
+            inputs.append((name, synth / "character.pc2", synth / "character.obj", regions if regions.exists() else None))
         data = shared_data() / "gltf"
         inputs.append(("Fox", data / "Fox.glb", None, None))
         inputs.append(("CesiumMan", data / "CesiumMan.gltf", None, None))
+        inputs.append(("RobotExpressive", data / "RobotExpressive.glb", None, None))
+        inputs.append(("BrainStem", data / "BrainStem" / "BrainStem.gltf", None, None))
 
     rows = []
     for name, path, topology, regions in inputs:
@@ -168,6 +179,7 @@ def main() -> int:
         # Both sides are deterministic: the repeats only take the machine's noise out of the times.
         runs = [run_skelcache(binary, path, topology, regions, args.bones) for _ in range(max(1, args.repeat))]
         ours, wall = min(runs, key=lambda r: r[0]["seconds"])
+        constant, _ = run_skelcache(binary, path, topology, regions, args.bones, "--constant-bone-lengths")
         peer = [run_dem_bones(positions, faces, args.bones, args.iterations) for _ in range(max(1, args.repeat))]
         approx, db_seconds = min(peer, key=lambda r: r[1])
         db_rmse, db_max = errors(positions, approx)
@@ -182,6 +194,10 @@ def main() -> int:
             "ours_wall": wall,
             "ours_depth": ours["depth"],
             "ours_bones": ours["bones"],
+            "ours_translating": len(ours.get("translating_joints", [])),
+            "translation_rms_pct": max((t["rms_pct"] for t in ours.get("translating_joints", [])), default=0.0),
+            "constant_rmse": constant["coarse"]["rmse_pct"],
+            "constant_seconds": constant["seconds"],
             "db_rmse": db_rmse,
             "db_max": db_max,
             "db_seconds": db_seconds,
@@ -196,22 +212,25 @@ def main() -> int:
         print(json.dumps(row), file=sys.stderr)
 
     header = (
-        f"{'input':<10} {'V':>6} {'F':>4} {'B':>3} | {'ours rmse%':>10} {'max%':>7} {'depth':>5} {'s':>6} {'wall s':>6} |"
-        f" {'DemBones rmse%':>14} {'max%':>7} {'s':>6} | {'err ratio':>9} {'time ratio':>10}"
+        f"{'input':<15} {'V':>6} {'F':>4} {'B':>3} | {'ours rmse%':>10} {'max%':>7} {'depth':>5} {'transl':>6} {'s':>6} {'wall s':>6}"
+        f" {'const rmse%':>11} | {'DemBones rmse%':>14} {'max%':>7} {'s':>6} | {'err ratio':>9} {'const ratio':>11} {'time ratio':>10}"
     )
     print(header)
     print("-" * len(header))
     for r in rows:
+        db = max(r["db_rmse"], 1e-12)
         print(
-            f"{r['input']:<10} {r['vertices']:>6} {r['frames']:>4} {r['bones']:>3} | {r['ours_rmse']:>10.4f} {r['ours_max']:>7.3f}"
-            f" {r['ours_depth']:>5} {r['ours_seconds']:>6.2f} {r['ours_wall']:>6.2f} | {r['db_rmse']:>14.4f} {r['db_max']:>7.3f}"
-            f" {r['db_seconds']:>6.2f} | {r['ours_rmse'] / max(r['db_rmse'], 1e-12):>9.2f} {r['ours_seconds'] / max(r['db_seconds'], 1e-12):>10.2f}"
+            f"{r['input']:<15} {r['vertices']:>6} {r['frames']:>4} {r['bones']:>3} | {r['ours_rmse']:>10.4f} {r['ours_max']:>7.3f}"
+            f" {r['ours_depth']:>5} {r['ours_translating']:>6} {r['ours_seconds']:>6.2f} {r['ours_wall']:>6.2f} {r['constant_rmse']:>11.4f} |"
+            f" {r['db_rmse']:>14.4f} {r['db_max']:>7.3f} {r['db_seconds']:>6.2f} | {r['ours_rmse'] / db:>9.2f}"
+            f" {r['constant_rmse'] / db:>11.2f} {r['ours_seconds'] / max(r['db_seconds'], 1e-12):>10.2f}"
         )
     for r in rows:
         for region, e in r.get("regions", {}).items():
             ours = "n/a" if e["ours"] is None else f"{e['ours']:.4f}%"
             print(f"{r['input']} {region:<8} rmse: ours {ours}, Dem Bones {e['dem_bones']:.4f}%")
-    print("(ratios are ours / Dem Bones: error below 1 is better, time below 0.33 meets the target)")
+    print("(ratios are ours / Dem Bones: error at most 1 and time at most 0.25 meet issue 13's targets; transl = joints"
+          " translating per frame, const = --constant-bone-lengths)")
     if temp:
         temp.cleanup()
     return 0
