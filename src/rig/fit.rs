@@ -202,22 +202,28 @@ impl<'a> FitInputs<'a> {
             alternate(samples, &self.neighbours, &pivots, &pivots.parents, &initial, &free, options.iterations, &self.weight_options);
         let mut translating: Vec<translation::TranslatingJoint> = Vec::new();
         if let (Some(tolerance), true) = (options.translation_tolerance, self.moving) {
+            // Rounds with the weights held: free bones' errors once, the skeleton's after each
+            // round's joints are freed; then weights and motion alternate with the joints chosen.
             let bones = pivots.parents.len();
             let mut solve = pivots.clone();
+            let free_errors = phase("translation", || {
+                let (free, _) = PoseSolver::new(&samples.rest, &weights, &PivotSkeleton::free(bones)).solve_frames(&samples.frames, &motions);
+                translation::vertex_errors(samples, &weights, &free, bones)
+            });
+            let mut solved = motions.clone();
             for _round in 0..TRANSLATION_ROUNDS {
-                let chosen = phase("translation", || {
-                    let (free, _) = PoseSolver::new(&samples.rest, &weights, &PivotSkeleton::free(bones)).solve_frames(&samples.frames, &motions);
-                    let constrained_errors = translation::vertex_errors(samples, &weights, &motions, bones);
-                    let free_errors = translation::vertex_errors(samples, &weights, &free, bones);
-                    translation::joints_to_translate(&weights, &constrained_errors, &free_errors, &solve.parents, tolerance)
-                });
+                let constrained_errors = phase("translation", || translation::vertex_errors(samples, &weights, &solved, bones));
+                let chosen = translation::joints_to_translate(&weights, &constrained_errors, &free_errors, &solve.parents, tolerance);
                 if chosen.is_empty() {
                     break;
                 }
                 chosen.iter().for_each(|c| solve.parents[c.joint] = None);
-                (weights, motions) =
-                    alternate(samples, &self.neighbours, &solve, &pivots.parents, &weights, &motions, options.iterations, &self.weight_options);
+                solved = phase("pose", || PoseSolver::new(&samples.rest, &weights, &solve).solve_frames(&samples.frames, &solved).0);
                 translating.extend(chosen);
+            }
+            if !translating.is_empty() {
+                (weights, motions) =
+                    alternate(samples, &self.neighbours, &solve, &pivots.parents, &weights, &solved, options.iterations, &self.weight_options);
             }
         }
         if !translating.is_empty() {
