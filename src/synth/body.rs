@@ -87,7 +87,8 @@ pub struct Body {
     pub topology: Topology,
     pub weights: SkinWeights,
     pub pieces: Vec<MeshPiece>,
-    pub skirt: SkirtGrid,
+    /// The skirt, if the body wears one.
+    pub skirt: Option<SkirtGrid>,
     /// Jiggle strength of every vertex in [0, 1]; exactly 0 outside the belly.
     pub jiggle_mask: Vec<f64>,
 }
@@ -96,13 +97,13 @@ pub struct Body {
 const BELLY_CENTRE: [f64; 3] = [0.0, 1.16, 0.125];
 const BELLY_RADIUS: f64 = 0.13;
 
-fn smoothstep(x: f64) -> f64 {
+pub(crate) fn smoothstep(x: f64) -> f64 {
     let x = x.clamp(0.0, 1.0);
     x * x * (3.0 - 2.0 * x)
 }
 
 /// A compactly supported bump: 1 at the centre, 0 from distance 1 on, smooth in between.
-fn bump(d: f64) -> f64 {
+pub(crate) fn bump(d: f64) -> f64 {
     if d >= 1.0 {
         0.0
     } else {
@@ -142,28 +143,30 @@ fn chain_weights(chain: &[usize], boundaries: &[(f64, f64)], s: f64) -> Vec<(usi
 }
 
 /// A straight tube along `dir` from `origin`, with `u x v = dir` so quads face outwards.
-struct Tube<'a> {
-    name: &'a str,
-    origin: Vector3<f64>,
-    dir: Vector3<f64>,
-    u: Vector3<f64>,
-    v: Vector3<f64>,
-    length: f64,
-    profile: &'a [(f64, f64, f64)],
-    chain: &'a [usize],
-    boundaries: &'a [(f64, f64)],
+pub(crate) struct Tube<'a> {
+    pub name: &'a str,
+    pub origin: Vector3<f64>,
+    pub dir: Vector3<f64>,
+    pub u: Vector3<f64>,
+    pub v: Vector3<f64>,
+    pub length: f64,
+    /// Keys `(s, r_u, r_v)` of the cross-section radii along the tube.
+    pub profile: &'a [(f64, f64, f64)],
+    pub chain: &'a [usize],
+    pub boundaries: &'a [(f64, f64)],
     /// Extra joints whose weight rises near a point: (joint, centre, radius, peak weight).
-    blobs: &'a [(usize, Vector3<f64>, f64, f64)],
-    rings: usize,
-    segments: usize,
+    pub blobs: &'a [(usize, Vector3<f64>, f64, f64)],
+    pub rings: usize,
+    pub segments: usize,
 }
 
+/// The mesh under construction: positions, per-vertex weights (unpacked), faces and pieces.
 #[derive(Default)]
-struct Builder {
-    rest: Vec<Vector3<f64>>,
-    weights: Vec<Vec<(usize, f64)>>,
-    topology: Topology,
-    pieces: Vec<MeshPiece>,
+pub(crate) struct Builder {
+    pub rest: Vec<Vector3<f64>>,
+    pub weights: Vec<Vec<(usize, f64)>>,
+    pub topology: Topology,
+    pub pieces: Vec<MeshPiece>,
 }
 
 impl Builder {
@@ -179,7 +182,7 @@ impl Builder {
         w
     }
 
-    fn add_tube(&mut self, tube: &Tube) {
+    pub fn add_tube(&mut self, tube: &Tube) {
         let first = self.rest.len();
         let (rings, segments) = (tube.rings, tube.segments);
         // Pole, rings at the centres of `rings` equal slices, pole.
@@ -339,7 +342,7 @@ pub fn build(resolution: &Resolution) -> Body {
         })
         .collect();
     debug_assert_eq!(skirt.first_vertex, body_vertices);
-    Body { weights: pack_weights(&b.weights), rest: b.rest, topology: b.topology, pieces: b.pieces, skirt, jiggle_mask }
+    Body { weights: pack_weights(&b.weights, JOINT_COUNT), rest: b.rest, topology: b.topology, pieces: b.pieces, skirt: Some(skirt), jiggle_mask }
 }
 
 /// A cone from just outside the waist down to above the knees, rigidly bound to the pelvis: its
@@ -373,16 +376,16 @@ fn add_skirt(b: &mut Builder, (rings, segments): (usize, usize)) -> SkirtGrid {
     grid
 }
 
-/// The largest `INFLUENCES` weights of each vertex, renormalised to sum to one.
-fn pack_weights(per_vertex: &[Vec<(usize, f64)>]) -> SkinWeights {
+/// The largest `INFLUENCES` weights of each vertex (joints below `joints`), renormalised to sum to one.
+pub(crate) fn pack_weights(per_vertex: &[Vec<(usize, f64)>], joints: usize) -> SkinWeights {
     let mut joint_indices = Vec::with_capacity(per_vertex.len() * INFLUENCES);
     let mut weights = Vec::with_capacity(per_vertex.len() * INFLUENCES);
     for w in per_vertex {
-        let mut merged = [0.0f64; JOINT_COUNT];
+        let mut merged = vec![0.0f64; joints];
         for &(j, x) in w {
             merged[j] += x.max(0.0);
         }
-        let mut order: Vec<usize> = (0..JOINT_COUNT).filter(|&j| merged[j] > 1e-6).collect();
+        let mut order: Vec<usize> = (0..joints).filter(|&j| merged[j] > 1e-6).collect();
         order.sort_by(|&a, &b| merged[b].total_cmp(&merged[a]).then(a.cmp(&b)));
         order.truncate(INFLUENCES);
         let total: f64 = order.iter().map(|&j| merged[j]).sum();

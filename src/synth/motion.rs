@@ -21,6 +21,13 @@ pub enum SectionKind {
     ArmSwings,
     Spin,
     Dance,
+    /// A motion capture, retargeted (`synth --motion`).
+    Capture,
+    /// The quadruped's gaits.
+    Stand,
+    Walk,
+    Trot,
+    Gallop,
 }
 
 /// One section of the schedule, in seconds from the first frame.
@@ -61,12 +68,13 @@ fn smoothstep(x: f64) -> f64 {
     x * x * (3.0 - 2.0 * x)
 }
 
-/// A seeded schedule covering `duration` seconds.
-fn schedule(duration: f64, rng: &mut SplitMix64) -> Vec<MotionSection> {
-    let lengths: Vec<f64> = BASE_DURATIONS.iter().map(|(_, d)| rng.jitter(*d, 0.25)).collect();
+/// A seeded schedule covering `duration` seconds: the sections of `base` (kind, share of the
+/// duration) in order, each share jittered by 25 %.
+pub(crate) fn schedule(base: &[(SectionKind, f64)], duration: f64, rng: &mut SplitMix64) -> Vec<MotionSection> {
+    let lengths: Vec<f64> = base.iter().map(|(_, d)| rng.jitter(*d, 0.25)).collect();
     let total: f64 = lengths.iter().sum();
     let mut start = 0.0;
-    BASE_DURATIONS
+    base
         .iter()
         .zip(lengths)
         .map(|((kind, _), length)| {
@@ -80,7 +88,7 @@ fn schedule(duration: f64, rng: &mut SplitMix64) -> Vec<MotionSection> {
 
 /// Blend weight of every section at time `t`: smooth ramps of width `ramp` centred on the
 /// boundaries, so neighbouring weights sum to one.
-fn section_weights(sections: &[MotionSection], t: f64, ramp: f64) -> Vec<f64> {
+pub(crate) fn section_weights(sections: &[MotionSection], t: f64, ramp: f64) -> Vec<f64> {
     let last = sections.len() - 1;
     let mut w: Vec<f64> = sections
         .iter()
@@ -212,7 +220,7 @@ pub struct Motion {
 pub fn generate(frames: usize, fps: f64, seed: u64) -> Motion {
     let mut rng = SplitMix64::new(seed);
     let duration = (frames.max(2) - 1) as f64 / fps;
-    let sections = schedule(duration, &mut rng);
+    let sections = schedule(&BASE_DURATIONS, duration, &mut rng);
     let sign = |rng: &mut SplitMix64| if rng.unit() < 0.5 { -1.0 } else { 1.0 };
     let style = Style {
         slow_speed: rng.jitter(0.75, 0.15),
@@ -270,6 +278,8 @@ fn blend(sections: &[MotionSection], style: &Style, t: f64, phase: f64, ramp: f6
             SectionKind::ArmSwings => arm_swings(t, style),
             SectionKind::Spin => spin(t, style),
             SectionKind::Dance => dance(t, style),
+            // Not in the humanoid's schedule.
+            SectionKind::Capture | SectionKind::Stand | SectionKind::Walk | SectionKind::Trot | SectionKind::Gallop => idle(t),
         };
         for j in 0..JOINT_COUNT {
             for k in 0..3 {

@@ -30,4 +30,11 @@ impl SplitMix64 {
     pub fn jitter(&mut self, value: f64, spread: f64) -> f64 {
         value * self.range(1.0 - spread, 1.0 + spread)
     }
+
+    /// Standard normal (Box-Muller, one of the pair).
+    pub fn gaussian(&mut self) -> f64 {
+        // 1 - unit() is in (0, 1], so the logarithm is finite.
+        let (u, v) = (1.0 - self.unit(), self.unit());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
 }

@@ -24,8 +24,11 @@ pub const R_KNEE: usize = 15;
 pub const R_ANKLE: usize = 16;
 pub const JOINT_COUNT: usize = 17;
 
-/// (name, parent, bind position in world space). Parents come before children.
-pub const JOINTS: [(&str, Option<usize>, [f64; 3]); JOINT_COUNT] = [
+/// A joint of a synthetic skeleton: (name, parent, bind position in world space).
+pub type JointDef = (&'static str, Option<usize>, [f64; 3]);
+
+/// Parents come before children.
+pub const JOINTS: [JointDef; JOINT_COUNT] = [
     ("pelvis", None, [0.0, 1.00, 0.0]),
     ("spine", Some(PELVIS), [0.0, 1.12, 0.0]),
     ("chest", Some(SPINE), [0.0, 1.30, 0.0]),
@@ -55,11 +58,34 @@ pub fn translation(t: &Vector3<f64>) -> Transform {
 
 /// The bind skeleton: world bind transforms are the T-pose joint positions, unrotated.
 pub fn bind_skeleton() -> Skeleton {
+    skeleton_of(&JOINTS)
+}
+
+/// The bind skeleton of any joint table: bind transforms are the joint positions, unrotated.
+pub fn skeleton_of(joints: &[JointDef]) -> Skeleton {
     Skeleton {
-        joint_names: JOINTS.iter().map(|j| j.0.to_string()).collect(),
-        parents: JOINTS.iter().map(|j| j.1).collect(),
-        bind_transforms: (0..JOINT_COUNT).map(|j| translation(&bind_position(j))).collect(),
+        joint_names: joints.iter().map(|j| j.0.to_string()).collect(),
+        parents: joints.iter().map(|j| j.1).collect(),
+        bind_transforms: joints.iter().map(|j| translation(&Vector3::from(j.2))).collect(),
     }
+}
+
+/// World transforms of every joint of `joints` from the root's world transform and every
+/// joint's local rotation (4x4; `rotations[root]` is unused): a joint's local transform is its
+/// bind offset from the parent followed by its rotation, so identity rotations give the bind pose.
+///
+/// Inputs: `joints` (J), `root` the first joint's world transform, `rotations` (J).
+/// Output: J world transforms.
+pub fn world_from_local(joints: &[JointDef], root: &Transform, rotations: &[Matrix4<f64>]) -> Vec<Transform> {
+    let mut world: Vec<Transform> = Vec::with_capacity(joints.len());
+    for (j, (_, parent, position)) in joints.iter().enumerate() {
+        let transform = match parent {
+            None => *root,
+            Some(p) => world[*p] * translation(&(Vector3::from(*position) - Vector3::from(joints[*p].2))) * rotations[j],
+        };
+        world.push(transform);
+    }
+    world
 }
 
 /// Rotation from Euler angles applied Z first, then X, then Y (R = Ry * Rx * Rz): for a limb that
@@ -84,19 +110,10 @@ pub struct Pose {
 /// World transforms of every joint for `pose`: the local transform of a joint is its bind offset
 /// from the parent followed by its rotation, so the angles all zero give the bind pose.
 pub fn forward_kinematics(pose: &Pose) -> Vec<Transform> {
-    let mut world: Vec<Transform> = Vec::with_capacity(JOINT_COUNT);
-    for (j, (_, parent, _)) in JOINTS.iter().enumerate() {
-        let rotation = euler(pose.angles[j]).to_homogeneous();
-        let transform = match parent {
-            None => {
-                let heading = Rotation3::from_axis_angle(&Vector3::y_axis(), pose.root_yaw).to_homogeneous();
-                translation(&pose.root_position) * heading * rotation
-            }
-            Some(p) => world[*p] * translation(&(bind_position(j) - bind_position(*p))) * rotation,
-        };
-        world.push(transform);
-    }
-    world
+    let rotations: Vec<Matrix4<f64>> = pose.angles.iter().map(|a| euler(*a).to_homogeneous()).collect();
+    let heading = Rotation3::from_axis_angle(&Vector3::y_axis(), pose.root_yaw).to_homogeneous();
+    let root = translation(&pose.root_position) * heading * rotations[PELVIS];
+    world_from_local(&JOINTS, &root, &rotations)
 }
 
 /// Origin of a world transform.
