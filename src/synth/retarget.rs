@@ -252,7 +252,10 @@ pub fn retarget(motion: &BvhMotion, path: &Path, frames: usize) -> Result<Retarg
         let root = skeleton::translation(&root_position) * local[PELVIS];
         joint_world.extend(world_from_local(&JOINTS, &root, &local));
     }
-    Ok(Retargeted { joint_world, fps: 1.0 / motion.frame_time, frames, mapping })
+    // A frame time written with few digits (0.033333) stands for a whole rate.
+    let fps = 1.0 / motion.frame_time;
+    let fps = if (fps - fps.round()).abs() < 1e-4 * fps { fps.round() } else { fps };
+    Ok(Retargeted { joint_world, fps, frames, mapping })
 }
 
 #[derive(Clone, Copy)]
