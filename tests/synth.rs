@@ -17,7 +17,7 @@ fn full() -> &'static SynthCharacter {
 }
 
 fn small(seed: u64) -> SynthCharacter {
-    synth::generate(&SynthOptions { frames: 40, seed, resolution: Resolution::SMALL }).expect("the small character generates")
+    synth::generate(&SynthOptions { frames: 40, seed, resolution: Resolution::SMALL, ..SynthOptions::default() }).expect("the small character generates")
 }
 
 fn origin(m: &Transform) -> Vector3<f64> {
@@ -89,8 +89,8 @@ fn sizes_and_skeleton_are_in_range() {
     let s = small(1);
     assert!((200..1000).contains(&s.animation.vertex_count), "{} vertices in the small variant", s.animation.vertex_count);
     assert_eq!(s.animation.frame_count(), 40);
-    assert!(synth::generate(&SynthOptions { frames: 1, seed: 1, resolution: Resolution::SMALL }).is_err());
-    let shortest = synth::generate(&SynthOptions { frames: 2, seed: 1, resolution: Resolution::SMALL }).expect("two frames");
+    assert!(synth::generate(&SynthOptions { frames: 1, seed: 1, resolution: Resolution::SMALL, ..SynthOptions::default() }).is_err());
+    let shortest = synth::generate(&SynthOptions { frames: 2, seed: 1, resolution: Resolution::SMALL, ..SynthOptions::default() }).expect("two frames");
     assert_eq!((shortest.animation.frame_count(), shortest.truth.frame_count()), (2, 2));
 }
 
@@ -429,7 +429,7 @@ fn read_obj(path: &Path) -> (Vec<[f32; 3]>, Vec<Vec<u32>>) {
 #[test]
 fn the_fixture_is_what_the_generator_makes() {
     let dir = fixture_dir();
-    let ch = synth::generate(&SynthOptions { frames: 40, seed: 1, resolution: Resolution::SMALL }).expect("generate");
+    let ch = synth::generate(&SynthOptions { frames: 40, seed: 1, resolution: Resolution::SMALL, ..SynthOptions::default() }).expect("generate");
     assert_eq!(rig_json::read(&dir.join(output::TRUTH_FILE)).expect("fixture truth"), ch.truth);
     assert_eq!(output::read_regions(&dir.join(output::REGIONS_FILE)).expect("fixture regions"), ch.regions);
     let (points, faces) = read_obj(&dir.join(output::MESH_FILE));
@@ -464,7 +464,7 @@ fn read_pc2(path: &Path) -> Vec<Vec<[f32; 3]>> {
 fn a_finer_character_keeps_its_size_shape_and_ground_truth() {
     let resolution = Resolution::with_vertices(30_000);
     assert_eq!(Resolution::with_vertices(Resolution::FULL.vertex_count()), Resolution::FULL);
-    let fine = synth::generate(&SynthOptions { frames: 30, seed: 1, resolution }).expect("the finer character generates");
+    let fine = synth::generate(&SynthOptions { frames: 30, seed: 1, resolution, ..SynthOptions::default() }).expect("the finer character generates");
     let count = fine.animation.vertex_count;
     assert_eq!(count, resolution.vertex_count());
     assert!((count as f64 / 30_000.0 - 1.0).abs() < 0.03, "{count} vertices for 30,000 asked");
@@ -487,6 +487,6 @@ fn a_finer_character_keeps_its_size_shape_and_ground_truth() {
     assert!(elsewhere < 1e-6, "a vertex outside the skirt and belly moves {elsewhere} off skinning");
     assert!(fine.regions.skirt.iter().any(|&v| worst[v as usize] > 1e-3 * fine.animation.diagonal()), "the skirt does not move off skinning");
     // Sizes whose caches would not fit are refused before any work.
-    let huge = SynthOptions { frames: 20_000, seed: 1, resolution: Resolution::with_vertices(100_000) };
+    let huge = SynthOptions { frames: 20_000, seed: 1, resolution: Resolution::with_vertices(100_000), ..SynthOptions::default() };
     assert!(matches!(synth::generate(&huge), Err(Error::Usage(_))));
 }

@@ -386,3 +386,24 @@ fn a_capture_without_arms_is_refused_by_name_and_nothing_is_written() {
     let err = bvh::read_motion(&cut).expect_err("truncated").to_string();
     assert!(err.contains("cut.bvh") && err.contains("frame "), "{err}");
 }
+
+#[test]
+fn the_bvh_reader_returns_every_channel_of_every_frame() {
+    let path = capture("test_mocapbank.bvh");
+    let motion = bvh::read_motion(&path).expect("reads");
+    assert_eq!((motion.skeleton.joint_count(), motion.frame_count()), (19, 455));
+    assert!((motion.frame_time - 0.033333).abs() < 1e-12);
+    assert_eq!(motion.channels[0], [0, 1, 2].map(bvh::Channel::Position).into_iter().chain([2, 0, 1].map(bvh::Channel::Rotation)).collect::<Vec<_>>());
+    // The first and last frames, read here from the text: the lines after "Frame Time".
+    let text = std::fs::read_to_string(&path).expect("text");
+    let lines: Vec<&str> = text.lines().skip_while(|l| !l.starts_with("Frame Time")).skip(1).filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 455);
+    let count = motion.channel_count();
+    assert_eq!(count, 6 + 18 * 3);
+    for (f, line) in [(0, lines[0]), (454, lines[454])] {
+        let values: Vec<f64> = line.split_whitespace().map(|x| x.parse().expect("number")).collect();
+        assert_eq!(&motion.values[f * count..(f + 1) * count], values.as_slice(), "frame {f}");
+    }
+    // The End Sites hold the head's, hands' and feet's tips.
+    assert_eq!(motion.end_sites.iter().filter(|e| e.is_some()).count(), 5);
+}
