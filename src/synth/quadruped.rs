@@ -276,10 +276,11 @@ fn demand(kind: SectionKind, t: f64, phase: f64, turn: f64) -> ([[f64; 3]; JOINT
 ///
 /// Outputs: `frames x JOINT_COUNT` world transforms (frame-major) and the sections.
 pub fn motion(frames: usize, fps: f64, seed: u64) -> (Vec<Transform>, Vec<MotionSection>) {
-    let mut rng = SplitMix64::new(seed ^ 0x0CA7_D06);
+    let mut rng = SplitMix64::new(seed ^ 0x0CA7_0D06);
     let duration = (frames.max(2) - 1) as f64 / fps;
     let sections = schedule(&SECTIONS, duration, &mut rng);
-    let turns: Vec<f64> = sections.iter().map(|_| rng.range(-0.6, 0.6)).collect();
+    // Every gait turns one way or the other, so the run curves and stays within a few metres.
+    let turns: Vec<f64> = sections.iter().map(|_| if rng.unit() < 0.5 { -1.0 } else { 1.0 } * rng.range(0.5, 1.0)).collect();
     let shortest = sections.iter().map(|s| s.end - s.start).fold(f64::INFINITY, f64::min);
     let ramp = (0.5 * shortest).min(0.8);
     let blend = |t: f64, phase: f64| {
@@ -290,9 +291,9 @@ pub fn motion(frames: usize, fps: f64, seed: u64) -> (Vec<Transform>, Vec<Motion
                 continue;
             }
             let (angles, lift, speed, yaw_rate) = demand(section.kind, t, phase, turn);
-            for j in 0..JOINT_COUNT {
-                for k in 0..3 {
-                    out.0[j][k] += w * angles[j][k];
+            for (sum, joint) in out.0.iter_mut().zip(&angles) {
+                for (x, a) in sum.iter_mut().zip(joint) {
+                    *x += w * a;
                 }
             }
             out.1 += w * lift;
