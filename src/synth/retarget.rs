@@ -83,7 +83,7 @@ pub fn map_joints(motion: &BvhMotion, path: &Path) -> Result<[usize; JOINT_COUNT
         });
         match found {
             Some(b) => mapped[j] = b,
-            None => missing.push(format!("{} ({})", JOINTS[j].0, candidates[0].replace("{s}", sides[0]))),
+            None => missing.push(format!("{} (a joint named like {})", JOINTS[j].0, candidates[0].replace("{s}", sides[0]))),
         }
     }
     if !missing.is_empty() {
