@@ -379,10 +379,24 @@ fn a_capture_without_arms_is_refused_by_name_and_nothing_is_written() {
     let code = skelcache::cli::run(["skelcache", "--quiet", "synth", "--motion", path.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert_eq!(code, 1);
     assert!(!out.exists());
+    // Malformed files: each a clear error, never a panic.
+    let mocap = std::fs::read_to_string(capture("test_mocapbank.bvh")).expect("read");
+    for (what, text, expected) in [
+        ("channel", mocap.replacen("Zrotation", "\u{e9}rotation", 1), "unknown channel"),
+        ("count", mocap.replacen("Frames:\t455", "Frames: many", 1), "Frames: expects a count"),
+        ("rate", mocap.replacen("Frame Time:\t0.033333", "Frame Time: 0", 1), "positive number of seconds"),
+        ("value", mocap.replacen("-44.0003", "-44.0OO3", 1), "frame 0: expected a number"),
+        ("bone", mocap.replacen("OFFSET 2.6153 -25.4187 1.7231", "OFFSET 0 0 0", 1), "zero length"),
+    ] {
+        let bad = dir.path().join(format!("{what}.bvh"));
+        std::fs::write(&bad, text).expect("write");
+        let result = synth::generate(&SynthOptions { motion: MotionSource::Capture(bad), resolution: Resolution::SMALL, frames: 5, ..SynthOptions::default() });
+        let Err(err) = result else { panic!("{what}: a malformed capture was accepted") };
+        assert!(err.to_string().contains(expected), "{what}: {err}");
+    }
     // A MOTION section cut short names the frame it ends in.
     let cut = dir.path().join("cut.bvh");
-    let full = std::fs::read_to_string(capture("test_mocapbank.bvh")).expect("read");
-    std::fs::write(&cut, &full[..full.len() * 3 / 4]).expect("write");
+    std::fs::write(&cut, &mocap[..mocap.len() * 3 / 4]).expect("write");
     let err = bvh::read_motion(&cut).expect_err("truncated").to_string();
     assert!(err.contains("cut.bvh") && err.contains("frame "), "{err}");
 }

@@ -252,7 +252,7 @@ pub fn parse_motion(text: &str, path: &Path) -> Result<BvhMotion> {
                     Some(b'Z' | b'z') => 2,
                     _ => usize::MAX,
                 };
-                match (axis, name[1.min(name.len())..].to_ascii_lowercase().as_str()) {
+                match (axis, name.get(1..).unwrap_or("").to_ascii_lowercase().as_str()) {
                     (0..=2, "position") => Ok(Channel::Position(axis)),
                     (0..=2, "rotation") => Ok(Channel::Rotation(axis)),
                     _ => Err(Error::format(

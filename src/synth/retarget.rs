@@ -197,6 +197,12 @@ pub fn retarget(motion: &BvhMotion, path: &Path, frames: usize) -> Result<Retarg
         };
         (to_character * d).normalize()
     };
+    if let Some(j) = (0..JOINT_COUNT).filter(|&j| j != PELVIS).find(|&j| !aim_rest(j).iter().all(|x| x.is_finite())) {
+        return Err(Error::invalid(
+            path.display().to_string(),
+            format!("joint {} (the {}) has a bone of zero length in the rest pose, so where it points is unknown", motion.skeleton.joint_names[mapping[j]], JOINTS[j].0),
+        ));
+    }
     // Fixed rest correction of each joint: the character's rest bone onto the capture's.
     let correction: Vec<Rotation3<f64>> =
         (0..JOINT_COUNT).map(|j| if j == PELVIS { Rotation3::identity() } else { swing(&rest_aim(j), &aim_rest(j)) }).collect();
