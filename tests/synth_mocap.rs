@@ -276,8 +276,8 @@ fn the_biceps_swells_with_the_elbow_angle() {
     let strongest = (0..frames).max_by(|&a, &b| bends[a].total_cmp(&bends[b])).expect("a frame");
     let per_bend = rest_offset(strongest, v) / bends[strongest];
     assert!(per_bend.norm() > 0.002 && per_bend.dot(&(rest - axis)) > 0.0, "the biceps moves {per_bend:?} per unit bend, not outwards");
-    for f in 0..frames {
-        let off = rest_offset(f, v) - per_bend * bends[f];
+    for (f, bend) in bends.iter().enumerate() {
+        let off = rest_offset(f, v) - per_bend * *bend;
         assert!(off.norm() < 1e-5, "frame {f}: the biceps is {off:?} off bend x {per_bend:?}");
     }
 }
