@@ -6,7 +6,7 @@ markdown table: coarse (skinning only) and hybrid (skinning + predicted detail) 
 as % of frame 0's bounding-box diagonal, their ratio, the skirt region before and after, and the wall time.
 
     python bench/ablation.py [--skelcache PATH] [--data DIR] [--models sgplvm,gp,linear,none]
-                             [--rotations exp,quat,euler] [--spaces rest,world]
+                             [--rotations exp,quat,euler] [--spaces rest,world,dif]
                              [--protocols every5,last20] [--latent 4] [--json OUT.json]
 
 --latent takes a comma-separated list of sgplvm latent dimensions (one sgplvm row per value; the
@@ -89,7 +89,7 @@ def main():
     ap.add_argument("--data", default="/tmp/bench_synth")
     ap.add_argument("--models", default="sgplvm,gp,linear,none")
     ap.add_argument("--rotations", default="exp,quat,euler")
-    ap.add_argument("--spaces", default="rest,world")
+    ap.add_argument("--spaces", default="rest,world,dif")
     ap.add_argument("--protocols", default="every5,last20")
     ap.add_argument("--latent", default="4", help="sgplvm latent dimensions, comma-separated")
     ap.add_argument("--json", help="also write every row as JSON here")

@@ -115,6 +115,7 @@ pub enum RotationArg {
 pub enum SpaceArg {
     Rest,
     World,
+    Dif,
 }
 
 // The command line's spellings of the detail options, mapped once (the Python API parses the
@@ -146,6 +147,7 @@ impl SpaceArg {
         match self {
             SpaceArg::Rest => ResidualSpace::Rest,
             SpaceArg::World => ResidualSpace::World,
+            SpaceArg::Dif => ResidualSpace::Dif,
         }
     }
 }
@@ -158,7 +160,9 @@ pub struct DetailArgs {
     /// Joint-rotation features.
     #[arg(long, value_enum, default_value_t = RotationArg::Exp)]
     pub rotation: RotationArg,
-    /// Space of the residual offsets (rest: through each vertex's blended transform).
+    /// Space of the residual offsets (rest: through each vertex's blended transform; world: after
+    /// skinning; dif: differential coordinates of the mesh's faces in each vertex's rest frame).
+    /// convert takes rest only.
     #[arg(long, value_enum, default_value_t = SpaceArg::Rest)]
     pub space: SpaceArg,
     /// Frames of joint rotations per feature vector (2 = frames t and t-1).

@@ -223,6 +223,7 @@ fn space_code(s: ResidualSpace) -> u8 {
     match s {
         ResidualSpace::Rest => 0,
         ResidualSpace::World => 1,
+        ResidualSpace::Dif => 2,
     }
 }
 
@@ -548,6 +549,7 @@ fn parse_model(bytes: &[u8], path: &Path) -> Result<StoredModel> {
     let space = match r.u8("residual space")? {
         0 => ResidualSpace::Rest,
         1 => ResidualSpace::World,
+        2 => ResidualSpace::Dif,
         c => return r.fail(format!("unknown residual space code {c}")),
     };
     let rotation = match r.u8("rotation representation")? {

@@ -3,12 +3,15 @@
 //! (`math::skinning::VertexTransform`: the blended matrix under linear blend skinning, the blended
 //! rigid motion under dual-quaternion skinning), so that skinning the rest mesh plus the offset
 //! gives the input back exactly, by either method, and the detail turns with the character (a
-//! native UsdSkel blend shape). In world space (the paper's choice) r = x - T p.
+//! native UsdSkel blend shape). In world space (the paper's choice) r = x - T p. In the DIF space
+//! (the paper's differential coordinates) r is the difference of the input's and the skinned
+//! mesh's differential coordinates in the vertex's rest frame (`detail::differential`).
 
 use faer::Mat;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
+use crate::detail::differential::DifferentialSpace;
 use crate::error::{Error, Result};
 pub use crate::math::skinning::ResidualSpace;
 use crate::math::skinning::{skin_with_offsets, JointSkinning};
@@ -48,12 +51,21 @@ fn check_frame(rig: &Rig, frame: usize) -> Result<()> {
 
 /// Residual offsets of one frame of `animation` against frame `frame` of `rig`.
 pub fn frame_residuals(animation: &MeshAnimation, rig: &Rig, frame: usize, space: ResidualSpace) -> Result<Vec<[f64; 3]>> {
+    let dif = (space == ResidualSpace::Dif).then(|| DifferentialSpace::of_animation(animation)).transpose()?;
+    residuals_of_frame(animation, rig, frame, space, dif.as_ref())
+}
+
+/// `frame_residuals` with the DIF space built once (`dif`: Some exactly when `space` is dif).
+fn residuals_of_frame(animation: &MeshAnimation, rig: &Rig, frame: usize, space: ResidualSpace, dif: Option<&DifferentialSpace>) -> Result<Vec<[f64; 3]>> {
     check_frame(rig, frame)?;
     if frame >= animation.frame_count() {
         return Err(Error::invalid(&animation.name, format!("frame {frame} requested but the animation has {} frames", animation.frame_count())));
     }
-    let joints = JointSkinning::of_frame(rig, frame);
     let input = animation.frame(frame);
+    if let Some(dif) = dif {
+        return Ok(dif.residuals(rig, frame, input));
+    }
+    let joints = JointSkinning::of_frame(rig, frame);
     input
         .par_iter()
         .enumerate()
@@ -62,16 +74,15 @@ pub fn frame_residuals(animation: &MeshAnimation, rig: &Rig, frame: usize, space
             let p = rig.rest_positions[v];
             let p = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
             let x = Vector3::new(x[0] as f64, x[1] as f64, x[2] as f64);
-            let r = match space {
-                ResidualSpace::World => x - transform.apply(p),
-                ResidualSpace::Rest => {
-                    transform.solve(x).ok_or_else(|| {
-                        Error::invalid(
-                            &animation.name,
-                            format!("frame {frame}, vertex {v}: the blended skinning transform is singular, so there is no rest-space offset"),
-                        )
-                    })? - p
-                }
+            let r = if space == ResidualSpace::World {
+                x - transform.apply(p)
+            } else {
+                transform.solve(x).ok_or_else(|| {
+                    Error::invalid(
+                        &animation.name,
+                        format!("frame {frame}, vertex {v}: the blended skinning transform is singular, so there is no rest-space offset"),
+                    )
+                })? - p
             };
             Ok([r.x, r.y, r.z])
         })
@@ -81,10 +92,11 @@ pub fn frame_residuals(animation: &MeshAnimation, rig: &Rig, frame: usize, space
 /// The residual matrix of `frames`: one row per frame, 3V values (x, y, z of each vertex).
 pub fn residual_matrix(animation: &MeshAnimation, rig: &Rig, frames: &[usize], space: ResidualSpace) -> Result<Mat<f64>> {
     check_rig(rig, Some(animation))?;
+    let dif = (space == ResidualSpace::Dif).then(|| DifferentialSpace::of_animation(animation)).transpose()?;
     let d = 3 * animation.vertex_count;
     let mut y = Mat::<f64>::zeros(frames.len(), d);
     for (i, &f) in frames.iter().enumerate() {
-        let r = frame_residuals(animation, rig, f, space)?;
+        let r = residuals_of_frame(animation, rig, f, space, dif.as_ref())?;
         for (v, o) in r.iter().enumerate() {
             for k in 0..3 {
                 y[(i, 3 * v + k)] = o[k];
@@ -95,8 +107,12 @@ pub fn residual_matrix(animation: &MeshAnimation, rig: &Rig, frames: &[usize], s
 }
 
 /// The mesh of frame `frame` of `rig` with `offsets` added in `space`
-/// (`math::skinning::skin_with_offsets`, checked).
+/// (`math::skinning::skin_with_offsets`, checked). DIF offsets need the mesh's faces, which a rig
+/// does not hold: `flow::skinned_copy` reconstructs them from the animation's.
 pub fn apply_offsets(rig: &Rig, frame: usize, offsets: &[[f32; 3]], space: ResidualSpace) -> Result<Vec<[f32; 3]>> {
+    if space == ResidualSpace::Dif {
+        return Err(Error::usage("DIF detail offsets are reconstructed with the mesh's faces, which the rig does not hold (evaluate does it from the input's)"));
+    }
     check_rig(rig, None)?;
     check_frame(rig, frame)?;
     if offsets.len() != rig.rest_positions.len() {

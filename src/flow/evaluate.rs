@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::detail::differential::dif_topology;
 use crate::detail::{fit_detail_model, DetailModel};
 use crate::error::{Error, Result};
 use crate::flow::bake::LOW_CONFIDENCE;
@@ -165,13 +166,17 @@ fn whole_motion(rig: &Rig, train: &[usize], test: &[usize], test_world: &[Transf
 /// A copy of `anim` whose `frames` are skinning plus the detail `model` predicts from `rig`'s motion.
 fn hybrid(anim: &MeshAnimation, rig: &Rig, model: &DetailModel, frames: &[usize]) -> Result<(MeshAnimation, Vec<f64>)> {
     let prediction = model.predict(rig, frames)?;
-    Ok((skinned_copy(anim, rig, frames, Some(&prediction.offsets), model.space), prediction.confidence))
+    Ok((skinned_copy(anim, rig, frames, Some(&prediction.offsets), model.space)?, prediction.confidence))
 }
 
 pub fn evaluate(options: &EvaluateOptions) -> Result<Evaluation> {
     let anim = formats::read(&options.input.path, &options.input.read)?;
     let given = options.skeleton.as_deref().map(read_given_skeleton).transpose()?;
     let regions = options.regions.as_deref().map(|p| read_regions(p, anim.vertex_count)).transpose()?.unwrap_or_default();
+    if options.convert.detail.space == ResidualSpace::Dif {
+        // Before the rig fit, which would otherwise run for nothing.
+        dif_topology(&anim)?;
+    }
     let (train, test) = options.holdout.split(anim.frame_count());
     if options.holdout != Holdout::None && test.is_empty() {
         return Err(Error::usage(format!("{}: {} frames leave no test frames for the holdout", anim.name, anim.frame_count())));
@@ -192,7 +197,7 @@ pub fn evaluate(options: &EvaluateOptions) -> Result<Evaluation> {
     // The rig with motion on every frame: fitted on the training frames, solved on the test ones.
     let full = whole_motion(&fit.rig, &train, &test, &test_world);
     let every: Vec<usize> = (0..anim.frame_count()).collect();
-    let approx = skinned_copy(&anim, &full, &every, None, ResidualSpace::Rest);
+    let approx = skinned_copy(&anim, &full, &every, None, ResidualSpace::Rest)?;
     let train_report = compare(&anim, &approx, Some(&train));
     let coarse = if test.is_empty() { train_report.clone() } else { compare(&anim, &approx, Some(&test)) };
     let measured = if test.is_empty() { &train } else { &test };

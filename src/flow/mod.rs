@@ -14,6 +14,7 @@ pub mod resolve;
 
 use std::path::{Path, PathBuf};
 
+use crate::detail::differential::{DifferentialSpace, DIF_REGULARISATION};
 use crate::error::{Error, Result};
 use crate::formats::{self, gltf, Format, ReadOptions};
 use crate::math::skinning::{skin_with_offsets, ResidualSpace};
@@ -73,13 +74,24 @@ pub fn read_given_skeleton(path: &Path) -> Result<GivenSkeleton> {
 }
 
 /// A copy of `anim` whose `frames` are the rig's skinning plus detail offsets, in `space`, of
-/// frame after frame (`frames x V`, or none: skinning alone).
-pub fn skinned_copy(anim: &MeshAnimation, rig: &Rig, frames: &[usize], offsets: Option<&[[f32; 3]]>, space: ResidualSpace) -> MeshAnimation {
+/// frame after frame (`frames x V`, or none: skinning alone). DIF offsets are reconstructed with
+/// `anim`'s faces (an error naming it when it has none), the system factored once for all frames.
+pub fn skinned_copy(anim: &MeshAnimation, rig: &Rig, frames: &[usize], offsets: Option<&[[f32; 3]]>, space: ResidualSpace) -> Result<MeshAnimation> {
     let v = anim.vertex_count;
+    let dif = match (offsets, space) {
+        (Some(_), ResidualSpace::Dif) => Some(DifferentialSpace::of_animation(anim)?.reconstruction(DIF_REGULARISATION)?),
+        _ => None,
+    };
     let mut out = anim.clone();
     for (i, &f) in frames.iter().enumerate() {
         let frame_offsets = offsets.map(|o| &o[i * v..(i + 1) * v]);
-        out.frame_mut(f).copy_from_slice(&skin_with_offsets(rig, f, frame_offsets, space));
+        let mesh = match (&dif, frame_offsets) {
+            (Some(dif), Some(o)) => dif.reconstruct(rig, f, o),
+            // Skinning alone is the same in every space.
+            (_, None) => skin_with_offsets(rig, f, None, ResidualSpace::Rest),
+            (None, Some(o)) => skin_with_offsets(rig, f, Some(o), space),
+        };
+        out.frame_mut(f).copy_from_slice(&mesh);
     }
-    out
+    Ok(out)
 }

@@ -17,12 +17,15 @@ use rayon::prelude::*;
 use crate::model::{Rig, SkinWeights, SkinningMethod, Transform};
 
 /// Where detail offsets live: added to the rest mesh before skinning (turning with the
-/// character, a native UsdSkel blend shape), or to the skinned mesh after it (the paper's choice).
+/// character, a native UsdSkel blend shape), or to the skinned mesh after it (the paper's choice),
+/// or as differential coordinates in each vertex's rest frame (the paper's DIF space), from which
+/// `detail::differential` reconstructs the mesh with its faces.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ResidualSpace {
     #[default]
     Rest,
     World,
+    Dif,
 }
 
 impl ResidualSpace {
@@ -30,6 +33,7 @@ impl ResidualSpace {
         match self {
             ResidualSpace::Rest => "rest",
             ResidualSpace::World => "world",
+            ResidualSpace::Dif => "dif",
         }
     }
 
@@ -37,6 +41,7 @@ impl ResidualSpace {
         match name {
             "rest" => Some(ResidualSpace::Rest),
             "world" => Some(ResidualSpace::World),
+            "dif" => Some(ResidualSpace::Dif),
             _ => None,
         }
     }
@@ -169,7 +174,9 @@ pub fn skin(rest: &[[f32; 3]], weights: &SkinWeights, matrices: &[Transform], me
 }
 
 /// Frame `f` of the rig's mesh, written over `points`, which hold the frame's detail offsets in
-/// `space` (rest: added to the rest mesh before skinning; world: added after it).
+/// `space` (rest: added to the rest mesh before skinning; world: added after it). DIF offsets are
+/// not per vertex: `flow::skinned_copy` reconstructs them with the mesh's faces and
+/// `detail::apply_offsets` refuses them, so none reach here.
 pub fn skin_offsets_in_place(rig: &Rig, f: usize, points: &mut [[f32; 3]], space: ResidualSpace) {
     let joints = JointSkinning::of_frame(rig, f);
     points.par_iter_mut().zip(&rig.rest_positions).enumerate().for_each(|(v, (p, rest))| {
@@ -177,6 +184,7 @@ pub fn skin_offsets_in_place(rig: &Rig, f: usize, points: &mut [[f32; 3]], space
         let x = match space {
             ResidualSpace::Rest => transform.apply(vector(rest) + vector(p)),
             ResidualSpace::World => transform.apply(vector(rest)) + vector(p),
+            ResidualSpace::Dif => unreachable!("DIF offsets are reconstructed by detail::differential, not added per vertex"),
         };
         *p = [x.x as f32, x.y as f32, x.z as f32];
     });
