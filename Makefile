@@ -108,7 +108,7 @@ fuzz:
 # Every bench prints one row of figures per case, peers side by side; add each new bench here: a cargo
 # example to BENCHES, a script under bench/ (run with the .venv's Python) to PY_BENCHES.
 # docs/BENCHMARKS.md holds the commands and the figures of a run.
-BENCHES := bench_io
+BENCHES := bench_io bench_dif
 PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/blender_live.py bench/convert_speed.py bench/detail_vs_gpy.py bench/report_size.py bench/rig_vs_dembones.py bench/stage_size.py
 
 bench: setup dev-venv binary blender-venv blender-extension

@@ -22,8 +22,8 @@ fn small_mesh() -> (Topology, usize) {
     (t, 9)
 }
 
-/// Dense `L` from the faces' boundary loops: row i is 1 at i and -1/deg at each neighbour (a quad
-/// has no diagonal); a vertex on no face keeps row i = e_i.
+/// Dense `L = D - A` from the faces' boundary loops (a quad has no diagonal); a vertex on no face
+/// has a zero row.
 fn dense_laplacian(t: &Topology, n: usize) -> DMatrix<f64> {
     let mut adjacent = vec![vec![false; n]; n];
     let mut start = 0;
@@ -36,12 +36,12 @@ fn dense_laplacian(t: &Topology, n: usize) -> DMatrix<f64> {
         }
         start += count as usize;
     }
-    let mut l = DMatrix::identity(n, n);
+    let mut l = DMatrix::zeros(n, n);
     for i in 0..n {
-        let degree = adjacent[i].iter().filter(|&&a| a).count();
         for j in 0..n {
             if adjacent[i][j] {
-                l[(i, j)] = -1.0 / degree as f64;
+                l[(i, j)] = -1.0;
+                l[(i, i)] += 1.0;
             }
         }
     }
@@ -67,12 +67,11 @@ fn the_uniform_laplacian_and_its_normal_matrix_match_a_dense_one() {
     let laplacian = UniformLaplacian::new(&topology, n, "small mesh").unwrap();
     let dense = dense_laplacian(&topology, n);
     let x = points(n, 3);
-    let (lx, ltx) = (laplacian.apply(&x), laplacian.apply_transpose(&x));
+    let lx = laplacian.apply(&x);
     for k in 0..3 {
-        let (want, want_t) = (&dense * column(&x, k), dense.transpose() * column(&x, k));
-        for i in 0..n {
-            assert!((lx[i][k] - want[i]).abs() < 1e-14, "L x at vertex {i}");
-            assert!((ltx[i][k] - want_t[i]).abs() < 1e-14, "L^T x at vertex {i}");
+        let want = &dense * column(&x, k);
+        for (i, (got, want)) in lx.iter().zip(want.iter()).enumerate() {
+            assert!((got[k] - want).abs() < 1e-14, "L x at vertex {i}");
         }
     }
     let eps = 1e-3;
@@ -114,7 +113,8 @@ fn rigid_rig(rest: &[[f32; 3]], rotation: Rotation3<f64>) -> Rig {
 
 #[test]
 fn dif_residuals_are_the_detail_s_differential_coordinates_in_the_rest_frame() {
-    // Input = skinning + the detail q turned by the joint: the residual is L q whatever the turn.
+    // Input = skinning + the detail q turned by the joint: the residual is L q plus the mean of q
+    // over the vertex's piece, whatever the turn.
     let (topology, n) = small_mesh();
     let rest: Vec<[f32; 3]> = points(n, 5).iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
     let rotation = Rotation3::from_euler_angles(0.4, -0.9, 1.3);
@@ -128,8 +128,13 @@ fn dif_residuals_are_the_detail_s_differential_coordinates_in_the_rest_frame() {
     let anim = MeshAnimation::new("turned", Some(topology.clone()), vec![rest.clone(), input], 24.0, 0.0).unwrap();
     let r = frame_residuals(&anim, &rig, 1, ResidualSpace::Dif).unwrap();
     let dense = dense_laplacian(&topology, n);
+    let piece = components(&topology, n);
     for k in 0..3 {
-        let want = &dense * column(&q, k);
+        let mut want = &dense * column(&q, k);
+        for v in 0..n {
+            let members: Vec<usize> = (0..n).filter(|&u| piece[u] == piece[v]).collect();
+            want[v] += members.iter().map(|&u| q[u][k]).sum::<f64>() / members.len() as f64;
+        }
         for v in 0..n {
             assert!((r[v][k] - want[v]).abs() < 1e-5, "vertex {v} axis {k}: {} vs {}", r[v][k], want[v]);
         }
@@ -163,44 +168,35 @@ fn components(t: &Topology, n: usize) -> Vec<usize> {
 }
 
 #[test]
-fn dif_residuals_rebuild_the_input_but_the_mean_offset_of_each_piece() {
+fn dif_residuals_rebuild_the_input_exactly_as_eps_goes_to_zero() {
     let character = synth::generate(&SynthOptions { frames: 12, seed: 1, resolution: Resolution::SMALL }).unwrap();
     let (anim, rig) = (&character.animation, &character.truth);
-    let topology = anim.topology.as_ref().unwrap();
     let space = DifferentialSpace::of_animation(anim).unwrap();
-    let reconstruction = space.reconstruction(DIF_REGULARISATION).unwrap();
     let diagonal = anim.diagonal();
-    let piece = components(topology, anim.vertex_count);
-    let (mut worst, mut worst_vs_input, mut offset_size) = (0.0f64, 0.0f64, 0.0f64);
-    for f in [0, 5, 11] {
-        // Zero residuals are skinning exactly (what `--model none` adds to nothing).
-        let zeros = vec![[0.0f32; 3]; anim.vertex_count];
-        assert_eq!(reconstruction.reconstruct(rig, f, &zeros), skin_frame(rig, f), "frame {f}");
-        let r: Vec<[f32; 3]> = space.residuals(rig, f, anim.frame(f)).iter().map(|o| o.map(|x| x as f32)).collect();
-        let y = reconstruction.reconstruct(rig, f, &r);
-        // What the coordinates cannot carry: the mean of the input's offset from skinning over
-        // each connected piece, which the reconstruction takes from skinning.
-        let s = skin_frame(rig, f);
-        let x = anim.frame(f);
-        let mut sum = std::collections::HashMap::<usize, (Vector3<f64>, usize)>::new();
-        for v in 0..anim.vertex_count {
-            let d = Vector3::from_fn(|k, _| (x[v][k] - s[v][k]) as f64);
-            let e = sum.entry(piece[v]).or_insert((Vector3::zeros(), 0));
-            e.0 += d;
-            e.1 += 1;
+    let point = |p: &[f32; 3]| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    let mut offset_size = 0.0f64;
+    let mut errors = Vec::new();
+    for eps in [1e-2, DIF_REGULARISATION, 1e-5, 1e-8] {
+        let reconstruction = space.reconstruction(eps).unwrap();
+        let mut worst = 0.0f64;
+        for f in [0, 5, 11] {
+            // Zero residuals are skinning exactly.
+            let zeros = vec![[0.0f32; 3]; anim.vertex_count];
+            let s = skin_frame(rig, f);
+            assert_eq!(reconstruction.reconstruct(rig, f, &zeros), s, "frame {f}");
+            let r: Vec<[f32; 3]> = space.residuals(rig, f, anim.frame(f)).iter().map(|o| o.map(|x| x as f32)).collect();
+            let y = reconstruction.reconstruct(rig, f, &r);
+            for (v, x) in anim.frame(f).iter().enumerate() {
+                worst = worst.max((point(&y[v]) - point(x)).norm() / diagonal);
+                offset_size = offset_size.max((point(x) - point(&s[v])).norm() / diagonal);
+            }
         }
-        for v in 0..anim.vertex_count {
-            let (total, count) = sum[&piece[v]];
-            let expected = Vector3::from_fn(|k, _| x[v][k] as f64) - total / count as f64;
-            let got = Vector3::from_fn(|k, _| y[v][k] as f64);
-            worst = worst.max((got - expected).norm() / diagonal);
-            worst_vs_input = worst_vs_input.max((got - Vector3::from_fn(|k, _| x[v][k] as f64)).norm() / diagonal);
-            offset_size = offset_size.max(Vector3::from_fn(|k, _| (x[v][k] - s[v][k]) as f64).norm() / diagonal);
-        }
+        errors.push(worst);
     }
-    eprintln!("DIF round trip: max error {:.3e} of the diagonal against the input less its pieces' mean offsets, {worst_vs_input:.3e} against the input; largest offset from skinning {offset_size:.3e}", worst);
-    assert!(worst < 2e-4, "round trip error {worst:e} of the diagonal");
-    assert!(worst_vs_input < offset_size, "the reconstruction is no closer to the input than skinning");
+    eprintln!("DIF round trip, max error of the diagonal at eps 1e-2, default, 1e-5, 1e-8: {errors:?}; largest offset from skinning {offset_size:.3e}");
+    assert!(errors.windows(2).all(|w| w[1] < w[0]), "the error does not fall with eps: {errors:?}");
+    assert!(errors[1] < offset_size, "at the default eps the mesh is no closer to the input than skinning");
+    assert!(errors[3] < 1e-6, "round trip error {:e} of the diagonal at eps 1e-8", errors[3]);
 }
 
 fn synth_dir() -> tempfile::TempDir {

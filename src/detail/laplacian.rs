@@ -1,11 +1,14 @@
-//! The uniform (graph) Laplacian of a mesh and the differential coordinates it gives:
-//! `delta_i = x_i - mean of x_j over i's edge neighbours j` (Lipman et al. 2004, "Differential
-//! coordinates for interactive mesh editing").
+//! The uniform (graph) Laplacian of a mesh, `L = D - A` over its edges, and the differential
+//! coordinates it gives: `delta_i = sum over i's edge neighbours j of (x_i - x_j)`, the umbrella
+//! operator of Lipman et al. 2004 ("Differential coordinates for interactive mesh editing") times
+//! the vertex's valence.
 //!
 //! Uniform rather than cotangent weights: the weights depend on the faces alone, so sliver and
 //! zero-area triangles (common in caches) cannot make them infinite or negative, and nothing is
 //! lost for what the detail needs: a reconstruction from the coordinates inverts `L^T L + eps I`,
-//! which is exact for any vector field whatever the weights.
+//! which is exact for any vector field whatever the weights. Unnormalised (not `I - D^-1 A`), so
+//! that `L` is symmetric and `1^T L = 0` on each connected piece: the coordinates then hold
+//! nothing of a piece's mean, which `detail::differential` carries beside them.
 
 use faer::sparse::{SparseColMat, Triplet};
 use nalgebra::Vector3;
@@ -15,9 +18,8 @@ use crate::error::{Error, Result};
 use crate::model::Topology;
 use crate::rig::mesh_graph::vertex_neighbours;
 
-/// `L` as each vertex's edge neighbours (row `i`: 1 at `i`, `-1/deg(i)` at each neighbour).
-/// A vertex on no face (degree 0) keeps its own position as its coordinate (row `i`: 1 at `i`),
-/// so that its offset is not lost.
+/// `L` as each vertex's edge neighbours (row `i`: `deg(i)` at `i`, -1 at each neighbour; a
+/// vertex on no face has a zero row).
 #[derive(Debug, Clone, PartialEq)]
 pub struct UniformLaplacian {
     pub neighbours: Vec<Vec<u32>>,
@@ -38,29 +40,10 @@ impl UniformLaplacian {
         self.neighbours.len()
     }
 
-    /// Differential coordinates `L x`. Inputs: `x` (V points). Output: V vectors.
+    /// Differential coordinates `L x` (also `L^T x`: `L` is symmetric). Inputs: `x` (V points).
+    /// Output: V vectors.
     pub fn apply(&self, x: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
-        self.neighbours
-            .par_iter()
-            .enumerate()
-            .map(|(i, n)| {
-                if n.is_empty() {
-                    return x[i];
-                }
-                let sum: Vector3<f64> = n.iter().map(|&j| x[j as usize]).sum();
-                x[i] - sum / n.len() as f64
-            })
-            .collect()
-    }
-
-    /// `L^T d`. Inputs: `d` (V vectors). Output: V vectors. Edges are symmetric, so column `i` of
-    /// `L` holds 1 at `i` and `-1/deg(j)` at each neighbour `j`.
-    pub fn apply_transpose(&self, d: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
-        self.neighbours
-            .par_iter()
-            .enumerate()
-            .map(|(i, n)| d[i] - n.iter().map(|&j| d[j as usize] / self.neighbours[j as usize].len() as f64).sum::<Vector3<f64>>())
-            .collect()
+        self.neighbours.par_iter().enumerate().map(|(i, n)| n.iter().map(|&j| x[i] - x[j as usize]).sum()).collect()
     }
 
     /// The lower triangle of `L^T L + eps I` (V x V, sparse), for a Cholesky factorisation.
@@ -69,8 +52,7 @@ impl UniformLaplacian {
         let mut entries = Vec::new();
         // (L^T L)_jk = sum over rows i of L_ij L_ik: each row adds the products of its entries.
         for (i, n) in self.neighbours.iter().enumerate() {
-            let off = if n.is_empty() { 0.0 } else { -1.0 / n.len() as f64 };
-            let row: Vec<(usize, f64)> = std::iter::once((i, 1.0)).chain(n.iter().map(|&j| (j as usize, off))).collect();
+            let row: Vec<(usize, f64)> = std::iter::once((i, n.len() as f64)).chain(n.iter().map(|&j| (j as usize, -1.0))).collect();
             for &(j, a) in &row {
                 for &(k, b) in &row {
                     if j >= k {

@@ -468,7 +468,11 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         None => pca.basis,
     };
     let mut basis = ShapeBasis::from_pca(learned, &pca.coefficients);
-    basis.drop_offsets_below(options.offset_tolerance * animation.diagonal());
+    // Sparse shapes keep a stage small; DIF offsets are never stored as blend shapes, and a dropped
+    // differential coordinate would be integrated over the whole mesh by the reconstruction.
+    if options.space != ResidualSpace::Dif {
+        basis.drop_offsets_below(options.offset_tolerance * animation.diagonal());
+    }
     Ok(DetailModel {
         vertex_count: animation.vertex_count,
         joint_names: rig.skeleton.joint_names.clone(),
