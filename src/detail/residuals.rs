@@ -5,7 +5,8 @@
 //! gives the input back exactly, by either method, and the detail turns with the character (a
 //! native UsdSkel blend shape). In world space (the paper's choice) r = x - T p. In the DIF space
 //! (the paper's differential coordinates) r is the difference of the input's and the skinned
-//! mesh's differential coordinates in the vertex's rest frame (`detail::differential`).
+//! mesh's differential coordinates, plus the vertex's piece's mean offset, in the vertex's rest
+//! frame (`detail::differential`).
 
 use faer::Mat;
 use nalgebra::Vector3;
