@@ -163,7 +163,12 @@ fn run() -> Result<()> {
         PcaBasis {
             dimension: dim,
             mean: vec![0.0; dim],
-            components: (0..k * dim).map(|t| (((t as f64) * 0.618).sin() / (dim as f64).sqrt()) as f32).collect(),
+            components: (0..k)
+                .map(|c| {
+                    let row: Vec<[f32; 3]> = (0..args.predict_vertices).map(|v| [0, 1, 2].map(|a| ((((c * dim + 3 * v + a) as f64) * 0.618).sin() / (dim as f64).sqrt()) as f32)).collect();
+                    skelcache::model::BlendShape::from_dense(&row)
+                })
+                .collect(),
             singular_values: pca.basis.singular_values.clone(),
             energy_kept: pca.basis.energy_kept,
         }

@@ -19,7 +19,7 @@ use skelcache::detail::sgplvm::{sgplvm_objective, transitions_of_frames, Sgplvm,
 use skelcache::detail::shapes::{ShapeBasis, WEIGHT_MARGIN};
 use skelcache::detail::{fit_detail_model, DetailOptions, ModelChoice, ModelKind};
 use skelcache::math::skinning::{skin, skin_with_offsets};
-use skelcache::model::{MeshAnimation, Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
+use skelcache::model::{BlendShape, MeshAnimation, Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
 
 /// Deterministic pseudo-random numbers in [-1, 1).
 struct Lcg(u64);
@@ -257,7 +257,8 @@ fn pca_through_the_gram_matrix_matches_a_dense_svd() {
         assert!((basis.singular_values[k] - s).abs() < 1e-9 * s, "singular value {k}: {} vs {s}", basis.singular_values[k]);
         // Same direction up to sign.
         let v = svd.v_t.as_ref().unwrap().row(order[k]);
-        let dot: f64 = (0..d).map(|j| v[j] * basis.components[k * d + j] as f64).sum();
+        let component = basis.components[k].dense(d / 3);
+        let dot: f64 = (0..d).map(|j| v[j] * component.as_flattened()[j] as f64).sum();
         // The components are stored in f32.
         assert!((dot.abs() - 1.0).abs() < 1e-6, "component {k}: |cos| = {}", dot.abs());
     }
@@ -631,7 +632,7 @@ fn model_files_round_trip_exactly_and_bad_ones_are_refused() {
     // Kept in a stage, the basis is the blend shapes: the payload reads back with them only.
     let shapes = model.basis.shapes();
     let in_stage = model_to_bytes(&model, BasisStorage::BlendShapes);
-    assert!(in_stage.len() + 4 * shapes.len() * shapes[0].len() * 3 <= bytes.len(), "the stage payload still holds the basis");
+    assert!(in_stage.len() + 4 * shapes.len() * model.vertex_count * 3 <= bytes.len(), "the stage payload still holds the basis");
     assert!(model_from_bytes(&in_stage, p, Some(&shapes)).unwrap() == model);
     let e = model_from_bytes(&in_stage, p, None).unwrap_err().to_string();
     assert!(e.contains("blend shapes"), "{e}");
@@ -727,9 +728,11 @@ fn bad_training_requests_are_refused_with_the_reason() {
 /// mean + sum_k c_k b_k, one row in f64: the reference the library's matrix product is checked against.
 fn reconstruct_row(basis: &skelcache::detail::PcaBasis, coefficients: &[f64]) -> Vec<f64> {
     let mut y = basis.mean.clone();
-    for (c, b) in coefficients.iter().zip(basis.components.chunks_exact(basis.dimension)) {
-        for (yk, &bk) in y.iter_mut().zip(b) {
-            *yk += c * bk as f64;
+    for (c, b) in coefficients.iter().zip(&basis.components) {
+        for (&v, o) in b.points.iter().zip(&b.offsets) {
+            for a in 0..3 {
+                y[3 * v as usize + a] += c * o[a] as f64;
+            }
         }
     }
     y
@@ -738,21 +741,30 @@ fn reconstruct_row(basis: &skelcache::detail::PcaBasis, coefficients: &[f64]) ->
 #[test]
 fn reconstruct_all_into_equals_row_by_row_reconstruction() {
     use skelcache::detail::PcaBasis;
-    let (k, d) = (5usize, 37usize);
-    let components: Vec<f32> = (0..k * d).map(|i| ((i * 7919) % 101) as f32 / 50.0 - 1.0).collect();
-    let basis = PcaBasis {
-        dimension: d,
-        mean: (0..d).map(|j| j as f64 * 0.1).collect(),
-        components,
-        singular_values: vec![1.0; k],
-        energy_kept: 1.0,
-    };
-    let coefficients: Vec<Vec<f64>> = (0..9).map(|f| (0..k).map(|c| ((f * 3 + c) as f64).sin()).collect()).collect();
-    let mut all = vec![0.0f32; coefficients.len() * d];
-    basis.reconstruct_all_into(&coefficients, &mut all);
-    for (row, c) in all.chunks_exact(d).zip(&coefficients) {
-        for (a, b) in row.iter().zip(reconstruct_row(&basis, c)) {
-            assert!((*a as f64 - b).abs() <= 1e-6 * b.abs().max(1.0), "{a} vs {b}");
+    // Dense components, and a mesh of more points than one gathered block (4,096) whose
+    // components overlap in chains, leave gaps and share no points with others.
+    let value = |i: usize| ((i * 7919) % 101) as f32 / 50.0 - 1.0;
+    let dense = |k: usize, v: usize| (0..k).map(|c| BlendShape::from_dense(&(0..v).map(|p| [0, 1, 2].map(|a| value(c * 3 * v + 3 * p + a))).collect::<Vec<_>>())).collect::<Vec<_>>();
+    let v = 10_000;
+    let sparse: Vec<BlendShape> = [(0..3000), (2500..6000), (6000..6001), (7000..10_000), (0..10_000), (8000..8100)]
+        .into_iter()
+        .enumerate()
+        .map(|(c, range)| {
+            let points: Vec<u32> = range.filter(|p| p % 7 != c).map(|p| p as u32).collect();
+            let offsets: Vec<[f32; 3]> = points.iter().map(|&p| [0, 1, 2].map(|a| value(c * 31 + 3 * p as usize + a))).collect();
+            BlendShape::from_points(&points, &offsets)
+        })
+        .collect();
+    for (vertices, components) in [(12, dense(5, 12)), (v, sparse)] {
+        let (k, d) = (components.len(), 3 * vertices);
+        let basis = PcaBasis { dimension: d, mean: (0..d).map(|j| j as f64 * 0.1).collect(), components, singular_values: vec![1.0; k], energy_kept: 1.0 };
+        let coefficients: Vec<Vec<f64>> = (0..9).map(|f| (0..k).map(|c| ((f * 3 + c) as f64).sin()).collect()).collect();
+        let mut all = vec![0.0f32; coefficients.len() * d];
+        basis.reconstruct_all_into(&coefficients, &mut all);
+        for (row, c) in all.chunks_exact(d).zip(&coefficients) {
+            for (a, b) in row.iter().zip(reconstruct_row(&basis, c)) {
+                assert!((*a as f64 - b).abs() <= 1e-5 * b.abs().max(1.0), "{vertices} vertices: {a} vs {b}");
+            }
         }
     }
 }
@@ -828,7 +840,7 @@ fn the_predicted_regional_basis_is_no_bigger_and_as_good_on_held_out_frames() {
         let (meshes, _) = model.predict_positions(&rig, &test).unwrap();
         let e: f64 = test.iter().enumerate().map(|(i, &f)| meshes[i].iter().zip(anim.frame(f)).map(|(a, x)| (0..3).map(|k| ((a[k] - x[k]) as f64).powi(2)).sum::<f64>()).sum::<f64>()).sum();
         // What a stage stores: the (shape, vertex) offsets that are not zero.
-        let stored = model.basis.shapes().iter().flatten().filter(|o| o.iter().any(|&x| x != 0.0)).count();
+        let stored: usize = model.basis.shapes().iter().map(|s| s.offsets.iter().filter(|o| o.iter().any(|&x| x != 0.0)).count()).sum();
         (stored, e.sqrt())
     };
     let (energy_stored, energy_error) = held_out(BasisSize::Energy(0.999), 0.0);
@@ -937,7 +949,8 @@ fn a_validation_split_from_the_gram_matrices_is_the_pca_of_its_training_rows() {
             assert!((sign * split.coefficients[(i, c)] - direct.coefficients[(i, c)]).abs() < 1e-6 * scale, "train row {i}, component {c}");
         }
         for (t, &s) in test.iter().enumerate() {
-            let by_hand: f64 = (0..d).map(|j| direct.basis.components[c * d + j] as f64 * (y[(s, j)] - direct.basis.mean[j])).sum();
+            let component = direct.basis.components[c].dense(d / 3);
+            let by_hand: f64 = (0..d).map(|j| component.as_flattened()[j] as f64 * (y[(s, j)] - direct.basis.mean[j])).sum();
             assert!((sign * split.test_coefficients[t][c] - by_hand).abs() < 1e-5 * scale, "test row {s}, component {c}: {} vs {by_hand}", split.test_coefficients[t][c]);
         }
     }

@@ -31,6 +31,7 @@ use crate::detail::residuals::ResidualSpace;
 use crate::detail::sgplvm::Sgplvm;
 use crate::error::{Error, Result};
 use crate::formats::atomic::write_file_atomic;
+use crate::model::BlendShape;
 
 const MAGIC: &[u8; 8] = b"SKDETAIL";
 const VERSION: u32 = 4;
@@ -73,9 +74,10 @@ impl Writer {
         self.u64(v.len());
         self.0.extend(v.iter().flat_map(|x| x.to_le_bytes()));
     }
-    fn f32s(&mut self, v: &[f32]) {
-        self.u64(v.len());
-        self.0.extend(v.iter().flat_map(|x| x.to_le_bytes()));
+    /// `len` f32 values from `values`, as `Reader::f32s` reads them.
+    fn f32s(&mut self, len: usize, values: impl Iterator<Item = f32>) {
+        self.u64(len);
+        self.0.extend(values.flat_map(|x| x.to_le_bytes()));
     }
     fn usizes(&mut self, v: &[usize]) {
         self.u64(v.len());
@@ -268,7 +270,9 @@ pub fn model_to_bytes(model: &DetailModel, storage: BasisStorage) -> Vec<u8> {
         BasisStorage::Inline => {
             w.u8(1);
             w.f64s(&b.mean);
-            w.f32s(&b.components);
+            // The file keeps its dense `k x dimension` layout, written a component at a time.
+            let v = b.dimension / 3;
+            w.f32s(b.components.len() * b.dimension, b.components.iter().flat_map(|c| c.dense(v).into_iter().flatten()));
         }
         BasisStorage::BlendShapes => w.u8(0),
     }
@@ -380,17 +384,15 @@ impl StoredBasis {
 
     /// The basis, its shapes from `shapes` (shape 0 first, as the stage orders them) when the
     /// payload keeps them in blend shapes.
-    fn into_shape_basis(self, shapes: Option<&[Vec<[f32; 3]>]>, vertex_count: usize, path: &Path) -> Result<ShapeBasis> {
+    fn into_shape_basis(self, shapes: Option<&[BlendShape]>, vertex_count: usize, path: &Path) -> Result<ShapeBasis> {
         let (dimension, weight_offset, weight_scale, singular_values, energy_kept) = match self {
             StoredBasis::Inline(basis) => return Ok(basis),
             StoredBasis::InBlendShapes { dimension, weight_offset, weight_scale, singular_values, energy_kept } => (dimension, weight_offset, weight_scale, singular_values, energy_kept),
         };
         let shapes = shapes.ok_or_else(|| Error::format(path, None, "the model's basis is kept in a rig stage's blend shapes: read the model with its stage"))?;
-        let basis = ShapeBasis::from_shapes(shapes, weight_offset, weight_scale, singular_values, energy_kept).map_err(|e| Error::format(path, None, e.to_string()))?;
-        if basis.basis.dimension != dimension {
-            return Err(Error::format(path, None, format!("the blend shapes have {} offsets each, the model was trained for {vertex_count} vertices", basis.basis.dimension / 3)));
-        }
-        Ok(basis)
+        // `read_basis` has checked that the payload's dimension is 3 x vertex_count.
+        debug_assert_eq!(dimension, 3 * vertex_count);
+        ShapeBasis::from_shapes(shapes, vertex_count, weight_offset, weight_scale, singular_values, energy_kept).map_err(|e| Error::format(path, None, e.to_string()))
     }
 }
 
@@ -416,6 +418,7 @@ fn read_basis(r: &mut Reader<'_>, vertex_count: usize) -> Result<StoredBasis> {
                 r.at = at_inline;
                 return r.fail(format!("the inline basis does not hold {k} components of {vertex_count} vertices"));
             }
+            let components = components.chunks_exact(dimension.max(1)).map(|c| BlendShape::from_dense(c.as_chunks::<3>().0)).collect();
             StoredBasis::Inline(ShapeBasis { basis: PcaBasis { dimension, mean, components, singular_values, energy_kept }, weight_offset, weight_scale })
         }
         0 => StoredBasis::InBlendShapes { dimension, weight_offset, weight_scale, singular_values, energy_kept },
@@ -503,7 +506,7 @@ struct StoredModel {
 
 /// Parses model-file bytes; `path` only names the source in messages. A payload whose basis is
 /// kept in blend shapes takes them from `shapes` (shape 0 first, as the stage orders them).
-pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[Vec<[f32; 3]>]>) -> Result<DetailModel> {
+pub fn model_from_bytes(bytes: &[u8], path: &Path, shapes: Option<&[BlendShape]>) -> Result<DetailModel> {
     let StoredModel { mut model, basis } = parse_model(bytes, path)?;
     model.basis = basis.into_shape_basis(shapes, model.vertex_count, path)?;
     Ok(model)

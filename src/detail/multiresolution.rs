@@ -17,6 +17,10 @@ use rayon::prelude::*;
 
 use crate::detail::pca::PcaBasis;
 use crate::error::{Error, Result};
+use crate::model::BlendShape;
+
+/// Components `lift_basis` interpolates at once.
+const LIFT_CHUNK: usize = 32;
 
 /// Fewest control vertices a region gets (all of its vertices when it has fewer).
 const MINIMUM_CONTROLS: usize = 8;
@@ -153,10 +157,23 @@ impl ControlMesh {
     /// The full-resolution form of a basis learned on the controls: mean and components
     /// interpolated; singular values and energy are those of the control basis.
     pub fn lift_basis(&self, basis: PcaBasis) -> PcaBasis {
-        let k = basis.component_count();
         let mean = self.lift_rows(&basis.mean, 1);
-        let components: Vec<f64> = basis.components.iter().map(|&x| x as f64).collect();
-        let components = self.lift_rows(&components, k).into_iter().map(|x| x as f32).collect();
+        let c3 = basis.dimension;
+        // A few components at a time: the lifted rows are dense until they are made shapes again.
+        let mut components = Vec::with_capacity(basis.components.len());
+        for chunk in basis.components.chunks(LIFT_CHUNK) {
+            let mut values = vec![0.0; chunk.len() * c3];
+            for (row, b) in values.chunks_exact_mut(c3.max(1)).zip(chunk) {
+                for (&v, o) in b.points.iter().zip(&b.offsets) {
+                    (0..3).for_each(|a| row[3 * v as usize + a] = o[a] as f64);
+                }
+            }
+            let lifted = self.lift_rows(&values, chunk.len());
+            for row in lifted.chunks_exact(3 * self.vertex_count) {
+                let row: Vec<[f32; 3]> = row.chunks_exact(3).map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]).collect();
+                components.push(BlendShape::from_dense(&row));
+            }
+        }
         PcaBasis { dimension: 3 * self.vertex_count, mean, components, ..basis }
     }
 }

@@ -6,10 +6,11 @@
 //! (orthonormal, the blend shapes) and the coefficients are Yc b_k = sqrt(l_k) u_k.
 
 use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
+use faer::{Accum, Mat, MatRef, Par, Side};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
+use crate::model::BlendShape;
 
 /// How many basis vectors to keep.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,9 +36,10 @@ impl Default for BasisSize {
 pub struct PcaBasis {
     pub dimension: usize,
     pub mean: Vec<f64>,
-    /// `k x dimension` row-major, orthonormal rows, in f32: the precision of the blend shapes they
-    /// become, half the bytes in a stage, and twice the speed in the bake's matrix product.
-    pub components: Vec<f32>,
+    /// The `k` orthonormal components, each over the points it moves only (a regional component:
+    /// its region's), in f32: the precision of the blend shapes they become, and the stage's
+    /// sparse form, so that no `k x dimension` array is held from the PCA to the writer.
+    pub components: Vec<BlendShape>,
     /// Singular values of the centred data for the kept components, decreasing.
     pub singular_values: Vec<f64>,
     /// Fraction of the energy the kept components carry.
@@ -57,6 +59,16 @@ pub struct PcaFit {
     pub component_regions: Vec<usize>,
 }
 
+/// Points of a group whose shapes `reconstruct_all_into` gathers into one dense block at a time:
+/// bounds the block (points x 3 x (shapes + frames) floats) whatever the group's size.
+const RECONSTRUCT_POINTS: usize = 4096;
+
+/// Components that move the same points, and those points (increasing).
+struct PointGroup {
+    components: Vec<usize>,
+    points: Vec<u32>,
+}
+
 impl PcaBasis {
     pub fn component_count(&self) -> usize {
         self.singular_values.len()
@@ -64,28 +76,99 @@ impl PcaBasis {
 
     /// Coefficients of one row `y` (`dimension` values).
     pub fn project(&self, y: &[f64]) -> Vec<f64> {
-        let d = self.dimension;
         self.components
-            .chunks_exact(d)
-            .map(|b| b.iter().zip(y.iter().zip(&self.mean)).map(|(&bk, (yk, mk))| bk as f64 * (yk - mk)).sum())
+            .iter()
+            .map(|b| {
+                b.points.iter().zip(&b.offsets).map(|(&v, o)| (0..3).map(|a| o[a] as f64 * (y[3 * v as usize + a] - self.mean[3 * v as usize + a])).sum::<f64>()).sum()
+            })
             .collect()
     }
 
     /// Writes into `rows` (`n x dimension`, one row after the other) the rows that `n` coefficient
-    /// vectors stand for (mean + coefficients x components), in f32: the bake's hot path, one
-    /// matrix product accumulated onto the mean in place. Row-major `k x d` components are
-    /// column-major `d x k`, and the rows are the columns of a column-major `d x n`: no copies.
+    /// vectors stand for (mean + coefficients x components), in f32: the bake's hot path.
+    /// Components that share points form a group (the components of one region of a regional
+    /// basis), and each group is one matrix product over its points, a block of points at a time
+    /// (so that a dense basis needs no second copy of itself).
+    ///
+    /// Inputs: `coefficients` n vectors (missing trailing ones are 0), `rows` n x dimension.
     pub fn reconstruct_all_into(&self, coefficients: &[Vec<f64>], rows: &mut [f32]) {
-        let (k, d, n) = (self.component_count(), self.dimension, coefficients.len());
+        let (d, n) = (self.dimension, coefficients.len());
         assert_eq!(rows.len(), n * d, "reconstruct_all_into: {n} rows of {d} values need a buffer of {}", n * d);
         let mean: Vec<f32> = self.mean.iter().map(|&m| m as f32).collect();
         rows.par_chunks_mut(d.max(1)).for_each(|row| row.copy_from_slice(&mean));
-        if k > 0 && n > 0 {
-            let components = MatRef::from_column_major_slice(&self.components, d, k);
-            let c = Mat::from_fn(k, n, |i, f| coefficients[f].get(i).copied().unwrap_or(0.0) as f32);
-            let out = MatMut::from_column_major_slice_mut(rows, d, n);
-            matmul(out, Accum::Add, components, c.as_ref(), 1.0, Par::rayon(0));
+        if n == 0 {
+            return;
         }
+        // A group's points numbered inside the group, to place each component's offsets in its block.
+        let mut local = vec![0u32; d / 3];
+        for group in self.point_groups() {
+            for (i, &v) in group.points.iter().enumerate() {
+                local[v as usize] = i as u32;
+            }
+            let w = Mat::from_fn(group.components.len(), n, |k, f| coefficients[f].get(group.components[k]).copied().unwrap_or(0.0) as f32);
+            for (block_index, block) in group.points.chunks(RECONSTRUCT_POINTS).enumerate() {
+                let (first, last, at) = (block[0], block[block.len() - 1], block_index * RECONSTRUCT_POINTS);
+                let mut shapes = Mat::<f32>::zeros(3 * block.len(), group.components.len());
+                for (c, &k) in group.components.iter().enumerate() {
+                    let b = &self.components[k];
+                    let (lo, hi) = (b.points.partition_point(|&p| p < first), b.points.partition_point(|&p| p <= last));
+                    for (&v, o) in b.points[lo..hi].iter().zip(&b.offsets[lo..hi]) {
+                        let i = local[v as usize] as usize - at;
+                        for a in 0..3 {
+                            shapes[(3 * i + a, c)] = o[a];
+                        }
+                    }
+                }
+                let mut out = Mat::<f32>::zeros(3 * block.len(), n);
+                matmul(out.as_mut(), Accum::Replace, shapes.as_ref(), w.as_ref(), 1.0, Par::rayon(0));
+                rows.par_chunks_mut(d.max(1)).enumerate().for_each(|(f, row)| {
+                    for (i, &v) in block.iter().enumerate() {
+                        for a in 0..3 {
+                            row[3 * v as usize + a] += out[(3 * i + a, f)];
+                        }
+                    }
+                });
+            }
+        }
+    }
+
+    /// The components grouped by the points they move: two components that move a common point
+    /// are in one group, with every point any of them moves.
+    fn point_groups(&self) -> Vec<PointGroup> {
+        let k = self.components.len();
+        // Union-find over the components, joined through the points they share.
+        let mut parent: Vec<usize> = (0..k).collect();
+        fn root(parent: &mut [usize], mut x: usize) -> usize {
+            while parent[x] != x {
+                parent[x] = parent[parent[x]];
+                x = parent[x];
+            }
+            x
+        }
+        let mut first_at = vec![usize::MAX; self.dimension / 3];
+        for (c, b) in self.components.iter().enumerate() {
+            for &v in &b.points {
+                let v = v as usize;
+                if first_at[v] == usize::MAX {
+                    first_at[v] = c;
+                } else {
+                    let (a, b) = (root(&mut parent, first_at[v]), root(&mut parent, c));
+                    parent[a.max(b)] = a.min(b);
+                }
+            }
+        }
+        let mut by_root: std::collections::BTreeMap<usize, PointGroup> = std::collections::BTreeMap::new();
+        for c in 0..k {
+            let r = root(&mut parent, c);
+            by_root.entry(r).or_insert_with(|| PointGroup { components: Vec::new(), points: Vec::new() }).components.push(c);
+        }
+        for group in by_root.values_mut() {
+            let mut points: Vec<u32> = group.components.iter().flat_map(|&c| self.components[c].points.iter().copied()).collect();
+            points.sort_unstable();
+            points.dedup();
+            group.points = points;
+        }
+        by_root.into_values().filter(|g| !g.points.is_empty()).collect()
     }
 }
 
@@ -302,7 +385,8 @@ impl RegionGrams {
         let found = chosen_components(&eigens, sizes)?;
         let mean: Vec<f64> = (0..d).map(|j| y.col(j).iter().sum::<f64>() / n as f64).collect();
         // b_k = Yc^T u_k / sqrt(l_k), a region's components at once: (U_k / sqrt(L_k))^T Yc.
-        let mut components = vec![0.0f32; found.len() * d];
+        // Each component over its region's points only: the blend shape it becomes.
+        let mut components = vec![BlendShape::default(); found.len()];
         for (r, cols) in self.columns.iter().enumerate() {
             let own: Vec<usize> = (0..found.len()).filter(|&k| found[k].1 == r).collect();
             if own.is_empty() {
@@ -311,10 +395,10 @@ impl RegionGrams {
             let block = Mat::from_fn(n, cols.len(), |i, j| y[(i, cols[j])] - mean[cols[j]]);
             let scaled = Mat::from_fn(n, own.len(), |i, c| eigens[r].vectors[(i, found[own[c]].2)] / found[own[c]].0);
             let values = scaled.transpose() * &block;
+            let points: Vec<u32> = cols.iter().step_by(3).map(|&col| (col / 3) as u32).collect();
             for (c, &k) in own.iter().enumerate() {
-                for (j, &col) in cols.iter().enumerate() {
-                    components[k * d + col] = values[(c, j)] as f32;
-                }
+                let offsets: Vec<[f32; 3]> = (0..points.len()).map(|i| [0, 1, 2].map(|a| values[(c, 3 * i + a)] as f32)).collect();
+                components[k] = BlendShape::from_points(&points, &offsets);
             }
         }
         let total: f64 = whole.values.iter().sum();

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::flow::convert::detail_shape_weights;
 use crate::math::skinning::{skin_all_with_offsets, ResidualSpace};
 use crate::formats::{self, bridge};
-use crate::model::{BlendShapeData, MeshAnimation, RigStage};
+use crate::model::{BlendShape, BlendShapeData, MeshAnimation, RigStage};
 use crate::progress::{phase, timed, Phase};
 
 /// Frames whose confidence is below this are reported: the motion has left what the model saw.
@@ -67,14 +67,10 @@ pub fn drop_history_frames(mut stage: RigStage) -> RigStage {
 }
 
 /// Writes into `out` the rest-space detail offsets of blend shapes `shapes` at `weights`.
-fn blend_into(out: &mut [[f32; 3]], shapes: &[Vec<[f32; 3]>], weights: &[f32]) {
+fn blend_into(out: &mut [[f32; 3]], shapes: &[BlendShape], weights: &[f32]) {
     for (shape, &w) in shapes.iter().zip(weights) {
         if w != 0.0 {
-            for (o, d) in out.iter_mut().zip(shape) {
-                for k in 0..3 {
-                    o[k] += w * d[k];
-                }
-            }
+            shape.add_into(out, w);
         }
     }
 }

@@ -226,7 +226,7 @@ pub fn write_rig(stage: &RigStage, shape_weights: Option<&[Vec<f32>]>, path: &Pa
     let shapes = stage.detail.as_ref().map_or(&[][..], |d| d.shape_offsets.as_slice());
     let weights = shape_weights.filter(|_| !shapes.is_empty());
     if weights.is_some() {
-        primitive["targets"] = json!(shapes.iter().map(|s| json!({"POSITION": glb.vec3(s)})).collect::<Vec<_>>());
+        primitive["targets"] = json!(shapes.iter().map(|s| json!({"POSITION": glb.vec3(&s.dense(vertices))})).collect::<Vec<_>>());
     }
     let inverse_bind: Vec<f32> = rig
         .skeleton

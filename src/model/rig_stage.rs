@@ -5,15 +5,15 @@
 // The detail layer names the detail model's kind, features and space by the detail module's own
 // enums: the one place below `flow` where `model` looks up at `detail`.
 use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
-use crate::model::{Rig, Topology, UpAxis};
+use crate::model::{BlendShape, Rig, Topology, UpAxis};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetailLayer {
     /// How many detail blend shapes the mesh has (also when their data was not read).
     pub shape_count: usize,
-    /// Rest-space blend-shape offsets, one `Vec` of V offsets per shape. Shape 0 is the mean detail
-    /// (weight 1 on every frame); the others are the basis components, the detail model's basis.
-    pub shape_offsets: Vec<Vec<[f32; 3]>>,
+    /// Rest-space blend shapes, each over the points it moves. Shape 0 is the mean detail (weight
+    /// 1 on every frame); the others are the basis components, the detail model's basis.
+    pub shape_offsets: Vec<BlendShape>,
     /// Blend-shape weights per frame, one `Vec` of `shape_count` weights per frame. Empty when
     /// the stage was read with `BlendShapeData::UnlessModelled` and holds a model.
     pub shape_weights: Vec<Vec<f32>>,

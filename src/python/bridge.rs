@@ -7,14 +7,14 @@ use std::path::{Path, PathBuf};
 use numpy::ndarray::{Array2, Array3, Array4};
 use numpy::IntoPyArray;
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict};
+use pyo3::types::{PyBytes, PyDict, PyList};
 
 use super::{animation_dict, python_error, topology_from, transforms_array, with_array};
 use crate::error::{Error, Result};
 use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
 use crate::formats::bridge::{Bridge, StageBytes};
 use crate::model::rig_stage::usd_joint_paths;
-use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
+use crate::model::{BlendShape, BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
 
 pub(super) struct PyBridge(pub Py<PyAny>);
 
@@ -54,7 +54,15 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
     d.set_item("name", &stage.name)?;
     if let Some(detail) = &stage.detail {
         let shapes = detail.shape_offsets.len();
-        d.set_item("blend_shape_offsets", shaped(py, &[shapes, v, 3], detail.shape_offsets.iter().flatten().flatten().copied().collect::<Vec<f32>>())?)?;
+        // Sparse, as the stage stores them: per shape the points it moves and their offsets.
+        let offsets = PyList::empty(py);
+        let points = PyList::empty(py);
+        for shape in &detail.shape_offsets {
+            offsets.append(shaped(py, &[shape.offsets.len(), 3], shape.offsets.as_flattened().to_vec())?)?;
+            points.append(shape.points.iter().map(|&p| p as i32).collect::<Vec<i32>>().into_pyarray(py))?;
+        }
+        d.set_item("blend_shape_offsets", offsets)?;
+        d.set_item("blend_shape_point_indices", points)?;
         d.set_item("blend_shape_weights", shaped(py, &[detail.shape_weights.len(), shapes], detail.shape_weights.iter().flatten().copied().collect::<Vec<f32>>())?)?;
         if !detail.model_payload.is_empty() {
             let m = PyDict::new(py);
@@ -115,20 +123,17 @@ fn detail_from_dict(dict: &Bound<'_, PyDict>, v: usize, frames: usize, path: &Pa
     };
     let shape_data = match optional("blend_shape_offsets") {
         Some(offsets) => {
-            // Straight from numpy's buffer into one Vec per shape: the basis of a stage is tens of MB.
-            let (offsets, shape) = with_array(&offsets, "float32", "blend_shape_offsets", &path.display().to_string(), |flat: &[f32], shape| {
-                expect_shape(shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
-                Ok((flat.chunks_exact((v * 3).max(1)).map(|s| s.as_chunks::<3>().0.to_vec()).collect::<Vec<Vec<[f32; 3]>>>(), shape.to_vec()))
-            })?;
+            let offsets = blend_shapes_from(&offsets, optional("blend_shape_point_indices").as_ref(), v, path)?;
+            let count = offsets.len();
             let weights = match optional("blend_shape_weights") {
                 Some(weights) => {
                     let (weights, wshape) = f32_array(&weights, "blend_shape_weights", path)?;
-                    expect_shape(&wshape, &[Some(frames), Some(shape[0])], "blend_shape_weights", path)?;
-                    weights.chunks_exact(shape[0].max(1)).map(|w| w.to_vec()).collect()
+                    expect_shape(&wshape, &[Some(frames), Some(count)], "blend_shape_weights", path)?;
+                    weights.chunks_exact(count.max(1)).map(|w| w.to_vec()).collect()
                 }
                 None => Vec::new(),
             };
-            Some((shape[0], offsets, weights))
+            Some((count, offsets, weights))
         }
         None if !names.is_empty() => Some((names.len(), Vec::new(), Vec::new())),
         None => None,
@@ -176,6 +181,47 @@ fn detail_from_dict(dict: &Bound<'_, PyDict>, v: usize, frames: usize, path: &Pa
         }
     };
     Ok(detail)
+}
+
+/// The blend shapes of a rig dict on a mesh of `v` points: sparse (`offsets` a list of `(n_k, 3)`
+/// arrays, `points` the list of their point indices) or dense (`offsets` one `(B, V, 3)` array).
+fn blend_shapes_from<'py>(offsets: &Bound<'py, PyAny>, points: Option<&Bound<'py, PyAny>>, v: usize, path: &Path) -> Result<Vec<BlendShape>> {
+    let bad = |msg: String| Error::format(path, None, msg);
+    let context = path.display().to_string();
+    let Some(points) = points else {
+        // Straight from numpy's buffer, a shape at a time.
+        return with_array(offsets, "float32", "blend_shape_offsets", &context, |flat: &[f32], shape| {
+            expect_shape(shape, &[None, Some(v), Some(3)], "blend_shape_offsets", path)?;
+            Ok(flat.chunks_exact((v * 3).max(1)).map(|s| BlendShape::from_dense(s.as_chunks::<3>().0)).collect())
+        });
+    };
+    let list = |x: &Bound<'py, PyAny>, what: &str| -> Result<Vec<Bound<'py, PyAny>>> {
+        x.try_iter().and_then(|i| i.collect::<PyResult<Vec<_>>>()).map_err(|_| bad(format!("{what} is not a list of arrays")))
+    };
+    let (offsets, points) = (list(offsets, "blend_shape_offsets")?, list(points, "blend_shape_point_indices")?);
+    if offsets.len() != points.len() {
+        return Err(bad(format!("{} blend shapes' offsets but {} lists of point indices", offsets.len(), points.len())));
+    }
+    offsets
+        .iter()
+        .zip(&points)
+        .enumerate()
+        .map(|(k, (o, p))| {
+            let (o, shape) = f32_array(o, &format!("blend_shape_offsets[{k}]"), path)?;
+            let (p, _) = number_array::<i64>(p, "int64", &format!("blend_shape_point_indices[{k}]"), path)?;
+            expect_shape(&shape, &[Some(p.len()), Some(3)], &format!("blend_shape_offsets[{k}]"), path)?;
+            if let Some(&i) = p.iter().find(|&&i| i < 0 || i as usize >= v) {
+                return Err(bad(format!("blend shape {k} moves point {i}, but the mesh has {v} points")));
+            }
+            let p: Vec<u32> = p.iter().map(|&i| i as u32).collect();
+            let mut sorted = p.clone();
+            sorted.sort_unstable();
+            if sorted.windows(2).any(|w| w[0] == w[1]) {
+                return Err(bad(format!("blend shape {k} lists a point index twice")));
+            }
+            Ok(BlendShape::from_points(&p, o.as_chunks::<3>().0))
+        })
+        .collect()
 }
 
 /// A token of the detail-model prim, refused by name when it is not one skelcache writes.

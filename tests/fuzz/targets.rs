@@ -89,7 +89,7 @@ pub struct Corpus {
     rigs: Vec<Value>,
     models: Vec<ModelSeed>,
     stage_model: ModelSeed,
-    stage_shapes: Vec<Vec<[f32; 3]>>,
+    stage_shapes: Vec<skelcache::model::BlendShape>,
     /// Every seed's bytes, for splices across formats.
     donors: Vec<Vec<u8>>,
 }

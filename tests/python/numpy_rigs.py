@@ -79,6 +79,14 @@ def chain_rig(frames=10, joints=3, influences=2, seed=0, blend_shapes=0) -> dict
     return rig
 
 
+def dense_blend_shapes(rig: dict) -> np.ndarray:
+    """The (B, V, 3) offsets of a rig dict read back (sparse: per shape its points' offsets)."""
+    out = np.zeros((len(rig["blend_shape_offsets"]), len(rig["rest_positions"]), 3), dtype=np.float32)
+    for k, (points, offsets) in enumerate(zip(rig["blend_shape_point_indices"], rig["blend_shape_offsets"])):
+        out[k, points] = offsets
+    return out
+
+
 def skin_linear(rig: dict) -> np.ndarray:
     """Linear blend skinning (F,V,3), blend shapes applied in rest space first, as UsdSkel does."""
     rest = np.asarray(rig["rest_positions"], dtype=np.float64)

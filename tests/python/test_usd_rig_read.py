@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from numpy_rigs import chain_rig, rotation
+from numpy_rigs import chain_rig, dense_blend_shapes, rotation
 from skelcache.usd import read_point_cache, write_rig_stage
 from skelcache.usd.point_cache_write import write_point_cache_stage
 from skelcache.usd.rig_read import read_rig_stage
@@ -18,13 +18,13 @@ def test_rig_reads_back_as_written(tmp_path):
     np.testing.assert_array_equal(back["parents"], rig["parents"])
     np.testing.assert_array_equal(back["joint_indices"], rig["joint_indices"])
     np.testing.assert_allclose(back["joint_weights"], rig["joint_weights"], atol=1e-7)
-    np.testing.assert_allclose(back["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
+    np.testing.assert_allclose(dense_blend_shapes(back), rig["blend_shape_offsets"], atol=1e-7)
     np.testing.assert_allclose(back["blend_shape_weights"], rig["blend_shape_weights"], atol=1e-7)
     np.testing.assert_allclose(back["rest_positions"], rig["rest_positions"], atol=1e-6)
     assert back["times"].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
     # Without a detail model, "unless-model" still reads the shapes (a bake blends them).
     plain = read_rig_stage(tmp_path / "rig.usdc", blend_shapes="unless-model")
-    np.testing.assert_allclose(plain["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
+    np.testing.assert_allclose(dense_blend_shapes(plain), rig["blend_shape_offsets"], atol=1e-7)
 
 
 def test_blend_shape_weights_are_skipped_only_when_a_model_predicts_them(small_rig):
@@ -35,7 +35,7 @@ def test_blend_shape_weights_are_skipped_only_when_a_model_predicts_them(small_r
     assert len(full["blend_shape_names"]) > 2 and lean["blend_shape_names"] == full["blend_shape_names"]
     assert full["blend_shape_weights"].shape == (len(full["times"]), len(full["blend_shape_names"]))
     # The offsets are the model's basis and always read; the weights are what the model predicts.
-    np.testing.assert_array_equal(lean["blend_shape_offsets"], full["blend_shape_offsets"])
+    np.testing.assert_array_equal(dense_blend_shapes(lean), dense_blend_shapes(full))
     assert lean["blend_shape_weights"] is None
     stage = Usd.Stage.Open(str(small_rig))
     assert lean["detail_model"]["payload"] == bytes(stage.GetPrimAtPath("/Character/DetailModel").GetAttribute("skelcache:payload").Get())
@@ -50,7 +50,9 @@ def test_sparse_blend_shape_offsets_read_back_in_place(tmp_path):
     path = write_rig_stage(tmp_path / "rig.usdc", rig)
     stage = Usd.Stage.Open(str(path))
     assert list(stage.GetPrimAtPath("/Character/Body/Detail_1").GetAttribute("pointIndices").Get()) == [0, 1]
-    np.testing.assert_allclose(read_rig_stage(path)["blend_shape_offsets"], rig["blend_shape_offsets"], atol=1e-7)
+    back = read_rig_stage(path)
+    assert back["blend_shape_point_indices"][1].tolist() == [0, 1]
+    np.testing.assert_allclose(dense_blend_shapes(back), rig["blend_shape_offsets"], atol=1e-7)
 
 
 def test_override_layer_edit_is_composed(tmp_path):

@@ -7,7 +7,7 @@ read back by `rig_stage_from_dict`, which refuses a missing or mistyped key by n
 
 from __future__ import annotations
 
-from typing import Optional, TypedDict
+from typing import Optional, TypedDict, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -48,7 +48,11 @@ class RigDict(TypedDict, total=False):
     meters_per_unit: Optional[float]
     skinning_method: str  # "linear" | "dualQuaternion"
     name: str
-    blend_shape_offsets: Optional[npt.NDArray[np.float32]]  # (B, V, 3), shape 0 the mean detail
+    # Shape 0 the mean detail. Sparse: B arrays (n_b, 3) of the offsets of the points in
+    # blend_shape_point_indices (B int32 arrays (n_b,)); written also from one dense (B, V, 3)
+    # array without point indices. Read back sparse.
+    blend_shape_offsets: Optional[Union[list[npt.NDArray[np.float32]], npt.NDArray[np.float32]]]
+    blend_shape_point_indices: Optional[list[npt.NDArray[np.int32]]]
     blend_shape_weights: Optional[npt.NDArray[np.float32]]  # (F, B); None when a model predicts them
     blend_shape_names: list[str]  # read back only
     detail_model: Optional[DetailModelDict]

@@ -172,18 +172,18 @@ def _read_blend_shapes(rig, skinning, skel_query, times, shape_targets, with_off
     binding = UsdSkel.BindingAPI(skinning.GetPrim())
     names = [str(n) for n in binding.GetBlendShapesAttr().Get() or []]
     rig["blend_shape_names"] = names
-    rig["blend_shape_offsets"], rig["blend_shape_weights"] = None, None
+    rig["blend_shape_offsets"], rig["blend_shape_point_indices"], rig["blend_shape_weights"] = None, None, None
     if not names or not with_offsets:
         return
-    point_count = len(rig["rest_positions"])
-    offsets = np.zeros((len(names), point_count, 3), dtype=np.float32)
-    for k, (_, _, values, point_indices) in enumerate(shape_targets):
-        values = np.asarray(values, dtype=np.float32)
-        if point_indices:
-            offsets[k, np.asarray(point_indices)] = values
-        else:
-            offsets[k] = values
-    rig["blend_shape_offsets"] = offsets
+    # Sparse, as the stage stores them: never a (shapes, points, 3) array.
+    offsets, points = [], []
+    for _, _, values, point_indices in shape_targets:
+        values = np.asarray(values, dtype=np.float32).reshape(-1, 3)
+        indices = np.asarray(point_indices, dtype=np.int32) if point_indices else np.arange(len(values), dtype=np.int32)
+        moved = np.any(values != 0.0, axis=1)
+        offsets.append(np.ascontiguousarray(values[moved]))
+        points.append(np.ascontiguousarray(indices[moved]))
+    rig["blend_shape_offsets"], rig["blend_shape_point_indices"] = offsets, points
     if not with_weights:
         return
     anim_query = skel_query.GetAnimQuery()

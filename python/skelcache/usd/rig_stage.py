@@ -155,14 +155,15 @@ def _author_blend_shapes(stage, rig, mesh_binding, anim, start) -> int:
     offsets = rig.get("blend_shape_offsets")
     if offsets is None or len(offsets) == 0:
         return 0
-    offsets = np.asarray(offsets, dtype=np.float32)
+    point_count = len(rig["rest_positions"])
+    shapes = sparse_blend_shapes(offsets, rig.get("blend_shape_point_indices"))
     weights = np.asarray(rig["blend_shape_weights"], dtype=np.float32)
-    names = [f"Detail_{k}" for k in range(len(offsets))]
+    names = [f"Detail_{k}" for k in range(len(shapes))]
     targets = []
     authored = weights.nbytes
-    for name, offset in zip(names, offsets):
+    for name, (points, offset) in zip(names, shapes):
         shape = UsdSkel.BlendShape.Define(stage, f"{BODY}/{name}")
-        authored += _author_offsets(shape, offset)
+        authored += _author_offsets(shape, points, offset, point_count)
         targets.append(shape.GetPath())
     mesh_binding.CreateBlendShapesAttr(Vt.TokenArray(names))
     mesh_binding.CreateBlendShapeTargetsRel().SetTargets(targets)
@@ -173,22 +174,39 @@ def _author_blend_shapes(stage, rig, mesh_binding, anim, start) -> int:
     return authored
 
 
-def _author_offsets(shape, offset: np.ndarray) -> int:
-    """A shape's offsets, sparse (pointIndices) when that is smaller: an index and an offset cost
-    16 bytes against 12 for a dense offset, so sparse pays below three quarters of the points.
-    The core has already set the offsets it drops to exactly zero."""
+def sparse_blend_shapes(offsets, point_indices=None) -> list:
+    """(point indices, offsets) of each blend shape of a rig dict, the points it does not move left
+    out: `offsets` a list of (n_k, 3) arrays with `point_indices` their points (the core's form),
+    or without them one dense (B, V, 3) array."""
+    if point_indices is None:
+        dense = np.asarray(offsets, dtype=np.float32)
+        moved = [np.flatnonzero(np.any(o != 0.0, axis=1)) for o in dense]
+        return [(m.astype(np.int32), dense[k, m]) for k, m in enumerate(moved)]
+    shapes = []
+    for points, values in zip(point_indices, offsets):
+        points, values = np.asarray(points, dtype=np.int32), np.asarray(values, dtype=np.float32).reshape(-1, 3)
+        keep = np.any(values != 0.0, axis=1)
+        shapes.append((points[keep], values[keep]))
+    return shapes
+
+
+def _author_offsets(shape, points: np.ndarray, offsets: np.ndarray, point_count: int) -> int:
+    """A shape's offsets (`offsets` at `points`, the points it moves), sparse (pointIndices) when
+    that is smaller: an index and an offset cost 16 bytes against 12 for a dense offset, so sparse
+    pays below three quarters of the points. The core has already left out the offsets it drops."""
     from pxr import Vt
 
-    moved = np.flatnonzero(np.any(offset != 0.0, axis=1))
-    if 4 * len(moved) >= 3 * len(offset):
-        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(offset))
-        return 12 * len(offset)
-    if len(moved) == 0:
+    if 4 * len(points) >= 3 * point_count:
+        dense = np.zeros((point_count, 3), dtype=np.float32)
+        dense[points] = offsets
+        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(dense))
+        return 12 * point_count
+    if len(points) == 0:
         # An empty pointIndices means "every point"; one zero offset says "none".
-        moved = np.zeros(1, dtype=np.int64)
-    shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(offset[moved])))
-    shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(moved.astype(np.int32)))
-    return 16 * len(moved)
+        points, offsets = np.zeros(1, dtype=np.int32), np.zeros((1, 3), dtype=np.float32)
+    shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(offsets, dtype=np.float32)))
+    shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(points, dtype=np.int32)))
+    return 16 * len(points)
 
 
 def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frames) -> int:
