@@ -579,3 +579,37 @@ fn info_on_bad_input_fails_with_one_clear_line() {
         assert!(out.stdout.is_empty());
     }
 }
+
+#[test]
+fn spaced_frames_of_pc2_and_mdd_are_the_files_own_frames() {
+    // 2 points, 11 frames: frame f's values are 100 f + i, so every value says which frame and
+    // which float it came from.
+    let dir = tempfile::tempdir().unwrap();
+    let (points, frames) = (2usize, 11usize);
+    let data: Vec<f32> = (0..frames * points * 3).map(|i| (100 * (i / (points * 3)) + i % (points * 3)) as f32).collect();
+    let pc2_path = dir.path().join("c.pc2");
+    fs::write(&pc2_path, pc2_bytes(points as i32, 3.0, 1.0, frames as i32, &data)).unwrap();
+    // MDD with the uncounted rest frame (all -1) before the counted ones.
+    let mdd_path = dir.path().join("c.mdd");
+    let times: Vec<f32> = (0..frames).map(|f| f as f32 / 24.0).collect();
+    let with_rest: Vec<f32> = std::iter::repeat_n(-1.0, points * 3).chain(data.iter().copied()).collect();
+    fs::write(&mdd_path, mdd_bytes(frames as i32, points as i32, &times, &with_rest)).unwrap();
+    for path in [&pc2_path, &mdd_path] {
+        let full = formats::read(path, &ReadOptions::default()).unwrap();
+        let read = formats::read_spaced_frames(path, &ReadOptions::default(), 4).unwrap();
+        assert_eq!(read.frame_count, frames, "{}", path.display());
+        // 4 of 11 evenly spaced, the first and the last included: 0, 3, 6, 10.
+        let expected: Vec<f32> = [0usize, 3, 6, 10].iter().flat_map(|&f| (0..points * 3).map(move |i| (100 * f + i) as f32)).collect();
+        assert_eq!(read.animation.positions.as_flattened(), expected.as_slice(), "{}", path.display());
+        assert_eq!((read.animation.fps, read.animation.start_frame), (full.fps, full.start_frame), "{}", path.display());
+        // As many as the file has: every frame.
+        let all = formats::read_spaced_frames(path, &ReadOptions::default(), 50).unwrap();
+        assert_eq!(all.animation.positions, full.positions);
+    }
+    // A non-finite value in a frame read is named by the file's frame number, not the sample's.
+    let mut broken = data.clone();
+    broken[6 * points * 3 + 4] = f32::NAN;
+    fs::write(&pc2_path, pc2_bytes(points as i32, 3.0, 1.0, frames as i32, &broken)).unwrap();
+    let e = formats::read_spaced_frames(&pc2_path, &ReadOptions::default(), 4).err().unwrap().to_string();
+    assert!(e.contains("c.pc2") && e.contains("frame 6, vertex 1"), "{e}");
+}

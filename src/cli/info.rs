@@ -14,13 +14,25 @@ pub struct InfoArgs {
     /// Print JSON on stdout instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Bounds over every frame of a large PC2 / MDD cache too (by default, over 128 evenly spaced
+    /// frames once its file exceeds 256 MiB, so that `info` answers in well under a second).
+    #[arg(long)]
+    pub all_frames: bool,
 }
+
+/// PC2 and MDD files larger than this get bounds over `SAMPLED_FRAMES` frames unless `--all-frames`.
+const READ_EVERY_FRAME_UP_TO: u64 = 256 << 20;
+const SAMPLED_FRAMES: usize = 128;
 
 #[derive(Serialize)]
 struct Bbox {
     min: [f32; 3],
     max: [f32; 3],
     diagonal: f64,
+    /// How many frames the bounds are over: every frame, or evenly spaced ones (first and last
+    /// included) of a large cache.
+    frames: usize,
+    sampled: bool,
 }
 
 #[derive(Serialize)]
@@ -32,7 +44,8 @@ struct Info {
     faces: usize,
     fps: f64,
     start_frame: f64,
-    /// Bounds over all frames; the diagonal is frame 0's, the scale of every error figure.
+    /// Bounds over all frames (`bbox.sampled`: over `bbox.frames` evenly spaced ones); the
+    /// diagonal is frame 0's, the scale of every error figure.
     bbox: Bbox,
     #[serde(skip_serializing_if = "Option::is_none")]
     clips: Option<Vec<gltf::GltfClip>>,
@@ -46,24 +59,31 @@ pub fn run(args: &InfoArgs) -> Result<i32> {
     let path = &args.input.input;
     let options = args.input.read_options();
     let format = Format::of_path(path)?;
-    let (anim, clips, clip, joints) = if format == Format::Gltf {
+    let large = matches!(format, Format::Pc2 | Format::Mdd) && std::fs::metadata(path).map_or(false, |m| m.len() > READ_EVERY_FRAME_UP_TO);
+    let (anim, clips, clip, joints, frames) = if format == Format::Gltf {
         let read = gltf::read(path, &options)?;
         read.animation.check()?;
         let joints = read.truth.as_ref().map(|rig| rig.skeleton.joint_names.clone());
-        (read.animation, Some(read.clips), Some(read.clip), joints)
+        let frames = read.animation.frame_count();
+        (read.animation, Some(read.clips), Some(read.clip), joints, frames)
+    } else if large && !args.all_frames {
+        let read = formats::read_spaced_frames(path, &options, SAMPLED_FRAMES)?;
+        (read.animation, None, None, None, read.frame_count)
     } else {
-        (formats::read(path, &options)?, None, None, None)
+        let anim = formats::read(path, &options)?;
+        let frames = anim.frame_count();
+        (anim, None, None, None, frames)
     };
     let (min, max) = anim.bounds();
     let info = Info {
         path: path.display().to_string(),
         format: format.name(),
-        frames: anim.frame_count(),
+        frames,
         vertices: anim.vertex_count,
         faces: anim.topology.as_ref().map_or(0, |t| t.face_count()),
         fps: anim.fps,
         start_frame: anim.start_frame,
-        bbox: Bbox { min, max, diagonal: anim.diagonal() },
+        bbox: Bbox { min, max, diagonal: anim.diagonal(), frames: anim.frame_count(), sampled: anim.frame_count() < frames },
         clips,
         clip,
         joints,
@@ -76,6 +96,9 @@ pub fn run(args: &InfoArgs) -> Result<i32> {
         println!("  vertices  {}", info.vertices);
         println!("  faces     {}", info.faces);
         println!("  bbox      {:?} .. {:?} (diagonal {:.4})", info.bbox.min, info.bbox.max, info.bbox.diagonal);
+        if info.bbox.sampled {
+            println!("            over {} evenly spaced of the {} frames (--all-frames reads every one)", info.bbox.frames, info.frames);
+        }
         if let Some(clips) = &info.clips {
             let names: Vec<String> = clips.iter().map(|c| format!("{} ({:.2} s)", c.name, c.duration)).collect();
             println!("  clips     {}", names.join(", "));

@@ -93,6 +93,36 @@ pub(crate) fn read_points(path: &Path, file: &mut std::fs::File, count: usize, e
     Ok(points)
 }
 
+/// Reads frames `frames` (increasing) of `points` packed xyz float32 triples each, the frames
+/// stored one after the other from byte `start` of `file`: a few frames of a large cache without
+/// reading the others.
+pub(crate) fn read_frames(path: &Path, file: &mut std::fs::File, start: u64, points: usize, frames: &[usize], endian: Endian) -> Result<Vec<[f32; 3]>> {
+    use std::io::{Seek, SeekFrom};
+    let mut out = Vec::with_capacity(frames.len() * points);
+    for &f in frames {
+        file.seek(SeekFrom::Start(start + (f * points * 12) as u64)).map_err(|e| Error::io(path, e))?;
+        let frame = read_points(path, file, points, endian)?;
+        // Named by the file's frame here: the animation of the frames read numbers them from 0.
+        if let Some(v) = frame.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+            return Err(Error::invalid(path.display().to_string(), format!("frame {f}, vertex {v} has a non-finite position {:?}", frame[v])));
+        }
+        out.extend(frame);
+    }
+    Ok(out)
+}
+
+/// At most `most` (2 or more) of `count` frames, evenly spaced, the first and the last included
+/// (all of them when there are no more than `most`).
+pub(crate) fn spaced_frames(count: usize, most: usize) -> Vec<usize> {
+    let most = most.max(2);
+    if count <= most {
+        return (0..count).collect();
+    }
+    let mut frames: Vec<usize> = (0..most).map(|i| i * (count - 1) / (most - 1)).collect();
+    frames.dedup();
+    frames
+}
+
 /// Decodes packed xyz float32 triples.
 pub(crate) fn decode_points(bytes: &[u8], endian: Endian, out: &mut Vec<[f32; 3]>) {
     let word = |b: &[u8]| {

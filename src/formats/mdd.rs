@@ -15,7 +15,7 @@ use std::io::Write;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::formats::binary::{encode_points, header_count, read_head, read_points, ByteReader, Endian};
+use crate::formats::binary::{encode_points, header_count, read_frames, read_head, read_points, spaced_frames, ByteReader, Endian};
 use crate::formats::pc2::{count_i32, stem};
 use crate::formats::{atomic, check_read, obj, DEFAULT_FPS};
 use crate::model::MeshAnimation;
@@ -28,6 +28,8 @@ pub struct MddRead {
     pub rest: Option<Vec<[f32; 3]>>,
     /// True when the file's times were all equal and the rate came from `fallback_fps`.
     pub rate_assumed: bool,
+    /// The header's frame count (the animation's, unless only some frames were read).
+    pub file_frames: usize,
 }
 
 /// Reads an MDD cache; the frame rate comes from its times (30 fps if they are all equal).
@@ -38,6 +40,12 @@ pub fn read(path: &Path, topology: Option<&Path>) -> Result<MeshAnimation> {
 /// Reads an MDD cache and its rest frame, if any. The rate is derived from the times, which must
 /// be evenly spaced; files whose times are all equal (some exporters write zeros) get `fallback_fps`.
 pub fn read_full(path: &Path, topology: Option<&Path>, fallback_fps: f64) -> Result<MddRead> {
+    read_frames_full(path, topology, fallback_fps, None)
+}
+
+/// `read_full` of the frames `spaced_frames(frames, most)` only (every frame with None): the
+/// animation holds those frames, at the rate and start of the whole file.
+pub fn read_frames_full(path: &Path, topology: Option<&Path>, fallback_fps: f64, most: Option<usize>) -> Result<MddRead> {
     // The header and the frame times first; the frames are then decoded straight from the file.
     let mut handle = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let file_bytes = handle.metadata().map_err(|e| Error::io(path, e))?.len();
@@ -102,7 +110,13 @@ pub fn read_full(path: &Path, topology: Option<&Path>, fallback_fps: f64) -> Res
         ));
     };
     let rest = if has_rest { Some(read_points(path, &mut handle, points, Endian::Big)?) } else { None };
-    let positions = read_points(path, &mut handle, frames * points, Endian::Big)?;
+    let positions = match most {
+        None => read_points(path, &mut handle, frames * points, Endian::Big)?,
+        Some(most) => {
+            let first = (times_end + if has_rest { frame_bytes } else { 0 }) as u64;
+            read_frames(path, &mut handle, first, points, &spaced_frames(frames, most), Endian::Big)?
+        }
+    };
 
     let (fps, start_frame, rate_assumed) = rate_of_times(path, &times, fallback_fps)?;
     let topology = match topology {
@@ -121,7 +135,7 @@ pub fn read_full(path: &Path, topology: Option<&Path>, fallback_fps: f64) -> Res
         pieces: Vec::new(),
     };
     check_read(&animation, path)?;
-    Ok(MddRead { animation, rest, rate_assumed })
+    Ok(MddRead { animation, rest, rate_assumed, file_frames: frames })
 }
 
 /// Frame rate and start frame from sample times in seconds. The times are float32, so the rate is

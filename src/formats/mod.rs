@@ -141,6 +141,33 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<MeshAnimation> {
     Ok(anim)
 }
 
+/// Some frames of a point cache, read without the others.
+pub struct SampledFrames {
+    /// The frames read, as an animation of those frames (the file's rate and start frame).
+    pub animation: MeshAnimation,
+    /// The file's frames, all of them.
+    pub frame_count: usize,
+}
+
+/// At most `most` evenly spaced frames of the cache at `path`, the first and last included (`read`
+/// of PC2 and MDD seeks to them; other formats are read whole and every frame is kept).
+pub fn read_spaced_frames(path: &Path, options: &ReadOptions, most: usize) -> Result<SampledFrames> {
+    let fps = options.fps.unwrap_or(DEFAULT_FPS);
+    let (animation, frame_count) = match Format::of_path(path)? {
+        Format::Pc2 => pc2::read_frames_at_rate(path, options.topology.as_deref(), fps, Some(most))?,
+        Format::Mdd => {
+            let read = mdd::read_frames_full(path, options.topology.as_deref(), fps, Some(most))?;
+            (read.animation, read.file_frames)
+        }
+        _ => {
+            let animation = read(path, options)?;
+            let frames = animation.frame_count();
+            (animation, frames)
+        }
+    };
+    Ok(SampledFrames { animation, frame_count })
+}
+
 /// Runs the input checks of `MeshAnimation::check` on what was read from `path`, naming the file
 /// in the message (the animation's own name is only its stem).
 pub(crate) fn check_read(anim: &MeshAnimation, path: &Path) -> Result<()> {

@@ -14,7 +14,7 @@ use std::io::Write;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::formats::binary::{encode_points, header_count, read_head, read_points, ByteReader, Endian};
+use crate::formats::binary::{encode_points, header_count, read_frames, read_head, read_points, spaced_frames, ByteReader, Endian};
 use crate::formats::{atomic, check_read, obj, DEFAULT_FPS};
 use crate::model::MeshAnimation;
 
@@ -29,6 +29,12 @@ pub fn read(path: &Path, topology: Option<&Path>) -> Result<MeshAnimation> {
 /// Reads a PC2 cache whose frames are at `scene_fps`; the result's `fps` is the rate of the samples
 /// (`scene_fps / step`) and its `start_frame` the first sample's time in those samples.
 pub fn read_at_rate(path: &Path, topology: Option<&Path>, scene_fps: f64) -> Result<MeshAnimation> {
+    Ok(read_frames_at_rate(path, topology, scene_fps, None)?.0)
+}
+
+/// `read_at_rate` of the samples `spaced_frames(samples, most)` only (every sample with None);
+/// returns them as an animation of those samples, with the file's sample count.
+pub fn read_frames_at_rate(path: &Path, topology: Option<&Path>, scene_fps: f64, most: Option<usize>) -> Result<(MeshAnimation, usize)> {
     // The header first; the samples are then decoded straight from the file.
     let mut handle = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let file_bytes = handle.metadata().map_err(|e| Error::io(path, e))?.len();
@@ -81,7 +87,10 @@ pub fn read_at_rate(path: &Path, topology: Option<&Path>, scene_fps: f64) -> Res
             format!("corrupt: {} bytes after the last of the header's {samples} samples", file - expected),
         ));
     }
-    let positions = read_points(path, &mut handle, samples * points, Endian::Little)?;
+    let positions = match most {
+        None => read_points(path, &mut handle, samples * points, Endian::Little)?,
+        Some(most) => read_frames(path, &mut handle, HEADER_BYTES as u64, points, &spaced_frames(samples, most), Endian::Little)?,
+    };
     let topology = match topology {
         Some(mesh) => Some(obj::topology_for_cache(mesh, path, points)?),
         None => None,
@@ -98,7 +107,7 @@ pub fn read_at_rate(path: &Path, topology: Option<&Path>, scene_fps: f64) -> Res
         pieces: Vec::new(),
     };
     check_read(&anim, path)?;
-    Ok(anim)
+    Ok((anim, samples))
 }
 
 /// Writes `anim` as PC2 with one sample per scene frame (step 1), so the scene rate a reader assumes
