@@ -59,7 +59,7 @@ pub fn run(args: &InfoArgs) -> Result<i32> {
     let path = &args.input.input;
     let options = args.input.read_options();
     let format = Format::of_path(path)?;
-    let large = matches!(format, Format::Pc2 | Format::Mdd) && std::fs::metadata(path).map_or(false, |m| m.len() > READ_EVERY_FRAME_UP_TO);
+    let large = matches!(format, Format::Pc2 | Format::Mdd) && std::fs::metadata(path).is_ok_and(|m| m.len() > READ_EVERY_FRAME_UP_TO);
     let (anim, clips, clip, joints, frames) = if format == Format::Gltf {
         let read = gltf::read(path, &options)?;
         read.animation.check()?;
