@@ -169,7 +169,7 @@ fn components(t: &Topology, n: usize) -> Vec<usize> {
 
 #[test]
 fn dif_residuals_rebuild_the_input_exactly_as_eps_goes_to_zero() {
-    let character = synth::generate(&SynthOptions { frames: 12, seed: 1, resolution: Resolution::SMALL }).unwrap();
+    let character = synth::generate(&SynthOptions { frames: 12, seed: 1, resolution: Resolution::SMALL, ..Default::default() }).unwrap();
     let (anim, rig) = (&character.animation, &character.truth);
     let space = DifferentialSpace::of_animation(anim).unwrap();
     let diagonal = anim.diagonal();
@@ -201,7 +201,7 @@ fn dif_residuals_rebuild_the_input_exactly_as_eps_goes_to_zero() {
 
 fn synth_dir() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
-    let character = synth::generate(&SynthOptions { frames: 40, seed: 1, resolution: Resolution::SMALL }).unwrap();
+    let character = synth::generate(&SynthOptions { frames: 40, seed: 1, resolution: Resolution::SMALL, ..Default::default() }).unwrap();
     output::write_character(&character, &dir.path().join("c")).unwrap();
     dir
 }
