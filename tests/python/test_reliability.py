@@ -184,7 +184,12 @@ def test_a_stopped_resolve_and_the_rust_binary_leave_nothing(skelcache_cli, long
     early, returncode, stderr = start_and_stop([*skelcache_cli, "--quiet", "resolve", str(long_rig), "-o", str(layer)], tmp_path, layer, sig, 1.0)
     if not early:
         assert returncode == code, stderr
-        assert not layer.exists() and leftovers(tmp_path) == []
+        assert leftovers(tmp_path) == []
+        if layer.exists():
+            # The stop landed after the layer was renamed into place (while Python finalised): it is whole.
+            from pxr import Sdf
+
+            assert Sdf.Layer.FindOrOpen(str(layer)) is not None, "a partial layer after a stop"
     pc2 = tmp_path / "binary.pc2"
     early, returncode, stderr = start_and_stop([str(rust_binary()), "--quiet", "synth", "--out", str(tmp_path / "synth"), "--frames", "2000"], tmp_path, pc2, sig, 1.0)
     assert not early and returncode == code, stderr
