@@ -412,7 +412,7 @@ fn rest_space_residuals_reproduce_the_input_through_skinning() {
 #[test]
 fn features_are_local_rotations_without_the_root() {
     let (_, rig) = character(6);
-    let spec = FeatureSpec { rotation: RotationRepresentation::ExpMap, history: 2 };
+    let spec = FeatureSpec { rotation: RotationRepresentation::ExpMap, history: 2, ..FeatureSpec::default() };
     let z = joint_features(&rig, &[4], &spec).unwrap();
     assert_eq!(z.len(), (JOINTS - 1) * 3 * 2);
     // Independent: the local rotation of joint j is Rz(a) Rx(a/2), built directly.
@@ -427,7 +427,7 @@ fn features_are_local_rotations_without_the_root() {
             }
         }
     }
-    let q = joint_features(&rig, &[4], &FeatureSpec { rotation: RotationRepresentation::Quaternion, history: 1 }).unwrap();
+    let q = joint_features(&rig, &[4], &FeatureSpec { rotation: RotationRepresentation::Quaternion, history: 1, ..FeatureSpec::default() }).unwrap();
     assert_eq!(q.len(), (JOINTS - 1) * 4);
     for j in 0..JOINTS - 1 {
         let norm: f64 = q[j * 4..j * 4 + 4].iter().map(|v| v * v).sum();

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
+use crate::detail::features::HistoryEncoding;
 use crate::detail::{BasisSize, DetailOptions, FeatureSpec, ModelChoice, ModelKind, ResidualSpace, RotationRepresentation};
 use crate::detail::sgplvm::SgplvmOptions;
 use crate::flow::convert::ConvertOptions;
@@ -120,6 +121,28 @@ pub enum RotationArg {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum HistoryArg {
+    Frames,
+    Differences,
+}
+
+impl HistoryArg {
+    pub fn encoding(self) -> HistoryEncoding {
+        match self {
+            HistoryArg::Frames => HistoryEncoding::Frames,
+            HistoryArg::Differences => HistoryEncoding::Differences,
+        }
+    }
+
+    fn of(encoding: HistoryEncoding) -> Self {
+        match encoding {
+            HistoryEncoding::Frames => HistoryArg::Frames,
+            HistoryEncoding::Differences => HistoryArg::Differences,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SpaceArg {
     Rest,
     World,
@@ -176,6 +199,14 @@ pub struct DetailArgs {
     /// Frames of joint rotations per feature vector (2 = frames t and t-1).
     #[arg(long, default_value_t = FeatureSpec::default().history, value_parser = positive_count)]
     pub history: usize,
+    /// How the look-back frames enter the features: as they are, or as backward differences of
+    /// the rotations (velocity, acceleration, ...), each normalised on its own.
+    #[arg(long, value_enum, default_value_t = HistoryArg::of(FeatureSpec::default().encoding))]
+    pub history_encoding: HistoryArg,
+    /// Add each root's velocity, angular velocity and (history >= 3) acceleration in its own
+    /// frame to the features (true/false).
+    #[arg(long, default_value_t = FeatureSpec::default().root_motion, action = clap::ArgAction::Set)]
+    pub root_motion: bool,
     /// Basis size: "predicted" (the fewest components whose error on held-out training frames is
     /// within 0.25 % of the best on every validation split; one basis per joint region), a fraction
     /// of the residual energy (0 < x < 1), or a count (x >= 1).
@@ -193,6 +224,10 @@ pub struct DetailArgs {
     /// the motion (0: every frame); the rig is fitted and the detail predicted on every frame.
     #[arg(long, value_name = "N", default_value_t = DetailOptions::default().max_training_frames)]
     pub detail_frames: usize,
+    /// The gp model with one length-scale shared by every feature, instead of one per feature
+    /// (relevance determination: joints that do not move the residual drop out of the distance).
+    #[arg(long)]
+    pub isotropic_gp: bool,
 }
 
 impl DetailArgs {
@@ -201,10 +236,11 @@ impl DetailArgs {
             model: self.model.choice(),
             space: self.space.space(),
             basis: self.basis,
-            features: FeatureSpec { rotation: self.rotation.representation(), history: self.history },
+            features: FeatureSpec { rotation: self.rotation.representation(), history: self.history, encoding: self.history_encoding.encoding(), root_motion: self.root_motion },
             sgplvm: SgplvmOptions { latent_dimension: self.latent_dimension, ..SgplvmOptions::default() },
             control_fraction: self.multiresolution,
             max_training_frames: self.detail_frames,
+            gp_relevance: !self.isotropic_gp,
             ..DetailOptions::default()
         }
     }

@@ -3,7 +3,7 @@
 //! (the `gp` model) and as the sgplvm's back-mapping from features to latent points.
 
 use faer::linalg::solvers::{DenseSolveCore, Solve};
-use faer::Mat;
+use faer::{Mat, MatRef};
 
 use crate::detail::gp_likelihood::{add_diagonal, cholesky, gp_negative_log_likelihood, trace, GramTargets};
 use crate::detail::kernel::{squared_distances, Rbf};
@@ -107,7 +107,58 @@ pub fn gp_objective(params: &[f64], d2: &Mat<f64>, targets: &GramTargets) -> Res
     Ok((term.value, vec![d_var, d_len, trace(&g) * noise]))
 }
 
+/// The objective with one length-scale per input dimension (automatic relevance determination)
+/// over [log s^2, log l_1 .. log l_q, log noise]: value and gradient at `inputs` (`n x q`
+/// row-major). dK_ij/dlog l_d = K_ij (a_id - a_jd)^2 with a = x / l, so with W = dL/dK o K the
+/// length-scale gradients are 2 sum_i (w_i a_id^2 - a_id (W a)_id), w the row sums of W: one
+/// n x n by n x q product instead of q matrices of distances.
+pub fn gp_relevance_objective(params: &[f64], inputs: &[f64], q: usize, targets: &GramTargets) -> Result<(f64, Vec<f64>)> {
+    let n = inputs.len() / q;
+    let scaled: Vec<f64> = inputs.chunks_exact(q).flat_map(|row| row.iter().zip(&params[1..=q]).map(|(x, l)| x * (-l).exp())).collect();
+    let kernel = Rbf { log_variance: params[0], log_lengthscale: 0.0 };
+    let k_rbf = kernel.matrix_of_distances(&squared_distances(&scaled, q));
+    let mut k = k_rbf.clone();
+    let noise = params[q + 1].exp();
+    add_diagonal(&mut k, noise + JITTER * kernel.variance());
+    let term = gp_negative_log_likelihood(&k, targets, true)?;
+    let g = term.d_kernel.ok_or_else(|| Error::invalid("GP", "missing gradient"))?;
+    let w = Mat::from_fn(n, n, |i, j| g[(i, j)] * k_rbf[(i, j)]);
+    let row_sums: Vec<f64> = (0..n).map(|i| (0..n).map(|j| w[(i, j)]).sum()).collect();
+    let a = MatRef::from_row_major_slice(&scaled, n, q);
+    let wa = &w * a;
+    let mut gradient = Vec::with_capacity(q + 2);
+    // The jitter scales with the variance, so it belongs to d/dlog s^2 too.
+    gradient.push(row_sums.iter().sum::<f64>() + trace(&g) * JITTER * kernel.variance());
+    gradient.extend((0..q).map(|d| 2.0 * (0..n).map(|i| row_sums[i] * a[(i, d)] * a[(i, d)] - a[(i, d)] * wa[(i, d)]).sum::<f64>()));
+    gradient.push(trace(&g) * noise);
+    Ok((term.value, gradient))
+}
+
 impl GpRegression {
+    /// `train` with one length-scale per input dimension (automatic relevance determination),
+    /// refined by `iterations` more of SCG from the shared length-scale `train` finds. Returns the
+    /// regression over the inputs divided by their length-scales (its own length-scale is 1) and
+    /// the `q` length-scales: a caller divides new inputs by them, or folds them into the
+    /// normalisation that made the inputs, so that the stored model stays an isotropic GP.
+    /// A joint that does not move a region's residual gets a long length-scale and drops out of
+    /// the distance, instead of diluting it among a hundred dimensions.
+    pub fn train_with_relevance(inputs: &[f64], q: usize, outputs: &Mat<f64>, iterations: usize) -> Result<(Self, Vec<f64>)> {
+        let shared = Self::train(inputs, q, outputs, iterations)?;
+        let n = outputs.nrows();
+        let centred = Mat::from_fn(n, outputs.ncols(), |i, j| outputs[(i, j)] - shared.output_mean[j]);
+        let targets = GramTargets::of_outputs(&centred)?;
+        let mut start = vec![shared.kernel.log_variance];
+        start.extend(std::iter::repeat_n(shared.kernel.log_lengthscale, q));
+        start.push(shared.log_noise);
+        let options = ScgOptions { iterations, ..ScgOptions::default() };
+        // The start is the shared fit's optimum, so the objective is defined there.
+        let x = scg_minimise(|p| gp_relevance_objective(p, inputs, q, &targets).ok(), start.clone(), &options).map_or(start, |r| r.x);
+        let lengthscales: Vec<f64> = x[1..=q].iter().map(|l| l.exp()).collect();
+        let scaled: Vec<f64> = inputs.chunks_exact(q).flat_map(|row| row.iter().zip(&lengthscales).map(|(v, l)| v / l)).collect();
+        let gp = Self::from_parameters(&scaled, q, &centred, shared.output_mean, &[x[0], 0.0, x[q + 1]])?;
+        Ok((gp, lengthscales))
+    }
+
     /// Fits the GP to `outputs` (`n x r`) at `inputs` (`n x q` row-major), `iterations` of SCG on
     /// the marginal likelihood from a data-driven start.
     pub fn train(inputs: &[f64], q: usize, outputs: &Mat<f64>, iterations: usize) -> Result<Self> {

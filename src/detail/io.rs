@@ -14,13 +14,14 @@
 //! payload against the others, so a truncated, corrupt or inconsistent file is refused with the
 //! byte offset of the problem instead of producing a model that panics later. A GP's K^-1 is not
 //! stored (version 4): it is recomputed from the kernel, the noise and the points; version 3
-//! (which stored it) is read.
+//! (which stored it) is read. Version 5 adds the feature spec's history encoding and root motion
+//! after the history (older files: the look-back frames as they are, no root motion).
 
 use std::path::Path;
 
 use faer::Mat;
 
-use crate::detail::features::{FeatureNormalisation, FeatureSpec, RotationRepresentation};
+use crate::detail::features::{FeatureNormalisation, FeatureSpec, HistoryEncoding, RotationRepresentation};
 use crate::detail::gp::{posterior_covariance, GpRegression};
 use crate::detail::kernel::{Linear, Rbf, RbfLinear};
 use crate::detail::linear::Ridge;
@@ -33,7 +34,9 @@ use crate::error::{Error, Result};
 use crate::formats::atomic::write_file_atomic;
 
 const MAGIC: &[u8; 8] = b"SKDETAIL";
-const VERSION: u32 = 4;
+const VERSION: u32 = 5;
+/// The last version without the history encoding and root motion in the feature spec.
+const VERSION_WITHOUT_FEATURE_OPTIONS: u32 = 4;
 /// Version 3 stored each GP's K^-1 (n^2 values, now recomputed on load): read, the matrix skipped.
 const VERSION_WITH_COVARIANCE: u32 = 3;
 
@@ -235,6 +238,13 @@ fn rotation_code(r: RotationRepresentation) -> u8 {
     }
 }
 
+fn encoding_code(e: HistoryEncoding) -> u8 {
+    match e {
+        HistoryEncoding::Frames => 0,
+        HistoryEncoding::Differences => 1,
+    }
+}
+
 fn kind_code(k: ModelKind) -> u8 {
     match k {
         ModelKind::None => 0,
@@ -257,6 +267,8 @@ pub fn model_to_bytes(model: &DetailModel, storage: BasisStorage) -> Vec<u8> {
     w.u8(space_code(model.space));
     w.u8(rotation_code(model.features.rotation));
     w.u64(model.features.history);
+    w.u8(encoding_code(model.features.encoding));
+    w.u8(u8::from(model.features.root_motion));
     w.f64s(&model.normalisation.mean);
     w.f64s(&model.normalisation.scale);
     let b = &model.basis.basis;
@@ -342,8 +354,8 @@ fn checked_payload<'a>(bytes: &'a [u8], path: &Path) -> Result<(&'a [u8], u32)> 
             format!("a version-{version} detail model (from skelcache before its basis became the stage's blend shapes, with weights in [0, 1]): convert the input again"),
         ));
     }
-    if version != VERSION && version != VERSION_WITH_COVARIANCE {
-        return Err(Error::format(path, Some(8), format!("detail model version {version}; this build reads versions {VERSION_WITH_COVARIANCE} and {VERSION}")));
+    if !(VERSION_WITH_COVARIANCE..=VERSION).contains(&version) {
+        return Err(Error::format(path, Some(8), format!("detail model version {version}; this build reads versions {VERSION_WITH_COVARIANCE} to {VERSION}")));
     }
     let mut len = [0u8; 8];
     len.copy_from_slice(&bytes[12..20]);
@@ -559,6 +571,21 @@ fn parse_model(bytes: &[u8], path: &Path) -> Result<StoredModel> {
         c => return r.fail(format!("unknown rotation representation code {c}")),
     };
     let history = r.u64("feature history")?;
+    let (encoding, root_motion) = if r.version > VERSION_WITHOUT_FEATURE_OPTIONS {
+        let encoding = match r.u8("history encoding")? {
+            0 => HistoryEncoding::Frames,
+            1 => HistoryEncoding::Differences,
+            c => return r.fail(format!("unknown history encoding code {c}")),
+        };
+        let root_motion = match r.u8("root motion flag")? {
+            0 => false,
+            1 => true,
+            c => return r.fail(format!("root motion flag {c} is neither 0 nor 1")),
+        };
+        (encoding, root_motion)
+    } else {
+        (HistoryEncoding::Frames, false)
+    };
     let at_features = r.at;
     let normalisation = FeatureNormalisation { mean: r.f64s("feature mean")?, scale: r.f64s("feature scale")? };
     let p = normalisation.mean.len();
@@ -600,7 +627,7 @@ fn parse_model(bytes: &[u8], path: &Path) -> Result<StoredModel> {
         space,
         // Empty until the caller sets it from `basis` (inline, or the stage's blend shapes).
         basis: ShapeBasis { basis: PcaBasis { dimension: 0, mean: Vec::new(), components: Vec::new(), singular_values: Vec::new(), energy_kept: 0.0 }, weight_offset: Vec::new(), weight_scale: Vec::new() },
-        features: FeatureSpec { rotation, history },
+        features: FeatureSpec { rotation, history, encoding, root_motion },
         normalisation,
         regressor,
         training_frames,

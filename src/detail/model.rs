@@ -71,6 +71,9 @@ pub struct DetailOptions {
     pub sgplvm: SgplvmOptions,
     /// SCG iterations for the `gp` model's hyper-parameters.
     pub gp_iterations: usize,
+    /// The `gp` model learns one length-scale per feature dimension (automatic relevance
+    /// determination) instead of one for all of them.
+    pub gp_relevance: bool,
     /// Blend-shape offsets shorter than this fraction of the diagonal are left out (sparse shapes).
     pub offset_tolerance: f64,
     /// Learn the basis on a control mesh of this share of the vertices and interpolate the rest
@@ -114,6 +117,7 @@ impl Default for DetailOptions {
             features: FeatureSpec::default(),
             sgplvm: SgplvmOptions::default(),
             gp_iterations: 100,
+            gp_relevance: true,
             offset_tolerance: 1e-5,
             control_fraction: None,
             max_training_frames: 400,
@@ -166,18 +170,24 @@ impl Regressor {
         }
     }
 
-    /// Trains `kind` on normalised `features` (`n x p` row-major) against the PCA fit.
-    pub fn train(kind: ModelKind, features: &[f64], p: usize, targets: TrainingTargets<'_>, frames: &[usize], options: &DetailOptions) -> Result<Self> {
+    /// Trains `kind` on normalised `features` (`n x p` row-major) against the PCA fit. Returns
+    /// the regressor and, for a `gp` with relevance length-scales, the `p` scales its inputs are
+    /// divided by (the regressor expects features divided by them).
+    pub fn train(kind: ModelKind, features: &[f64], p: usize, targets: TrainingTargets<'_>, frames: &[usize], options: &DetailOptions) -> Result<(Self, Option<Vec<f64>>)> {
         let coefficients = targets.coefficients;
         match kind {
-            ModelKind::None => Ok(Regressor::None { components: coefficients.ncols() }),
-            ModelKind::Linear => Ok(Regressor::Linear(Ridge::train(features, p, coefficients)?)),
-            ModelKind::Gp => Ok(Regressor::Gp(GpRegression::train(features, p, coefficients, options.gp_iterations)?)),
+            ModelKind::None => Ok((Regressor::None { components: coefficients.ncols() }, None)),
+            ModelKind::Linear => Ok((Regressor::Linear(Ridge::train(features, p, coefficients)?), None)),
+            ModelKind::Gp if options.gp_relevance => {
+                let (gp, scales) = GpRegression::train_with_relevance(features, p, coefficients, options.gp_iterations)?;
+                Ok((Regressor::Gp(gp), Some(scales)))
+            }
+            ModelKind::Gp => Ok((Regressor::Gp(GpRegression::train(features, p, coefficients, options.gp_iterations)?), None)),
             ModelKind::Sgplvm => {
                 let n = frames.len();
                 let z = Mat::from_fn(n, p, |i, k| features[i * p + k]);
                 let targets = GramTargets { factor: targets.gram_factor.clone(), dimension: targets.dimension as f64 };
-                Ok(Regressor::Sgplvm(Box::new(Sgplvm::train(&z, &targets, coefficients, frames, &options.sgplvm)?)))
+                Ok((Regressor::Sgplvm(Box::new(Sgplvm::train(&z, &targets, coefficients, frames, &options.sgplvm)?)), None))
             }
         }
     }
@@ -350,8 +360,12 @@ fn split_data(grams: &RegionGrams, raw: &[f64], p: usize, frames: &[usize], held
 
 /// The held-out gains of `kind` trained on one split (None when it cannot be trained there).
 fn split_errors(kind: ModelKind, split: &Split, p: usize, region_count: usize, options: &DetailOptions) -> Option<SplitErrors> {
-    let regressor = Regressor::train(kind, &split.z_train, p, split.pca.targets(), &split.train_frames, options).ok()?;
-    let predicted: Vec<Vec<f64>> = regressor.predict_all(&split.z_test, p).into_iter().map(|(c, _)| c).collect();
+    let (regressor, scales) = Regressor::train(kind, &split.z_train, p, split.pca.targets(), &split.train_frames, options).ok()?;
+    let mut z_test = split.z_test.clone();
+    if let Some(scales) = &scales {
+        z_test.chunks_exact_mut(p).for_each(|row| row.iter_mut().zip(scales).for_each(|(v, s)| *v /= s));
+    }
+    let predicted: Vec<Vec<f64>> = regressor.predict_all(&z_test, p).into_iter().map(|(c, _)| c).collect();
     // With an orthonormal basis, keeping component k lowers the squared error of a row by
     // 2 a_k c_k - c_k^2 (a: the row's true coefficient, c: the predicted one).
     let mut errors = SplitErrors { base: split.pca.test_base.clone(), gains: vec![Vec::new(); region_count], count: split.count };
@@ -459,10 +473,15 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
     // Residuals that do not vary, or vary unpredictably, leave nothing to regress: the mean
     // offset is the whole model.
     let kind = if pca.basis.component_count() == 0 { ModelKind::None } else { kind };
-    let normalisation = FeatureNormalisation::fit(&raw, p);
+    let mut normalisation = FeatureNormalisation::fit(&raw, p);
     let mut z = raw;
     normalisation.apply(&mut z);
-    let regressor = phase("detail training", || Regressor::train(kind, &z, p, pca.targets(), frames, options))?;
+    let (regressor, scales) = phase("detail training", || Regressor::train(kind, &z, p, pca.targets(), frames, options))?;
+    // Relevance length-scales become part of the normalisation: the stored model is then an
+    // isotropic GP over rescaled features, which bake, resolve and live detail already evaluate.
+    if let Some(scales) = scales {
+        normalisation.scale.iter_mut().zip(&scales).for_each(|(s, l)| *s *= l);
+    }
     let learned = match &control {
         Some(mesh) => mesh.lift_basis(pca.basis),
         None => pca.basis,

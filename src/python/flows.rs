@@ -13,7 +13,7 @@ use pyo3::types::PyDict;
 use serde::Serialize;
 
 use super::{guarded, to_py_err, SkelcacheError};
-use crate::cli::options::{basis_size, ModelArg, RotationArg, SpaceArg};
+use crate::cli::options::{basis_size, HistoryArg, ModelArg, RotationArg, SpaceArg};
 use crate::error::Result;
 use crate::flow::bake::{bake_file, BakeRequest, StageFrames};
 use crate::flow::convert::{convert_file, ConvertOptions, ConvertRequest};
@@ -112,6 +112,13 @@ impl<'py> Options<'py> {
             detail.space = space.space();
         }
         detail.features.history = self.take("history")?.unwrap_or(detail.features.history);
+        if let Some(encoding) = self.choice::<HistoryArg>("history_encoding")? {
+            detail.features.encoding = encoding.encoding();
+        }
+        detail.features.root_motion = self.take("root_motion")?.unwrap_or(detail.features.root_motion);
+        if self.flag("isotropic_gp")? {
+            detail.gp_relevance = false;
+        }
         detail.sgplvm.latent_dimension = self.take("latent_dimension")?.unwrap_or(detail.sgplvm.latent_dimension);
         detail.control_fraction = self.take("multiresolution")?;
         detail.max_training_frames = self.take("detail_frames")?.unwrap_or(detail.max_training_frames);
