@@ -78,16 +78,38 @@ fn residuals_of_frame(animation: &MeshAnimation, rig: &Rig, frame: usize, space:
             let r = if space == ResidualSpace::World {
                 x - transform.apply(p)
             } else {
-                transform.solve(x).ok_or_else(|| {
+                rest_offset(&transform.linear, x - transform.apply(p)).ok_or_else(|| {
                     Error::invalid(
                         &animation.name,
-                        format!("frame {frame}, vertex {v}: the blended skinning transform is singular, so there is no rest-space offset"),
+                        format!("frame {frame}, vertex {v}: the blended skinning transform is zero or not finite, so there is no rest-space offset"),
                     )
-                })? - p
+                })?
             };
             Ok([r.x, r.y, r.z])
         })
         .collect()
+}
+
+/// Tikhonov damping of the rest-space offset, relative to the blended matrix's mean squared
+/// singular value: a rigid blend (singular values 1) loses 1e-3 of its offset, a blend that
+/// collapses (linear blend skinning of bones turning apart: a skirt between the legs, a twisted
+/// forearm) is amplified at most 1 / (2 sqrt(1e-3)) = 16 times instead of without bound.
+pub const REST_OFFSET_DAMPING: f64 = 1e-3;
+
+/// The rest-space offset r that the blended matrix `linear` carries onto the world-space residual
+/// `world` (x - T p): argmin |A r - w|^2 + lambda |r|^2, lambda = REST_OFFSET_DAMPING |A|_F^2 / 3.
+/// The exact inverse A^-1 w would be the input back exactly, but where A nearly collapses it is
+/// hundreds of times w, and a few such frames then fill the basis and the regressor's fit with
+/// offsets that hardly move the mesh. None when A is zero or not finite.
+///
+/// Inputs: A (3x3), w (3). Output: r (3).
+pub fn rest_offset(linear: &nalgebra::Matrix3<f64>, world: Vector3<f64>) -> Option<Vector3<f64>> {
+    let lambda = REST_OFFSET_DAMPING * linear.norm_squared() / 3.0;
+    if !(lambda > 0.0 && lambda.is_finite()) {
+        return None;
+    }
+    let normal = linear.transpose() * linear + nalgebra::Matrix3::identity() * lambda;
+    normal.cholesky().map(|c| c.solve(&(linear.transpose() * world)))
 }
 
 /// The residual matrix of `frames`: one row per frame, 3V values (x, y, z of each vertex).
