@@ -224,10 +224,10 @@ pub struct DetailArgs {
     /// the motion (0: every frame); the rig is fitted and the detail predicted on every frame.
     #[arg(long, value_name = "N", default_value_t = DetailOptions::default().max_training_frames)]
     pub detail_frames: usize,
-    /// The gp model with one length-scale shared by every feature, instead of one per feature
-    /// (relevance determination: joints that do not move the residual drop out of the distance).
+    /// The gp model with one length-scale per feature (relevance determination: joints that do
+    /// not move the residual drop out of the distance) instead of one shared by every feature.
     #[arg(long)]
-    pub isotropic_gp: bool,
+    pub gp_relevance: bool,
 }
 
 impl DetailArgs {
@@ -240,7 +240,7 @@ impl DetailArgs {
             sgplvm: SgplvmOptions { latent_dimension: self.latent_dimension, ..SgplvmOptions::default() },
             control_fraction: self.multiresolution,
             max_training_frames: self.detail_frames,
-            gp_relevance: !self.isotropic_gp,
+            gp_relevance: self.gp_relevance,
             ..DetailOptions::default()
         }
     }

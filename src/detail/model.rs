@@ -72,7 +72,8 @@ pub struct DetailOptions {
     /// SCG iterations for the `gp` model's hyper-parameters.
     pub gp_iterations: usize,
     /// The `gp` model learns one length-scale per feature dimension (automatic relevance
-    /// determination) instead of one for all of them.
+    /// determination) instead of one for all of them. Off by default: on the mocap-driven
+    /// character it predicts held-out frames worse (5.4x below skinning on every5 against 6.3x).
     pub gp_relevance: bool,
     /// Blend-shape offsets shorter than this fraction of the diagonal are left out (sparse shapes).
     pub offset_tolerance: f64,
@@ -117,7 +118,7 @@ impl Default for DetailOptions {
             features: FeatureSpec::default(),
             sgplvm: SgplvmOptions::default(),
             gp_iterations: 100,
-            gp_relevance: true,
+            gp_relevance: false,
             offset_tolerance: 1e-5,
             control_fraction: None,
             max_training_frames: 400,

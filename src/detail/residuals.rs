@@ -91,10 +91,12 @@ fn residuals_of_frame(animation: &MeshAnimation, rig: &Rig, frame: usize, space:
 }
 
 /// Tikhonov damping of the rest-space offset, relative to the blended matrix's mean squared
-/// singular value: a rigid blend (singular values 1) loses 1e-3 of its offset, a blend that
+/// singular value: a rigid blend (singular values 1) loses 1 % of its offset, a blend that
 /// collapses (linear blend skinning of bones turning apart: a skirt between the legs, a twisted
-/// forearm) is amplified at most 1 / (2 sqrt(1e-3)) = 16 times instead of without bound.
-pub const REST_OFFSET_DAMPING: f64 = 1e-3;
+/// forearm) is amplified at most 1 / (2 sqrt(1e-2)) = 5 times instead of without bound. 1e-2 is
+/// the best held-out error on the mocap-driven character (docs/ablation.md: 1e-3 4.4x, 1e-2
+/// 5.4x, 5e-2 5.3x below skinning on every5 with the gp model).
+pub const REST_OFFSET_DAMPING: f64 = 1e-2;
 
 /// The rest-space offset r that the blended matrix `linear` carries onto the world-space residual
 /// `world` (x - T p): argmin |A r - w|^2 + lambda |r|^2, lambda = REST_OFFSET_DAMPING |A|_F^2 / 3.

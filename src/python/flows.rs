@@ -116,9 +116,7 @@ impl<'py> Options<'py> {
             detail.features.encoding = encoding.encoding();
         }
         detail.features.root_motion = self.take("root_motion")?.unwrap_or(detail.features.root_motion);
-        if self.flag("isotropic_gp")? {
-            detail.gp_relevance = false;
-        }
+        detail.gp_relevance = self.flag("gp_relevance")?;
         detail.sgplvm.latent_dimension = self.take("latent_dimension")?.unwrap_or(detail.sgplvm.latent_dimension);
         detail.control_fraction = self.take("multiresolution")?;
         detail.max_training_frames = self.take("detail_frames")?.unwrap_or(detail.max_training_frames);
