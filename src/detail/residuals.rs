@@ -3,7 +3,8 @@
 //! (`math::skinning::VertexTransform`: the blended matrix under linear blend skinning, the blended
 //! rigid motion under dual-quaternion skinning), so that skinning the rest mesh plus the offset
 //! gives the input back exactly, by either method, and the detail turns with the character (a
-//! native UsdSkel blend shape). In world space (the paper's choice) r = x - T p. In the DIF space
+//! native UsdSkel blend shape). Where a linear blend collapses (a singular value below 0.2 of the
+//! largest, `rest_offset`) the inverse is capped there, so the input comes back only in part. In world space (the paper's choice) r = x - T p. In the DIF space
 //! (the paper's differential coordinates) r is the difference of the input's and the skinned
 //! mesh's differential coordinates, plus the vertex's piece's mean offset, in the vertex's rest
 //! frame (`detail::differential`).
@@ -90,28 +91,36 @@ fn residuals_of_frame(animation: &MeshAnimation, rig: &Rig, frame: usize, space:
         .collect()
 }
 
-/// Tikhonov damping of the rest-space offset, relative to the blended matrix's mean squared
-/// singular value: a rigid blend (singular values 1) loses 1 % of its offset, a blend that
-/// collapses (linear blend skinning of bones turning apart: a skirt between the legs, a twisted
-/// forearm) is amplified at most 1 / (2 sqrt(1e-2)) = 5 times instead of without bound. 1e-2 is
-/// the best held-out error on the mocap-driven character (docs/ablation.md: 1e-3 4.4x, 1e-2
-/// 5.4x, 5e-2 5.3x below skinning on every5 with the gp model).
-pub const REST_OFFSET_DAMPING: f64 = 1e-2;
+/// The smallest singular value the rest-space offset divides by, relative to the blended
+/// matrix's largest: a blend that collapses (linear blend skinning of bones turning apart: a skirt
+/// between the legs, a twisted forearm) amplifies its residual at most 1 / 0.2 = 5 times instead
+/// of without bound; every blend above it (rigid ones, dual-quaternion ones) is inverted exactly.
+/// 0.2 is about the best held-out error on the mocap-driven character (docs/ablation.md, "Rest
+/// offsets of collapsing blends").
+pub const REST_OFFSET_FLOOR: f64 = 0.2;
 
-/// The rest-space offset r that the blended matrix `linear` carries onto the world-space residual
-/// `world` (x - T p): argmin |A r - w|^2 + lambda |r|^2, lambda = REST_OFFSET_DAMPING |A|_F^2 / 3.
-/// The exact inverse A^-1 w would be the input back exactly, but where A nearly collapses it is
-/// hundreds of times w, and a few such frames then fill the basis and the regressor's fit with
-/// offsets that hardly move the mesh. None when A is zero or not finite.
+/// The rest-space offset r that the blended matrix `linear` (A) carries onto the world-space
+/// residual `world` (w = x - T p): A^-1 w through A's singular value decomposition, each singular
+/// value raised to at least REST_OFFSET_FLOOR times the largest. The exact inverse would give
+/// the input back exactly, but where A nearly collapses it is hundreds of times w, and a few such
+/// frames then fill the basis and the regressor's fit with offsets that hardly move the mesh.
+/// None when A is zero or not finite.
 ///
 /// Inputs: A (3x3), w (3). Output: r (3).
 pub fn rest_offset(linear: &nalgebra::Matrix3<f64>, world: Vector3<f64>) -> Option<Vector3<f64>> {
-    let lambda = REST_OFFSET_DAMPING * linear.norm_squared() / 3.0;
-    if !(lambda > 0.0 && lambda.is_finite()) {
+    if !linear.iter().all(|v| v.is_finite()) {
         return None;
     }
-    let normal = linear.transpose() * linear + nalgebra::Matrix3::identity() * lambda;
-    normal.cholesky().map(|c| c.solve(&(linear.transpose() * world)))
+    let svd = linear.svd(true, true);
+    let largest = svd.singular_values.max();
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else { return None };
+    if !(largest > 0.0) {
+        return None;
+    }
+    let floor = REST_OFFSET_FLOOR * largest;
+    let projected = u.transpose() * world;
+    let scaled = Vector3::from_fn(|i, _| projected[i] / svd.singular_values[i].max(floor));
+    Some(v_t.transpose() * scaled)
 }
 
 /// The residual matrix of `frames`: one row per frame, 3V values (x, y, z of each vertex).
