@@ -968,3 +968,94 @@ fn long_motions_train_on_evenly_spaced_runs_of_consecutive_frames() {
     assert_eq!(training_subset(&frames[..300], 400), frames[..300].to_vec());
     assert_eq!(training_subset(&frames, 0), frames);
 }
+
+#[test]
+fn rest_offsets_of_a_collapsing_blend_are_capped_and_rigid_ones_exact() {
+    use skelcache::detail::residuals::{rest_offset, REST_OFFSET_FLOOR};
+    // Half-way between a joint at rest and one turned by theta about z, linear blend skinning
+    // gives A = (I + Rz(theta)) / 2 = cos(theta/2) Rz(theta/2) in the xy plane and 1 along z.
+    for theta in [0.5f64, 2.0, 3.0] {
+        let turn = Rotation3::from_axis_angle(&Vector3::z_axis(), theta);
+        let a = (nalgebra::Matrix3::identity() + turn.matrix()) * 0.5;
+        let w = Vector3::new(0.01, -0.004, 0.002);
+        let r = rest_offset(&a, w).unwrap();
+        // Independent: undo the half turn, divide the xy part by its singular value, capped at
+        // the floor times the largest singular value (1, along z).
+        let back = Rotation3::from_axis_angle(&Vector3::z_axis(), -theta / 2.0) * w;
+        let sigma = (theta / 2.0).cos().max(REST_OFFSET_FLOOR);
+        let expected = Vector3::new(back.x / sigma, back.y / sigma, back.z);
+        assert!((r - expected).norm() < 1e-12, "theta {theta}: {r:?} vs {expected:?}");
+        if (theta / 2.0).cos() >= REST_OFFSET_FLOOR {
+            // Above the floor the offset is the exact inverse: A r is the world residual.
+            assert!((a * r - w).norm() < 1e-12, "theta {theta}");
+        } else {
+            // At 3 rad the exact inverse would be 14 times w; the cap keeps it within 1 / floor.
+            assert!(r.norm() <= w.norm() / REST_OFFSET_FLOOR + 1e-12 && r.norm() > 2.0 * w.norm());
+        }
+    }
+    // A rigid transform is inverted exactly, a zero one refused.
+    let rigid = *Rotation3::from_euler_angles(0.3, -1.2, 2.5).matrix();
+    let w = Vector3::new(0.02, 0.01, -0.03);
+    assert!((rest_offset(&rigid, w).unwrap() - rigid.transpose() * w).norm() < 1e-12);
+    assert!(rest_offset(&nalgebra::Matrix3::zeros(), w).is_none());
+}
+
+/// The tube of `character` whose joint 2 folds back by up to 170 degrees, so that the vertices
+/// weighted half to joints 1 and 2 nearly collapse under linear blend skinning, carrying a
+/// world-space bulge that depends on the pose alone (the fold angle): detail that skinning's
+/// rest space does not hold, as the mocap character's flesh and skirt against a fitted rig.
+fn folding_character(frames: usize) -> (MeshAnimation, Rig, Vec<Vec<[f32; 3]>>) {
+    let (rest, weights) = rest_mesh();
+    let skeleton = Skeleton {
+        joint_names: (0..JOINTS).map(|j| format!("joint{j}")).collect(),
+        parents: (0..JOINTS).map(|j| j.checked_sub(1)).collect(),
+        bind_transforms: (0..JOINTS).map(|j| Translation3::new(0.0, j as f64, 0.0).to_homogeneous()).collect(),
+    };
+    let angles = |f: usize| {
+        let t = f as f64;
+        [0.0, 0.3 * (0.11 * t).sin(), 1.45 + 1.5 * (0.09 * t).sin(), 0.4 * (0.13 * t + 2.0).sin()]
+    };
+    let mut joint_world = Vec::new();
+    for f in 0..frames {
+        joint_world.extend(chain_world(f, &angles(f)));
+    }
+    let rig = Rig { skeleton, weights, rest_positions: rest.clone(), joint_world, method: SkinningMethod::Linear };
+    let mut meshes = Vec::new();
+    let mut skinned_all = Vec::new();
+    for f in 0..frames {
+        let skinned = skin(&rest, &rig.weights, &rig.skinning_matrices(f), SkinningMethod::Linear);
+        let fold = angles(f)[2];
+        let moved = skinned
+            .iter()
+            .zip(&rest)
+            .map(|(s, p)| {
+                let near = (-((p[1] as f64 - 1.5) / 0.4).powi(2)).exp();
+                let out = 0.03 * near * (1.0 - fold.cos());
+                [s[0] + (out * 0.7) as f32, s[1] - (out * 0.5) as f32, s[2] + (out * 0.5) as f32]
+            })
+            .collect();
+        meshes.push(moved);
+        skinned_all.push(skinned);
+    }
+    (MeshAnimation::new("folding tube", None, meshes, 24.0, 0.0).unwrap(), rig, skinned_all)
+}
+
+#[test]
+fn a_pose_only_bulge_over_a_collapsing_blend_is_learnt_on_held_out_frames() {
+    let (anim, rig, skinned) = folding_character(150);
+    let (train, test) = every5(150);
+    let options = DetailOptions { model: ModelChoice::Fixed(ModelKind::Gp), ..DetailOptions::default() };
+    let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
+    let (meshes, _) = model.predict_positions(&rig, &test).unwrap();
+    let (mut hybrid, mut coarse) = (0.0, 0.0);
+    for (i, &f) in test.iter().enumerate() {
+        for ((a, s), x) in meshes[i].iter().zip(&skinned[f]).zip(anim.frame(f)) {
+            for k in 0..3 {
+                hybrid += ((a[k] - x[k]) as f64).powi(2);
+                coarse += ((s[k] - x[k]) as f64).powi(2);
+            }
+        }
+    }
+    let (hybrid, coarse) = (hybrid.sqrt(), coarse.sqrt());
+    assert!(hybrid * 20.0 < coarse, "held-out error {hybrid} against skinning's {coarse}");
+}
