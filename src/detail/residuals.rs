@@ -3,7 +3,8 @@
 //! (`math::skinning::VertexTransform`: the blended matrix under linear blend skinning, the blended
 //! rigid motion under dual-quaternion skinning), so that skinning the rest mesh plus the offset
 //! gives the input back exactly, by either method, and the detail turns with the character (a
-//! native UsdSkel blend shape). In world space (the paper's choice) r = x - T p. In the DIF space
+//! native UsdSkel blend shape). Where a linear blend collapses (a singular value below 0.2 of the
+//! largest, `rest_offset`) the inverse is capped there, so the input comes back only in part. In world space (the paper's choice) r = x - T p. In the DIF space
 //! (the paper's differential coordinates) r is the difference of the input's and the skinned
 //! mesh's differential coordinates, plus the vertex's piece's mean offset, in the vertex's rest
 //! frame (`detail::differential`).
@@ -78,16 +79,48 @@ fn residuals_of_frame(animation: &MeshAnimation, rig: &Rig, frame: usize, space:
             let r = if space == ResidualSpace::World {
                 x - transform.apply(p)
             } else {
-                transform.solve(x).ok_or_else(|| {
+                rest_offset(&transform.linear, x - transform.apply(p)).ok_or_else(|| {
                     Error::invalid(
                         &animation.name,
-                        format!("frame {frame}, vertex {v}: the blended skinning transform is singular, so there is no rest-space offset"),
+                        format!("frame {frame}, vertex {v}: the blended skinning transform is zero or not finite, so there is no rest-space offset"),
                     )
-                })? - p
+                })?
             };
             Ok([r.x, r.y, r.z])
         })
         .collect()
+}
+
+/// The smallest singular value the rest-space offset divides by, relative to the blended
+/// matrix's largest: a blend that collapses (linear blend skinning of bones turning apart: a skirt
+/// between the legs, a twisted forearm) amplifies its residual at most 1 / 0.2 = 5 times instead
+/// of without bound; every blend above it (rigid ones, dual-quaternion ones) is inverted exactly.
+/// 0.2 is about the best held-out error on the mocap-driven character (docs/ablation.md, "Rest
+/// offsets of collapsing blends").
+pub const REST_OFFSET_FLOOR: f64 = 0.2;
+
+/// The rest-space offset r that the blended matrix `linear` (A) carries onto the world-space
+/// residual `world` (w = x - T p): A^-1 w through A's singular value decomposition, each singular
+/// value raised to at least REST_OFFSET_FLOOR times the largest. The exact inverse would give
+/// the input back exactly, but where A nearly collapses it is hundreds of times w, and a few such
+/// frames then fill the basis and the regressor's fit with offsets that hardly move the mesh.
+/// None when A is zero or not finite.
+///
+/// Inputs: A (3x3), w (3). Output: r (3).
+pub fn rest_offset(linear: &nalgebra::Matrix3<f64>, world: Vector3<f64>) -> Option<Vector3<f64>> {
+    if !linear.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let svd = linear.svd(true, true);
+    let largest = svd.singular_values.max();
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else { return None };
+    if !(largest > 0.0) {
+        return None;
+    }
+    let floor = REST_OFFSET_FLOOR * largest;
+    let projected = u.transpose() * world;
+    let scaled = Vector3::from_fn(|i, _| projected[i] / svd.singular_values[i].max(floor));
+    Some(v_t.transpose() * scaled)
 }
 
 /// The residual matrix of `frames`: one row per frame, 3V values (x, y, z of each vertex).
