@@ -999,3 +999,35 @@ fn rest_offsets_of_a_collapsing_blend_are_capped_and_rigid_ones_exact() {
     assert!((rest_offset(&rigid, w).unwrap() - rigid.transpose() * w).norm() < 1e-12);
     assert!(rest_offset(&nalgebra::Matrix3::zeros(), w).is_none());
 }
+
+#[test]
+fn differences_and_root_motion_features_match_the_motion_and_the_live_path() {
+    use skelcache::detail::features::{joint_features_of_local, HistoryEncoding};
+    let (_, rig) = character(12);
+    let t = 7;
+    let frames = joint_features(&rig, &[t], &FeatureSpec { history: 3, ..FeatureSpec::default() }).unwrap();
+    let spec = FeatureSpec { history: 3, encoding: HistoryEncoding::Differences, root_motion: true, ..FeatureSpec::default() };
+    let got = joint_features(&rig, &[t], &spec).unwrap();
+    let w = 3 * (JOINTS - 1);
+    assert_eq!(got.len(), 3 * w + 9);
+    // Backward differences of the plain frames' rotations.
+    for k in 0..w {
+        let (a, b, c) = (frames[k], frames[w + k], frames[2 * w + k]);
+        assert!((got[k] - a).abs() < 1e-12 && (got[w + k] - (a - b)).abs() < 1e-12 && (got[2 * w + k] - (a - 2.0 * b + c)).abs() < 1e-12);
+    }
+    // The root of `chain_world`: at 0.3 sin(0.05 f), 0, 0.01 f, turned by 0.02 f about y.
+    let position = |f: f64| Vector3::new(0.3 * (0.05 * f).sin(), 0.0, 0.01 * f);
+    let now = Rotation3::from_axis_angle(&Vector3::y_axis(), 0.02 * t as f64);
+    let f = t as f64;
+    let velocity = now.inverse() * (position(f) - position(f - 1.0));
+    let acceleration = now.inverse() * (position(f) - 2.0 * position(f - 1.0) + position(f - 2.0));
+    let root = &got[3 * w..];
+    for k in 0..3 {
+        assert!((root[k] - velocity[k]).abs() < 1e-9, "velocity {k}: {} vs {}", root[k], velocity[k]);
+        assert!((root[6 + k] - acceleration[k]).abs() < 1e-9, "acceleration {k}");
+    }
+    assert!(root[3].abs() < 1e-9 && (root[4] + 0.02).abs() < 1e-9 && root[5].abs() < 1e-9, "turn {:?}", &root[3..6]);
+    // The live path (a DCC's local transforms) gives the same vector.
+    let local: Vec<Vec<Transform>> = (0..3).map(|h| rig.joint_local_of_frame(t - h)).collect();
+    assert_eq!(joint_features_of_local(&rig.skeleton, &local, &spec).unwrap(), got);
+}

@@ -88,9 +88,9 @@ pub struct FeatureSpec {
     /// Number of frames looked at: 2 = frames t and t-1 (the paper's choice).
     pub history: usize,
     pub encoding: HistoryEncoding,
-    /// Each root's linear and angular velocity (history >= 2) and linear acceleration (history
-    /// >= 3), in the root's own frame at t: what drives flesh that the joint rotations miss (a
-    /// walk's bounce).
+    /// Each root's linear and angular velocity (from 2 history frames) and linear acceleration
+    /// (from 3), in the root's own frame at t: what drives flesh that the joint rotations miss
+    /// (a walk's bounce).
     pub root_motion: bool,
 }
 
@@ -206,9 +206,9 @@ fn push_frame_features(skeleton: &Skeleton, local: &[Vec<Transform>], joints: &[
             for k in 0..frames.len() {
                 let mut binomial = 1.0;
                 let mut difference = vec![0.0; frames[0].len()];
-                for i in 0..=k {
+                for (i, frame) in frames.iter().enumerate().take(k + 1) {
                     let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
-                    difference.iter_mut().zip(&frames[i]).for_each(|(d, r)| *d += sign * binomial * r);
+                    difference.iter_mut().zip(frame).for_each(|(d, r)| *d += sign * binomial * r);
                     binomial = binomial * (k - i) as f64 / (i + 1) as f64;
                 }
                 out.extend_from_slice(&difference);

@@ -114,7 +114,7 @@ pub fn rest_offset(linear: &nalgebra::Matrix3<f64>, world: Vector3<f64>) -> Opti
     let svd = linear.svd(true, true);
     let largest = svd.singular_values.max();
     let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else { return None };
-    if !(largest > 0.0) {
+    if largest <= 0.0 || largest.is_nan() {
         return None;
     }
     let floor = REST_OFFSET_FLOOR * largest;
