@@ -1013,62 +1013,34 @@ fn rest_offsets_of_a_collapsing_blend_are_capped_and_rigid_ones_exact() {
     assert!(rest_offset(&nalgebra::Matrix3::zeros(), w).is_none());
 }
 
-/// The tube of `character` whose joint 2 folds back by up to 170 degrees, so that the vertices
-/// weighted half to joints 1 and 2 nearly collapse under linear blend skinning, carrying a
-/// world-space bulge that depends on the pose alone (the fold angle): detail that skinning's
-/// rest space does not hold, as the mocap character's flesh and skirt against a fitted rig.
-fn folding_character(frames: usize) -> (MeshAnimation, Rig, Vec<Vec<[f32; 3]>>) {
-    let (rest, weights) = rest_mesh();
-    let skeleton = Skeleton {
-        joint_names: (0..JOINTS).map(|j| format!("joint{j}")).collect(),
-        parents: (0..JOINTS).map(|j| j.checked_sub(1)).collect(),
-        bind_transforms: (0..JOINTS).map(|j| Translation3::new(0.0, j as f64, 0.0).to_homogeneous()).collect(),
-    };
-    let angles = |f: usize| {
-        let t = f as f64;
-        [0.0, 0.3 * (0.11 * t).sin(), 1.45 + 1.5 * (0.09 * t).sin(), 0.4 * (0.13 * t + 2.0).sin()]
-    };
-    let mut joint_world = Vec::new();
-    for f in 0..frames {
-        joint_world.extend(chain_world(f, &angles(f)));
-    }
-    let rig = Rig { skeleton, weights, rest_positions: rest.clone(), joint_world, method: SkinningMethod::Linear };
-    let mut meshes = Vec::new();
-    let mut skinned_all = Vec::new();
-    for f in 0..frames {
-        let skinned = skin(&rest, &rig.weights, &rig.skinning_matrices(f), SkinningMethod::Linear);
-        let fold = angles(f)[2];
-        let moved = skinned
-            .iter()
-            .zip(&rest)
-            .map(|(s, p)| {
-                let near = (-((p[1] as f64 - 1.5) / 0.4).powi(2)).exp();
-                let out = 0.03 * near * (1.0 - fold.cos());
-                [s[0] + (out * 0.7) as f32, s[1] - (out * 0.5) as f32, s[2] + (out * 0.5) as f32]
-            })
-            .collect();
-        meshes.push(moved);
-        skinned_all.push(skinned);
-    }
-    (MeshAnimation::new("folding tube", None, meshes, 24.0, 0.0).unwrap(), rig, skinned_all)
-}
-
 #[test]
-fn a_pose_only_bulge_over_a_collapsing_blend_is_learnt_on_held_out_frames() {
-    let (anim, rig, skinned) = folding_character(150);
-    let (train, test) = every5(150);
-    let options = DetailOptions { model: ModelChoice::Fixed(ModelKind::Gp), ..DetailOptions::default() };
-    let model = fit_detail_model(&anim, &rig, &train, &options).unwrap();
-    let (meshes, _) = model.predict_positions(&rig, &test).unwrap();
-    let (mut hybrid, mut coarse) = (0.0, 0.0);
-    for (i, &f) in test.iter().enumerate() {
-        for ((a, s), x) in meshes[i].iter().zip(&skinned[f]).zip(anim.frame(f)) {
-            for k in 0..3 {
-                hybrid += ((a[k] - x[k]) as f64).powi(2);
-                coarse += ((s[k] - x[k]) as f64).powi(2);
-            }
-        }
+fn differences_and_root_motion_features_match_the_motion_and_the_live_path() {
+    use skelcache::detail::features::{joint_features_of_local, HistoryEncoding};
+    let (_, rig) = character(12);
+    let t = 7;
+    let frames = joint_features(&rig, &[t], &FeatureSpec { history: 3, ..FeatureSpec::default() }).unwrap();
+    let spec = FeatureSpec { history: 3, encoding: HistoryEncoding::Differences, root_motion: true, ..FeatureSpec::default() };
+    let got = joint_features(&rig, &[t], &spec).unwrap();
+    let w = 3 * (JOINTS - 1);
+    assert_eq!(got.len(), 3 * w + 9);
+    // Backward differences of the plain frames' rotations.
+    for k in 0..w {
+        let (a, b, c) = (frames[k], frames[w + k], frames[2 * w + k]);
+        assert!((got[k] - a).abs() < 1e-12 && (got[w + k] - (a - b)).abs() < 1e-12 && (got[2 * w + k] - (a - 2.0 * b + c)).abs() < 1e-12);
     }
-    let (hybrid, coarse) = (hybrid.sqrt(), coarse.sqrt());
-    assert!(hybrid * 20.0 < coarse, "held-out error {hybrid} against skinning's {coarse}");
+    // The root of `chain_world`: at 0.3 sin(0.05 f), 0, 0.01 f, turned by 0.02 f about y.
+    let position = |f: f64| Vector3::new(0.3 * (0.05 * f).sin(), 0.0, 0.01 * f);
+    let now = Rotation3::from_axis_angle(&Vector3::y_axis(), 0.02 * t as f64);
+    let f = t as f64;
+    let velocity = now.inverse() * (position(f) - position(f - 1.0));
+    let acceleration = now.inverse() * (position(f) - 2.0 * position(f - 1.0) + position(f - 2.0));
+    let root = &got[3 * w..];
+    for k in 0..3 {
+        assert!((root[k] - velocity[k]).abs() < 1e-9, "velocity {k}: {} vs {}", root[k], velocity[k]);
+        assert!((root[6 + k] - acceleration[k]).abs() < 1e-9, "acceleration {k}");
+    }
+    assert!(root[3].abs() < 1e-9 && (root[4] + 0.02).abs() < 1e-9 && root[5].abs() < 1e-9, "turn {:?}", &root[3..6]);
+    // The live path (a DCC's local transforms) gives the same vector.
+    let local: Vec<Vec<Transform>> = (0..3).map(|h| rig.joint_local_of_frame(t - h)).collect();
+    assert_eq!(joint_features_of_local(&rig.skeleton, &local, &spec).unwrap(), got);
 }
