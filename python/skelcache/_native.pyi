@@ -44,7 +44,7 @@ def run_cli(argv: list[str]) -> int:
 PathLike = str | os.PathLike[str]
 Model = Literal["auto", "sgplvm", "gp", "linear", "none"]
 Rotation = Literal["exp", "quat", "euler"]
-Space = Literal["rest", "world"]
+Space = Literal["rest", "world", "dif"]
 Holdout = Literal["none", "every5", "last20"]
 
 # The flows (src/python/flows.rs). Every option is keyword-only and spelled as the command line's
@@ -59,6 +59,7 @@ def convert(
     smoothness: float = 1e-6, seed: int = 1, dual_quaternion: bool = False,
     translation_tolerance: float = 0.05, constant_bone_lengths: bool = False,
     model: Model = "auto", rotation: Rotation = "exp", space: Space = "rest", history: int = 2,
+    history_encoding: Literal["frames", "differences"] = "frames", root_motion: bool = False, gp_relevance: bool = False,
     basis: str | float = "predicted", latent_dimension: int = 4, multiresolution: Optional[float] = None, detail_frames: int = 400,
     report: Optional[PathLike] = None, quiet: bool = True,
 ) -> dict[str, Any]:
@@ -72,6 +73,7 @@ def evaluate(
     smoothness: float = 1e-6, seed: int = 1, dual_quaternion: bool = False,
     translation_tolerance: float = 0.05, constant_bone_lengths: bool = False,
     model: Model = "auto", rotation: Rotation = "exp", space: Space = "rest", history: int = 2,
+    history_encoding: Literal["frames", "differences"] = "frames", root_motion: bool = False, gp_relevance: bool = False,
     basis: str | float = "predicted", latent_dimension: int = 4, multiresolution: Optional[float] = None, detail_frames: int = 400,
     holdout: Holdout = "none", regions: Optional[PathLike] = None, quiet: bool = True,
 ) -> dict[str, Any]:
