@@ -66,9 +66,19 @@ pub fn remove_temporaries() -> MutexGuard<'static, Vec<(PathBuf, bool)>> {
         }
         let (Some(dir), Some(name)) = (path.parent(), path.file_name().and_then(|n| n.to_str())) else { continue };
         let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+        // pxr names its own temporary after the stem: `.weights.tmp-PID.usda` saves through
+        // `.weights.tmp-PID.XXXXXX`. Only a stem that ends in our `tmp-PID` says whose it is.
+        let stem = Path::new(name)
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .filter(|s| s.rsplit_once(".tmp-").is_some_and(|(_, pid)| !pid.is_empty() && pid.chars().all(|c| c.is_ascii_digit())))
+            .map(|s| format!("{s}."));
         for entry in fs::read_dir(dir).into_iter().flatten().flatten() {
             // `name` then a non-digit: another process's `...tmp-PID` whose PID starts with ours is not ours.
-            let beside = |n: &str| n.strip_prefix(name).and_then(|rest| rest.chars().next()).is_some_and(|c| !c.is_ascii_digit());
+            let beside = |n: &str| {
+                n.strip_prefix(name).and_then(|rest| rest.chars().next()).is_some_and(|c| !c.is_ascii_digit())
+                    || stem.as_deref().is_some_and(|s| n.starts_with(s))
+            };
             if entry.file_name().to_str().is_some_and(beside) {
                 let _ = fs::remove_file(entry.path()).or_else(|_| fs::remove_dir_all(entry.path()));
             }
