@@ -39,10 +39,14 @@ fn tokens(text: &str) -> Vec<(usize, &str)> {
     out
 }
 
-pub fn read_skeleton(path: &Path) -> Result<Skeleton> {
+/// The file's text (invalid UTF-8 replaced: BVH is ASCII, a stray byte in a name must not refuse it).
+fn read_text(path: &Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let text = String::from_utf8_lossy(&bytes);
-    parse_skeleton(&text, path)
+    Ok(String::from_utf8_lossy(&bytes).into_owned())
+}
+
+pub fn read_skeleton(path: &Path) -> Result<Skeleton> {
+    parse_skeleton(&read_text(path)?, path)
 }
 
 /// Parses the HIERARCHY section of BVH text; `path` names the file in errors.
@@ -233,9 +237,7 @@ impl BvhMotion {
 }
 
 pub fn read_motion(path: &Path) -> Result<BvhMotion> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let text = String::from_utf8_lossy(&bytes);
-    parse_motion(&text, path)
+    parse_motion(&read_text(path)?, path)
 }
 
 /// Parses a whole BVH text, HIERARCHY and MOTION; `path` names the file in errors.
