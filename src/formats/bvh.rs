@@ -42,7 +42,8 @@ fn tokens(text: &str) -> Vec<(usize, &str)> {
 /// The file's text (invalid UTF-8 replaced: BVH is ASCII, a stray byte in a name must not refuse it).
 fn read_text(path: &Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    Ok(String::from_utf8_lossy(&bytes).into_owned())
+    // Valid UTF-8 moves the buffer into the String; only a file with a stray byte is copied.
+    Ok(String::from_utf8(bytes).unwrap_or_else(|e| String::from_utf8_lossy(e.as_bytes()).into_owned()))
 }
 
 pub fn read_skeleton(path: &Path) -> Result<Skeleton> {
