@@ -809,7 +809,7 @@ fn blend_shape_weights_lie_inside_the_unit_range_and_rebuild_the_pca() {
     let y = residual_matrix(&anim, &rig, &frames, ResidualSpace::Rest).unwrap();
     let pca = fit_pca(y.as_ref(), BasisSize::Count(4)).unwrap();
     let shapes = ShapeBasis::from_pca(pca.basis.clone(), &pca.coefficients);
-    let scale = y.col_iter().flat_map(|c| c.iter().copied()).fold(0.0f64, |m, x| m.max(x.abs()));
+    let scale = y.col_iter().flat_map(|c| c.iter().copied()).fold(0.0f64, |m, x| m.max(f64::from(x).abs()));
     for i in 0..frames.len() {
         let c: Vec<f64> = (0..4).map(|k| pca.coefficients[(i, k)]).collect();
         let w = shapes.weights_of(&c);
@@ -860,7 +860,7 @@ fn the_predicted_regional_basis_is_no_bigger_and_as_good_on_held_out_frames() {
 }
 
 /// The rest-space residual matrix of the test character's first `frames` frames, and its joint regions.
-fn regional_residuals(frames: usize) -> (Mat<f64>, Vec<Vec<usize>>) {
+fn regional_residuals(frames: usize) -> (Mat<f32>, Vec<Vec<usize>>) {
     let (anim, rig) = character(frames);
     let all: Vec<usize> = (0..frames).collect();
     (residual_matrix(&anim, &rig, &all, ResidualSpace::Rest).unwrap(), skelcache::detail::model::joint_regions(&rig))
@@ -950,14 +950,14 @@ fn a_validation_split_from_the_gram_matrices_is_the_pca_of_its_training_rows() {
         }
         for (t, &s) in test.iter().enumerate() {
             let component = direct.basis.components[c].dense(d / 3);
-            let by_hand: f64 = (0..d).map(|j| component.as_flattened()[j] as f64 * (y[(s, j)] - direct.basis.mean[j])).sum();
+            let by_hand: f64 = (0..d).map(|j| component.as_flattened()[j] as f64 * (f64::from(y[(s, j)]) - direct.basis.mean[j])).sum();
             assert!((sign * split.test_coefficients[t][c] - by_hand).abs() < 1e-5 * scale, "test row {s}, component {c}: {} vs {by_hand}", split.test_coefficients[t][c]);
         }
     }
     for (r, region) in regions.iter().enumerate() {
         let by_hand: f64 = test
             .iter()
-            .map(|&s| region.iter().flat_map(|&v| 3 * v..3 * v + 3).map(|j| (y[(s, j)] - direct.basis.mean[j]).powi(2)).sum::<f64>())
+            .map(|&s| region.iter().flat_map(|&v| 3 * v..3 * v + 3).map(|j| (f64::from(y[(s, j)]) - direct.basis.mean[j]).powi(2)).sum::<f64>())
             .sum();
         assert!((split.test_base[r] - by_hand).abs() < 1e-9 * by_hand.max(1e-12) + 1e-12, "region {r}: {} vs {by_hand}", split.test_base[r]);
     }
@@ -1043,4 +1043,34 @@ fn differences_and_root_motion_features_match_the_motion_and_the_live_path() {
     // The live path (a DCC's local transforms) gives the same vector.
     let local: Vec<Vec<Transform>> = (0..3).map(|h| rig.joint_local_of_frame(t - h)).collect();
     assert_eq!(joint_features_of_local(&rig.skeleton, &local, &spec).unwrap(), got);
+}
+
+#[test]
+fn a_region_wider_than_a_block_has_the_singular_values_of_the_centred_matrix() {
+    // RegionGrams and the components go through a region a few thousand columns at a time: a
+    // region of 3,000 points (9,000 values) takes three blocks, whose sums must be the whole's.
+    let (n, points) = (12, 3000);
+    let mut state = 7u64;
+    let mut random = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 33) as f64 / (1u64 << 31) as f64) - 0.5
+    };
+    let y = Mat::<f32>::from_fn(n, 3 * points, |_, _| random() as f32);
+    let fit = fit_pca(y.as_ref(), BasisSize::Count(n)).unwrap();
+    let centred = nalgebra::DMatrix::<f64>::from_fn(n, 3 * points, |i, j| {
+        f64::from(y[(i, j)]) - (0..n).map(|r| f64::from(y[(r, j)])).sum::<f64>() / n as f64
+    });
+    let reference = centred.clone().svd(false, false).singular_values;
+    assert_eq!(fit.basis.singular_values.len(), n - 1, "a centred 12-row matrix has rank 11");
+    for (k, s) in fit.basis.singular_values.iter().enumerate() {
+        assert!((s - reference[k]).abs() < 1e-9 * reference[0], "singular value {k}: {s} against {}", reference[k]);
+    }
+    // Every row is rebuilt from all of its components.
+    for i in 0..n {
+        for j in (0..3 * points).step_by(997) {
+            let rebuilt: f64 = fit.basis.mean[j]
+                + (0..n - 1).map(|k| fit.coefficients[(i, k)] * f64::from(fit.basis.components[k].dense(points)[j / 3][j % 3])).sum::<f64>();
+            assert!((rebuilt - f64::from(y[(i, j)])).abs() < 1e-5, "row {i}, value {j}: {rebuilt} against {}", y[(i, j)]);
+        }
+    }
 }

@@ -219,11 +219,22 @@ fn kept_count(eigen: &GramEigen, size: BasisSize) -> Result<usize> {
     }
 }
 
+/// An element of a residual matrix: f32 where the matrix is held (its values come from f32
+/// positions, so f64 would double the largest array of the detail fit and add no precision), f64
+/// in the sums, one region's block at a time.
+pub trait Residual: Copy + Into<f64> {}
+impl Residual for f32 {}
+impl Residual for f64 {}
+
 /// PCA of the rows of `y`.
-pub fn fit_pca(y: MatRef<'_, f64>, size: BasisSize) -> Result<PcaFit> {
+pub fn fit_pca<T: Residual>(y: MatRef<'_, T>, size: BasisSize) -> Result<PcaFit> {
     let every: Vec<usize> = (0..y.ncols() / 3).collect();
     fit_regional_pca(y, &[every], &[size])
 }
+
+/// Columns of a region converted to f64 at once (a multiple of 3: whole points): 400 training
+/// frames make such a block 13 MB.
+const BLOCK_COLUMNS: usize = 4095;
 
 /// Each region's Gram matrix of the rows of `y` (3 values per vertex; not centred), `n x n`: all a
 /// PCA of any subset of the rows needs but the components themselves (a subset's centred Gram is
@@ -295,7 +306,7 @@ fn centred_gram(gram: &Mat<f64>, rows: &[usize]) -> Mat<f64> {
 
 impl RegionGrams {
     /// Every vertex must be in exactly one region.
-    pub fn new(y: MatRef<'_, f64>, regions: &[Vec<usize>]) -> Result<Self> {
+    pub fn new<T: Residual>(y: MatRef<'_, T>, regions: &[Vec<usize>]) -> Result<Self> {
         let (n, d) = (y.nrows(), y.ncols());
         if n < 2 || d == 0 {
             return Err(Error::invalid("PCA", format!("a {n} x {d} matrix has no principal components")));
@@ -304,12 +315,17 @@ impl RegionGrams {
             return Err(Error::invalid("PCA", format!("{} regions of {} vertices for {} vertices", regions.len(), regions.iter().map(|r| r.len()).sum::<usize>(), d / 3)));
         }
         let columns: Vec<Vec<usize>> = regions.iter().map(|r| r.iter().flat_map(|&v| [3 * v, 3 * v + 1, 3 * v + 2]).collect()).collect();
-        // One region's block at a time: never a second copy of the whole matrix.
+        // A few thousand columns of one region at a time, in f64: never a second copy of the
+        // matrix, nor of a region (a large one is a third of the mesh).
         let grams = columns
             .iter()
             .map(|cols| {
-                let block = Mat::from_fn(n, cols.len(), |i, j| y[(i, cols[j])]);
-                &block * block.transpose()
+                let mut gram = Mat::<f64>::zeros(n, n);
+                for chunk in cols.chunks(BLOCK_COLUMNS) {
+                    let block = Mat::from_fn(n, chunk.len(), |i, j| y[(i, chunk[j])].into());
+                    matmul(gram.as_mut(), Accum::Add, block.as_ref(), block.transpose(), 1.0, Par::rayon(0));
+                }
+                gram
             })
             .collect();
         Ok(RegionGrams { grams, columns, rows: n, dimension: d })
@@ -375,7 +391,7 @@ impl RegionGrams {
     }
 
     /// The PCA of every row of `y` (the matrix these Grams are of): `fit_regional_pca`.
-    pub fn fit(&self, y: MatRef<'_, f64>, sizes: &[BasisSize]) -> Result<PcaFit> {
+    pub fn fit<T: Residual>(&self, y: MatRef<'_, T>, sizes: &[BasisSize]) -> Result<PcaFit> {
         let (n, d) = (self.rows, self.dimension);
         if y.nrows() != n || y.ncols() != d || sizes.len() != self.grams.len() {
             return Err(Error::invalid("PCA", format!("{} regions with {} sizes, a {} x {} matrix for Grams of {n} x {d}", self.grams.len(), sizes.len(), y.nrows(), y.ncols())));
@@ -383,7 +399,7 @@ impl RegionGrams {
         let all: Vec<usize> = (0..n).collect();
         let (eigens, whole) = self.eigens(&all)?;
         let found = chosen_components(&eigens, sizes)?;
-        let mean: Vec<f64> = (0..d).map(|j| y.col(j).iter().sum::<f64>() / n as f64).collect();
+        let mean: Vec<f64> = (0..d).map(|j| y.col(j).iter().map(|&v| v.into()).sum::<f64>() / n as f64).collect();
         // b_k = Yc^T u_k / sqrt(l_k), a region's components at once: (U_k / sqrt(L_k))^T Yc.
         // Each component over its region's points only: the blend shape it becomes.
         let mut components = vec![BlendShape::default(); found.len()];
@@ -392,9 +408,13 @@ impl RegionGrams {
             if own.is_empty() {
                 continue;
             }
-            let block = Mat::from_fn(n, cols.len(), |i, j| y[(i, cols[j])] - mean[cols[j]]);
             let scaled = Mat::from_fn(n, own.len(), |i, c| eigens[r].vectors[(i, found[own[c]].2)] / found[own[c]].0);
-            let values = scaled.transpose() * &block;
+            let mut values = Mat::<f64>::zeros(own.len(), cols.len());
+            for (at, chunk) in (0..cols.len()).step_by(BLOCK_COLUMNS).map(|at| (at, &cols[at..(at + BLOCK_COLUMNS).min(cols.len())])) {
+                let block = Mat::from_fn(n, chunk.len(), |i, j| y[(i, chunk[j])].into() - mean[chunk[j]]);
+                let part = values.as_mut().subcols_mut(at, chunk.len());
+                matmul(part, Accum::Replace, scaled.transpose(), block.as_ref(), 1.0, Par::rayon(0));
+            }
             let points: Vec<u32> = cols.iter().step_by(3).map(|&col| (col / 3) as u32).collect();
             for (c, &k) in own.iter().enumerate() {
                 let offsets: Vec<[f32; 3]> = (0..points.len()).map(|i| [0, 1, 2].map(|a| values[(c, 3 * i + a)] as f32)).collect();
@@ -418,7 +438,7 @@ impl RegionGrams {
 /// components of all regions are orthonormal together (disjoint supports) and ordered by
 /// singular value; one region holding every vertex is the plain PCA. Every vertex must be in
 /// exactly one region.
-pub fn fit_regional_pca(y: MatRef<'_, f64>, regions: &[Vec<usize>], sizes: &[BasisSize]) -> Result<PcaFit> {
+pub fn fit_regional_pca<T: Residual>(y: MatRef<'_, T>, regions: &[Vec<usize>], sizes: &[BasisSize]) -> Result<PcaFit> {
     if regions.len() != sizes.len() {
         return Err(Error::invalid("PCA", format!("{} regions with {} sizes", regions.len(), sizes.len())));
     }

@@ -123,17 +123,18 @@ pub fn rest_offset(linear: &nalgebra::Matrix3<f64>, world: Vector3<f64>) -> Opti
     Some(v_t.transpose() * scaled)
 }
 
-/// The residual matrix of `frames`: one row per frame, 3V values (x, y, z of each vertex).
-pub fn residual_matrix(animation: &MeshAnimation, rig: &Rig, frames: &[usize], space: ResidualSpace) -> Result<Mat<f64>> {
+/// The residual matrix of `frames`: one row per frame, 3V values (x, y, z of each vertex), in
+/// f32 like the positions they come from (`pca::Residual`).
+pub fn residual_matrix(animation: &MeshAnimation, rig: &Rig, frames: &[usize], space: ResidualSpace) -> Result<Mat<f32>> {
     check_rig(rig, Some(animation))?;
     let dif = (space == ResidualSpace::Dif).then(|| DifferentialSpace::of_animation(animation)).transpose()?;
     let d = 3 * animation.vertex_count;
-    let mut y = Mat::<f64>::zeros(frames.len(), d);
+    let mut y = Mat::<f32>::zeros(frames.len(), d);
     for (i, &f) in frames.iter().enumerate() {
         let r = residuals_of_frame(animation, rig, f, space, dif.as_ref())?;
         for (v, o) in r.iter().enumerate() {
             for k in 0..3 {
-                y[(i, 3 * v + k)] = o[k];
+                y[(i, 3 * v + k)] = o[k] as f32;
             }
         }
     }

@@ -25,8 +25,9 @@ use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage};
 use crate::progress::{phase, timed, Phase};
 use crate::rig::{fit_rig, FitOptions, SkeletonSource};
 
-/// Frames whose detail offsets `convert` makes at once to measure the hybrid error.
-const MEASURE_CHUNK: usize = 256;
+/// Points (vertices x frames) whose detail offsets `convert` makes at once to measure the hybrid
+/// error: the offsets and the skinned meshes of a chunk are 2 x 12 bytes a point, 200 MB at most.
+const MEASURE_CHUNK_POINTS: usize = 1 << 23;
 
 #[derive(Debug, Clone, Default)]
 pub struct ConvertOptions {
@@ -85,8 +86,10 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
             let v = anim.vertex_count;
             range.clone().into_par_iter().map(|i| skin_with_offsets(&rig, frames[i], offsets.map(|o| &o[(i - range.start) * v..(i - range.start + 1) * v]), ResidualSpace::Rest)).collect()
         };
-        let coarse = compare_in_chunks(anim, &frames, MEASURE_CHUNK, |range| skinned(range, None));
-        let hybrid = compare_in_chunks(anim, &frames, MEASURE_CHUNK, |range| {
+        // At least a few frames a chunk: each chunk rebuilds the shapes' point groups.
+        let chunk = (MEASURE_CHUNK_POINTS / anim.vertex_count.max(1)).max(16);
+        let coarse = compare_in_chunks(anim, &frames, chunk, |range| skinned(range, None));
+        let hybrid = compare_in_chunks(anim, &frames, chunk, |range| {
             let offsets = model.offsets_of(&weights[range.clone()]);
             skinned(range, Some(&offsets))
         });
