@@ -171,6 +171,24 @@ fn target_error_stops_adding_bones() {
 }
 
 #[test]
+fn a_target_error_is_reached_with_the_fewest_bones_to_within_one() {
+    // The segmentation's rigid clusters reach a target long after the fit's blended weights do:
+    // CesiumMan asked for 0.5 % got 9 bones and 0.22 %, for 0.2 % 23 bones and 0.06 %.
+    let (anim, _) = gltf_truth("gltf/CesiumMan.gltf");
+    let frames = all_frames(&anim);
+    let rmse = |options: &FitOptions| {
+        let fit = fit_rig(&anim, None, options, SkeletonSource::Auto).expect("fit");
+        (fit.rig.skeleton.joint_count(), compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None).rmse_pct)
+    };
+    for target in [0.5, 0.2] {
+        let (bones, error) = rmse(&FitOptions { bones: 40, target_rmse_pct: Some(target), ..Default::default() });
+        assert!(error <= target, "target {target} %: {bones} bones give {error} %");
+        let (_, fewer) = rmse(&FitOptions { bones: bones - 2, ..Default::default() });
+        assert!(fewer > target, "target {target} %: {bones} bones ({error} %) where {} give {fewer} %", bones - 2);
+    }
+}
+
+#[test]
 fn separate_pieces_and_still_vertices_each_follow_a_bone() {
     let pieces = 5;
     let (anim, piece_of) = rigid_pieces(pieces, 1, 30);

@@ -16,7 +16,8 @@ pub struct FitArgs {
     /// Bones to find in auto mode (the maximum with --target-error).
     #[arg(long, default_value_t = FitOptions::default().bones)]
     pub bones: usize,
-    /// Add bones until the RMS error is this percentage of the diagonal (at most --bones).
+    /// The fewest bones (at most --bones) whose fit's RMS error is within this percentage of the
+    /// diagonal (up to 4 whole fits find them).
     #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     pub target_error: Option<f64>,
     /// Most influences per vertex.

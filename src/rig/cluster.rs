@@ -28,6 +28,9 @@ pub struct Segmentation {
     pub motions: Vec<RigidMotion>,
     /// RMS vertex error of the hard assignment, scene units.
     pub rms: f64,
+    /// The RMS after each split (and at one cluster), as (cluster count, RMS): the segmentation
+    /// with fewer clusters is this one stopped at that count.
+    pub rms_by_count: Vec<(usize, f64)>,
 }
 
 /// Rigid motion of every cluster in every frame of `samples`, fitted to the cluster's members.
@@ -95,6 +98,7 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
         (hi - lo).norm_squared().max(f64::MIN_POSITIVE)
     };
     let negligible = 1e-14 * scale * (n * frames) as f64;
+    let mut rms_by_count = vec![(count, rms_of(total(&errors)))];
     let mut attempts = 0;
     while count < options.max_clusters && attempts < 4 * options.max_clusters {
         attempts += 1;
@@ -139,12 +143,13 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
                     }
                 }
                 errors = (0..n).into_par_iter().map(|v| vertex_error(samples, &motions, count, v, labels[v])).collect();
+                rms_by_count.push((count, rms_of(total(&errors))));
             }
             None => unsplittable[worst] = true,
         }
     }
     let rms = rms_of(total(&errors));
-    Segmentation { labels, cluster_count: count, motions, rms }
+    Segmentation { labels, cluster_count: count, motions, rms, rms_by_count }
 }
 
 /// Splits cluster `c`: a new cluster grows from the worst-fitting member's rest-space neighbourhood,

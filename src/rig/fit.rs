@@ -18,6 +18,8 @@ use crate::rig::{point, Samples};
 
 /// See `FitOptions::translation_tolerance`.
 pub const DEFAULT_TRANSLATION_TOLERANCE: f64 = 0.05;
+/// Whole fits `--target-error` may make to find the fewest bones that reach it.
+const TARGET_FITS: usize = 4;
 /// Rounds of choosing translating joints and solving with them free (`rig::translation`).
 const TRANSLATION_ROUNDS: usize = 4;
 
@@ -189,12 +191,65 @@ impl<'a> FitInputs<'a> {
         Ok(FitInputs { anim, options, samples, neighbours, diagonal, moving, weight_options })
     }
 
-    /// Bones, hierarchy, weights and motion found from the motion itself.
+    /// Bones, hierarchy, weights and motion found from the motion itself: `options.bones` of them,
+    /// or with a target error the fewest (at most that many) whose fit reaches it.
     fn auto_skeleton(&self, warnings: &mut Vec<String>) -> Found {
+        let bones = if self.moving { self.options.bones.max(1) } else { 1 };
+        match self.options.target_rmse_pct {
+            Some(target_pct) if bones > 1 => self.auto_skeleton_to_target(bones, target_pct * self.diagonal / 100.0, warnings),
+            _ => self.auto_fit(bones, None, warnings).0,
+        }
+    }
+
+    /// The fewest bones (at most `bones`) whose fit's RMS error is within `target`. Splitting stops
+    /// where the segmentation's rigid clusters reach the target, but the fit's blended weights and
+    /// translating joints end far below it (CesiumMan: 9 bones and 0.22 % for a 0.5 % target): the
+    /// fit at that count scales the segmentation's curve of error against bones, whose first count
+    /// under the target is fitted next, and so on up while a fit misses, within `TARGET_FITS` fits.
+    fn auto_skeleton_to_target(&self, bones: usize, target: f64, warnings: &mut Vec<String>) -> Found {
+        let mut first_warnings = Vec::new();
+        let (first, curve) = self.auto_fit(bones, Some(target), &mut first_warnings);
+        let mut best = (first, first_warnings);
+        let mut error = self.fit_rms(&best.0);
+        let mut count = best.0.skeleton.joint_count();
+        let rigid_at = |k: usize| curve.iter().rev().find(|c| c.0 == k).map(|c| c.1);
+        for _ in 1..TARGET_FITS {
+            let (Some(rigid), true) = (rigid_at(count), error > 0.0) else { break };
+            let scale = error / rigid.max(f64::MIN_POSITIVE);
+            let best_count = best.0.skeleton.joint_count();
+            let fits = |c: &&(usize, f64)| scale * c.1 <= target;
+            let next = if error <= target {
+                curve.iter().filter(|c| c.0 < best_count).find(fits).map(|c| c.0)
+            } else {
+                curve.iter().filter(|c| c.0 > count && c.0 < best_count).find(fits).or_else(|| curve.iter().find(|c| c.0 == count + 1 && c.0 < best_count)).map(|c| c.0)
+            };
+            let Some(next) = next else { break };
+            let mut next_warnings = Vec::new();
+            let (found, _) = self.auto_fit(next, None, &mut next_warnings);
+            error = self.fit_rms(&found);
+            count = next;
+            if error <= target {
+                best = (found, next_warnings);
+            }
+        }
+        warnings.extend(best.1);
+        best.0
+    }
+
+    /// RMS skinning error of a fit over the fitted frames, scene units.
+    fn fit_rms(&self, found: &Found) -> f64 {
+        let bones = found.skeleton.joint_count();
+        let sum: f64 = translation::vertex_errors(&self.samples, &found.weights, &found.motions, bones).iter().sum();
+        (sum / (self.samples.vertex_count() * self.samples.frames.len()).max(1) as f64).sqrt()
+    }
+
+    /// A fit of `bones` bones (fewer where the segmentation reaches `target_rms` first), and the
+    /// segmentation's RMS error per bone count.
+    fn auto_fit(&self, bones: usize, target_rms: Option<f64>, warnings: &mut Vec<String>) -> (Found, Vec<(usize, f64)>) {
         let (anim, options) = (self.anim, self.options);
-        let bones = if self.moving { options.bones.max(1) } else { 1 };
-        let (pivots, initial, free) = auto_skeleton(&self.samples, anim, &self.neighbours, bones, options, self.diagonal, &self.weight_options);
-        if pivots.parents.len() < bones {
+        let (pivots, initial, free, curve) =
+            auto_skeleton(&self.samples, anim, &self.neighbours, bones, options, self.diagonal, &self.weight_options, target_rms);
+        if pivots.parents.len() < bones && target_rms.is_none() {
             warnings.push(format!("{}: the motion supports only {} near-rigid bones of the {} asked for", anim.name, pivots.parents.len(), bones));
         }
         let samples = &self.samples;
@@ -240,7 +295,7 @@ impl<'a> FitInputs<'a> {
             parents: pivots.parents.clone(),
             bind_transforms: pivots.pivots.iter().map(Matrix4::new_translation).collect(),
         };
-        Found { skeleton, weights, motions, translating }
+        (Found { skeleton, weights, motions, translating }, curve)
     }
 
     /// Weights and motion for a given skeleton.
@@ -377,14 +432,15 @@ fn auto_skeleton(
     options: &FitOptions,
     diagonal: f64,
     weight_options: &WeightOptions,
-) -> (PivotSkeleton, SkinWeights, Vec<Matrix3x4<f64>>) {
+    target_rms: Option<f64>,
+) -> (PivotSkeleton, SkinWeights, Vec<Matrix3x4<f64>>, Vec<(usize, f64)>) {
     let total = samples.frames.len();
     let wanted = options.segmentation_frames.max(2).min(total);
     let subset: Vec<usize> = (0..wanted).map(|i| if wanted == 1 { 0 } else { i * (total - 1) / (wanted - 1) }).collect();
     let sub = Samples { rest: samples.rest.clone(), frames: subset.iter().map(|&i| samples.frames[i]).collect() };
     let cluster_options = ClusterOptions {
         max_clusters: bones,
-        target_rms: options.target_rmse_pct.map(|p| p * diagonal / 100.0),
+        target_rms,
         passes: 2,
     };
     let (seg, motions) = phase("segmentation", || {
@@ -473,7 +529,7 @@ fn auto_skeleton(
             }
         }
     }
-    (PivotSkeleton::new(parents, pivots), weights, free_affine)
+    (PivotSkeleton::new(parents, pivots), weights, free_affine, seg.rms_by_count)
 }
 
 /// Midpoint of the closest pair of rest vertices of bones `a` and `b` (sampled): the joint guess for
