@@ -111,6 +111,9 @@ def run_dem_bones(positions: np.ndarray, faces: list[list[int]], bones: int, ite
     import py_dem_bones
 
     rest = positions[0]
+    # py-dem-bones refuses a face that repeats a vertex (RobotExpressive has such slivers); they
+    # add no edge its smoothing could use.
+    faces = [face for face in faces if len(set(face)) == len(face)]
     start = time.perf_counter()
     result = py_dem_bones.solve_skinning(rest, positions, bones, faces=faces, max_influences=4, iterations=iterations)
     seconds = time.perf_counter() - start
@@ -204,9 +207,11 @@ def main() -> int:
         }
         if regions:
             sets = json.loads(regions.read_text())
+            # A region the character does not have (the quadruped's skirt) is an empty list.
             row["regions"] = {
-                region: {"ours": ours.get("regions", {}).get(region, {}).get("rmse_pct"), "dem_bones": errors(positions, approx, np.asarray(v))[0]}
+                region: {"ours": ours.get("regions", {}).get(region, {}).get("rmse_pct"), "dem_bones": errors(positions, approx, np.asarray(v, dtype=np.int64))[0]}
                 for region, v in sets.items()
+                if v
             }
         rows.append(row)
         print(json.dumps(row), file=sys.stderr)

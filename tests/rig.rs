@@ -521,6 +521,37 @@ fn best_sparse_convex(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DVector<f64>, k:
 }
 
 #[test]
+fn the_sum_to_one_solve_matches_a_dense_kkt_solve_on_small_and_large_supports() {
+    // Supports of up to 7 are eliminated on the stack, larger ones on the heap: both against
+    // nalgebra's LU of the same KKT matrix, and a singular system is refused.
+    use skelcache::rig::weights::sum_to_one_least_squares;
+    let mut state = 99u64;
+    let mut next = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    let c = 14;
+    let m = nalgebra::DMatrix::from_fn(40, c, |_, _| next());
+    let (a, b) = (m.transpose() * &m, m.transpose() * nalgebra::DVector::from_fn(40, |_, _| next()));
+    for n in [2usize, 5, 7, 8, 11, 14] {
+        let support: Vec<usize> = (0..n).map(|i| (3 * i + 1) % c).collect();
+        let got = sum_to_one_least_squares(&a, &b, &support).expect("a positive definite system");
+        let kkt = nalgebra::DMatrix::from_fn(n + 1, n + 1, |i, l| match (i < n, l < n) {
+            (true, true) => a[(support[i], support[l])],
+            (false, false) => 0.0,
+            _ => 1.0,
+        });
+        let rhs = nalgebra::DVector::from_fn(n + 1, |i, _| if i < n { b[support[i]] } else { 1.0 });
+        let want = kkt.lu().solve(&rhs).unwrap();
+        for i in 0..n {
+            assert!((got[i] - want[i]).abs() < 1e-9 * (1.0 + want[i].abs()), "support of {n}, weight {i}: {} against {}", got[i], want[i]);
+        }
+    }
+    let singular = nalgebra::DMatrix::<f64>::zeros(3, 3);
+    assert!(sum_to_one_least_squares(&singular, &nalgebra::DVector::zeros(3), &[0, 1, 2]).is_none());
+}
+
+#[test]
 fn sparse_weights_find_the_best_support_where_dropping_the_smallest_does_not() {
     use skelcache::rig::weights::{quadratic_objective, simplex_least_squares, sparse_simplex_least_squares};
     let (mut greedy_misses, mut state) = (0, 12345u64);

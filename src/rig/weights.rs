@@ -190,29 +190,82 @@ pub fn solve_weights(
 }
 
 /// The weights on `support` minimising w^T a w - 2 b^T w subject to sum w = 1 (signs free): the
-/// KKT system with one Lagrange multiplier. None when it is singular.
+/// KKT system with one Lagrange multiplier. None when it is singular. The local search of
+/// `sparse_simplex_least_squares` solves some hundred of these per vertex, so a small system is
+/// eliminated on the stack rather than in an allocated matrix.
 pub fn sum_to_one_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, support: &[usize]) -> Option<Vec<f64>> {
+    const STACK: usize = 8;
+    let m = support.len() + 1;
+    let mut stack = [0.0f64; STACK * (STACK + 1)];
+    let mut heap = Vec::new();
+    let system: &mut [f64] = if m <= STACK {
+        &mut stack[..m * (m + 1)]
+    } else {
+        heap.resize(m * (m + 1), 0.0);
+        &mut heap
+    };
+    // Row i of the augmented system [KKT | rhs] at system[i * (m + 1)..].
     let n = support.len();
-    let mut kkt = DMatrix::<f64>::zeros(n + 1, n + 1);
-    let mut rhs = DVector::<f64>::zeros(n + 1);
     for (i, &p) in support.iter().enumerate() {
+        let row = &mut system[i * (m + 1)..(i + 1) * (m + 1)];
         for (l, &q) in support.iter().enumerate() {
-            kkt[(i, l)] = a[(p, q)];
+            row[l] = a[(p, q)];
         }
-        kkt[(i, n)] = 1.0;
-        kkt[(n, i)] = 1.0;
-        rhs[i] = b[p];
+        row[n] = 1.0;
+        row[m] = b[p];
     }
-    rhs[n] = 1.0;
-    let w = kkt.lu().solve(&rhs).filter(|w| w.iter().all(|x| x.is_finite()))?;
-    Some(w.iter().take(n).copied().collect())
+    let last = &mut system[n * (m + 1)..];
+    last[..n].iter_mut().for_each(|x| *x = 1.0);
+    last[n] = 0.0;
+    last[m] = 1.0;
+    solve_augmented(system, m)?;
+    let w: Vec<f64> = (0..n).map(|i| system[i * (m + 1) + m]).collect();
+    w.iter().all(|x| x.is_finite()).then_some(w)
+}
+
+/// Gaussian elimination with partial pivoting of the `m x (m + 1)` augmented system (row-major):
+/// the solution is left in the last column. None on a zero pivot.
+fn solve_augmented(system: &mut [f64], m: usize) -> Option<()> {
+    let width = m + 1;
+    for col in 0..m {
+        let pivot = (col..m).max_by(|&r, &q| system[r * width + col].abs().total_cmp(&system[q * width + col].abs()))?;
+        if system[pivot * width + col] == 0.0 {
+            return None;
+        }
+        if pivot != col {
+            for c in 0..width {
+                system.swap(pivot * width + c, col * width + c);
+            }
+        }
+        let diagonal = system[col * width + col];
+        for r in col + 1..m {
+            let factor = system[r * width + col] / diagonal;
+            if factor != 0.0 {
+                for c in col..width {
+                    system[r * width + c] -= factor * system[col * width + c];
+                }
+            }
+        }
+    }
+    for col in (0..m).rev() {
+        let mut value = system[col * width + m];
+        for c in col + 1..m {
+            value -= system[col * width + c] * system[c * width + m];
+        }
+        system[col * width + m] = value / system[col * width + col];
+    }
+    Some(())
 }
 
 /// Weights `w` minimising w^T a w - 2 b^T w subject to w >= 0, sum w = 1 and at most `k` non-zeros:
 /// equality-constrained solves on a shrinking active set, dropping the most negative weight, then
 /// the smallest while more than `k` remain. Returns (index, weight) pairs of the active set.
 pub fn simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Vec<(usize, f64)> {
-    let mut active: Vec<usize> = (0..a.nrows()).collect();
+    simplex_least_squares_from(a, b, (0..a.nrows()).collect(), k)
+}
+
+/// `simplex_least_squares` with the candidates `active` (indices into `a` and `b`) only.
+fn simplex_least_squares_from(a: &DMatrix<f64>, b: &DVector<f64>, mut active: Vec<usize>, k: usize) -> Vec<(usize, f64)> {
     loop {
         let n = active.len();
         if n == 1 {
@@ -260,10 +313,7 @@ pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize
             for out in 0..active.len() {
                 let mut subset = active.clone();
                 subset[out] = incoming;
-                let n = subset.len();
-                let sub_a = DMatrix::from_fn(n, n, |i, l| a[(subset[i], subset[l])]);
-                let sub_b = DVector::from_fn(n, |i, _| b[subset[i]]);
-                let w: Vec<(usize, f64)> = simplex_least_squares(&sub_a, &sub_b, k).into_iter().map(|(i, w)| (subset[i], w)).collect();
+                let w = simplex_least_squares_from(a, b, subset, k);
                 let value = quadratic_objective(a, b, &w);
                 let bar = improved.as_ref().map_or(best_value, |x| x.1);
                 if value < bar - 1e-12 * scale {
