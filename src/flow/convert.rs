@@ -25,9 +25,10 @@ use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage};
 use crate::progress::{phase, timed, Phase};
 use crate::rig::{fit_rig, FitOptions, SkeletonSource};
 
-/// Points (vertices x frames) whose detail offsets `convert` makes at once to measure the hybrid
-/// error: the offsets and the skinned meshes of a chunk are 2 x 12 bytes a point, 200 MB at most.
-const MEASURE_CHUNK_POINTS: usize = 1 << 23;
+/// Chunks of frames in which `convert` makes the detail offsets to measure the hybrid error: a
+/// chunk's offsets and skinned meshes are a quarter of the cache's size (each chunk rebuilds the
+/// shapes' point groups, so their count stays fixed).
+const MEASURE_CHUNKS: usize = 8;
 
 #[derive(Debug, Clone, Default)]
 pub struct ConvertOptions {
@@ -86,8 +87,7 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
             let v = anim.vertex_count;
             range.clone().into_par_iter().map(|i| skin_with_offsets(&rig, frames[i], offsets.map(|o| &o[(i - range.start) * v..(i - range.start + 1) * v]), ResidualSpace::Rest)).collect()
         };
-        // At least a few frames a chunk: each chunk rebuilds the shapes' point groups.
-        let chunk = (MEASURE_CHUNK_POINTS / anim.vertex_count.max(1)).max(16);
+        let chunk = frames.len().div_ceil(MEASURE_CHUNKS).max(16);
         let coarse = compare_in_chunks(anim, &frames, chunk, |range| skinned(range, None));
         let hybrid = compare_in_chunks(anim, &frames, chunk, |range| {
             let offsets = model.offsets_of(&weights[range.clone()]);
