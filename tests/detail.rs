@@ -983,6 +983,34 @@ fn long_motions_train_on_evenly_spaced_runs_of_consecutive_frames() {
 }
 
 #[test]
+fn rest_offsets_follow_the_capped_inverse_on_either_side_of_the_floor() {
+    // Well-conditioned blends skip the SVD: on random blends whose smallest singular value is
+    // 0.05-1.0 of the largest, the offset is still V diag(1 / max(s, floor s_max)) U^T w.
+    use skelcache::detail::residuals::{rest_offset, REST_OFFSET_FLOOR};
+    let mut state = 3u64;
+    let mut next = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (mut exact, mut capped) = (0, 0);
+    for _ in 0..400 {
+        let u = Rotation3::from_euler_angles(6.0 * next(), 6.0 * next(), 6.0 * next());
+        let v = Rotation3::from_euler_angles(6.0 * next(), 6.0 * next(), 6.0 * next());
+        let largest = 0.5 + next();
+        let ratio = 0.05 + 0.95 * next();
+        let sigma = Vector3::new(largest, largest * (ratio + (1.0 - ratio) * next()), largest * ratio);
+        let a = u.matrix() * nalgebra::Matrix3::from_diagonal(&sigma) * v.matrix().transpose();
+        let w = Vector3::new(next() - 0.5, next() - 0.5, next() - 0.5) * 0.01;
+        let floor = REST_OFFSET_FLOOR * largest;
+        let expected = v.matrix() * Vector3::from_fn(|i, _| (u.matrix().transpose() * w)[i] / sigma[i].max(floor));
+        let r = rest_offset(&a, w).unwrap();
+        assert!((r - expected).norm() < 1e-10 * (1.0 + expected.norm()), "ratio {ratio}: {r:?} against {expected:?}");
+        if ratio >= REST_OFFSET_FLOOR { exact += 1 } else { capped += 1 }
+    }
+    assert!(exact > 100 && capped > 10, "{exact} exact and {capped} capped blends");
+}
+
+#[test]
 fn rest_offsets_of_a_collapsing_blend_are_capped_and_rigid_ones_exact() {
     use skelcache::detail::residuals::{rest_offset, REST_OFFSET_FLOOR};
     // Half-way between a joint at rest and one turned by theta about z, linear blend skinning

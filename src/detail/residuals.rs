@@ -111,6 +111,17 @@ pub fn rest_offset(linear: &nalgebra::Matrix3<f64>, world: Vector3<f64>) -> Opti
     if !linear.iter().all(|v| v.is_finite()) {
         return None;
     }
+    // Most blends are far from collapse, and their SVD (one per vertex and frame) was most of
+    // the residuals' time. With A^T A's eigenvalues l1 >= l2 >= l3, l3 / l1 >= det / l1^3 >=
+    // det(A^T A) / |A^T A|_inf^3 (an induced norm bounds l1): where that clears the floor squared,
+    // no singular value is raised and the offset is the exact inverse's.
+    let gram = linear.transpose() * linear;
+    let gram_norm = gram.row_iter().map(|row| row.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
+    if gram_norm > 0.0 && gram.determinant() >= REST_OFFSET_FLOOR.powi(2) * gram_norm.powi(3) {
+        if let Some(inverse) = linear.try_inverse() {
+            return Some(inverse * world);
+        }
+    }
     let svd = linear.svd(true, true);
     let largest = svd.singular_values.max();
     let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else { return None };
