@@ -32,6 +32,7 @@ use crate::error::{Error, Result};
 use crate::math::skinning::JointSkinning;
 use crate::model::{MeshAnimation, Rig, Topology};
 use crate::rig::mesh_graph::connected_components;
+use crate::rig::point;
 use crate::rig::rigid::nearest_rotation;
 
 /// The `eps` of the reconstruction (dimensionless: the uniform Laplacian's entries are too). Not
@@ -69,7 +70,7 @@ fn skinned_frame(rig: &Rig, f: usize) -> (Vec<Vector3<f64>>, Vec<Matrix3<f64>>) 
 }
 
 fn vectors(points: &[[f32; 3]]) -> Vec<Vector3<f64>> {
-    points.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect()
+    points.iter().map(point).collect()
 }
 
 /// The DIF space of one mesh: its Laplacian and its connected pieces.

@@ -410,9 +410,9 @@ impl RegionGrams {
             }
             let scaled = Mat::from_fn(n, own.len(), |i, c| eigens[r].vectors[(i, found[own[c]].2)] / found[own[c]].0);
             let mut values = Mat::<f64>::zeros(own.len(), cols.len());
-            for (at, chunk) in (0..cols.len()).step_by(BLOCK_COLUMNS).map(|at| (at, &cols[at..(at + BLOCK_COLUMNS).min(cols.len())])) {
+            for (index, chunk) in cols.chunks(BLOCK_COLUMNS).enumerate() {
                 let block = Mat::from_fn(n, chunk.len(), |i, j| y[(i, chunk[j])].into() - mean[chunk[j]]);
-                let part = values.as_mut().subcols_mut(at, chunk.len());
+                let part = values.as_mut().subcols_mut(index * BLOCK_COLUMNS, chunk.len());
                 matmul(part, Accum::Replace, scaled.transpose(), block.as_ref(), 1.0, Par::rayon(0));
             }
             let points: Vec<u32> = cols.iter().step_by(3).map(|&col| (col / 3) as u32).collect();

@@ -216,14 +216,12 @@ impl<'a> FitInputs<'a> {
         for _ in 1..TARGET_FITS {
             let (Some(rigid), true) = (rigid_at(count), error > 0.0) else { break };
             let scale = error / rigid.max(f64::MIN_POSITIVE);
-            let best_count = best.0.skeleton.joint_count();
-            let fits = |c: &&(usize, f64)| scale * c.1 <= target;
-            let next = if error <= target {
-                curve.iter().filter(|c| c.0 < best_count).find(fits).map(|c| c.0)
-            } else {
-                curve.iter().filter(|c| c.0 > count && c.0 < best_count).find(fits).or_else(|| curve.iter().find(|c| c.0 == count + 1 && c.0 < best_count)).map(|c| c.0)
-            };
-            let Some(next) = next else { break };
+            // After a hit, the counts below the best; after a miss, those between it and the best,
+            // the lowest the scaled curve puts within the target (after a miss, else the next up).
+            let hit = error <= target;
+            let (low, best_count) = (if hit { 0 } else { count }, best.0.skeleton.joint_count());
+            let mut between = curve.iter().filter(|c| c.0 > low && c.0 < best_count);
+            let Some(next) = between.clone().find(|c| scale * c.1 <= target).or(if hit { None } else { between.next() }).map(|c| c.0) else { break };
             let mut next_warnings = Vec::new();
             let (found, _) = self.auto_fit(next, None, &mut next_warnings);
             error = self.fit_rms(&found);
