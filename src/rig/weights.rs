@@ -2,12 +2,14 @@
 //! all frames against given bone motions, pulled towards the average of the vertex's mesh neighbours.
 //! Each vertex solves a small quadratic program over its candidate bones by an active set.
 
+use faer::linalg::matmul::matmul;
+use faer::{Accum, ColRef, Mat, Par};
 use nalgebra::{DMatrix, DVector, Matrix3x4, Matrix4, Vector4};
 use rayon::prelude::*;
 
 use crate::math::skinning::JointSkinning;
 use crate::model::{SkinWeights, SkinningMethod, Transform};
-use crate::rig::{point, Samples};
+use crate::rig::Samples;
 
 #[derive(Debug, Clone)]
 pub struct WeightOptions {
@@ -29,6 +31,10 @@ impl Default for WeightOptions {
         WeightOptions { influences: 4, max_candidates: 8, distant_candidates: 2, smoothness: 1e-6 }
     }
 }
+
+/// Vertices whose frames one matrix product pulls through the motions (`solve_weights`): 256
+/// vertices of 2,000 frames are 12 MB of f64 positions per thread.
+const VERTEX_CHUNK: usize = 256;
 
 /// Candidate bones of each vertex: its own bone(s), the bones of vertices up to `rings` edges away,
 /// and the tree neighbours (parent, children) of its own bone.
@@ -122,68 +128,78 @@ pub fn solve_weights(
         })
         .collect();
     let moment = |i: u32, l: u32| &moments[i as usize * bone_count + l as usize];
-    const RANKING_FRAMES: usize = 24;
-    let ranking_frames: Vec<usize> = (0..frames.min(RANKING_FRAMES)).map(|i| i * frames / frames.min(RANKING_FRAMES).max(1)).collect();
-    let per_vertex: Vec<Vec<(u32, f32)>> = (0..samples.vertex_count())
+    // `pulled` holds sum_f M_fj^T y_f for every bone j (4 rows each): b_j is its dot with x.
+    let solve_vertex = |v: usize, pulled: ColRef<f64>| -> Vec<(u32, f32)> {
+        let x = samples.rest[v];
+        let xh = Vector4::new(x.x, x.y, x.z, 1.0);
+        let b_of = |j: u32| (0..4).map(|r| pulled[4 * j as usize + r] * xh[r]).sum::<f64>();
+        // A single bone's least-squares error over every frame, less the vertex's own
+        // sum_f |y_f|^2 (the same for every bone): what candidates are ranked by.
+        let single_fit = |j: u32| xh.dot(&(moment(j, j) * xh)) - 2.0 * b_of(j);
+        let mut cands: Vec<u32> = candidates[v].iter().copied().filter(|&j| (j as usize) < bone_count).collect();
+        if cands.is_empty() {
+            cands.push(0);
+        }
+        if options.distant_candidates > 0 && cands.len() < bone_count {
+            let mut others: Vec<(f64, u32)> = (0..bone_count as u32).filter(|j| !cands.contains(j)).map(|j| (single_fit(j), j)).collect();
+            others.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            cands.extend(others.iter().take(options.distant_candidates).map(|o| o.1));
+            cands.sort_unstable();
+        }
+        // Keep the candidates whose single-bone fit is best when there are too many.
+        if cands.len() > options.max_candidates.max(k) {
+            let mut fit: Vec<(f64, u32)> = cands.iter().map(|&j| (single_fit(j), j)).collect();
+            fit.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            cands = fit[..options.max_candidates.max(k)].iter().map(|p| p.1).collect();
+            cands.sort_unstable();
+        }
+        let c = cands.len();
+        let mut a = DMatrix::<f64>::zeros(c, c);
+        let mut b = DVector::<f64>::from_iterator(c, cands.iter().map(|&j| b_of(j)));
+        for i in 0..c {
+            for l in i..c {
+                a[(i, l)] = xh.dot(&(moment(cands[i], cands[l]) * xh));
+            }
+        }
+        for i in 0..c {
+            for l in 0..i {
+                a[(i, l)] = a[(l, i)];
+            }
+            a[(i, i)] += ridge;
+        }
+        let mut prior = vec![0.0; c];
+        if lambda > 0.0 && dense_previous(v, &mut prior, &cands) {
+            for i in 0..c {
+                a[(i, i)] += lambda;
+                b[i] += lambda * prior[i];
+            }
+        }
+        let w = sparse_simplex_least_squares(&a, &b, k);
+        let mut out: Vec<(u32, f32)> = w.into_iter().filter(|p| p.1 > 0.0).map(|(i, w)| (cands[i], w as f32)).collect();
+        out.sort_by(|p, q| q.1.total_cmp(&p.1).then(p.0.cmp(&q.0)));
+        out
+    };
+    // The pulled vectors need each vertex's frames: for a chunk of vertices and every bone they
+    // are one matrix product, the motions stacked (4B x 3F) times the chunk's positions (3F x
+    // chunk), rather than a loop over the frames per candidate.
+    let stacked = Mat::<f64>::from_fn(4 * bone_count, 3 * frames, |row, col| motions[(col / 3) * bone_count + row / 4][(col % 3, row % 4)]);
+    let vertex_count = samples.vertex_count();
+    let per_vertex: Vec<Vec<(u32, f32)>> = (0..vertex_count.div_ceil(VERTEX_CHUNK))
         .into_par_iter()
-        .map(|v| {
-            let mut cands: Vec<u32> = candidates[v].iter().copied().filter(|&j| (j as usize) < bone_count).collect();
-            if cands.is_empty() {
-                cands.push(0);
-            }
-            let x = samples.rest[v];
-            let xh = Vector4::new(x.x, x.y, x.z, 1.0);
-            if options.distant_candidates > 0 && cands.len() < bone_count {
-                let frame_of = |f: usize| point(&samples.frames[f][v]);
-                let single_fit = |j: usize| ranking_frames.iter().map(|&f| (motions[f * bone_count + j] * xh - frame_of(f)).norm_squared()).sum::<f64>();
-                let mut others: Vec<(f64, u32)> =
-                    (0..bone_count as u32).filter(|j| !cands.contains(j)).map(|j| (single_fit(j as usize), j)).collect();
-                others.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                cands.extend(others.iter().take(options.distant_candidates).map(|o| o.1));
-                cands.sort_unstable();
-            }
-            // sum_f M_fj^T y_f for each candidate j: b_j = its dot with x.
-            let pulled: Vec<Vector4<f64>> = cands
-                .iter()
-                .map(|&j| samples.frames.iter().enumerate().map(|(f, fr)| motions[f * bone_count + j as usize].transpose() * point(&fr[v])).sum())
-                .collect();
-            let mut b_all: Vec<f64> = pulled.iter().map(|g| g.dot(&xh)).collect();
-            // Keep the candidates whose single-bone fit is best when there are too many (the
-            // fit's error less the vertex's own sum_f |y_f|^2, the same for every candidate).
-            if cands.len() > options.max_candidates.max(k) {
-                let mut fit: Vec<(f64, usize)> =
-                    (0..cands.len()).map(|i| (xh.dot(&(moment(cands[i], cands[i]) * xh)) - 2.0 * b_all[i], i)).collect();
-                fit.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                let mut keep: Vec<usize> = fit[..options.max_candidates.max(k)].iter().map(|p| p.1).collect();
-                keep.sort_unstable();
-                b_all = keep.iter().map(|&i| b_all[i]).collect();
-                cands = keep.iter().map(|&i| cands[i]).collect();
-            }
-            let c = cands.len();
-            let mut a = DMatrix::<f64>::zeros(c, c);
-            let mut b = DVector::<f64>::from_vec(b_all);
-            for i in 0..c {
-                for l in i..c {
-                    a[(i, l)] = xh.dot(&(moment(cands[i], cands[l]) * xh));
+        .flat_map_iter(|chunk| {
+            let vertices = chunk * VERTEX_CHUNK..((chunk + 1) * VERTEX_CHUNK).min(vertex_count);
+            // Transposed (a column per frame coordinate), so that each column is filled from one
+            // frame's contiguous run of the chunk's positions.
+            let mut positions = Mat::<f64>::zeros(vertices.len(), 3 * frames);
+            for (f, frame) in samples.frames.iter().enumerate() {
+                for axis in 0..3 {
+                    let column = positions.col_mut(3 * f + axis).try_as_col_major_mut().expect("a Mat's columns are contiguous").as_slice_mut();
+                    column.iter_mut().zip(&frame[vertices.clone()]).for_each(|(x, p)| *x = p[axis] as f64);
                 }
             }
-            for i in 0..c {
-                for l in 0..i {
-                    a[(i, l)] = a[(l, i)];
-                }
-                a[(i, i)] += ridge;
-            }
-            let mut prior = vec![0.0; c];
-            if lambda > 0.0 && dense_previous(v, &mut prior, &cands) {
-                for i in 0..c {
-                    a[(i, i)] += lambda;
-                    b[i] += lambda * prior[i];
-                }
-            }
-            let w = sparse_simplex_least_squares(&a, &b, k);
-            let mut out: Vec<(u32, f32)> = w.into_iter().filter(|p| p.1 > 0.0).map(|(i, w)| (cands[i], w as f32)).collect();
-            out.sort_by(|p, q| q.1.total_cmp(&p.1).then(p.0.cmp(&q.0)));
-            out
+            let mut pulled = Mat::<f64>::zeros(4 * bone_count, vertices.len());
+            matmul(pulled.as_mut(), Accum::Replace, stacked.as_ref(), positions.transpose(), 1.0, Par::Seq);
+            vertices.clone().map(|v| solve_vertex(v, pulled.col(v - vertices.start))).collect::<Vec<_>>()
         })
         .collect();
     pack(&per_vertex, k)
@@ -298,6 +314,11 @@ pub fn quadratic_objective(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)
 /// the smallest weight first is greedy and can keep a bone that only stands in for a better one
 /// (a 1 % influence of the wrong joint), so every swap of an active bone for an inactive one is
 /// tried, the best improvement taken, until none improves.
+///
+/// A swap's support is the active set less one bone plus one candidate, so each round inverts
+/// the active set's KKT matrix once, borders it with each candidate (`Bordered`) and reads every
+/// swap's sum-to-one solution off the bordered inverse in O(k) (Sherman-Morrison); only a swap
+/// whose solution has a negative weight is solved again with drops (`simplex_least_squares_from`).
 pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Vec<(usize, f64)> {
     let c = a.nrows();
     let mut best = simplex_least_squares(a, b, k);
@@ -306,17 +327,34 @@ pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize
     }
     let mut best_value = quadratic_objective(a, b, &best);
     let scale = (0..c).map(|i| a[(i, i)].abs()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let (tolerance, rounding) = (1e-12 * scale, 1e-13 * scale);
     for _round in 0..k {
         let active: Vec<usize> = best.iter().map(|p| p.0).collect();
+        let kkt = ActiveKkt::new(a, b, &active);
         let mut improved: Option<(Vec<(usize, f64)>, f64)> = None;
         for incoming in (0..c).filter(|i| !active.contains(i)) {
+            let bordered = kkt.as_ref().and_then(|kkt| kkt.border(b, incoming, scale));
+            // Every swap bringing `incoming` in has its support inside active + incoming, so the
+            // sum-to-one optimum there with signs free bounds them all from below: where that
+            // bound cannot beat the bar, the k swaps are skipped.
+            let bar = improved.as_ref().map_or(best_value, |x| x.1);
+            if bordered.as_ref().is_some_and(|x| x.value >= bar - tolerance + rounding) {
+                continue;
+            }
             for out in 0..active.len() {
-                let mut subset = active.clone();
-                subset[out] = incoming;
-                let w = simplex_least_squares_from(a, b, subset, k);
-                let value = quadratic_objective(a, b, &w);
+                let swapped = bordered.as_ref().and_then(|x| x.swap(out));
+                let (w, value) = match swapped {
+                    Some(found) => found,
+                    None => {
+                        let mut subset = active.clone();
+                        subset[out] = incoming;
+                        let w = simplex_least_squares_from(a, b, subset, k);
+                        let value = quadratic_objective(a, b, &w);
+                        (w, value)
+                    }
+                };
                 let bar = improved.as_ref().map_or(best_value, |x| x.1);
-                if value < bar - 1e-12 * scale {
+                if value < bar - tolerance {
                     improved = Some((w, value));
                 }
             }
@@ -330,6 +368,115 @@ pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize
         }
     }
     best
+}
+
+/// The sum-to-one problem on an active support S (n bones): the inverse P of its KKT matrix
+/// [[A_SS, 1], [1^T, 0]] (row-major, n + 1 square; index n is the multiplier) and its solution.
+struct ActiveKkt<'s> {
+    a: &'s DMatrix<f64>,
+    support: &'s [usize],
+    inverse: Vec<f64>,
+    /// [w_S; lambda] = P [b_S; 1].
+    solution: Vec<f64>,
+}
+
+/// `ActiveKkt` bordered with one more candidate: the sum-to-one solution on S + incoming (signs
+/// free) and what is needed to drop any bone of S from it.
+struct Bordered<'k, 's> {
+    kkt: &'k ActiveKkt<'s>,
+    b: &'k DVector<f64>,
+    incoming: usize,
+    /// P u, u = [A_S,incoming; 1] the new column; s = a_ii - u^T P u its Schur complement.
+    pu: Vec<f64>,
+    schur: f64,
+    /// [w_S; lambda; w_incoming].
+    solution: Vec<f64>,
+    /// -lambda - b^T w: the objective w^T a w - 2 b^T w of a sum-to-one KKT solution.
+    value: f64,
+}
+
+impl<'s> ActiveKkt<'s> {
+    fn new(a: &'s DMatrix<f64>, b: &DVector<f64>, support: &'s [usize]) -> Option<Self> {
+        let n = support.len();
+        let kkt = DMatrix::from_fn(n + 1, n + 1, |i, l| match (i < n, l < n) {
+            (true, true) => a[(support[i], support[l])],
+            (false, false) => 0.0,
+            _ => 1.0,
+        });
+        let inverse = kkt.try_inverse()?;
+        let rhs = DVector::from_fn(n + 1, |i, _| if i < n { b[support[i]] } else { 1.0 });
+        let solution = (&inverse * rhs).iter().copied().collect();
+        Some(ActiveKkt { a, support, inverse: inverse.transpose().iter().copied().collect(), solution })
+    }
+
+    /// The problem on S + `incoming` by block elimination of the new row and column; None where
+    /// the candidate adds (numerically) nothing to S, i.e. its Schur complement vanishes.
+    fn border<'k>(&'k self, b: &'k DVector<f64>, incoming: usize, scale: f64) -> Option<Bordered<'k, 's>> {
+        let (a, n) = (self.a, self.support.len());
+        let u: Vec<f64> = self.support.iter().map(|&p| a[(p, incoming)]).chain([1.0]).collect();
+        let pu: Vec<f64> = (0..=n).map(|i| (0..=n).map(|l| self.inverse[i * (n + 1) + l] * u[l]).sum()).collect();
+        let schur = a[(incoming, incoming)] - u.iter().zip(&pu).map(|(x, y)| x * y).sum::<f64>();
+        if !(schur.abs() > 1e-13 * scale) {
+            return None;
+        }
+        let t = (b[incoming] - u.iter().zip(&self.solution).map(|(x, y)| x * y).sum::<f64>()) / schur;
+        let mut solution: Vec<f64> = self.solution.iter().zip(&pu).map(|(z, q)| z - q * t).collect();
+        solution.push(t);
+        let on_support: f64 = self.support.iter().zip(&solution).map(|(&p, w)| b[p] * w).sum();
+        let value = -solution[n] - on_support - b[incoming] * t;
+        Some(Bordered { kkt: self, b, incoming, pu, schur, solution, value }).filter(|x| x.value.is_finite())
+    }
+}
+
+impl Bordered<'_, '_> {
+    /// Column `i` of the bordered inverse (i < n a bone of S, n + 1 the incoming one).
+    fn column(&self, i: usize) -> Vec<f64> {
+        let n = self.kkt.support.len();
+        if i == n + 1 {
+            return self.pu.iter().map(|q| -q / self.schur).chain([1.0 / self.schur]).collect();
+        }
+        (0..=n).map(|r| self.kkt.inverse[r * (n + 1) + i] + self.pu[r] * self.pu[i] / self.schur).chain([-self.pu[i] / self.schur]).collect()
+    }
+
+    /// The swap of the bone at `out` of S for the incoming one, as `simplex_least_squares_from`
+    /// solves it: the sum-to-one solution on its support, then while a weight is negative the
+    /// most negative dropped and the rest solved again. Each drop pins a weight at zero by a
+    /// rank-one correction of the bordered inverse. None on a vanishing pivot.
+    fn swap(&self, out: usize) -> Option<(Vec<(usize, f64)>, f64)> {
+        let n = self.kkt.support.len();
+        let bone = |i: usize| if i == n + 1 { self.incoming } else { self.kkt.support[i] };
+        let mut solution = self.solution.clone();
+        let mut corrections: Vec<(Vec<f64>, f64)> = Vec::new();
+        let mut remaining: Vec<usize> = (0..n).filter(|&i| i != out).chain([n + 1]).collect();
+        let mut drop = out;
+        loop {
+            let mut column = self.column(drop);
+            for (previous, pivot) in &corrections {
+                let factor = previous[drop] / pivot;
+                column.iter_mut().zip(previous).for_each(|(x, p)| *x -= p * factor);
+            }
+            let pivot = column[drop];
+            if !(pivot.abs() > 0.0) {
+                return None;
+            }
+            let ratio = solution[drop] / pivot;
+            solution.iter_mut().zip(&column).for_each(|(z, q)| *z -= q * ratio);
+            corrections.push((column, pivot));
+            if remaining.len() == 1 {
+                let p = bone(remaining[0]);
+                return Some((vec![(p, 1.0)], quadratic_objective(self.kkt.a, self.b, &[(p, 1.0)])));
+            }
+            let &most_negative = remaining.iter().min_by(|&&p, &&q| solution[p].total_cmp(&solution[q]))?;
+            if !(solution[most_negative] < 0.0) {
+                break;
+            }
+            remaining.retain(|&i| i != most_negative);
+            drop = most_negative;
+        }
+        let pairs: Vec<(usize, f64)> = remaining.iter().map(|&i| (bone(i), solution[i])).collect();
+        let value = -solution[n] - pairs.iter().map(|&(p, w)| self.b[p] * w).sum::<f64>();
+        (value.is_finite() && pairs.iter().all(|p| p.1.is_finite())).then_some((pairs, value))
+    }
 }
 
 /// Dense `influences` slots per vertex, heaviest first, renormalised to sum to one in f32.
