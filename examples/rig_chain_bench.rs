@@ -1,7 +1,7 @@
 //! Benchmark: auto-mode rig extraction on a known chain rig at production scale
 //! (20 bones, about 10,000 vertices, 175 frames). `cargo run --release --example rig_chain_bench`.
 
-#[path = "../tests/rig_common.rs"]
+#[path = "../tests/integration/rig_common.rs"]
 mod rig_common;
 
 use skelcache::math::metrics::compare;

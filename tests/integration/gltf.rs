@@ -1,7 +1,7 @@
 //! glTF reader: counts and clips of the sample files, the ground-truth skin against the evaluated
 //! animation, a hand-built file whose every frame is known in closed form, and bad inputs.
 
-#[path = "fuzz/glb.rs"]
+#[path = "../fuzz/glb.rs"]
 mod glb;
 
 use std::path::{Path, PathBuf};

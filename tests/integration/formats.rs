@@ -489,7 +489,7 @@ fn writer_failing_part_way_leaves_nothing() {
     // An ignored SIGXFSZ stays ignored across exec, so the write fails with EFBIG instead of killing.
     let status = Command::new("sh")
         .arg("-c")
-        .arg("trap '' XFSZ; ulimit -f 40 && exec \"$0\" --exact writer_failing_part_way_leaves_nothing --test-threads 1")
+        .arg("trap '' XFSZ; ulimit -f 40 && exec \"$0\" --exact formats::writer_failing_part_way_leaves_nothing --test-threads 1")
         .arg(&exe)
         .env("SKELCACHE_FSIZE_CHILD", dir.path())
         .output()

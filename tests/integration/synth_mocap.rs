@@ -3,9 +3,9 @@
 //! and the quadruped. Every check recomputes what it compares against here: forward kinematics of
 //! the BVH from its channels, bone angles from the truth's joint positions, skinning by hand.
 
-mod rig_common;
-
 use std::path::PathBuf;
+
+use crate::rig_common;
 
 use nalgebra::{Matrix3, Matrix4, Point3, Rotation3, Vector3};
 use skelcache::formats::bvh;

@@ -1,11 +1,9 @@
 //! Rig extraction: invariants of the extracted skeleton and weights, recovery of known rigs,
-//! held-out pose solves, bad inputs. Known rigs come from tests/rig_common.rs; the glTF ground
+//! held-out pose solves, bad inputs. Known rigs come from rig_common.rs; the glTF ground
 //! truths need the glTF reader.
 
-mod rig_common;
-
 use nalgebra::{Rotation3, Vector3};
-use rig_common::{chain_rig, chain_rig_stretching, rigid_pieces};
+use crate::rig_common::{self, chain_rig, chain_rig_stretching, rigid_pieces};
 use skelcache::math::metrics::compare;
 use skelcache::math::skinning::skin;
 use skelcache::model::{MeshAnimation, Rig, SkinningMethod, Topology};
