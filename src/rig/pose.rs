@@ -10,13 +10,15 @@
 //! E = r^T Q r - 2 b_f^T r + c_f with Q built once per rig: a frame's Gauss-Newton / LM step costs
 //! O(B^2), independent of the vertex count. Only H (hence b_f) touches the vertices.
 
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par};
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x4, Rotation3, Vector3, Vector4};
 use rayon::prelude::*;
 
 use crate::math::skinning::JointSkinning;
 use crate::model::{SkinWeights, SkinningMethod, Transform};
 use crate::rig::rigid::nearest_rotation;
-use crate::rig::point;
+use crate::rig::{chunk_positions, point, VERTEX_CHUNK};
 
 /// Joint structure the motion is constrained to: parents (before children), rest pivots, and the
 /// bone vector of each child in its parent's rest frame (usually c_j - c_p; a given skeleton whose
@@ -188,29 +190,53 @@ impl PoseSolver {
         Matrix3::from_fn(|a, bb| r[9 * j + 3 * a + bb])
     }
 
-    /// b_f = L^T vec(H) with H = sum_v y_v z_v^T, and sum |y|^2.
-    fn frame_terms(&self, frame: &[[f32; 3]]) -> (DVector<f64>, f64) {
-        let n4 = 4 * self.bones;
-        let mut h = DVector::<f64>::zeros(3 * n4);
-        let mut yy = 0.0;
-        for (v, y) in frame.iter().enumerate() {
-            let y = point(y);
-            yy += y.norm_squared();
-            let xh = self.rest[v];
-            for (j, w) in self.weights.of_vertex(v) {
-                if w == 0.0 || j >= self.bones {
-                    continue;
-                }
-                for a in 0..3 {
-                    let base = a * n4 + 4 * j;
-                    let s = w as f64 * y[a];
-                    for col in 0..4 {
-                        h[base + col] += s * xh[col];
+    /// Every frame's b_f = L^T vec(H_f), H_f = sum_v y_v z_v^T, and sum_v |y_v|^2. For a chunk of
+    /// vertices the H of all frames is one matrix product, the chunk's positions (3F x chunk)
+    /// times its z (chunk x 4B); the chunks are summed within a fixed number of vertex groups,
+    /// then the groups in order, so the sums do not depend on how rayon splits the work.
+    fn frame_terms(&self, frames: &[&[[f32; 3]]]) -> Vec<(DVector<f64>, f64)> {
+        const GROUPS: usize = 16;
+        let (n4, frame_count, vertex_count) = (4 * self.bones, frames.len(), self.rest.len());
+        let group_size = vertex_count.div_ceil(GROUPS).max(1);
+        let groups: Vec<(Mat<f64>, Vec<f64>)> = (0..vertex_count.div_ceil(group_size))
+            .into_par_iter()
+            .map(|g| {
+                let mut h = Mat::<f64>::zeros(3 * frame_count, n4);
+                let mut yy = vec![0.0; frame_count];
+                let group = g * group_size..((g + 1) * group_size).min(vertex_count);
+                for start in group.clone().step_by(VERTEX_CHUNK) {
+                    let vertices = start..(start + VERTEX_CHUNK).min(group.end);
+                    let positions = chunk_positions(frames, vertices.clone());
+                    let mut z = Mat::<f64>::zeros(vertices.len(), n4);
+                    for (row, v) in vertices.clone().enumerate() {
+                        let xh = self.rest[v];
+                        for (j, w) in self.weights.of_vertex(v) {
+                            if w != 0.0 && j < self.bones {
+                                (0..4).for_each(|col| z[(row, 4 * j + col)] += w as f64 * xh[col]);
+                            }
+                        }
+                    }
+                    matmul(h.as_mut(), Accum::Add, positions.transpose(), z.as_ref(), 1.0, Par::Seq);
+                    for (f, sum) in yy.iter_mut().enumerate() {
+                        *sum += (0..3).map(|axis| positions.col(3 * f + axis).squared_norm_l2()).sum::<f64>();
                     }
                 }
-            }
+                (h, yy)
+            })
+            .collect();
+        let mut iter = groups.into_iter();
+        let (mut h, mut yy) = iter.next().unwrap_or_else(|| (Mat::zeros(3 * frame_count, n4), vec![0.0; frame_count]));
+        for (part, part_yy) in iter {
+            h += part;
+            yy.iter_mut().zip(part_yy).for_each(|(x, y)| *x += y);
         }
-        (self.l.tr_mul(&h), yy)
+        (0..frame_count)
+            .into_par_iter()
+            .map(|f| {
+                let vec_h = DVector::from_fn(3 * n4, |i, _| h[(3 * f + i / n4, i % n4)]);
+                (self.l.tr_mul(&vec_h), yy[f])
+            })
+            .collect()
     }
 
     /// Sum of squared vertex errors of the frame whose terms are (b, yy) at parameters r.
@@ -218,13 +244,13 @@ impl PoseSolver {
         (r.dot(&(&self.q * r)) - 2.0 * b.dot(r) + yy).max(0.0)
     }
 
-    /// Skinning matrices (world * bind^-1) of one frame, starting from `init`, by Levenberg-Marquardt
-    /// on the rotations (left-multiplied increments) and root positions. Returns them and the frame's
-    /// sum of squared vertex errors.
-    pub fn solve_frame(&self, frame: &[[f32; 3]], init: &[Matrix3x4<f64>]) -> (Vec<Matrix3x4<f64>>, f64) {
-        let (b, yy) = self.frame_terms(frame);
+    /// Skinning matrices (world * bind^-1) of the frame whose `frame_terms` are `terms`, starting
+    /// from `init`, by Levenberg-Marquardt on the rotations (left-multiplied increments) and root
+    /// positions. Returns them and the frame's sum of squared vertex errors.
+    fn solve_frame(&self, terms: &(DVector<f64>, f64), init: &[Matrix3x4<f64>]) -> (Vec<Matrix3x4<f64>>, f64) {
+        let (b, yy) = (&terms.0, terms.1);
         let mut r = self.params_from(init);
-        let mut energy = self.energy(&r, &b, yy);
+        let mut energy = self.energy(&r, b, yy);
         let roots: Vec<(usize, usize)> = (0..self.bones).filter_map(|j| self.root_slot[j].map(|s| (j, s))).collect();
         let nt = 3 * self.bones + 3 * roots.len();
         let mut lambda = 1e-4;
@@ -252,7 +278,7 @@ impl PoseSolver {
                 })
                 .collect();
             // Column (or row) ranges of r that each parameter block of theta acts on.
-            let residual = &self.q * &r - &b;
+            let residual = &self.q * &r - b;
             let mut qj = DMatrix::<f64>::zeros(self.params, nt);
             for j in 0..self.bones {
                 let cols = self.q.columns(9 * j, 9) * blocks[j];
@@ -275,7 +301,7 @@ impl PoseSolver {
             }
             let accepted = levenberg_marquardt_step(&hess, &grad, &mut lambda, energy, |step| {
                 let trial = self.rotation_step(&r, step, &roots);
-                let e = self.energy(&trial, &b, yy);
+                let e = self.energy(&trial, b, yy);
                 (e, trial)
             });
             let Some((e, trial)) = accepted else { break };
@@ -291,8 +317,9 @@ impl PoseSolver {
     /// `solve_frame` on every frame in parallel; `init` holds `bone_count` matrices per frame.
     pub fn solve_frames(&self, frames: &[&[[f32; 3]]], init: &[Matrix3x4<f64>]) -> (Vec<Matrix3x4<f64>>, f64) {
         let b = self.bones;
+        let terms = self.frame_terms(frames);
         let solved: Vec<(Vec<Matrix3x4<f64>>, f64)> =
-            frames.par_iter().enumerate().map(|(f, frame)| self.solve_frame(frame, &init[f * b..(f + 1) * b])).collect();
+            terms.par_iter().enumerate().map(|(f, terms)| self.solve_frame(terms, &init[f * b..(f + 1) * b])).collect();
         let energy = solved.iter().map(|s| s.1).sum();
         (solved.into_iter().flat_map(|s| s.0).collect(), energy)
     }

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::math::skinning::JointSkinning;
 use crate::model::{SkinWeights, SkinningMethod, Transform};
-use crate::rig::Samples;
+use crate::rig::{chunk_positions, Samples, VERTEX_CHUNK};
 
 #[derive(Debug, Clone)]
 pub struct WeightOptions {
@@ -31,10 +31,6 @@ impl Default for WeightOptions {
         WeightOptions { influences: 4, max_candidates: 8, distant_candidates: 2, smoothness: 1e-6 }
     }
 }
-
-/// Vertices whose frames one matrix product pulls through the motions (`solve_weights`): 256
-/// vertices of 2,000 frames are 12 MB of f64 positions per thread.
-const VERTEX_CHUNK: usize = 256;
 
 /// Candidate bones of each vertex: its own bone(s), the bones of vertices up to `rings` edges away,
 /// and the tree neighbours (parent, children) of its own bone.
@@ -188,15 +184,7 @@ pub fn solve_weights(
         .into_par_iter()
         .flat_map_iter(|chunk| {
             let vertices = chunk * VERTEX_CHUNK..((chunk + 1) * VERTEX_CHUNK).min(vertex_count);
-            // Transposed (a column per frame coordinate), so that each column is filled from one
-            // frame's contiguous run of the chunk's positions.
-            let mut positions = Mat::<f64>::zeros(vertices.len(), 3 * frames);
-            for (f, frame) in samples.frames.iter().enumerate() {
-                for axis in 0..3 {
-                    let column = positions.col_mut(3 * f + axis).try_as_col_major_mut().expect("a Mat's columns are contiguous").as_slice_mut();
-                    column.iter_mut().zip(&frame[vertices.clone()]).for_each(|(x, p)| *x = p[axis] as f64);
-                }
-            }
+            let positions = chunk_positions(&samples.frames, vertices.clone());
             let mut pulled = Mat::<f64>::zeros(4 * bone_count, vertices.len());
             matmul(pulled.as_mut(), Accum::Replace, stacked.as_ref(), positions.transpose(), 1.0, Par::Seq);
             vertices.clone().map(|v| solve_vertex(v, pulled.col(v - vertices.start))).collect::<Vec<_>>()
