@@ -175,17 +175,22 @@ def test_the_clean_rig_passes_every_caller(stages, usd_validation, tmp_path):
 
 def test_importing_skelcache_registers_the_validators_in_process(stages):
     """The other registration: `import skelcache.usd` registers schemas/ with Plug before the
-    UsdValidation registry is first used, so this process's registry holds the validators."""
-    from pxr import Usd, UsdValidation
-
-    import skelcache.usd  # noqa: F401
-
-    registry = UsdValidation.ValidationRegistry()
-    validator = registry.GetOrLoadValidatorByName(f"{PLUGIN}:DetailModelChecker")
-    assert validator is not None
-    stage = Usd.Stage.Open(str(stages["payload-bad-magic"]))
-    errors = UsdValidation.ValidationContext([validator]).Validate(stage)
-    assert [(e.GetName(), [str(s.GetPrim().GetPath()) for s in e.GetSites()]) for e in errors] == [("detail-model-payload", [MODEL])]
+    UsdValidation registry is first used, so that process's registry holds the validators. A
+    fresh interpreter checks it: in pytest's own, earlier tests may have used the registry first."""
+    script = f"""
+import json, sys
+from pxr import Usd, UsdValidation
+import skelcache.usd
+validator = UsdValidation.ValidationRegistry().GetOrLoadValidatorByName("{PLUGIN}:DetailModelChecker")
+if validator is None:
+    sys.exit("no validator")
+stage = Usd.Stage.Open(sys.argv[1])
+errors = UsdValidation.ValidationContext([validator]).Validate(stage)
+print(json.dumps([[e.GetName(), [str(s.GetPrim().GetPath()) for s in e.GetSites()]] for e in errors]))
+"""
+    result = subprocess.run([sys.executable, "-c", script, str(stages["payload-bad-magic"])], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout.strip().splitlines()[-1]) == [["detail-model-payload", [MODEL]]]
 
 
 def test_a_bake_without_detail_skips_only_the_checks_of_the_detail(stages, tmp_path):

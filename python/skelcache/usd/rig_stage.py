@@ -107,17 +107,16 @@ def _author(stage, rig: dict) -> dict:
 
     anim = UsdSkel.Animation.Define(stage, ANIMATION)
     anim.CreateJointsAttr(joints)
-    translations = anim.CreateTranslationsAttr()
     parts = {"skeleton_animation": 2 * bind.nbytes, "mesh_weights": 0, "blend_shapes": 0, "model": 0}
-    rotations = anim.CreateRotationsAttr()
-    scales = anim.CreateScalesAttr()
+    # The time samples (and the blend shapes, below) are authored at the Sdf level in one change
+    # block: through the Usd API every edit sends a change notice and most of the write went there.
+    samples = [anim.CreateTranslationsAttr().GetPath(), anim.CreateRotationsAttr().GetPath(), anim.CreateScalesAttr().GetPath()]
     local = local_transforms(world, parents)
-    for f in range(frames):
-        t, r, s = UsdSkel.DecomposeTransforms(_gf_matrices(local[f]))
-        time = start + f
-        translations.Set(t, time)
-        rotations.Set(r, time)
-        scales.Set(s, time)
+    layer = stage.GetRootLayer()
+    with Sdf.ChangeBlock():
+        for f in range(frames):
+            for attr, value in zip(samples, UsdSkel.DecomposeTransforms(_gf_matrices(local[f]))):
+                layer.SetTimeSample(attr, start + f, value)
     # float3 translations, quatf rotations, half3 scales per joint and frame.
     parts["skeleton_animation"] += frames * len(paths) * (12 + 16 + 6)
     binding = UsdSkel.BindingAPI.Apply(skeleton.GetPrim())
@@ -150,7 +149,7 @@ def _author(stage, rig: dict) -> dict:
 
 def _author_blend_shapes(stage, rig, mesh_binding, anim, start) -> int:
     """The detail blend shapes and their weights; returns the bytes authored."""
-    from pxr import Vt, UsdSkel
+    from pxr import Sdf, Vt
 
     offsets = rig.get("blend_shape_offsets")
     if offsets is None or len(offsets) == 0:
@@ -161,16 +160,19 @@ def _author_blend_shapes(stage, rig, mesh_binding, anim, start) -> int:
     names = [f"Detail_{k}" for k in range(len(shapes))]
     targets = []
     authored = weights.nbytes
-    for name, (points, offset) in zip(names, shapes):
-        shape = UsdSkel.BlendShape.Define(stage, f"{BODY}/{name}")
-        authored += _author_offsets(shape, points, offset, point_count)
-        targets.append(shape.GetPath())
+    layer = stage.GetRootLayer()
+    body = layer.GetPrimAtPath(BODY)
+    weights_attr = anim.CreateBlendShapeWeightsAttr().GetPath()
+    with Sdf.ChangeBlock():
+        for name, (points, offset) in zip(names, shapes):
+            shape = Sdf.PrimSpec(body, name, Sdf.SpecifierDef, "BlendShape")
+            authored += _author_offsets(shape, points, offset, point_count)
+            targets.append(shape.path)
+        for f, w in enumerate(weights):
+            layer.SetTimeSample(weights_attr, start + f, Vt.FloatArray.FromNumpy(w))
     mesh_binding.CreateBlendShapesAttr(Vt.TokenArray(names))
     mesh_binding.CreateBlendShapeTargetsRel().SetTargets(targets)
     anim.CreateBlendShapesAttr(Vt.TokenArray(names))
-    attr = anim.CreateBlendShapeWeightsAttr()
-    for f, w in enumerate(weights):
-        attr.Set(Vt.FloatArray.FromNumpy(w), start + f)
     return authored
 
 
@@ -191,21 +193,26 @@ def sparse_blend_shapes(offsets, point_indices=None) -> list:
 
 
 def _author_offsets(shape, points: np.ndarray, offsets: np.ndarray, point_count: int) -> int:
-    """A shape's offsets (`offsets` at `points`, the points it moves), sparse (pointIndices) when
-    that is smaller: an index and an offset cost 16 bytes against 12 for a dense offset, so sparse
-    pays below three quarters of the points. The core has already left out the offsets it drops."""
-    from pxr import Vt
+    """A shape's offsets (`offsets` at `points`, the points it moves) on its BlendShape prim spec
+    `shape`, sparse (pointIndices) when that is smaller: an index and an offset cost 16 bytes
+    against 12 for a dense offset, so sparse pays below three quarters of the points. The core has
+    already left out the offsets it drops. The attributes are UsdSkel's: uniform vector3f[]
+    offsets, uniform int[] pointIndices."""
+    from pxr import Sdf, Vt
+
+    def uniform(name, type_name, value):
+        Sdf.AttributeSpec(shape, name, type_name, Sdf.VariabilityUniform).default = value
 
     if 4 * len(points) >= 3 * point_count:
         dense = np.zeros((point_count, 3), dtype=np.float32)
         dense[points] = offsets
-        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(dense))
+        uniform("offsets", Sdf.ValueTypeNames.Vector3fArray, Vt.Vec3fArray.FromNumpy(dense))
         return 12 * point_count
     if len(points) == 0:
         # An empty pointIndices means "every point"; one zero offset says "none".
         points, offsets = np.zeros(1, dtype=np.int32), np.zeros((1, 3), dtype=np.float32)
-    shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(offsets, dtype=np.float32)))
-    shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(points, dtype=np.int32)))
+    uniform("offsets", Sdf.ValueTypeNames.Vector3fArray, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(offsets, dtype=np.float32)))
+    uniform("pointIndices", Sdf.ValueTypeNames.IntArray, Vt.IntArray.FromNumpy(np.ascontiguousarray(points, dtype=np.int32)))
     return 16 * len(points)
 
 
