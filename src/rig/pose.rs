@@ -239,9 +239,11 @@ impl PoseSolver {
             .collect()
     }
 
-    /// Sum of squared vertex errors of the frame whose terms are (b, yy) at parameters r.
-    fn energy(&self, r: &DVector<f64>, b: &DVector<f64>, yy: f64) -> f64 {
-        (r.dot(&(&self.q * r)) - 2.0 * b.dot(r) + yy).max(0.0)
+    /// Sum of squared vertex errors of the frame whose terms are (b, yy) at parameters r, and Q r
+    /// (the next Gauss-Newton step's gradient is Q r - b).
+    fn energy(&self, r: &DVector<f64>, b: &DVector<f64>, yy: f64) -> (f64, DVector<f64>) {
+        let qr = &self.q * r;
+        ((r.dot(&qr) - 2.0 * b.dot(r) + yy).max(0.0), qr)
     }
 
     /// Skinning matrices (world * bind^-1) of the frame whose `frame_terms` are `terms`, starting
@@ -250,7 +252,7 @@ impl PoseSolver {
     fn solve_frame(&self, terms: &(DVector<f64>, f64), init: &[Matrix3x4<f64>]) -> (Vec<Matrix3x4<f64>>, f64) {
         let (b, yy) = (&terms.0, terms.1);
         let mut r = self.params_from(init);
-        let mut energy = self.energy(&r, b, yy);
+        let (mut energy, mut qr) = self.energy(&r, b, yy);
         let roots: Vec<(usize, usize)> = (0..self.bones).filter_map(|j| self.root_slot[j].map(|s| (j, s))).collect();
         let nt = 3 * self.bones + 3 * roots.len();
         let mut lambda = 1e-4;
@@ -277,36 +279,41 @@ impl PoseSolver {
                     d
                 })
                 .collect();
-            // Column (or row) ranges of r that each parameter block of theta acts on.
-            let residual = &self.q * &r - b;
-            let mut qj = DMatrix::<f64>::zeros(self.params, nt);
-            for j in 0..self.bones {
-                let cols = self.q.columns(9 * j, 9) * blocks[j];
-                qj.columns_mut(3 * j, 3).copy_from(&cols);
-            }
-            for (i, &(_, slot)) in roots.iter().enumerate() {
-                qj.columns_mut(3 * self.bones + 3 * i, 3).copy_from(&self.q.columns(slot, 3));
-            }
+            // The Gauss-Newton matrix J^T Q J block by block: 3 x 3 blocks J_j^T Q_jk J_k for the
+            // rotation pairs (fixed-size 9 x 9 blocks of Q), J_j^T Q_j,slot between a rotation and a
+            // root position, Q itself between root positions; the upper triangle mirrored.
+            let residual = &qr - b;
+            let rotations = 3 * self.bones;
             let mut hess = DMatrix::<f64>::zeros(nt, nt);
             let mut grad = DVector::<f64>::zeros(nt);
             for j in 0..self.bones {
                 let bt = blocks[j].transpose();
-                hess.rows_mut(3 * j, 3).copy_from(&(bt * qj.rows(9 * j, 9)));
-                grad.rows_mut(3 * j, 3).copy_from(&(bt * residual.rows(9 * j, 9)));
+                for k in j..self.bones {
+                    let block = bt * self.q.fixed_view::<9, 9>(9 * j, 9 * k) * blocks[k];
+                    hess.fixed_view_mut::<3, 3>(3 * j, 3 * k).copy_from(&block);
+                    hess.fixed_view_mut::<3, 3>(3 * k, 3 * j).copy_from(&block.transpose());
+                }
+                for (i, &(_, slot)) in roots.iter().enumerate() {
+                    let block = bt * self.q.fixed_view::<9, 3>(9 * j, slot);
+                    hess.fixed_view_mut::<3, 3>(3 * j, rotations + 3 * i).copy_from(&block);
+                    hess.fixed_view_mut::<3, 3>(rotations + 3 * i, 3 * j).copy_from(&block.transpose());
+                }
+                grad.fixed_rows_mut::<3>(3 * j).copy_from(&(bt * residual.fixed_rows::<9>(9 * j)));
             }
             for (i, &(_, slot)) in roots.iter().enumerate() {
-                let row = 3 * self.bones + 3 * i;
-                hess.rows_mut(row, 3).copy_from(&qj.rows(slot, 3));
-                grad.rows_mut(row, 3).copy_from(&residual.rows(slot, 3));
+                for (l, &(_, other)) in roots.iter().enumerate() {
+                    hess.fixed_view_mut::<3, 3>(rotations + 3 * i, rotations + 3 * l).copy_from(&self.q.fixed_view::<3, 3>(slot, other));
+                }
+                grad.fixed_rows_mut::<3>(rotations + 3 * i).copy_from(&residual.fixed_rows::<3>(slot));
             }
             let accepted = levenberg_marquardt_step(&hess, &grad, &mut lambda, energy, |step| {
                 let trial = self.rotation_step(&r, step, &roots);
-                let e = self.energy(&trial, b, yy);
-                (e, trial)
+                let (e, q_trial) = self.energy(&trial, b, yy);
+                (e, (trial, q_trial))
             });
-            let Some((e, trial)) = accepted else { break };
+            let Some((e, (trial, q_trial))) = accepted else { break };
             let gain = energy - e;
-            (r, energy) = (trial, e);
+            (r, qr, energy) = (trial, q_trial, e);
             if gain <= 1e-12 * (yy + 1.0) {
                 break;
             }
