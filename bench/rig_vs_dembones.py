@@ -120,8 +120,8 @@ def run_dem_bones(positions: np.ndarray, faces: list[list[int]], bones: int, ite
     weights = np.asarray(result.weights)  # (B, V)
     transforms = np.asarray(result.transforms)  # (F, B, 4, 4), column vectors
     rest_h = np.concatenate([rest, np.ones((rest.shape[0], 1))], axis=1)
-    # Frame by frame: the (F, B, V, 3) array of every bone's motion of every vertex is 3.3 GB on
-    # BrainStem, and a run of this bench once reached 22 GB there.
+    # Frame by frame: the (F, B, V, 3) array of every bone's motion of every vertex is 21.5 GB of
+    # doubles on BrainStem (1310 x 20 x 34159 x 3); a run of this bench reached 22 GB there.
     approx = np.empty((transforms.shape[0], rest.shape[0], 3))
     for f, frame in enumerate(transforms):
         approx[f] = np.einsum("bv,bvi->vi", weights, np.einsum("bij,vj->bvi", frame[:, :3, :], rest_h))

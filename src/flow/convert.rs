@@ -26,8 +26,9 @@ use crate::progress::{phase, timed, Phase};
 use crate::rig::{fit_rig, FitOptions, SkeletonSource};
 
 /// Chunks of frames in which `convert` makes the detail offsets to measure the hybrid error: a
-/// chunk's offsets and skinned meshes are a quarter of the cache's size (each chunk rebuilds the
-/// shapes' point groups, so their count stays fixed).
+/// chunk's offsets and skinned meshes (2 x 12 bytes a point) are a quarter of the cache's size.
+/// Each chunk rebuilds the shapes' point groups, so their count stays fixed, and a chunk has at
+/// least 16 frames.
 const MEASURE_CHUNKS: usize = 8;
 
 #[derive(Debug, Clone, Default)]

@@ -209,22 +209,31 @@ pub fn sum_to_one_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, support: &[u
         &mut heap
     };
     // Row i of the augmented system [KKT | rhs] at system[i * (m + 1)..].
-    let n = support.len();
-    for (i, &p) in support.iter().enumerate() {
-        let row = &mut system[i * (m + 1)..(i + 1) * (m + 1)];
-        for (l, &q) in support.iter().enumerate() {
-            row[l] = a[(p, q)];
+    for (i, row) in system.chunks_exact_mut(m + 1).enumerate() {
+        for (l, x) in row[..m].iter_mut().enumerate() {
+            *x = kkt_entry(a, support, i, l);
         }
-        row[n] = 1.0;
-        row[m] = b[p];
+        row[m] = kkt_rhs(b, support, i);
     }
-    let last = &mut system[n * (m + 1)..];
-    last[..n].iter_mut().for_each(|x| *x = 1.0);
-    last[n] = 0.0;
-    last[m] = 1.0;
     solve_augmented(system, m)?;
-    let w: Vec<f64> = (0..n).map(|i| system[i * (m + 1) + m]).collect();
+    let w: Vec<f64> = (0..support.len()).map(|i| system[i * (m + 1) + m]).collect();
     w.iter().all(|x| x.is_finite()).then_some(w)
+}
+
+/// Entry (i, l) of the KKT matrix [[A_SS, 1], [1^T, 0]] of the sum-to-one problem on `support`
+/// (index `support.len()` is the multiplier's).
+fn kkt_entry(a: &DMatrix<f64>, support: &[usize], i: usize, l: usize) -> f64 {
+    let n = support.len();
+    match (i < n, l < n) {
+        (true, true) => a[(support[i], support[l])],
+        (false, false) => 0.0,
+        _ => 1.0,
+    }
+}
+
+/// Entry i of that problem's right-hand side [b_S; 1].
+fn kkt_rhs(b: &DVector<f64>, support: &[usize], i: usize) -> f64 {
+    support.get(i).map_or(1.0, |&p| b[p])
 }
 
 /// Gaussian elimination with partial pivoting of the `m x (m + 1)` augmented system (row-major):
@@ -305,8 +314,9 @@ pub fn quadratic_objective(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)
 ///
 /// A swap's support is the active set less one bone plus one candidate, so each round inverts
 /// the active set's KKT matrix once, borders it with each candidate (`Bordered`) and reads every
-/// swap's sum-to-one solution off the bordered inverse in O(k) (Sherman-Morrison); only a swap
-/// whose solution has a negative weight is solved again with drops (`simplex_least_squares_from`).
+/// swap off the bordered inverse: its sum-to-one solution, and each drop of a negative weight
+/// after it, is a rank-one correction (O(k)). Only a singular system or a vanishing pivot is
+/// solved afresh (`simplex_least_squares_from`, which the corrections reproduce).
 pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Vec<(usize, f64)> {
     let c = a.nrows();
     let mut best = simplex_least_squares(a, b, k);
@@ -321,7 +331,7 @@ pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize
         let kkt = ActiveKkt::new(a, b, &active);
         let mut improved: Option<(Vec<(usize, f64)>, f64)> = None;
         for incoming in (0..c).filter(|i| !active.contains(i)) {
-            let bordered = kkt.as_ref().and_then(|kkt| kkt.border(b, incoming, scale));
+            let bordered = kkt.as_ref().and_then(|kkt| kkt.border(incoming, scale));
             // Every swap bringing `incoming` in has its support inside active + incoming, so the
             // sum-to-one optimum there with signs free bounds them all from below: where that
             // bound cannot beat the bar, the k swaps are skipped.
@@ -359,20 +369,20 @@ pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize
 }
 
 /// The sum-to-one problem on an active support S (n bones): the inverse P of its KKT matrix
-/// [[A_SS, 1], [1^T, 0]] (row-major, n + 1 square; index n is the multiplier) and its solution.
+/// (`kkt_entry`; n + 1 square, symmetric, index n the multiplier's) and its solution.
 struct ActiveKkt<'s> {
     a: &'s DMatrix<f64>,
+    b: &'s DVector<f64>,
     support: &'s [usize],
-    inverse: Vec<f64>,
+    inverse: DMatrix<f64>,
     /// [w_S; lambda] = P [b_S; 1].
-    solution: Vec<f64>,
+    solution: DVector<f64>,
 }
 
 /// `ActiveKkt` bordered with one more candidate: the sum-to-one solution on S + incoming (signs
 /// free) and what is needed to drop any bone of S from it.
 struct Bordered<'k, 's> {
     kkt: &'k ActiveKkt<'s>,
-    b: &'k DVector<f64>,
     incoming: usize,
     /// P u, u = [A_S,incoming; 1] the new column; s = a_ii - u^T P u its Schur complement.
     pu: Vec<f64>,
@@ -384,35 +394,29 @@ struct Bordered<'k, 's> {
 }
 
 impl<'s> ActiveKkt<'s> {
-    fn new(a: &'s DMatrix<f64>, b: &DVector<f64>, support: &'s [usize]) -> Option<Self> {
-        let n = support.len();
-        let kkt = DMatrix::from_fn(n + 1, n + 1, |i, l| match (i < n, l < n) {
-            (true, true) => a[(support[i], support[l])],
-            (false, false) => 0.0,
-            _ => 1.0,
-        });
-        let inverse = kkt.try_inverse()?;
-        let rhs = DVector::from_fn(n + 1, |i, _| if i < n { b[support[i]] } else { 1.0 });
-        let solution = (&inverse * rhs).iter().copied().collect();
-        Some(ActiveKkt { a, support, inverse: inverse.transpose().iter().copied().collect(), solution })
+    fn new(a: &'s DMatrix<f64>, b: &'s DVector<f64>, support: &'s [usize]) -> Option<Self> {
+        let m = support.len() + 1;
+        let inverse = DMatrix::from_fn(m, m, |i, l| kkt_entry(a, support, i, l)).try_inverse()?;
+        let solution = &inverse * DVector::from_fn(m, |i, _| kkt_rhs(b, support, i));
+        Some(ActiveKkt { a, b, support, inverse, solution })
     }
 
     /// The problem on S + `incoming` by block elimination of the new row and column; None where
     /// the candidate adds (numerically) nothing to S, i.e. its Schur complement vanishes.
-    fn border<'k>(&'k self, b: &'k DVector<f64>, incoming: usize, scale: f64) -> Option<Bordered<'k, 's>> {
-        let (a, n) = (self.a, self.support.len());
-        let u: Vec<f64> = self.support.iter().map(|&p| a[(p, incoming)]).chain([1.0]).collect();
-        let pu: Vec<f64> = (0..=n).map(|i| (0..=n).map(|l| self.inverse[i * (n + 1) + l] * u[l]).sum()).collect();
-        let schur = a[(incoming, incoming)] - u.iter().zip(&pu).map(|(x, y)| x * y).sum::<f64>();
+    fn border(&self, incoming: usize, scale: f64) -> Option<Bordered<'_, 's>> {
+        let (a, b, n) = (self.a, self.b, self.support.len());
+        let u = DVector::from_fn(n + 1, |i, _| if i < n { a[(self.support[i], incoming)] } else { 1.0 });
+        let pu = &self.inverse * &u;
+        let schur = a[(incoming, incoming)] - u.dot(&pu);
         if !(schur.abs() > 1e-13 * scale) {
             return None;
         }
-        let t = (b[incoming] - u.iter().zip(&self.solution).map(|(x, y)| x * y).sum::<f64>()) / schur;
-        let mut solution: Vec<f64> = self.solution.iter().zip(&pu).map(|(z, q)| z - q * t).collect();
+        let t = (b[incoming] - u.dot(&self.solution)) / schur;
+        let mut solution: Vec<f64> = self.solution.iter().zip(pu.iter()).map(|(z, q)| z - q * t).collect();
         solution.push(t);
         let on_support: f64 = self.support.iter().zip(&solution).map(|(&p, w)| b[p] * w).sum();
         let value = -solution[n] - on_support - b[incoming] * t;
-        Some(Bordered { kkt: self, b, incoming, pu, schur, solution, value }).filter(|x| x.value.is_finite())
+        Some(Bordered { kkt: self, incoming, pu: pu.iter().copied().collect(), schur, solution, value }).filter(|x| x.value.is_finite())
     }
 }
 
@@ -423,7 +427,7 @@ impl Bordered<'_, '_> {
         if i == n + 1 {
             return self.pu.iter().map(|q| -q / self.schur).chain([1.0 / self.schur]).collect();
         }
-        (0..=n).map(|r| self.kkt.inverse[r * (n + 1) + i] + self.pu[r] * self.pu[i] / self.schur).chain([-self.pu[i] / self.schur]).collect()
+        (0..=n).map(|r| self.kkt.inverse[(r, i)] + self.pu[r] * self.pu[i] / self.schur).chain([-self.pu[i] / self.schur]).collect()
     }
 
     /// The swap of the bone at `out` of S for the incoming one, as `simplex_least_squares_from`
@@ -452,7 +456,7 @@ impl Bordered<'_, '_> {
             corrections.push((column, pivot));
             if remaining.len() == 1 {
                 let p = bone(remaining[0]);
-                return Some((vec![(p, 1.0)], quadratic_objective(self.kkt.a, self.b, &[(p, 1.0)])));
+                return Some((vec![(p, 1.0)], quadratic_objective(self.kkt.a, self.kkt.b, &[(p, 1.0)])));
             }
             let &most_negative = remaining.iter().min_by(|&&p, &&q| solution[p].total_cmp(&solution[q]))?;
             if !(solution[most_negative] < 0.0) {
@@ -462,7 +466,7 @@ impl Bordered<'_, '_> {
             drop = most_negative;
         }
         let pairs: Vec<(usize, f64)> = remaining.iter().map(|&i| (bone(i), solution[i])).collect();
-        let value = -solution[n] - pairs.iter().map(|&(p, w)| self.b[p] * w).sum::<f64>();
+        let value = -solution[n] - pairs.iter().map(|&(p, w)| self.kkt.b[p] * w).sum::<f64>();
         (value.is_finite() && pairs.iter().all(|p| p.1.is_finite())).then_some((pairs, value))
     }
 }
@@ -596,4 +600,57 @@ pub fn refit_dual_quaternion(samples: &Samples, weights: &SkinWeights, motions: 
         })
         .collect();
     pack(&per_vertex, weights.influences)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_swap_read_off_the_bordered_inverse_is_the_fresh_solve_of_its_support() {
+        // Normal equations of 9 candidate bones moving much alike (a shared motion plus a little
+        // of their own) and a target they cannot reach with non-negative weights, so that swaps
+        // often leave negative weights to drop: each swap of the bordered inverse against
+        // `simplex_least_squares_from` on the same support.
+        let mut state = 7u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let (c, rows, k) = (9usize, 30usize, 4usize);
+        let (mut compared, mut with_drops) = (0, 0);
+        for _ in 0..60 {
+            let shared: Vec<f64> = (0..rows).map(|_| next()).collect();
+            let m = DMatrix::from_fn(rows, c, |r, _| shared[r] + 0.3 * next());
+            // A target outside the cone of the bones (a negative share of two of them).
+            let mix = [0.5, 0.4, -0.3, 0.3, 0.5, -0.4, 0.0, 0.0, 0.0];
+            let y = DVector::from_fn(rows, |r, _| (0..c).map(|i| mix[i] * m[(r, i)]).sum::<f64>() + 0.05 * next());
+            let (a, b) = (m.transpose() * &m, m.transpose() * y);
+            let scale = (0..c).map(|i| a[(i, i)]).fold(0.0, f64::max);
+            let active: Vec<usize> = (0..k).collect();
+            let kkt = ActiveKkt::new(&a, &b, &active).expect("a positive definite system");
+            for incoming in k..c {
+                let Some(bordered) = kkt.border(incoming, scale) else { continue };
+                for out in 0..k {
+                    let (got, value) = bordered.swap(out).expect("no vanishing pivot");
+                    let mut subset = active.clone();
+                    subset[out] = incoming;
+                    let mut want = simplex_least_squares_from(&a, &b, subset, k);
+                    let mut got_sorted = got.clone();
+                    got_sorted.sort_by_key(|p| p.0);
+                    want.sort_by_key(|p| p.0);
+                    assert_eq!(got_sorted.iter().map(|p| p.0).collect::<Vec<_>>(), want.iter().map(|p| p.0).collect::<Vec<_>>());
+                    for (g, w) in got_sorted.iter().zip(&want) {
+                        assert!((g.1 - w.1).abs() < 1e-9, "weight of bone {}: {} against {}", g.0, g.1, w.1);
+                    }
+                    let objective = quadratic_objective(&a, &b, &want);
+                    assert!((value - objective).abs() < 1e-9 * scale, "objective {value} against {objective}");
+                    compared += 1;
+                    with_drops += usize::from(want.len() < k);
+                }
+            }
+        }
+        // 1,200 swaps, 1,079 of them with drops, when written.
+        assert!(compared > 1000 && with_drops > 500, "{compared} swaps compared, {with_drops} with drops");
+    }
 }

@@ -109,7 +109,9 @@ def _author(stage, rig: dict) -> dict:
     anim.CreateJointsAttr(joints)
     parts = {"skeleton_animation": 2 * bind.nbytes, "mesh_weights": 0, "blend_shapes": 0, "model": 0}
     # The time samples (and the blend shapes, below) are authored at the Sdf level in one change
-    # block: through the Usd API every edit sends a change notice and most of the write went there.
+    # block, so the stage recomposes once rather than after every edit. Measured on a 10k x 175 rig
+    # with 910 shapes, that saved little (the write 0.45-0.49 -> 0.44-0.46 s; the first pxr import
+    # is half of it), but it keeps the cost flat in the number of shapes and frames.
     samples = [anim.CreateTranslationsAttr().GetPath(), anim.CreateRotationsAttr().GetPath(), anim.CreateScalesAttr().GetPath()]
     local = local_transforms(world, parents)
     layer = stage.GetRootLayer()
