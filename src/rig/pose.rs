@@ -9,6 +9,11 @@
 //! the same for every frame, and A is linear in r = (entries of every S_j, every root's q). So
 //! E = r^T Q r - 2 b_f^T r + c_f with Q built once per rig: a frame's Gauss-Newton / LM step costs
 //! O(B^2), independent of the vertex count. Only H (hence b_f) touches the vertices.
+//!
+//! E is quadratic in the root positions q for given rotations s, so they are solved for exactly
+//! and eliminated once per rig (variable projection): E(s) = s^T Q~ s - 2 b~_f^T s + c~_f with
+//! Q~ = Q_ss - Q_sq Q_qq^-1 Q_qs. The Levenberg-Marquardt steps then work on the 3B rotation
+//! increments alone (a free-bone solve's normal equations are 60 x 60 for 20 bones, not 120 x 120).
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};
@@ -52,8 +57,16 @@ pub struct PoseSolver {
     params: usize,
     /// vec(A) = l * r; rows ordered (coordinate a, bone j, column) = a * 4B + 4j + col.
     l: DMatrix<f64>,
-    /// Q = L^T (I_3 (x) G) L.
-    q: DMatrix<f64>,
+    /// Q~ = Q_ss - Q_sq M^-1 Q_qs (9B square), Q = L^T (I_3 (x) G) L partitioned into rotation
+    /// entries s and root positions q, M = Q_qq + mu I.
+    rotation_q: DMatrix<f64>,
+    /// M^-1 (3R square) and K = M^-1 Q_qs (3R x 9B): the root positions q = M^-1 (b_q + mu q0) - K s.
+    root_inverse: DMatrix<f64>,
+    root_coupling: DMatrix<f64>,
+    /// A proximal weight pulling the root positions to their starting values: 1e-10 of Q_qq's mean
+    /// diagonal, so it only decides a root that no vertex is weighted to (which would otherwise
+    /// jump to the origin).
+    root_pull: f64,
     rest: Vec<Vector4<f64>>,
     weights: SkinWeights,
     pub max_iterations: usize,
@@ -140,13 +153,25 @@ impl PoseSolver {
             let gl = &g * la;
             q += la.transpose() * gl;
         }
+        let (rotations, roots) = (9 * b, params - 9 * b);
+        let q_qq = q.view((rotations, rotations), (roots, roots));
+        let mean_diagonal = q_qq.trace() / roots.max(1) as f64;
+        let root_pull = if mean_diagonal > 0.0 { 1e-10 * mean_diagonal } else { 1.0 };
+        let mut m = q_qq.into_owned();
+        m.iter_mut().step_by(roots + 1).for_each(|x| *x += root_pull);
+        let root_inverse = m.clone().cholesky().map(|c| c.inverse()).or_else(|| m.try_inverse()).unwrap_or_else(|| DMatrix::zeros(roots, roots));
+        let root_coupling = &root_inverse * q.view((rotations, 0), (roots, rotations));
+        let rotation_q = q.view((0, 0), (rotations, rotations)) - q.view((0, rotations), (rotations, roots)) * &root_coupling;
         PoseSolver {
             bones: b,
             skeleton: skeleton.clone(),
             root_slot,
             params,
             l,
-            q,
+            rotation_q,
+            root_inverse,
+            root_coupling,
+            root_pull,
             rest: rest4,
             weights: weights.clone(),
             max_iterations: 20,
@@ -239,22 +264,37 @@ impl PoseSolver {
             .collect()
     }
 
-    /// Sum of squared vertex errors of the frame whose terms are (b, yy) at parameters r, and Q r
-    /// (the next Gauss-Newton step's gradient is Q r - b).
-    fn energy(&self, r: &DVector<f64>, b: &DVector<f64>, yy: f64) -> (f64, DVector<f64>) {
-        let qr = &self.q * r;
-        ((r.dot(&qr) - 2.0 * b.dot(r) + yy).max(0.0), qr)
+    /// The frame's terms with the root positions eliminated, for the rotations `r` starts from:
+    /// b~ = b_s - K^T b'_q and c~ = yy + mu |q0|^2 - b'_q^T M^-1 b'_q, with b'_q = b_q + mu q0 (q0
+    /// the root positions of `r`); and b'_q, from which the root positions are recovered.
+    fn reduced_terms(&self, r: &DVector<f64>, b: &DVector<f64>, yy: f64) -> (DVector<f64>, f64, DVector<f64>) {
+        let rotations = 9 * self.bones;
+        let roots = self.params - rotations;
+        let q0 = r.rows(rotations, roots);
+        let b_q = b.rows(rotations, roots) + q0 * self.root_pull;
+        let b_s = b.rows(0, rotations) - self.root_coupling.tr_mul(&b_q);
+        let constant = yy + self.root_pull * q0.norm_squared() - b_q.dot(&(&self.root_inverse * &b_q));
+        (b_s, constant, b_q)
+    }
+
+    /// Sum of squared vertex errors of a frame whose reduced terms are (b~, c~) at rotations s
+    /// (root positions solved for), and Q~ s (the next Gauss-Newton step's gradient is Q~ s - b~).
+    fn energy(&self, s: &DVector<f64>, b: &DVector<f64>, constant: f64) -> (f64, DVector<f64>) {
+        let qs = &self.rotation_q * s;
+        ((s.dot(&qs) - 2.0 * b.dot(s) + constant).max(0.0), qs)
     }
 
     /// Skinning matrices (world * bind^-1) of the frame whose `frame_terms` are `terms`, starting
-    /// from `init`, by Levenberg-Marquardt on the rotations (left-multiplied increments) and root
-    /// positions. Returns them and the frame's sum of squared vertex errors.
+    /// from `init`, by Levenberg-Marquardt on the rotations (left-multiplied increments), the root
+    /// positions solved for exactly at every step. Returns them and the frame's sum of squared
+    /// vertex errors.
     fn solve_frame(&self, terms: &(DVector<f64>, f64), init: &[Matrix3x4<f64>]) -> (Vec<Matrix3x4<f64>>, f64) {
-        let (b, yy) = (&terms.0, terms.1);
-        let mut r = self.params_from(init);
-        let (mut energy, mut qr) = self.energy(&r, b, yy);
-        let roots: Vec<(usize, usize)> = (0..self.bones).filter_map(|j| self.root_slot[j].map(|s| (j, s))).collect();
-        let nt = 3 * self.bones + 3 * roots.len();
+        let start = self.params_from(init);
+        let (b, constant, b_q) = self.reduced_terms(&start, &terms.0, terms.1);
+        let rotations = 9 * self.bones;
+        let mut s = start.rows(0, rotations).into_owned();
+        let (mut energy, mut qs) = self.energy(&s, &b, constant);
+        let nt = 3 * self.bones;
         let mut lambda = 1e-4;
         let skew = |c: usize| {
             let mut e = Vector3::zeros();
@@ -262,14 +302,14 @@ impl PoseSolver {
             e.cross_matrix()
         };
         for _ in 0..self.max_iterations {
-            // J = dr/dtheta is block diagonal: a 9 x 3 block per rotation (d vec(S) / d omega), the
-            // identity for root positions. Products with it are done blockwise.
+            // J = ds/dtheta is block diagonal: a 9 x 3 block per rotation (d vec(S) / d omega).
+            // Products with it are done blockwise.
             let blocks: Vec<nalgebra::SMatrix<f64, 9, 3>> = (0..self.bones)
                 .map(|j| {
-                    let s = Self::rotation(&r, j);
+                    let rotation = Self::rotation(&s, j);
                     let mut d = nalgebra::SMatrix::<f64, 9, 3>::zeros();
                     for c in 0..3 {
-                        let dc = skew(c) * s;
+                        let dc = skew(c) * rotation;
                         for a in 0..3 {
                             for bb in 0..3 {
                                 d[(3 * a + bb, c)] = dc[(a, bb)];
@@ -279,45 +319,36 @@ impl PoseSolver {
                     d
                 })
                 .collect();
-            // The Gauss-Newton matrix J^T Q J block by block: 3 x 3 blocks J_j^T Q_jk J_k for the
-            // rotation pairs (fixed-size 9 x 9 blocks of Q), J_j^T Q_j,slot between a rotation and a
-            // root position, Q itself between root positions; the upper triangle mirrored.
-            let residual = &qr - b;
-            let rotations = 3 * self.bones;
+            // The Gauss-Newton matrix J^T Q~ J block by block: 3 x 3 blocks J_j^T Q~_jk J_k from
+            // fixed-size 9 x 9 blocks of Q~, the upper triangle mirrored.
+            let residual = &qs - &b;
             let mut hess = DMatrix::<f64>::zeros(nt, nt);
             let mut grad = DVector::<f64>::zeros(nt);
             for j in 0..self.bones {
                 let bt = blocks[j].transpose();
                 for k in j..self.bones {
-                    let block = bt * self.q.fixed_view::<9, 9>(9 * j, 9 * k) * blocks[k];
+                    let block = bt * self.rotation_q.fixed_view::<9, 9>(9 * j, 9 * k) * blocks[k];
                     hess.fixed_view_mut::<3, 3>(3 * j, 3 * k).copy_from(&block);
                     hess.fixed_view_mut::<3, 3>(3 * k, 3 * j).copy_from(&block.transpose());
                 }
-                for (i, &(_, slot)) in roots.iter().enumerate() {
-                    let block = bt * self.q.fixed_view::<9, 3>(9 * j, slot);
-                    hess.fixed_view_mut::<3, 3>(3 * j, rotations + 3 * i).copy_from(&block);
-                    hess.fixed_view_mut::<3, 3>(rotations + 3 * i, 3 * j).copy_from(&block.transpose());
-                }
                 grad.fixed_rows_mut::<3>(3 * j).copy_from(&(bt * residual.fixed_rows::<9>(9 * j)));
             }
-            for (i, &(_, slot)) in roots.iter().enumerate() {
-                for (l, &(_, other)) in roots.iter().enumerate() {
-                    hess.fixed_view_mut::<3, 3>(rotations + 3 * i, rotations + 3 * l).copy_from(&self.q.fixed_view::<3, 3>(slot, other));
-                }
-                grad.fixed_rows_mut::<3>(rotations + 3 * i).copy_from(&residual.fixed_rows::<3>(slot));
-            }
             let accepted = levenberg_marquardt_step(&hess, &grad, &mut lambda, energy, |step| {
-                let trial = self.rotation_step(&r, step, &roots);
-                let (e, q_trial) = self.energy(&trial, b, yy);
+                let trial = self.rotation_step(&s, step, &[]);
+                let (e, q_trial) = self.energy(&trial, &b, constant);
                 (e, (trial, q_trial))
             });
             let Some((e, (trial, q_trial))) = accepted else { break };
             let gain = energy - e;
-            (r, qr, energy) = (trial, q_trial, e);
-            if gain <= 1e-12 * (yy + 1.0) {
+            (s, qs, energy) = (trial, q_trial, e);
+            if gain <= 1e-12 * (terms.1 + 1.0) {
                 break;
             }
         }
+        let mut r = start;
+        r.rows_mut(0, rotations).copy_from(&s);
+        let q = &self.root_inverse * &b_q - &self.root_coupling * &s;
+        r.rows_mut(rotations, self.params - rotations).copy_from(&q);
         (self.affine_from(&r), energy)
     }
 
@@ -462,4 +493,79 @@ fn damped_step(normal: &DMatrix<f64>, grad: &DVector<f64>, lambda: f64, mean_dia
         damped[(i, i)] += lambda * (normal[(i, i)] + 1e-6 * mean_diag);
     }
     damped.cholesky().map(|c| c.solve(&(-grad)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::weights::pack;
+
+    /// Skinning matrix [S | q - S c] of a bone with pivot c at world position q.
+    fn skinning(rotation: Matrix3<f64>, pivot: Vector3<f64>, position: Vector3<f64>) -> Matrix3x4<f64> {
+        let mut a = Matrix3x4::zeros();
+        a.fixed_view_mut::<3, 3>(0, 0).copy_from(&rotation);
+        a.set_column(3, &(position - rotation * pivot));
+        a
+    }
+
+    /// A three-bone chain (root 0, child 1, and 2 translating: a root of the solve) skinning 60
+    /// points with blended weights, posed by hand; the solve, started from a perturbed pose, must
+    /// find the hand-made skinning matrices (root positions included, which it eliminates).
+    #[test]
+    fn the_pose_solve_recovers_a_known_pose_of_a_chain_with_a_translating_joint() {
+        let pivots = vec![Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0), Vector3::new(0.0, 2.0, 0.0)];
+        let skeleton = PivotSkeleton::new(vec![None, Some(0), None], pivots.clone());
+        let rest: Vec<Vector3<f64>> = (0..60).map(|i| Vector3::new((i as f64 * 0.7).sin() * 0.3, i as f64 * 0.045, (i as f64 * 1.3).cos() * 0.3)).collect();
+        let per_vertex: Vec<Vec<(u32, f32)>> = rest
+            .iter()
+            .map(|x| {
+                let t = (x.y / 2.7 * 3.0).clamp(0.0, 2.999);
+                let (bone, share) = (t.floor() as u32, (t.fract() * 0.8 + 0.1) as f32);
+                if bone == 2 { vec![(2, 1.0)] } else { vec![(bone, 1.0 - share), (bone + 1, share)] }
+            })
+            .collect();
+        let weights = pack(&per_vertex, 2);
+        let s0 = Rotation3::from_euler_angles(0.3, -0.2, 0.5).into_inner();
+        let s1 = Rotation3::from_euler_angles(-0.6, 0.1, 0.2).into_inner();
+        let s2 = Rotation3::from_euler_angles(0.2, 0.4, -0.3).into_inner();
+        let q0 = Vector3::new(0.5, -0.2, 0.1);
+        let q1 = q0 + s0 * (pivots[1] - pivots[0]);
+        let q2 = Vector3::new(0.3, 2.4, 0.2); // not where bone 1 would carry it: the joint translates
+        let truth = vec![skinning(s0, pivots[0], q0), skinning(s1, pivots[1], q1), skinning(s2, pivots[2], q2)];
+        let frame: Vec<[f32; 3]> = rest
+            .iter()
+            .enumerate()
+            .map(|(v, x)| {
+                let xh = Vector4::new(x.x, x.y, x.z, 1.0);
+                let y: Vector3<f64> = weights.of_vertex(v).map(|(j, w)| truth[j] * xh * w as f64).sum();
+                [y.x as f32, y.y as f32, y.z as f32]
+            })
+            .collect();
+        let nudge = Rotation3::from_euler_angles(0.05, -0.04, 0.03).into_inner();
+        let init: Vec<Matrix3x4<f64>> = truth.iter().map(|a| nudge * a + Matrix3x4::from_fn(|_, c| if c == 3 { 0.02 } else { 0.0 })).collect();
+        let (solved, energy) = PoseSolver::new(&rest, &weights, &skeleton).solve_frames(&[&frame[..]], &init);
+        // The frame is float32: the pose is exact to its rounding.
+        assert!(energy < 1e-10, "energy {energy}");
+        for (j, (a, b)) in solved.iter().zip(&truth).enumerate() {
+            assert!((a - b).norm() < 1e-5, "bone {j}: solved {a} against {b}");
+        }
+    }
+
+    /// A root no vertex is weighted to keeps the position it starts from rather than jumping to
+    /// the origin (its exported joint would): only the pull decides it.
+    #[test]
+    fn a_root_without_vertices_keeps_its_starting_position() {
+        let pivots = vec![Vector3::new(0.0, 0.0, 0.0), Vector3::new(5.0, 0.0, 0.0)];
+        let skeleton = PivotSkeleton::new(vec![None, None], pivots.clone());
+        let rest: Vec<Vector3<f64>> = (0..20).map(|i| Vector3::new((i as f64).sin(), (i as f64 * 0.3).cos(), i as f64 * 0.1)).collect();
+        let weights = pack(&vec![vec![(0u32, 1.0f32)]; rest.len()], 1);
+        let shift = Vector3::new(0.1, 0.2, -0.3);
+        let frame: Vec<[f32; 3]> = rest.iter().map(|x| [(x.x + shift.x) as f32, (x.y + shift.y) as f32, (x.z + shift.z) as f32]).collect();
+        let held = skinning(Rotation3::from_euler_angles(0.1, 0.0, 0.2).into_inner(), pivots[1], Vector3::new(7.0, 1.0, 2.0));
+        let init = vec![skinning(Matrix3::identity(), pivots[0], pivots[0]), held];
+        let (solved, _) = PoseSolver::new(&rest, &weights, &skeleton).solve_frames(&[&frame[..]], &init);
+        assert!((solved[0].column(3) - shift).norm() < 1e-5, "bone 0 moved by {}", solved[0].column(3));
+        let position = solved[1] * Vector4::new(pivots[1].x, pivots[1].y, pivots[1].z, 1.0);
+        assert!((position - Vector3::new(7.0, 1.0, 2.0)).norm() < 1e-6, "the vertex-less root moved to {position}");
+    }
 }
