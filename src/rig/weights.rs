@@ -273,8 +273,56 @@ fn solve_augmented(system: &mut [f64], m: usize) -> Option<()> {
 /// Weights `w` minimising w^T a w - 2 b^T w subject to w >= 0, sum w = 1 and at most `k` non-zeros:
 /// equality-constrained solves on a shrinking active set, dropping the most negative weight, then
 /// the smallest while more than `k` remain. Returns (index, weight) pairs of the active set.
+///
+/// The drops from the full candidate set pin weights of its KKT solution at zero one by one
+/// (`Pins`: a rank-one correction of its inverse each, instead of a fresh solve of the smaller
+/// system); the support they leave is solved afresh, so its weights are exact and a negative one
+/// the corrections missed is still dropped.
 pub fn simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Vec<(usize, f64)> {
-    simplex_least_squares_from(a, b, (0..a.nrows()).collect(), k)
+    let all: Vec<usize> = (0..a.nrows()).collect();
+    let Some(kkt) = ActiveKkt::new(a, b, &all) else { return simplex_least_squares_from(a, b, all, k) };
+    let mut solution: Vec<f64> = kkt.solution.iter().copied().collect();
+    let mut pins = Pins::default();
+    let mut remaining = all.clone();
+    while remaining.len() > 1 {
+        let Some((at, &worst)) = remaining.iter().enumerate().min_by(|p, q| solution[*p.1].total_cmp(&solution[*q.1])) else { break };
+        if !(solution[worst] < 0.0) && remaining.len() <= k {
+            break;
+        }
+        if pins.pin(kkt.inverse.column(worst).iter().copied().collect(), worst, &mut solution).is_none() {
+            break;
+        }
+        remaining.remove(at);
+    }
+    simplex_least_squares_from(a, b, remaining, k)
+}
+
+/// Weights of a sum-to-one KKT solution pinned at zero one by one: pinning entry d adds the
+/// constraint w_d = 0, a rank-one correction P - P e_d e_d^T P / P_dd of the system's inverse P,
+/// so a drop costs O(m) per earlier pin instead of a fresh solve.
+#[derive(Default)]
+struct Pins {
+    /// Per pin so far: the corrected column of the inverse it used, and its pivot.
+    corrections: Vec<(Vec<f64>, f64)>,
+}
+
+impl Pins {
+    /// Pins entry `drop` of `solution` at zero, given column `drop` of the unpinned inverse.
+    /// None on a vanishing pivot (the pins so far already fix that weight).
+    fn pin(&mut self, mut column: Vec<f64>, drop: usize, solution: &mut [f64]) -> Option<()> {
+        for (previous, pivot) in &self.corrections {
+            let factor = previous[drop] / pivot;
+            column.iter_mut().zip(previous).for_each(|(x, p)| *x -= p * factor);
+        }
+        let pivot = column[drop];
+        if !(pivot.abs() > 0.0) {
+            return None;
+        }
+        let ratio = solution[drop] / pivot;
+        solution.iter_mut().zip(&column).for_each(|(z, q)| *z -= q * ratio);
+        self.corrections.push((column, pivot));
+        Some(())
+    }
 }
 
 /// `simplex_least_squares` with the candidates `active` (indices into `a` and `b`) only.
@@ -438,22 +486,11 @@ impl Bordered<'_, '_> {
         let n = self.kkt.support.len();
         let bone = |i: usize| if i == n + 1 { self.incoming } else { self.kkt.support[i] };
         let mut solution = self.solution.clone();
-        let mut corrections: Vec<(Vec<f64>, f64)> = Vec::new();
+        let mut pins = Pins::default();
         let mut remaining: Vec<usize> = (0..n).filter(|&i| i != out).chain([n + 1]).collect();
         let mut drop = out;
         loop {
-            let mut column = self.column(drop);
-            for (previous, pivot) in &corrections {
-                let factor = previous[drop] / pivot;
-                column.iter_mut().zip(previous).for_each(|(x, p)| *x -= p * factor);
-            }
-            let pivot = column[drop];
-            if !(pivot.abs() > 0.0) {
-                return None;
-            }
-            let ratio = solution[drop] / pivot;
-            solution.iter_mut().zip(&column).for_each(|(z, q)| *z -= q * ratio);
-            corrections.push((column, pivot));
+            pins.pin(self.column(drop), drop, &mut solution)?;
             if remaining.len() == 1 {
                 let p = bone(remaining[0]);
                 return Some((vec![(p, 1.0)], quadratic_objective(self.kkt.a, self.kkt.b, &[(p, 1.0)])));
@@ -652,5 +689,36 @@ mod tests {
         }
         // 1,200 swaps, 1,079 of them with drops, when written.
         assert!(compared > 1000 && with_drops > 500, "{compared} swaps compared, {with_drops} with drops");
+    }
+
+    #[test]
+    fn the_pinned_greedy_pass_drops_what_fresh_solves_drop() {
+        // 12 candidates of bones moving much alike, targets inside and outside their cone: the
+        // greedy pass by pinned corrections against the one solving every smaller system afresh.
+        let mut state = 11u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let (c, rows, k) = (12usize, 40usize, 4usize);
+        let mut below_k = 0;
+        for case in 0..300 {
+            let shared: Vec<f64> = (0..rows).map(|_| next()).collect();
+            let m = DMatrix::from_fn(rows, c, |r, _| shared[r] + 0.3 * next());
+            let mix: Vec<f64> = (0..c).map(|_| next() * 1.5).collect();
+            let y = DVector::from_fn(rows, |r, _| (0..c).map(|i| mix[i] * m[(r, i)]).sum::<f64>() + 0.05 * next());
+            let (a, b) = (m.transpose() * &m, m.transpose() * y);
+            let mut got = simplex_least_squares(&a, &b, k);
+            let mut want = simplex_least_squares_from(&a, &b, (0..c).collect(), k);
+            got.sort_by_key(|p| p.0);
+            want.sort_by_key(|p| p.0);
+            assert_eq!(got.iter().map(|p| p.0).collect::<Vec<_>>(), want.iter().map(|p| p.0).collect::<Vec<_>>(), "case {case}");
+            for (g, w) in got.iter().zip(&want) {
+                assert!((g.1 - w.1).abs() < 1e-12, "case {case}, bone {}: {} against {}", g.0, g.1, w.1);
+                assert!(g.1 >= 0.0);
+            }
+            below_k += usize::from(want.len() < k);
+        }
+        assert!(below_k > 10, "only {below_k} cases end below {k} bones: the cases do not test the negative drops");
     }
 }
