@@ -49,7 +49,11 @@ pub fn candidate_bones(
     (0..own.len())
         .into_par_iter()
         .map(|v| {
-            let mut set: Vec<u32> = own[v].clone();
+            // Neighbouring vertices mostly share their bones: the set stays a handful long, so
+            // a bone is added only when it is new rather than sorted out of dozens of repeats.
+            let mut set: Vec<u32> = Vec::with_capacity(16);
+            let mut add = |bones: &[u32]| bones.iter().for_each(|b| if !set.contains(b) { set.push(*b) });
+            add(&own[v]);
             let mut frontier = vec![v as u32];
             let mut visited = vec![v as u32];
             for _ in 0..rings {
@@ -59,7 +63,7 @@ pub fn candidate_bones(
                         if !visited.contains(&n) {
                             visited.push(n);
                             next.push(n);
-                            set.extend_from_slice(&own[n as usize]);
+                            add(&own[n as usize]);
                         }
                     }
                 }
@@ -67,14 +71,13 @@ pub fn candidate_bones(
             }
             for &b in &own[v] {
                 if let Some(p) = parents.get(b as usize).copied().flatten() {
-                    set.push(p as u32);
+                    add(&[p as u32]);
                 }
                 if let Some(ch) = children.get(b as usize) {
-                    set.extend_from_slice(ch);
+                    add(ch);
                 }
             }
             set.sort_unstable();
-            set.dedup();
             set
         })
         .collect()
@@ -444,9 +447,29 @@ struct Bordered<'k, 's> {
 impl<'s> ActiveKkt<'s> {
     fn new(a: &'s DMatrix<f64>, b: &'s DVector<f64>, support: &'s [usize]) -> Option<Self> {
         let m = support.len() + 1;
-        let inverse = DMatrix::from_fn(m, m, |i, l| kkt_entry(a, support, i, l)).try_inverse()?;
+        let inverse = Self::kkt_inverse(a, support).or_else(|| DMatrix::from_fn(m, m, |i, l| kkt_entry(a, support, i, l)).try_inverse())?;
         let solution = &inverse * DVector::from_fn(m, |i, _| kkt_rhs(b, support, i));
         Some(ActiveKkt { a, b, support, inverse, solution })
+    }
+
+    /// The KKT inverse from the Cholesky factor of A_SS (positive definite with the solve's ridge,
+    /// half the work of a general inverse): with g = A^-1 1 and s = 1^T g, it is
+    /// [[A^-1 - g g^T / s, g / s], [g^T / s, -1 / s]]. None when A_SS is not numerically positive
+    /// definite (the caller inverts the KKT matrix itself then).
+    fn kkt_inverse(a: &DMatrix<f64>, support: &[usize]) -> Option<DMatrix<f64>> {
+        let n = support.len();
+        let a_inverse = DMatrix::from_fn(n, n, |i, l| a[(support[i], support[l])]).cholesky()?.inverse();
+        let g: Vec<f64> = (0..n).map(|i| a_inverse.row(i).sum()).collect();
+        let s: f64 = g.iter().sum();
+        if !(s.abs() > 0.0) || !s.is_finite() {
+            return None;
+        }
+        Some(DMatrix::from_fn(n + 1, n + 1, |i, l| match (i < n, l < n) {
+            (true, true) => a_inverse[(i, l)] - g[i] * g[l] / s,
+            (true, false) => g[i] / s,
+            (false, true) => g[l] / s,
+            (false, false) => -1.0 / s,
+        }))
     }
 
     /// The problem on S + `incoming` by block elimination of the new row and column; None where
