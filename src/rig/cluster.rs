@@ -67,16 +67,38 @@ pub fn fit_cluster_motions(
         .collect()
 }
 
-/// Squared error of vertex `v` under the motions of cluster `c`, summed over the frames.
+/// The sampled positions of every vertex side by side (vertex-major): the segmentation measures
+/// one vertex's trajectory against many motions, which then reads contiguous memory rather than
+/// one cache line per frame.
+struct Trajectories {
+    frames: usize,
+    positions: Vec<[f32; 3]>,
+}
+
+impl Trajectories {
+    fn new(samples: &Samples) -> Self {
+        let frames = samples.frames.len();
+        let positions = (0..samples.vertex_count()).into_par_iter().flat_map_iter(|v| samples.frames.iter().map(move |frame| frame[v])).collect();
+        Trajectories { frames, positions }
+    }
+
+    fn of(&self, v: usize) -> &[[f32; 3]] {
+        &self.positions[v * self.frames..(v + 1) * self.frames]
+    }
+}
+
+/// Per-frame motions (entry `f * count + c`) regrouped per cluster (entry `c * frames + f`), so
+/// that one cluster's motions over the frames are contiguous.
+fn by_cluster(motions: &[RigidMotion], count: usize) -> Vec<RigidMotion> {
+    let frames = motions.len() / count.max(1);
+    (0..count).flat_map(|c| (0..frames).map(move |f| motions[f * count + c])).collect()
+}
+
+/// Squared error of the vertex at rest position `x` with trajectory `trajectory` under one
+/// cluster's `motions` (one per frame), summed over the frames.
 #[inline]
-fn vertex_error(samples: &Samples, motions: &[RigidMotion], count: usize, v: usize, c: usize) -> f64 {
-    let x = &samples.rest[v];
-    samples
-        .frames
-        .iter()
-        .enumerate()
-        .map(|(f, frame)| (motions[f * count + c].apply(x) - point(&frame[v])).norm_squared())
-        .sum()
+fn vertex_error(x: &Vector3<f64>, trajectory: &[[f32; 3]], motions: &[RigidMotion]) -> f64 {
+    motions.iter().zip(trajectory).map(|(m, y)| (m.apply(x) - point(y)).norm_squared()).sum()
 }
 
 /// Segments the vertices of `samples` into near-rigid clusters. `neighbours` (mesh edges) limits
@@ -86,8 +108,16 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
     let frames = samples.frames.len().max(1);
     let mut labels = vec![0usize; n];
     let mut count = 1usize;
+    let trajectories = Trajectories::new(samples);
+    let error_of = |grouped: &[RigidMotion], v: usize, c: usize| {
+        let per = trajectories.frames;
+        vertex_error(&samples.rest[v], trajectories.of(v), &grouped[c * per..(c + 1) * per])
+    };
     let mut motions = fit_cluster_motions(samples, &labels, count, None);
-    let mut errors: Vec<f64> = (0..n).into_par_iter().map(|v| vertex_error(samples, &motions, count, v, 0)).collect();
+    let mut errors: Vec<f64> = {
+        let grouped = by_cluster(&motions, count);
+        (0..n).into_par_iter().map(|v| error_of(&grouped, v, 0)).collect()
+    };
     let mut unsplittable = vec![false; 1];
     let total = |errors: &[f64]| errors.iter().sum::<f64>();
     let rms_of = |sum: f64| (sum / (n * frames) as f64).sqrt();
@@ -120,7 +150,7 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
         if cluster_error[worst] <= negligible {
             break;
         }
-        match split(samples, &labels, &errors, count, &motions, worst) {
+        match split(samples, &trajectories, &labels, &errors, count, &motions, worst) {
             Some(new_labels) => {
                 labels = new_labels;
                 count += 1;
@@ -128,7 +158,7 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
                 unsplittable.iter_mut().for_each(|u| *u = false);
                 motions = fit_cluster_motions(samples, &labels, count, None);
                 for _ in 0..options.passes {
-                    let moved = reassign(samples, neighbours, &mut labels, count, &motions);
+                    let moved = reassign(&by_cluster(&motions, count), &error_of, neighbours, &mut labels, count);
                     let (l, c) = compact(&labels, count);
                     if c != count {
                         labels = l;
@@ -142,7 +172,8 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
                         break;
                     }
                 }
-                errors = (0..n).into_par_iter().map(|v| vertex_error(samples, &motions, count, v, labels[v])).collect();
+                let grouped = by_cluster(&motions, count);
+                errors = (0..n).into_par_iter().map(|v| error_of(&grouped, v, labels[v])).collect();
                 rms_by_count.push((count, rms_of(total(&errors))));
             }
             None => unsplittable[worst] = true,
@@ -157,6 +188,7 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
 /// cluster is too small or the split does not hold (one side ends with fewer than three vertices).
 fn split(
     samples: &Samples,
+    trajectories: &Trajectories,
     labels: &[usize],
     errors: &[f64],
     count: usize,
@@ -200,7 +232,10 @@ fn split(
         }
         let new_side: Vec<bool> = members
             .par_iter()
-            .map(|&v| vertex_error(samples, &pair[1], 1, v, 0) < vertex_error(samples, &pair[0], 1, v, 0))
+            .map(|&v| {
+                let (x, trajectory) = (&samples.rest[v], trajectories.of(v));
+                vertex_error(x, trajectory, &pair[1]) < vertex_error(x, trajectory, &pair[0])
+            })
             .collect();
         let changed = new_side != side;
         side = new_side;
@@ -222,18 +257,24 @@ fn split(
 }
 
 /// One reassignment pass: each vertex moves to the cluster, among its own and its neighbours'
-/// (any cluster when it has no neighbours), whose motion reproduces its trajectory best.
-/// Returns how many vertices moved.
-fn reassign(samples: &Samples, neighbours: &[Vec<u32>], labels: &mut [usize], count: usize, motions: &[RigidMotion]) -> usize {
+/// (any cluster when it has no neighbours), whose motion reproduces its trajectory best
+/// (`error_of(grouped, v, c)`, `grouped` the motions per cluster). Returns how many vertices moved.
+fn reassign(
+    grouped: &[RigidMotion],
+    error_of: &(impl Fn(&[RigidMotion], usize, usize) -> f64 + Sync),
+    neighbours: &[Vec<u32>],
+    labels: &mut [usize],
+    count: usize,
+) -> usize {
     let current = labels.to_vec();
     let best: Vec<usize> = (0..labels.len())
         .into_par_iter()
         .map(|v| {
             let own = current[v];
-            let mut best = (vertex_error(samples, motions, count, v, own), own);
+            let mut best = (error_of(grouped, v, own), own);
             let mut consider = |c: usize| {
                 if c != own {
-                    let e = vertex_error(samples, motions, count, v, c);
+                    let e = error_of(grouped, v, c);
                     if e < best.0 * (1.0 - 1e-9) {
                         best = (e, c);
                     }
