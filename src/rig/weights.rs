@@ -391,10 +391,12 @@ pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize
                 continue;
             }
             for out in 0..active.len() {
-                let swapped = bordered.as_ref().and_then(|x| x.swap(out));
+                let bar = improved.as_ref().map_or(best_value, |x| x.1);
+                let swapped = bordered.as_ref().map_or(Swap::VanishingPivot, |x| x.swap(out, bar - tolerance + rounding));
                 let (w, value) = match swapped {
-                    Some(found) => found,
-                    None => {
+                    Swap::Solved(w, value) => (w, value),
+                    Swap::CannotBeat => continue,
+                    Swap::VanishingPivot => {
                         let mut subset = active.clone();
                         subset[out] = incoming;
                         let w = simplex_least_squares_from(a, b, subset, k);
@@ -402,7 +404,6 @@ pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize
                         (w, value)
                     }
                 };
-                let bar = improved.as_ref().map_or(best_value, |x| x.1);
                 if value < bar - tolerance {
                     improved = Some((w, value));
                 }
@@ -504,31 +505,49 @@ impl Bordered<'_, '_> {
     /// The swap of the bone at `out` of S for the incoming one, as `simplex_least_squares_from`
     /// solves it: the sum-to-one solution on its support, then while a weight is negative the
     /// most negative dropped and the rest solved again. Each drop pins a weight at zero by a
-    /// rank-one correction of the bordered inverse. None on a vanishing pivot.
-    fn swap(&self, out: usize) -> Option<(Vec<(usize, f64)>, f64)> {
+    /// rank-one correction of the bordered inverse. A drop only raises the objective, so once
+    /// the signs-free value reaches `cannot_beat` the swap is given up (`Swap::CannotBeat`).
+    fn swap(&self, out: usize, cannot_beat: f64) -> Swap {
         let n = self.kkt.support.len();
         let bone = |i: usize| if i == n + 1 { self.incoming } else { self.kkt.support[i] };
+        let b = self.kkt.b;
         let mut solution = self.solution.clone();
         let mut pins = Pins::default();
         let mut remaining: Vec<usize> = (0..n).filter(|&i| i != out).chain([n + 1]).collect();
         let mut drop = out;
         loop {
-            pins.pin(self.column(drop), drop, &mut solution)?;
+            if pins.pin(self.column(drop), drop, &mut solution).is_none() {
+                return Swap::VanishingPivot;
+            }
+            let value = -solution[n] - remaining.iter().map(|&i| b[bone(i)] * solution[i]).sum::<f64>();
+            if value >= cannot_beat {
+                return Swap::CannotBeat;
+            }
             if remaining.len() == 1 {
                 let p = bone(remaining[0]);
-                return Some((vec![(p, 1.0)], quadratic_objective(self.kkt.a, self.kkt.b, &[(p, 1.0)])));
+                return Swap::Solved(vec![(p, 1.0)], quadratic_objective(self.kkt.a, b, &[(p, 1.0)]));
             }
-            let &most_negative = remaining.iter().min_by(|&&p, &&q| solution[p].total_cmp(&solution[q]))?;
+            let Some(&most_negative) = remaining.iter().min_by(|&&p, &&q| solution[p].total_cmp(&solution[q])) else {
+                return Swap::VanishingPivot;
+            };
             if !(solution[most_negative] < 0.0) {
-                break;
+                let pairs: Vec<(usize, f64)> = remaining.iter().map(|&i| (bone(i), solution[i])).collect();
+                return if value.is_finite() && pairs.iter().all(|p| p.1.is_finite()) { Swap::Solved(pairs, value) } else { Swap::VanishingPivot };
             }
             remaining.retain(|&i| i != most_negative);
             drop = most_negative;
         }
-        let pairs: Vec<(usize, f64)> = remaining.iter().map(|&i| (bone(i), solution[i])).collect();
-        let value = -solution[n] - pairs.iter().map(|&(p, w)| self.kkt.b[p] * w).sum::<f64>();
-        (value.is_finite() && pairs.iter().all(|p| p.1.is_finite())).then_some((pairs, value))
     }
+}
+
+/// What `Bordered::swap` found.
+enum Swap {
+    /// The swap's weights and objective.
+    Solved(Vec<(usize, f64)>, f64),
+    /// Its objective would not beat the bar it was given.
+    CannotBeat,
+    /// A pivot vanished: the swap's support is solved afresh instead.
+    VanishingPivot,
 }
 
 /// Dense `influences` slots per vertex, heaviest first, renormalised to sum to one in f32.
@@ -692,7 +711,7 @@ mod tests {
             for incoming in k..c {
                 let Some(bordered) = kkt.border(incoming, scale) else { continue };
                 for out in 0..k {
-                    let (got, value) = bordered.swap(out).expect("no vanishing pivot");
+                    let Swap::Solved(got, value) = bordered.swap(out, f64::INFINITY) else { panic!("no vanishing pivot, and no bar to beat") };
                     let mut subset = active.clone();
                     subset[out] = incoming;
                     let mut want = simplex_least_squares_from(&a, &b, subset, k);
