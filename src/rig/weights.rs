@@ -54,19 +54,14 @@ pub fn candidate_bones(
             let mut set: Vec<u32> = Vec::with_capacity(16);
             let mut add = |bones: &[u32]| bones.iter().for_each(|b| if !set.contains(b) { set.push(*b) });
             add(&own[v]);
+            // Ring by ring, each ring's vertices deduplicated; a vertex seen in an earlier ring
+            // only adds its bones again (no list of visited vertices to search).
             let mut frontier = vec![v as u32];
-            let mut visited = vec![v as u32];
             for _ in 0..rings {
-                let mut next = Vec::new();
-                for &u in &frontier {
-                    for &n in &neighbours[u as usize] {
-                        if !visited.contains(&n) {
-                            visited.push(n);
-                            next.push(n);
-                            add(&own[n as usize]);
-                        }
-                    }
-                }
+                let mut next: Vec<u32> = frontier.iter().flat_map(|&u| neighbours[u as usize].iter().copied()).collect();
+                next.sort_unstable();
+                next.dedup();
+                next.iter().for_each(|&n| add(&own[n as usize]));
                 frontier = next;
             }
             for &b in &own[v] {
