@@ -502,10 +502,7 @@ mod tests {
 
     /// Skinning matrix [S | q - S c] of a bone with pivot c at world position q.
     fn skinning(rotation: Matrix3<f64>, pivot: Vector3<f64>, position: Vector3<f64>) -> Matrix3x4<f64> {
-        let mut a = Matrix3x4::zeros();
-        a.fixed_view_mut::<3, 3>(0, 0).copy_from(&rotation);
-        a.set_column(3, &(position - rotation * pivot));
-        a
+        crate::rig::rigid::RigidMotion { rotation, translation: position - rotation * pivot }.to_affine()
     }
 
     /// A three-bone chain (root 0, child 1, and 2 translating: a root of the solve) skinning 60

@@ -680,17 +680,22 @@ pub fn refit_dual_quaternion(samples: &Samples, weights: &SkinWeights, motions: 
 mod tests {
     use super::*;
 
+    /// A fixed-seed stream of uniform numbers in [-0.5, 0.5) (a 64-bit LCG's top 53 bits).
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        }
+    }
+
     #[test]
     fn every_swap_read_off_the_bordered_inverse_is_the_fresh_solve_of_its_support() {
         // Normal equations of 9 candidate bones moving much alike (a shared motion plus a little
         // of their own) and a target they cannot reach with non-negative weights, so that swaps
         // often leave negative weights to drop: each swap of the bordered inverse against
         // `simplex_least_squares_from` on the same support.
-        let mut state = 7u64;
-        let mut next = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
+        let mut next = uniform(7);
         let (c, rows, k) = (9usize, 30usize, 4usize);
         let (mut compared, mut with_drops) = (0, 0);
         for _ in 0..60 {
@@ -719,6 +724,12 @@ mod tests {
                     }
                     let objective = quadratic_objective(&a, &b, &want);
                     assert!((value - objective).abs() < 1e-9 * scale, "objective {value} against {objective}");
+                    // Given up exactly when the swap cannot beat the bar: below its objective it
+                    // is, above it the same swap comes back.
+                    let margin = 1e-6 * scale;
+                    assert!(matches!(bordered.swap(out, objective - margin), Swap::CannotBeat), "a bar below the swap's objective {objective}");
+                    let Swap::Solved(_, above) = bordered.swap(out, objective + margin) else { panic!("a bar above the swap's objective {objective}") };
+                    assert!((above - value).abs() < 1e-12 * scale);
                     compared += 1;
                     with_drops += usize::from(want.len() < k);
                 }
@@ -732,11 +743,7 @@ mod tests {
     fn the_pinned_greedy_pass_drops_what_fresh_solves_drop() {
         // 12 candidates of bones moving much alike, targets inside and outside their cone: the
         // greedy pass by pinned corrections against the one solving every smaller system afresh.
-        let mut state = 11u64;
-        let mut next = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
+        let mut next = uniform(11);
         let (c, rows, k) = (12usize, 40usize, 4usize);
         let mut below_k = 0;
         for case in 0..300 {
