@@ -19,6 +19,7 @@ use crate::flow::{read_given_skeleton, skinned_copy, InputSpec};
 use crate::formats;
 use crate::math::metrics::{compare, compare_vertices, ErrorReport};
 use crate::math::skinning::ResidualSpace;
+use crate::progress::{phase, timed, Phase};
 use crate::model::{MeshAnimation, Rig, SkinningMethod, Transform};
 use crate::rig::{fit_rig, solve_motion, SkeletonSource};
 
@@ -136,6 +137,9 @@ pub struct Evaluation {
     pub translating_joints: Vec<JointTranslation>,
     /// Time of the rig fit and the test frames' pose solve (reading excluded).
     pub seconds: f64,
+    /// Where `seconds` went: the fit's phases (segmentation, weights, pose, translation) and
+    /// `test pose`, with `other` for the rest.
+    pub phases: Vec<Phase>,
     /// Time of the detail model's training and prediction.
     pub detail_seconds: f64,
     pub warnings: Vec<String>,
@@ -195,9 +199,16 @@ pub fn evaluate(options: &EvaluateOptions) -> Result<Evaluation> {
     let bar = crate::progress::bar(3, "evaluate");
     let start = Instant::now();
     bar.set_message("fit");
-    let fit = fit_rig(&anim, Some(&train), &options.convert.fit, source)?;
-    bar.inc(1);
-    let test_world = if test.is_empty() { Vec::new() } else { solve_motion(&fit.rig, &anim, &test)? };
+    let (fit, phases) = timed(|| -> Result<_> {
+        let fit = fit_rig(&anim, Some(&train), &options.convert.fit, source)?;
+        bar.inc(1);
+        let test_world = if test.is_empty() { Vec::new() } else { phase("test pose", || solve_motion(&fit.rig, &anim, &test))? };
+        Ok((fit, test_world))
+    });
+    let (fit, test_world) = fit?;
+    // What the rig costs ends here: skinning every frame and comparing is the measurement, which
+    // a peer's time (Dem Bones' solve) does not include either.
+    let seconds = start.elapsed().as_secs_f64();
     bar.inc(1);
     // The rig with motion on every frame: fitted on the training frames, solved on the test ones.
     let full = whole_motion(&fit.rig, &train, &test, &test_world);
@@ -209,7 +220,6 @@ pub fn evaluate(options: &EvaluateOptions) -> Result<Evaluation> {
     // The detail: trained on the training frames only, predicted from the motion of the frames
     // measured (the test frames' solved motion under a holdout), with frame t-1 from whichever
     // side holds it, as an edited motion would give it.
-    let seconds = start.elapsed().as_secs_f64();
     let detail_start = Instant::now();
     bar.set_message("detail");
     let model = fit_detail_model(&anim, &full, &train, &options.convert.detail)?;
@@ -255,6 +265,7 @@ pub fn evaluate(options: &EvaluateOptions) -> Result<Evaluation> {
         joints,
         translating_joints,
         seconds,
+        phases,
         detail_seconds,
         warnings: fit.warnings,
     })
