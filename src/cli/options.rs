@@ -45,6 +45,11 @@ pub struct FitArgs {
     /// fraction of free bones' squared error on top of it (0: wherever they gain).
     #[arg(long, default_value_t = crate::rig::fit::DEFAULT_TRANSLATION_TOLERANCE, value_parser = non_negative)]
     pub translation_tolerance: f64,
+    /// Auto mode: no joint translates while constant bone lengths leave at most this RMS error (%
+    /// of the bounding-box diagonal; 0: the tolerance alone decides). The default is half a pixel
+    /// of a 4K frame the character fills.
+    #[arg(long, default_value_t = crate::rig::fit::DEFAULT_TRANSLATION_FLOOR_PCT, value_parser = non_negative)]
+    pub translation_floor: f64,
     /// Auto mode: every bone keeps its length in every frame (no translating joints).
     #[arg(long)]
     pub constant_bone_lengths: bool,
@@ -100,6 +105,7 @@ impl FitArgs {
             seed: self.seed,
             method: if self.dual_quaternion { SkinningMethod::DualQuaternion } else { SkinningMethod::Linear },
             translation_tolerance: (!self.constant_bone_lengths).then_some(self.translation_tolerance),
+            translation_floor_pct: self.translation_floor,
             ..FitOptions::default()
         }
     }

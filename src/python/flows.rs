@@ -97,6 +97,7 @@ impl<'py> Options<'py> {
         if let Some(tolerance) = self.take("translation_tolerance")? {
             fit.translation_tolerance = Some(tolerance);
         }
+        fit.translation_floor_pct = self.take("translation_floor")?.unwrap_or(fit.translation_floor_pct);
         if self.flag("constant_bone_lengths")? {
             fit.translation_tolerance = None;
         }

@@ -18,6 +18,9 @@ use crate::rig::{point, Samples};
 
 /// See `FitOptions::translation_tolerance`.
 pub const DEFAULT_TRANSLATION_TOLERANCE: f64 = 0.05;
+/// See `FitOptions::translation_floor_pct`: half a pixel of a 4K frame (2160 rows) that the
+/// character fills top to bottom, its bounding-box diagonal some 1.2 of its height.
+pub const DEFAULT_TRANSLATION_FLOOR_PCT: f64 = 0.02;
 /// Whole fits `--target-error` may make to find the fewest bones that reach it.
 const TARGET_FITS: usize = 4;
 /// Rounds of choosing translating joints and solving with them free (`rig::translation`).
@@ -44,6 +47,10 @@ pub struct FitOptions {
     /// constant-length skeleton may leave before joints translate per frame (`rig::translation`);
     /// None keeps every bone length constant.
     pub translation_tolerance: Option<f64>,
+    /// Auto mode: while the constant-length fit's RMS error is within this percentage of the
+    /// diagonal, no joint translates whatever the tolerance says: a stretching joint would buy
+    /// an error nobody sees, at the price of a rig whose bone lengths an animator cannot trust.
+    pub translation_floor_pct: f64,
 }
 
 impl Default for FitOptions {
@@ -58,6 +65,7 @@ impl Default for FitOptions {
             smoothness: 1e-6,
             segmentation_frames: 48,
             translation_tolerance: Some(DEFAULT_TRANSLATION_TOLERANCE),
+            translation_floor_pct: DEFAULT_TRANSLATION_FLOOR_PCT,
         }
     }
 }
@@ -259,13 +267,26 @@ impl<'a> FitInputs<'a> {
             // round's joints are freed; then weights and motion alternate with the joints chosen.
             let bones = pivots.parents.len();
             let mut solve = pivots.clone();
-            let free_errors = phase("translation", || {
-                let (free, _) = PoseSolver::new(&samples.rest, &weights, &PivotSkeleton::free(bones)).solve_frames(&samples.frames, &motions);
-                translation::vertex_errors(samples, &weights, &free, bones)
-            });
+            let floor = options.translation_floor_pct / 100.0 * self.diagonal;
+            let samples_counted = (samples.vertex_count() * samples.frames.len()).max(1) as f64;
+            let mut constrained_errors = phase("translation", || translation::vertex_errors(samples, &weights, &motions, bones));
+            let below_floor = |errors: &[f64]| errors.iter().sum::<f64>() / samples_counted <= floor * floor;
+            let free_errors = if below_floor(&constrained_errors) {
+                Vec::new()
+            } else {
+                phase("translation", || {
+                    let (free, _) = PoseSolver::new(&samples.rest, &weights, &PivotSkeleton::free(bones)).solve_frames(&samples.frames, &motions);
+                    translation::vertex_errors(samples, &weights, &free, bones)
+                })
+            };
             let mut solved = motions.clone();
-            for _round in 0..TRANSLATION_ROUNDS {
-                let constrained_errors = phase("translation", || translation::vertex_errors(samples, &weights, &solved, bones));
+            for round in 0..TRANSLATION_ROUNDS {
+                if round > 0 {
+                    constrained_errors = phase("translation", || translation::vertex_errors(samples, &weights, &solved, bones));
+                }
+                if below_floor(&constrained_errors) {
+                    break;
+                }
                 let chosen = translation::joints_to_translate(&weights, &constrained_errors, &free_errors, &solve.parents, tolerance);
                 if chosen.is_empty() {
                     break;

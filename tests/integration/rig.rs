@@ -241,6 +241,28 @@ fn a_stretching_joint_translates_and_the_others_keep_their_length() {
 }
 
 #[test]
+fn no_joint_translates_while_constant_lengths_stay_under_the_floor() {
+    // The stretching chain: its constant-length error, measured on the exported rig, decides
+    // whether a floor just above it keeps every length constant and one just below it does not.
+    let segments = 5;
+    let (anim, _) = chain_rig_stretching(segments, 60, 8, 16, Some((3, 0.2)));
+    let frames = all_frames(&anim);
+    let options = FitOptions { bones: segments, ..Default::default() };
+    let constant = fit_rig(&anim, None, &FitOptions { translation_tolerance: None, ..options.clone() }, SkeletonSource::Auto).expect("fit");
+    let constant_error = compare(&anim, &reconstruct(&constant.rig, &anim, &frames), None).rmse_pct;
+    let above = fit_rig(&anim, None, &FitOptions { translation_floor_pct: 1.5 * constant_error, ..options.clone() }, SkeletonSource::Auto).expect("fit");
+    assert!(above.translating_joints.is_empty(), "floor {}% over an error of {constant_error}%: translating {:?}", 1.5 * constant_error, above.translating_joints);
+    let above_error = compare(&anim, &reconstruct(&above.rig, &anim, &frames), None).rmse_pct;
+    assert!((above_error - constant_error).abs() < 1e-9, "{above_error}% against the constant-length fit's {constant_error}%");
+    for floor in [0.5 * constant_error, 0.0] {
+        let below = fit_rig(&anim, None, &FitOptions { translation_floor_pct: floor, ..options.clone() }, SkeletonSource::Auto).expect("fit");
+        assert!(!below.translating_joints.is_empty(), "floor {floor}% under an error of {constant_error}%: no joint translates");
+        let below_error = compare(&anim, &reconstruct(&below.rig, &anim, &frames), None).rmse_pct;
+        assert!(below_error < 0.5 * constant_error, "floor {floor}%: {below_error}% against {constant_error}%");
+    }
+}
+
+#[test]
 fn held_out_frames_are_solved_with_the_rig_fixed() {
     let (anim, _) = chain_rig(5, 60, 6, 12);
     let train: Vec<usize> = (0..60).filter(|f| f % 5 != 0 || *f == 0).collect();
