@@ -6,6 +6,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, ColRef, Mat, Par};
 use nalgebra::{DMatrix, DVector, Matrix3x4, Matrix4, Vector4};
 use rayon::prelude::*;
+use smallvec::SmallVec;
 
 use crate::math::skinning::JointSkinning;
 use crate::model::{SkinWeights, SkinningMethod, Transform};
@@ -279,36 +280,91 @@ fn solve_augmented(system: &mut [f64], m: usize) -> Option<()> {
 pub fn simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Vec<(usize, f64)> {
     let all: Vec<usize> = (0..a.nrows()).collect();
     let Some(kkt) = ActiveKkt::new(a, b, &all) else { return simplex_least_squares_from(a, b, all, k) };
-    let mut solution: Vec<f64> = kkt.solution.iter().copied().collect();
-    let mut pins = Pins::default();
-    let mut remaining = all.clone();
+    let mut solution = kkt.solution.clone();
+    let mut pins = Pins::new(kkt.size());
+    let mut remaining: Indices = all.iter().copied().collect();
+    let mut column = Entries::new();
     while remaining.len() > 1 {
         let Some((at, &worst)) = remaining.iter().enumerate().min_by(|p, q| solution[*p.1].total_cmp(&solution[*q.1])) else { break };
         if !(solution[worst] < 0.0) && remaining.len() <= k {
             break;
         }
-        if pins.pin(kkt.inverse.column(worst).iter().copied().collect(), worst, &mut solution).is_none() {
+        kkt.column(worst, &mut column);
+        if pins.pin(&mut column, worst, &mut solution).is_none() {
             break;
         }
         remaining.remove(at);
     }
-    simplex_least_squares_from(a, b, remaining, k)
+    simplex_least_squares_from(a, b, remaining.to_vec(), k)
+}
+
+/// Numbers per candidate (or per row of a candidate set's KKT system): on the stack up to 16 (a
+/// fit with 4 influences weighs 12 candidates, whose KKT systems have 13 rows), on the heap
+/// beyond. A vertex's quadratic program solves hundreds of these small systems.
+type Entries = SmallVec<[f64; 16]>;
+/// A square matrix of such a system, row-major.
+type Square = SmallVec<[f64; 256]>;
+type Indices = SmallVec<[usize; 16]>;
+
+/// The inverse of the symmetric positive definite `n x n` matrix `m` (row-major), in place: the
+/// Cholesky factor L (m = L L^T), L^-1 by forward substitution, then m^-1 = L^-T L^-1, a third
+/// of the work of solving for every column of the identity. False (and `m` overwritten) when a
+/// pivot is not positive: `m` is not numerically positive definite.
+fn invert_positive_definite(m: &mut [f64], n: usize) -> bool {
+    for j in 0..n {
+        let row_j = j * n;
+        let pivot = m[row_j + j] - (0..j).map(|k| m[row_j + k] * m[row_j + k]).sum::<f64>();
+        if !(pivot > 0.0) {
+            return false;
+        }
+        let diagonal = pivot.sqrt();
+        m[row_j + j] = diagonal;
+        for i in j + 1..n {
+            let row_i = i * n;
+            let dot: f64 = (0..j).map(|k| m[row_i + k] * m[row_j + k]).sum();
+            m[row_i + j] = (m[row_i + j] - dot) / diagonal;
+        }
+    }
+    let mut l_inverse = Square::from_elem(0.0, n * n);
+    for j in 0..n {
+        l_inverse[j * n + j] = 1.0 / m[j * n + j];
+        for i in j + 1..n {
+            let dot: f64 = (j..i).map(|k| m[i * n + k] * l_inverse[k * n + j]).sum();
+            l_inverse[i * n + j] = -dot / m[i * n + i];
+        }
+    }
+    for i in 0..n {
+        for l in 0..=i {
+            let x: f64 = (i..n).map(|k| l_inverse[k * n + i] * l_inverse[k * n + l]).sum();
+            m[i * n + l] = x;
+            m[l * n + i] = x;
+        }
+    }
+    true
 }
 
 /// Weights of a sum-to-one KKT solution pinned at zero one by one: pinning entry d adds the
 /// constraint w_d = 0, a rank-one correction P - P e_d e_d^T P / P_dd of the system's inverse P,
 /// so a drop costs O(m) per earlier pin instead of a fresh solve.
-#[derive(Default)]
 struct Pins {
-    /// Per pin so far: the corrected column of the inverse it used, and its pivot.
-    corrections: Vec<(Vec<f64>, f64)>,
+    /// Rows of the system.
+    size: usize,
+    /// The corrected column of the inverse each pin so far used (`size` entries each, one after
+    /// another), and its pivot.
+    columns: Square,
+    pivots: Entries,
 }
 
 impl Pins {
-    /// Pins entry `drop` of `solution` at zero, given column `drop` of the unpinned inverse.
-    /// None on a vanishing pivot (the pins so far already fix that weight).
-    fn pin(&mut self, mut column: Vec<f64>, drop: usize, solution: &mut [f64]) -> Option<()> {
-        for (previous, pivot) in &self.corrections {
+    fn new(size: usize) -> Self {
+        Pins { size, columns: Square::new(), pivots: Entries::new() }
+    }
+
+    /// Pins entry `drop` of `solution` at zero, given `column`, column `drop` of the unpinned
+    /// inverse (corrected in place). None on a vanishing pivot (the pins so far already fix that
+    /// weight).
+    fn pin(&mut self, column: &mut [f64], drop: usize, solution: &mut [f64]) -> Option<()> {
+        for (previous, pivot) in self.columns.chunks_exact(self.size).zip(&self.pivots) {
             let factor = previous[drop] / pivot;
             column.iter_mut().zip(previous).for_each(|(x, p)| *x -= p * factor);
         }
@@ -317,8 +373,9 @@ impl Pins {
             return None;
         }
         let ratio = solution[drop] / pivot;
-        solution.iter_mut().zip(&column).for_each(|(z, q)| *z -= q * ratio);
-        self.corrections.push((column, pivot));
+        solution.iter_mut().zip(column.iter()).for_each(|(z, q)| *z -= q * ratio);
+        self.columns.extend_from_slice(column);
+        self.pivots.push(pivot);
         Some(())
     }
 }
@@ -421,9 +478,10 @@ struct ActiveKkt<'s> {
     a: &'s DMatrix<f64>,
     b: &'s DVector<f64>,
     support: &'s [usize],
-    inverse: DMatrix<f64>,
+    /// P, row-major.
+    inverse: Square,
     /// [w_S; lambda] = P [b_S; 1].
-    solution: DVector<f64>,
+    solution: Entries,
 }
 
 /// `ActiveKkt` bordered with one more candidate: the sum-to-one solution on S + incoming (signs
@@ -432,69 +490,102 @@ struct Bordered<'k, 's> {
     kkt: &'k ActiveKkt<'s>,
     incoming: usize,
     /// P u, u = [A_S,incoming; 1] the new column; s = a_ii - u^T P u its Schur complement.
-    pu: Vec<f64>,
+    pu: Entries,
     schur: f64,
     /// [w_S; lambda; w_incoming].
-    solution: Vec<f64>,
+    solution: Entries,
     /// -lambda - b^T w: the objective w^T a w - 2 b^T w of a sum-to-one KKT solution.
     value: f64,
+}
+
+/// The product of the row-major `m x m` matrix `p` with `x`.
+fn product(p: &[f64], x: &[f64]) -> Entries {
+    p.chunks_exact(x.len()).map(|row| row.iter().zip(x).map(|(r, y)| r * y).sum()).collect()
 }
 
 impl<'s> ActiveKkt<'s> {
     fn new(a: &'s DMatrix<f64>, b: &'s DVector<f64>, support: &'s [usize]) -> Option<Self> {
         let m = support.len() + 1;
-        let inverse = Self::kkt_inverse(a, support).or_else(|| DMatrix::from_fn(m, m, |i, l| kkt_entry(a, support, i, l)).try_inverse())?;
-        let solution = &inverse * DVector::from_fn(m, |i, _| kkt_rhs(b, support, i));
+        let inverse = Self::kkt_inverse(a, support).or_else(|| {
+            let general = DMatrix::from_fn(m, m, |i, l| kkt_entry(a, support, i, l)).try_inverse()?;
+            Some((0..m * m).map(|x| general[(x / m, x % m)]).collect())
+        })?;
+        let rhs: Entries = (0..m).map(|i| kkt_rhs(b, support, i)).collect();
+        let solution = product(&inverse, &rhs);
         Some(ActiveKkt { a, b, support, inverse, solution })
+    }
+
+    /// Rows (and columns) of the KKT system: the support's bones and the multiplier.
+    fn size(&self) -> usize {
+        self.support.len() + 1
+    }
+
+    /// Column `i` of P into `out`.
+    fn column(&self, i: usize, out: &mut Entries) {
+        let m = self.size();
+        out.clear();
+        out.extend((0..m).map(|r| self.inverse[r * m + i]));
     }
 
     /// The KKT inverse from the Cholesky factor of A_SS (positive definite with the solve's ridge,
     /// half the work of a general inverse): with g = A^-1 1 and s = 1^T g, it is
     /// [[A^-1 - g g^T / s, g / s], [g^T / s, -1 / s]]. None when A_SS is not numerically positive
     /// definite (the caller inverts the KKT matrix itself then).
-    fn kkt_inverse(a: &DMatrix<f64>, support: &[usize]) -> Option<DMatrix<f64>> {
+    fn kkt_inverse(a: &DMatrix<f64>, support: &[usize]) -> Option<Square> {
         let n = support.len();
-        let a_inverse = DMatrix::from_fn(n, n, |i, l| a[(support[i], support[l])]).cholesky()?.inverse();
-        let g: Vec<f64> = (0..n).map(|i| a_inverse.row(i).sum()).collect();
+        let mut a_inverse: Square = (0..n * n).map(|x| a[(support[x / n], support[x % n])]).collect();
+        if !invert_positive_definite(&mut a_inverse, n) {
+            return None;
+        }
+        let g: Entries = a_inverse.chunks_exact(n.max(1)).take(n).map(|row| row.iter().sum()).collect();
         let s: f64 = g.iter().sum();
         if !(s.abs() > 0.0) || !s.is_finite() {
             return None;
         }
-        Some(DMatrix::from_fn(n + 1, n + 1, |i, l| match (i < n, l < n) {
-            (true, true) => a_inverse[(i, l)] - g[i] * g[l] / s,
-            (true, false) => g[i] / s,
-            (false, true) => g[l] / s,
-            (false, false) => -1.0 / s,
-        }))
+        let m = n + 1;
+        Some(
+            (0..m * m)
+                .map(|x| match (x / m, x % m) {
+                    (i, l) if i < n && l < n => a_inverse[i * n + l] - g[i] * g[l] / s,
+                    (i, _) if i < n => g[i] / s,
+                    (_, l) if l < n => g[l] / s,
+                    _ => -1.0 / s,
+                })
+                .collect(),
+        )
     }
 
     /// The problem on S + `incoming` by block elimination of the new row and column; None where
     /// the candidate adds (numerically) nothing to S, i.e. its Schur complement vanishes.
     fn border(&self, incoming: usize, scale: f64) -> Option<Bordered<'_, 's>> {
         let (a, b, n) = (self.a, self.b, self.support.len());
-        let u = DVector::from_fn(n + 1, |i, _| if i < n { a[(self.support[i], incoming)] } else { 1.0 });
-        let pu = &self.inverse * &u;
-        let schur = a[(incoming, incoming)] - u.dot(&pu);
+        let u: Entries = (0..=n).map(|i| if i < n { a[(self.support[i], incoming)] } else { 1.0 }).collect();
+        let pu = product(&self.inverse, &u);
+        let schur = a[(incoming, incoming)] - u.iter().zip(&pu).map(|(x, y)| x * y).sum::<f64>();
         if !(schur.abs() > 1e-13 * scale) {
             return None;
         }
-        let t = (b[incoming] - u.dot(&self.solution)) / schur;
-        let mut solution: Vec<f64> = self.solution.iter().zip(pu.iter()).map(|(z, q)| z - q * t).collect();
+        let t = (b[incoming] - u.iter().zip(&self.solution).map(|(x, z)| x * z).sum::<f64>()) / schur;
+        let mut solution: Entries = self.solution.iter().zip(&pu).map(|(z, q)| z - q * t).collect();
         solution.push(t);
         let on_support: f64 = self.support.iter().zip(&solution).map(|(&p, w)| b[p] * w).sum();
         let value = -solution[n] - on_support - b[incoming] * t;
-        Some(Bordered { kkt: self, incoming, pu: pu.iter().copied().collect(), schur, solution, value }).filter(|x| x.value.is_finite())
+        Some(Bordered { kkt: self, incoming, pu, schur, solution, value }).filter(|x| x.value.is_finite())
     }
 }
 
 impl Bordered<'_, '_> {
-    /// Column `i` of the bordered inverse (i < n a bone of S, n + 1 the incoming one).
-    fn column(&self, i: usize) -> Vec<f64> {
-        let n = self.kkt.support.len();
-        if i == n + 1 {
-            return self.pu.iter().map(|q| -q / self.schur).chain([1.0 / self.schur]).collect();
+    /// Column `i` of the bordered inverse (i < n a bone of S, n + 1 the incoming one) into `out`.
+    fn column(&self, i: usize, out: &mut Entries) {
+        let m = self.kkt.size();
+        out.clear();
+        if i == m {
+            out.extend(self.pu.iter().map(|q| -q / self.schur));
+            out.push(1.0 / self.schur);
+            return;
         }
-        (0..=n).map(|r| self.kkt.inverse[(r, i)] + self.pu[r] * self.pu[i] / self.schur).chain([-self.pu[i] / self.schur]).collect()
+        out.extend((0..m).map(|r| self.kkt.inverse[r * m + i] + self.pu[r] * self.pu[i] / self.schur));
+        out.push(-self.pu[i] / self.schur);
     }
 
     /// The swap of the bone at `out` of S for the incoming one, as `simplex_least_squares_from`
@@ -507,11 +598,13 @@ impl Bordered<'_, '_> {
         let bone = |i: usize| if i == n + 1 { self.incoming } else { self.kkt.support[i] };
         let b = self.kkt.b;
         let mut solution = self.solution.clone();
-        let mut pins = Pins::default();
-        let mut remaining: Vec<usize> = (0..n).filter(|&i| i != out).chain([n + 1]).collect();
+        let mut pins = Pins::new(n + 2);
+        let mut remaining: Indices = (0..n).filter(|&i| i != out).chain([n + 1]).collect();
+        let mut column = Entries::new();
         let mut drop = out;
         loop {
-            if pins.pin(self.column(drop), drop, &mut solution).is_none() {
+            self.column(drop, &mut column);
+            if pins.pin(&mut column, drop, &mut solution).is_none() {
                 return Swap::VanishingPivot;
             }
             let value = -solution[n] - remaining.iter().map(|&i| b[bone(i)] * solution[i]).sum::<f64>();
@@ -529,7 +622,7 @@ impl Bordered<'_, '_> {
                 let pairs: Vec<(usize, f64)> = remaining.iter().map(|&i| (bone(i), solution[i])).collect();
                 return if value.is_finite() && pairs.iter().all(|p| p.1.is_finite()) { Swap::Solved(pairs, value) } else { Swap::VanishingPivot };
             }
-            remaining.retain(|&i| i != most_negative);
+            remaining.retain(|i| *i != most_negative);
             drop = most_negative;
         }
     }
