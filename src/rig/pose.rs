@@ -294,45 +294,9 @@ impl PoseSolver {
         let rotations = 9 * self.bones;
         let mut s = start.rows(0, rotations).into_owned();
         let (mut energy, mut qs) = self.energy(&s, &b, constant);
-        let nt = 3 * self.bones;
         let mut lambda = 1e-4;
-        let skew = |c: usize| {
-            let mut e = Vector3::zeros();
-            e[c] = 1.0;
-            e.cross_matrix()
-        };
         for _ in 0..self.max_iterations {
-            // J = ds/dtheta is block diagonal: a 9 x 3 block per rotation (d vec(S) / d omega).
-            // Products with it are done blockwise.
-            let blocks: Vec<nalgebra::SMatrix<f64, 9, 3>> = (0..self.bones)
-                .map(|j| {
-                    let rotation = Self::rotation(&s, j);
-                    let mut d = nalgebra::SMatrix::<f64, 9, 3>::zeros();
-                    for c in 0..3 {
-                        let dc = skew(c) * rotation;
-                        for a in 0..3 {
-                            for bb in 0..3 {
-                                d[(3 * a + bb, c)] = dc[(a, bb)];
-                            }
-                        }
-                    }
-                    d
-                })
-                .collect();
-            // The Gauss-Newton matrix J^T Q~ J block by block: 3 x 3 blocks J_j^T Q~_jk J_k from
-            // fixed-size 9 x 9 blocks of Q~, the upper triangle mirrored.
-            let residual = &qs - &b;
-            let mut hess = DMatrix::<f64>::zeros(nt, nt);
-            let mut grad = DVector::<f64>::zeros(nt);
-            for j in 0..self.bones {
-                let bt = blocks[j].transpose();
-                for k in j..self.bones {
-                    let block = bt * self.rotation_q.fixed_view::<9, 9>(9 * j, 9 * k) * blocks[k];
-                    hess.fixed_view_mut::<3, 3>(3 * j, 3 * k).copy_from(&block);
-                    hess.fixed_view_mut::<3, 3>(3 * k, 3 * j).copy_from(&block.transpose());
-                }
-                grad.fixed_rows_mut::<3>(3 * j).copy_from(&(bt * residual.fixed_rows::<9>(9 * j)));
-            }
+            let (hess, grad) = self.gauss_newton(&s, &(&qs - &b));
             let accepted = levenberg_marquardt_step(&hess, &grad, &mut lambda, energy, |step| {
                 let trial = self.rotation_step(&s, step, &[]);
                 let (e, q_trial) = self.energy(&trial, &b, constant);
@@ -350,6 +314,35 @@ impl PoseSolver {
         let q = &self.root_inverse * &b_q - &self.root_coupling * &s;
         r.rows_mut(rotations, self.params - rotations).copy_from(&q);
         (self.affine_from(&r), energy)
+    }
+
+    /// The Gauss-Newton matrix J^T Q~ J and gradient J^T (Q~ s - b~) of the rotation increments at
+    /// rotations `s`, given `residual` = Q~ s - b~. J = ds/dtheta is block diagonal: bone j's
+    /// column c is vec(E_c S_j), E_c = skew(e_c) (left-multiplied increments).
+    ///
+    /// L treats the three rows of every skinning matrix alike, so Q~ = I_3 (x) Q1 over the rows:
+    /// entry (9j + 3a + b, 9k + 3a' + b') is delta_aa' Q1_jk[b][b'], Q1_jk the 3 x 3 block of row 0.
+    /// Then J_j^T Q~_jk J_k = tr(M) I - M^T with M = S_j Q1_jk S_k^T (from E_d^T E_c = delta_cd I -
+    /// e_c e_d^T): two 3 x 3 products per pair of bones instead of a 3 x 9 x 9 x 3 chain.
+    fn gauss_newton(&self, s: &DVector<f64>, residual: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+        let (bones, nt) = (self.bones, 3 * self.bones);
+        let rotations: Vec<Matrix3<f64>> = (0..bones).map(|j| Self::rotation(s, j)).collect();
+        let mut hess = DMatrix::<f64>::zeros(nt, nt);
+        let mut grad = DVector::<f64>::zeros(nt);
+        for j in 0..bones {
+            for k in j..bones {
+                let m = rotations[j] * self.rotation_q.fixed_view::<3, 3>(9 * j, 9 * k) * rotations[k].transpose();
+                let block = Matrix3::from_diagonal_element(m.trace()) - m.transpose();
+                hess.fixed_view_mut::<3, 3>(3 * j, 3 * k).copy_from(&block);
+                hess.fixed_view_mut::<3, 3>(3 * k, 3 * j).copy_from(&block.transpose());
+            }
+            // g_c = <E_c S_j, R_j>, R_j bone j's 3 x 3 block of the residual: with N = R_j S_j^T
+            // that is the axial vector of N^T - N.
+            let r = Matrix3::from_fn(|a, bb| residual[9 * j + 3 * a + bb]);
+            let n = r * rotations[j].transpose();
+            grad.fixed_rows_mut::<3>(3 * j).copy_from(&Vector3::new(n[(2, 1)] - n[(1, 2)], n[(0, 2)] - n[(2, 0)], n[(1, 0)] - n[(0, 1)]));
+        }
+        (hess, grad)
     }
 
     /// `solve_frame` on every frame in parallel; `init` holds `bone_count` matrices per frame.
@@ -546,6 +539,45 @@ mod tests {
         for (j, (a, b)) in solved.iter().zip(&truth).enumerate() {
             assert!((a - b).norm() < 1e-5, "bone {j}: solved {a} against {b}");
         }
+    }
+
+    /// The 3 x 3 form of the Gauss-Newton matrix against J^T Q~ J built in full, J the 9 x 3 blocks
+    /// vec(skew(e_c) S_j), on a chain with a translating joint and blended weights.
+    #[test]
+    fn the_gauss_newton_blocks_are_j_transpose_q_j() {
+        let pivots = vec![Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0), Vector3::new(0.0, 2.0, 0.0), Vector3::new(0.5, 2.0, 0.0)];
+        let skeleton = PivotSkeleton::new(vec![None, Some(0), None, Some(2)], pivots);
+        let rest: Vec<Vector3<f64>> = (0..80).map(|i| Vector3::new((i as f64 * 0.7).sin() * 0.3, i as f64 * 0.03, (i as f64 * 1.3).cos() * 0.3)).collect();
+        let per_vertex: Vec<Vec<(u32, f32)>> = (0..rest.len()).map(|v| vec![((v % 4) as u32, 0.7), (((v / 4) % 4) as u32, 0.3)]).collect();
+        let solver = PoseSolver::new(&rest, &pack(&per_vertex, 2), &skeleton);
+        let bones = 4;
+        let mut s = DVector::zeros(9 * bones);
+        for j in 0..bones {
+            let r = Rotation3::from_euler_angles(0.3 * j as f64 - 0.4, 0.2 + 0.1 * j as f64, -0.5 * j as f64).into_inner();
+            for a in 0..3 {
+                for bb in 0..3 {
+                    s[9 * j + 3 * a + bb] = r[(a, bb)];
+                }
+            }
+        }
+        let residual = DVector::from_fn(9 * bones, |i, _| ((i * 7 % 11) as f64 - 5.0) * 0.1);
+        let mut jacobian = DMatrix::<f64>::zeros(9 * bones, 3 * bones);
+        for j in 0..bones {
+            for c in 0..3 {
+                let d = Vector3::ith(c, 1.0).cross_matrix() * PoseSolver::rotation(&s, j);
+                for a in 0..3 {
+                    for bb in 0..3 {
+                        jacobian[(9 * j + 3 * a + bb, 3 * j + c)] = d[(a, bb)];
+                    }
+                }
+            }
+        }
+        let (hess, grad) = solver.gauss_newton(&s, &residual);
+        let want_hess = jacobian.transpose() * &solver.rotation_q * &jacobian;
+        let want_grad = jacobian.transpose() * &residual;
+        let scale = want_hess.norm();
+        assert!((hess - &want_hess).norm() < 1e-12 * scale, "Gauss-Newton matrix off by {}", (solver.gauss_newton(&s, &residual).0 - &want_hess).norm());
+        assert!((grad - &want_grad).norm() < 1e-12 * want_grad.norm(), "gradient off");
     }
 
     /// A root no vertex is weighted to keeps the position it starts from rather than jumping to
