@@ -590,9 +590,10 @@ fn alternate(
     let mut motions = motions.to_vec();
     let mut previous = initial.clone();
     let mut best: Option<(f64, SkinWeights, Vec<Matrix3x4<f64>>)> = None;
+    let rings = weights::VertexRings::new(neighbours, 2);
     for _ in 0..iterations.max(1) {
         let own = weights::bones_of(&previous);
-        let candidates = weights::candidate_bones(&own, neighbours, tree, 2);
+        let candidates = weights::candidate_bones(&own, &rings, tree);
         let w = phase("weights", || weights::solve_weights(samples, &motions, bones, &candidates, neighbours, Some(&previous), weight_options));
         let (m, energy) = phase("pose", || PoseSolver::new(&samples.rest, &w, pivots).solve_frames(&samples.frames, &motions));
         let better = best.as_ref().is_none_or(|b| energy < b.0 * (1.0 - 1e-6));

@@ -33,14 +33,52 @@ impl Default for WeightOptions {
     }
 }
 
-/// Candidate bones of each vertex: its own bone(s), the bones of vertices up to `rings` edges away,
-/// and the tree neighbours (parent, children) of its own bone.
-pub fn candidate_bones(
-    own: &[Vec<u32>],
-    neighbours: &[Vec<u32>],
-    parents: &[Option<usize>],
-    rings: usize,
-) -> Vec<Vec<u32>> {
+/// Each vertex's mesh neighbourhood up to a number of edges away (itself excluded), sorted, in one
+/// flat list: the candidate bones of every alternation gather from the same neighbourhoods, so
+/// they are found once per fit rather than ring by ring per vertex each time.
+pub struct VertexRings {
+    offsets: Vec<usize>,
+    vertices: Vec<u32>,
+}
+
+impl VertexRings {
+    /// The vertices up to `rings` edges from each vertex of `neighbours` (mesh edges).
+    pub fn new(neighbours: &[Vec<u32>], rings: usize) -> Self {
+        let per_vertex: Vec<Vec<u32>> = (0..neighbours.len())
+            .into_par_iter()
+            .map(|v| {
+                let mut reached: Vec<u32> = Vec::new();
+                let mut frontier = vec![v as u32];
+                for _ in 0..rings {
+                    let mut next: Vec<u32> = frontier.iter().flat_map(|&u| neighbours[u as usize].iter().copied()).collect();
+                    next.sort_unstable();
+                    next.dedup();
+                    reached.extend_from_slice(&next);
+                    frontier = next;
+                }
+                reached.sort_unstable();
+                reached.dedup();
+                reached.retain(|&u| u != v as u32);
+                reached
+            })
+            .collect();
+        let mut offsets = Vec::with_capacity(per_vertex.len() + 1);
+        offsets.push(0);
+        for ring in &per_vertex {
+            offsets.push(offsets[offsets.len() - 1] + ring.len());
+        }
+        VertexRings { offsets, vertices: per_vertex.concat() }
+    }
+
+    /// Vertex `v`'s neighbourhood.
+    pub fn of(&self, v: usize) -> &[u32] {
+        &self.vertices[self.offsets[v]..self.offsets[v + 1]]
+    }
+}
+
+/// Candidate bones of each vertex: its own bone(s), the bones of the vertices in its `rings`
+/// neighbourhood, and the tree neighbours (parent, children) of its own bone.
+pub fn candidate_bones(own: &[Vec<u32>], rings: &VertexRings, parents: &[Option<usize>]) -> Vec<Vec<u32>> {
     let mut children = vec![Vec::new(); parents.len()];
     for (j, p) in parents.iter().enumerate() {
         if let Some(p) = p {
@@ -55,16 +93,7 @@ pub fn candidate_bones(
             let mut set: Vec<u32> = Vec::with_capacity(16);
             let mut add = |bones: &[u32]| bones.iter().for_each(|b| if !set.contains(b) { set.push(*b) });
             add(&own[v]);
-            // Ring by ring, each ring's vertices deduplicated; a vertex seen in an earlier ring
-            // only adds its bones again (no list of visited vertices to search).
-            let mut frontier = vec![v as u32];
-            for _ in 0..rings {
-                let mut next: Vec<u32> = frontier.iter().flat_map(|&u| neighbours[u as usize].iter().copied()).collect();
-                next.sort_unstable();
-                next.dedup();
-                next.iter().for_each(|&n| add(&own[n as usize]));
-                frontier = next;
-            }
+            rings.of(v).iter().for_each(|&n| add(&own[n as usize]));
             for &b in &own[v] {
                 if let Some(p) = parents.get(b as usize).copied().flatten() {
                     add(&[p as u32]);
@@ -780,6 +809,25 @@ mod tests {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         }
+    }
+
+    #[test]
+    fn candidates_gather_the_bones_of_the_two_ring_and_the_tree_neighbours() {
+        // A path of six vertices 0 - 1 - 2 - 3 - 4 - 5, vertex v on bone v; bones 0 -> 1 -> ... -> 5.
+        let neighbours: Vec<Vec<u32>> = (0..6u32).map(|v| [v.checked_sub(1), (v < 5).then_some(v + 1)].into_iter().flatten().collect()).collect();
+        let rings = VertexRings::new(&neighbours, 2);
+        assert_eq!(rings.of(2), &[0, 1, 3, 4]);
+        assert_eq!(rings.of(0), &[1, 2]);
+        let own: Vec<Vec<u32>> = (0..6u32).map(|v| vec![v]).collect();
+        let parents: Vec<Option<usize>> = (0..6).map(|j: usize| j.checked_sub(1)).collect();
+        let candidates = candidate_bones(&own, &rings, &parents);
+        assert_eq!(candidates[2], vec![0, 1, 2, 3, 4]);
+        // Vertex 0's ring reaches bones 1 and 2; its bone's child (1) adds nothing new.
+        assert_eq!(candidates[0], vec![0, 1, 2]);
+        // A far tree neighbour joins: vertex 5 on bone 0 has bone 0's child 1 beyond its ring.
+        let mut own = own;
+        own[5] = vec![0];
+        assert_eq!(candidate_bones(&own, &rings, &parents)[5], vec![0, 1, 3, 4]);
     }
 
     #[test]
