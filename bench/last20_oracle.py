@@ -25,11 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-
-def read_pc2(path: Path) -> np.ndarray:
-    data = path.read_bytes()
-    points, samples = np.frombuffer(data[16:20], "<i4")[0], np.frombuffer(data[28:32], "<i4")[0]
-    return np.frombuffer(data[32:], "<f4").reshape(samples, points, 3).astype(np.float64)
+import skelcache  # the project's reader
+from recombination import local_rotations
 
 
 def gp(train_x: np.ndarray, train_y: np.ndarray, test_x: np.ndarray) -> np.ndarray:
@@ -54,7 +51,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("synth", type=Path, help="a `skelcache synth --motion` folder")
     args = parser.parse_args()
-    cache, skinned = read_pc2(args.synth / "character.pc2"), read_pc2(args.synth / "skinning.pc2")
+    cache, skinned = (np.asarray(skelcache.read(args.synth / name)["positions"], dtype=np.float64) for name in ("character.pc2", "skinning.pc2"))
     truth = json.loads((args.synth / "truth.json").read_text())
     regions = json.loads((args.synth / "regions.json").read_text())
     frames, vertices, _ = cache.shape
@@ -68,8 +65,7 @@ def main() -> int:
     skinning = world @ np.linalg.inv(bind)[None]
     blended = np.einsum("vk,fvkab->fvab", weights, skinning[:, indices])[..., :3, :3]
     residual = np.linalg.solve(blended, (cache - skinned)[..., None])[..., 0]
-    relative = [world[:, i] if joint["parent"] is None else np.linalg.inv(world[:, joint["parent"]]) @ world[:, i] for i, joint in enumerate(joints)]
-    local = np.stack([Rotation.from_matrix(m[:, :3, :3]).as_rotvec() for m in relative], 1)
+    local = np.stack([Rotation.from_matrix(r).as_rotvec() for r in local_rotations(truth).transpose(1, 0, 2, 3)], 1)
     up = world[:, names.index("pelvis"), 1, :3]
     legs = [names.index(n) for n in ("l_hip", "l_knee", "r_hip", "r_knee")]
     velocity = np.gradient(local, axis=0)

@@ -199,13 +199,13 @@ pub fn evaluate(options: &EvaluateOptions) -> Result<Evaluation> {
     let bar = crate::progress::bar(3, "evaluate");
     let start = Instant::now();
     bar.set_message("fit");
-    let (fit, phases) = timed(|| -> Result<_> {
+    let (fitted, phases) = timed(|| -> Result<_> {
         let fit = fit_rig(&anim, Some(&train), &options.convert.fit, source)?;
         bar.inc(1);
         let test_world = if test.is_empty() { Vec::new() } else { phase("test pose", || solve_motion(&fit.rig, &anim, &test))? };
         Ok((fit, test_world))
     });
-    let (fit, test_world) = fit?;
+    let (fit, test_world) = fitted?;
     // What the rig costs ends here: skinning every frame and comparing is the measurement, which
     // a peer's time (Dem Bones' solve) does not include either.
     let seconds = start.elapsed().as_secs_f64();

@@ -244,9 +244,8 @@ impl<'a> FitInputs<'a> {
 
     /// RMS skinning error of a fit over the fitted frames, scene units.
     fn fit_rms(&self, found: &Found) -> f64 {
-        let bones = found.skeleton.joint_count();
-        let sum: f64 = translation::vertex_errors(&self.samples, &found.weights, &found.motions, bones).iter().sum();
-        (sum / (self.samples.vertex_count() * self.samples.frames.len()).max(1) as f64).sqrt()
+        let errors = translation::vertex_errors(&self.samples, &found.weights, &found.motions, found.skeleton.joint_count());
+        translation::rms(&errors, self.samples.frames.len())
     }
 
     /// A fit of `bones` bones (fewer where the segmentation reaches `target_rms` first), and the
@@ -267,11 +266,11 @@ impl<'a> FitInputs<'a> {
             // round's joints are freed; then weights and motion alternate with the joints chosen.
             let bones = pivots.parents.len();
             let mut solve = pivots.clone();
-            let floor = options.translation_floor_pct / 100.0 * self.diagonal;
-            let samples_counted = (samples.vertex_count() * samples.frames.len()).max(1) as f64;
-            let mut constrained_errors = phase("translation", || translation::vertex_errors(samples, &weights, &motions, bones));
-            let below_floor = |errors: &[f64]| errors.iter().sum::<f64>() / samples_counted <= floor * floor;
-            let free_errors = if below_floor(&constrained_errors) {
+            let (floor, frames) = (options.translation_floor_pct / 100.0 * self.diagonal, samples.frames.len());
+            let constrained = |motions: &[Matrix3x4<f64>]| phase("translation", || translation::vertex_errors(samples, &weights, motions, bones));
+            let mut constrained_errors = constrained(&motions);
+            // Free bones' errors are only needed where the lengths do not already suffice.
+            let free_errors = if translation::lengths_suffice(&constrained_errors, frames, floor) {
                 Vec::new()
             } else {
                 phase("translation", || {
@@ -282,9 +281,9 @@ impl<'a> FitInputs<'a> {
             let mut solved = motions.clone();
             for round in 0..TRANSLATION_ROUNDS {
                 if round > 0 {
-                    constrained_errors = phase("translation", || translation::vertex_errors(samples, &weights, &solved, bones));
+                    constrained_errors = constrained(&solved);
                 }
-                if below_floor(&constrained_errors) {
+                if translation::lengths_suffice(&constrained_errors, frames, floor) {
                     break;
                 }
                 let chosen = translation::joints_to_translate(&weights, &constrained_errors, &free_errors, &solve.parents, tolerance);

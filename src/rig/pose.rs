@@ -576,7 +576,8 @@ mod tests {
         let want_hess = jacobian.transpose() * &solver.rotation_q * &jacobian;
         let want_grad = jacobian.transpose() * &residual;
         let scale = want_hess.norm();
-        assert!((hess - &want_hess).norm() < 1e-12 * scale, "Gauss-Newton matrix off by {}", (solver.gauss_newton(&s, &residual).0 - &want_hess).norm());
+        let off = (hess - &want_hess).norm();
+        assert!(off < 1e-12 * scale, "Gauss-Newton matrix off by {off} (norm {scale})");
         assert!((grad - &want_grad).norm() < 1e-12 * want_grad.norm(), "gradient off");
     }
 

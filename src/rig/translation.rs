@@ -11,7 +11,9 @@
 //! whose share is small stay at constant length however the total stands. Freeing one joint also
 //! takes the excess its neighbours shared with it through their weights, so a round frees only the
 //! leading joints (those within half of the largest share) and the fit decides again after solving
-//! with them free (`rig::fit`).
+//! with them free (`rig::fit`). And while the constrained fit's RMS error is within a floor
+//! (`lengths_suffice`; `--translation-floor`, half a pixel of a 4K frame the character fills), no
+//! joint translates whatever the excess: a stretching joint would buy an error nobody sees.
 
 use nalgebra::Matrix3x4;
 use rayon::prelude::*;
@@ -49,6 +51,18 @@ pub fn vertex_errors(samples: &Samples, weights: &SkinWeights, motions: &[Matrix
                 .sum()
         })
         .collect()
+}
+
+/// RMS error of per-vertex squared-error sums over `frames` frames (`vertex_errors`' output).
+pub fn rms(errors: &[f64], frames: usize) -> f64 {
+    (errors.iter().sum::<f64>() / (errors.len() * frames).max(1) as f64).sqrt()
+}
+
+/// Whether constant bone lengths are good enough whatever free bones would gain: the constrained
+/// fit's RMS error (`constrained`, `vertex_errors` over `frames` frames) is within `floor` (scene
+/// units).
+pub fn lengths_suffice(constrained: &[f64], frames: usize, floor: f64) -> bool {
+    rms(constrained, frames) <= floor
 }
 
 /// The joints that should translate so that the constrained fit's error is within `tolerance`

@@ -9,7 +9,7 @@ use skelcache::math::skinning::skin;
 use skelcache::model::{MeshAnimation, Rig, SkinningMethod, Topology};
 use skelcache::rig::rigid::fit_rigid;
 use skelcache::rig::weights::dominant_bone;
-use skelcache::rig::{fit_rig, solve_motion, FitOptions, SkeletonSource};
+use skelcache::rig::{fit_rig, solve_motion, FitOptions, RigFit, SkeletonSource};
 
 /// The rig's reconstruction: frame `frames[i]` of the result is the rig skinned with motion `i`
 /// (other frames copied from `anim`, and not compared).
@@ -216,17 +216,24 @@ fn separate_pieces_and_still_vertices_each_follow_a_bone() {
     assert_fit_invariants(&fit, 4);
 }
 
-#[test]
-fn a_stretching_joint_translates_and_the_others_keep_their_length() {
+/// A five-segment tube whose joint 3 slides 0.2 along its bone, the options fitting its five
+/// bones, and their fit with every bone length constant.
+fn stretching_chain() -> (MeshAnimation, Rig, FitOptions, RigFit) {
     let segments = 5;
     let (anim, truth) = chain_rig_stretching(segments, 60, 8, 16, Some((3, 0.2)));
-    let frames = all_frames(&anim);
     let options = FitOptions { bones: segments, ..Default::default() };
-    let fit = fit_rig(&anim, None, &options, SkeletonSource::Auto).expect("fit");
-    let constant = fit_rig(&anim, None, &FitOptions { translation_tolerance: None, ..options }, SkeletonSource::Auto).expect("fit");
+    let constant = fit_rig(&anim, None, &FitOptions { translation_tolerance: None, ..options.clone() }, SkeletonSource::Auto).expect("fit");
     assert!(constant.translating_joints.is_empty());
-    assert_fit_invariants(&fit, 4);
     assert_rig_invariants(&constant.rig, 4);
+    (anim, truth, options, constant)
+}
+
+#[test]
+fn a_stretching_joint_translates_and_the_others_keep_their_length() {
+    let (anim, truth, options, constant) = stretching_chain();
+    let frames = all_frames(&anim);
+    let fit = fit_rig(&anim, None, &options, SkeletonSource::Auto).expect("fit");
+    assert_fit_invariants(&fit, 4);
     let with = compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None);
     let without = compare(&anim, &reconstruct(&constant.rig, &anim, &frames), None);
     assert!(with.rmse_pct < 0.5 * without.rmse_pct, "translating {:?}: {with:?} against constant lengths {without:?}", fit.translating_joints);
@@ -244,11 +251,8 @@ fn a_stretching_joint_translates_and_the_others_keep_their_length() {
 fn no_joint_translates_while_constant_lengths_stay_under_the_floor() {
     // The stretching chain: its constant-length error, measured on the exported rig, decides
     // whether a floor just above it keeps every length constant and one just below it does not.
-    let segments = 5;
-    let (anim, _) = chain_rig_stretching(segments, 60, 8, 16, Some((3, 0.2)));
+    let (anim, _, options, constant) = stretching_chain();
     let frames = all_frames(&anim);
-    let options = FitOptions { bones: segments, ..Default::default() };
-    let constant = fit_rig(&anim, None, &FitOptions { translation_tolerance: None, ..options.clone() }, SkeletonSource::Auto).expect("fit");
     let constant_error = compare(&anim, &reconstruct(&constant.rig, &anim, &frames), None).rmse_pct;
     let above = fit_rig(&anim, None, &FitOptions { translation_floor_pct: 1.5 * constant_error, ..options.clone() }, SkeletonSource::Auto).expect("fit");
     assert!(above.translating_joints.is_empty(), "floor {}% over an error of {constant_error}%: translating {:?}", 1.5 * constant_error, above.translating_joints);
