@@ -13,7 +13,8 @@ side runs --repeat times (default 3) and its fastest time counts.
 
 Inputs are paths, optionally `cache.pc2:topology.obj`. Without arguments the built-in characters are
 written first (`skelcache synth`: the procedural one, the one driven by the shared motion capture, the
-quadruped) and the shared glTF characters follow (Fox, CesiumMan, RobotExpressive, BrainStem).
+quadruped), then the elastic body with no skeleton in it (`bench/elastic_body.py`), and the shared
+glTF characters follow (Fox, CesiumMan, RobotExpressive, BrainStem).
 Ours runs twice per input: the default (joints translate where constant lengths cost accuracy) and
 `--constant-bone-lengths`, whose error is shown beside it; the time ratio is the default's.
 """
@@ -32,6 +33,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+import elastic_body
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -173,6 +176,9 @@ def main() -> int:
             subprocess.run([binary, "--quiet", "synth", "--out", str(synth), *flags], check=True)
             regions = synth / "regions.json"
             inputs.append((name, synth / "character.pc2", synth / "character.obj", regions if regions.exists() else None))
+        # No skeleton in it: the held-out captures' elastic body is of this kind (bench/elastic_body.py).
+        obj, pc2 = elastic_body.write(Path(temp.name) / "elastic", *elastic_body.elastic_body())
+        inputs.append(("elastic", pc2, obj, None))
         data = shared_data() / "gltf"
         inputs.append(("Fox", data / "Fox.glb", None, None))
         inputs.append(("CesiumMan", data / "CesiumMan.gltf", None, None))

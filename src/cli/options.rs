@@ -17,7 +17,7 @@ pub struct FitArgs {
     #[arg(long, default_value_t = FitOptions::default().bones)]
     pub bones: usize,
     /// The fewest bones (at most --bones) whose fit's RMS error is within this percentage of the
-    /// diagonal (up to 4 whole fits find them).
+    /// diagonal (up to 5 whole fits find them).
     #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     pub target_error: Option<f64>,
     /// Most influences per vertex.

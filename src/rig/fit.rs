@@ -22,7 +22,7 @@ pub const DEFAULT_TRANSLATION_TOLERANCE: f64 = 0.05;
 /// character fills top to bottom, its bounding-box diagonal some 1.2 of its height.
 pub const DEFAULT_TRANSLATION_FLOOR_PCT: f64 = 0.02;
 /// Whole fits `--target-error` may make to find the fewest bones that reach it.
-const TARGET_FITS: usize = 4;
+const TARGET_FITS: usize = 5;
 /// Rounds of choosing translating joints and solving with them free (`rig::translation`).
 const TRANSLATION_ROUNDS: usize = 4;
 
@@ -211,30 +211,38 @@ impl<'a> FitInputs<'a> {
 
     /// The fewest bones (at most `bones`) whose fit's RMS error is within `target`. Splitting stops
     /// where the segmentation's rigid clusters reach the target, but the fit's blended weights and
-    /// translating joints end far below it (CesiumMan: 9 bones and 0.22 % for a 0.5 % target): the
-    /// fit at that count scales the segmentation's curve of error against bones, whose first count
-    /// under the target is fitted next, and so on up while a fit misses, within `TARGET_FITS` fits.
+    /// translating joints end far below it (CesiumMan: 9 bones and 0.22 % for a 0.5 % target; an
+    /// elastic body's clusters never reach 1 % where 6 fitted bones do): the counts below are
+    /// searched with `next_bone_count`, within `TARGET_FITS` fits.
     fn auto_skeleton_to_target(&self, bones: usize, target: f64, warnings: &mut Vec<String>) -> Found {
         let mut first_warnings = Vec::new();
-        let (first, curve) = self.auto_fit(bones, Some(target), &mut first_warnings);
+        let (first, mut curve) = self.auto_fit(bones, Some(target), &mut first_warnings);
+        let mut fits = vec![(first.skeleton.joint_count(), self.fit_rms(&first))];
+        // A segmentation that stopped short of both the count and the target could split no more.
+        let stuck = |count: usize, curve: &[(usize, f64)]| count < bones && curve.last().is_none_or(|c| c.1 > target);
+        let mut most = if stuck(fits[0].0, &curve) { fits[0].0 } else { bones };
         let mut best = (first, first_warnings);
-        let mut error = self.fit_rms(&best.0);
-        let mut count = best.0.skeleton.joint_count();
-        let rigid_at = |k: usize| curve.iter().rev().find(|c| c.0 == k).map(|c| c.1);
         for _ in 1..TARGET_FITS {
-            let (Some(rigid), true) = (rigid_at(count), error > 0.0) else { break };
-            let scale = error / rigid.max(f64::MIN_POSITIVE);
-            // After a hit, the counts below the best; after a miss, those between it and the best,
-            // the lowest the scaled curve puts within the target (after a miss, else the next up).
-            let hit = error <= target;
-            let (low, best_count) = (if hit { 0 } else { count }, best.0.skeleton.joint_count());
-            let mut between = curve.iter().filter(|c| c.0 > low && c.0 < best_count);
-            let Some(next) = between.clone().find(|c| scale * c.1 <= target).or(if hit { None } else { between.next() }).map(|c| c.0) else { break };
+            let Some(next) = next_bone_count(&fits, &curve, target, most) else { break };
             let mut next_warnings = Vec::new();
-            let (found, _) = self.auto_fit(next, None, &mut next_warnings);
-            error = self.fit_rms(&found);
-            count = next;
-            if error <= target {
+            let (found, next_curve) = self.auto_fit(next, None, &mut next_warnings);
+            if next_curve.len() > curve.len() {
+                curve = next_curve;
+            }
+            let error = self.fit_rms(&found);
+            if found.skeleton.joint_count() < next {
+                most = most.min(found.skeleton.joint_count());
+            }
+            fits.push((found.skeleton.joint_count(), error));
+            let best_error = fits.iter().find(|f| f.0 == best.0.skeleton.joint_count()).map_or(f64::INFINITY, |f| f.1);
+            let (count, best_count) = (found.skeleton.joint_count(), best.0.skeleton.joint_count());
+            let better = match (error <= target, best_error <= target) {
+                (true, true) => count < best_count,
+                (true, false) => true,
+                (false, true) => false,
+                (false, false) => error < best_error,
+            };
+            if better {
                 best = (found, next_warnings);
             }
         }
@@ -550,6 +558,39 @@ fn auto_skeleton(
     (PivotSkeleton::new(parents, pivots), weights, free_affine, seg.rms_by_count)
 }
 
+/// The next bone count to fit in the search for the fewest bones whose fit is within `target`,
+/// or None when the search is over.
+///
+/// Inputs: `fits` (bone count, fit RMS error) so far; `curve` the segmentation's rigid RMS error
+/// per bone count; `most` the bones allowed.
+///
+/// A fit's error is its count's rigid error times a ratio (what blended weights and translating
+/// joints gain) that falls as bones are added. The ratio is interpolated in log-log between the
+/// largest miss below the fewest hit and that hit, or from one bone, whose fit is its rigid fit
+/// (ratio 1), when nothing below missed; the fewest count it puts within the target is next.
+/// Where it puts none, the count just below the hit is next. When every fit so far missed,
+/// `most` bones are fitted, if they were not.
+pub fn next_bone_count(fits: &[(usize, f64)], curve: &[(usize, f64)], target: f64, most: usize) -> Option<usize> {
+    let rigid = |k: usize| curve.iter().rev().find(|c| c.0 == k).map(|c| c.1).filter(|&e| e > 0.0);
+    let Some(hit) = fits.iter().filter(|f| f.1 <= target).map(|f| f.0).min() else {
+        return fits.iter().all(|f| f.0 < most).then_some(most);
+    };
+    let ratio = |(k, error): (usize, f64)| Some((k, (error / rigid(k)?).max(1e-12)));
+    let high = ratio(*fits.iter().find(|f| f.0 == hit)?)?;
+    let low_miss = fits.iter().filter(|f| f.1 > target && f.0 < hit).max_by_key(|f| f.0);
+    let (low, first) = match low_miss {
+        Some(&miss) => (ratio(miss)?, miss.0 + 1),
+        None => ((1, 1.0), 1),
+    };
+    let predicted = |k: usize| {
+        let t = ((k as f64).ln() - (low.0 as f64).ln()) / ((high.0 as f64).ln() - (low.0 as f64).ln());
+        (low.1.ln() + t * (high.1.ln() - low.1.ln())).exp()
+    };
+    // Where the ratio predicts no count below the hit, the one just below is still tried: the
+    // prediction errs on the side of more bones.
+    (first..hit).find(|&k| rigid(k).is_some_and(|e| predicted(k) * e <= target)).or((hit > first).then(|| hit - 1))
+}
+
 /// Midpoint of the closest pair of rest vertices of bones `a` and `b` (sampled): the joint guess for
 /// pieces that share no edge.
 fn closest_midpoint(samples: &Samples, labels: &[usize], a: usize, b: usize) -> Vector3<f64> {
@@ -737,4 +778,44 @@ fn world_from_skinning(motions: &[Matrix3x4<f64>], bind: &[Transform]) -> Vec<Tr
             m * bind[i % j]
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::next_bone_count;
+
+    /// A fit whose ratio to the rigid clusters is a power law of the bone count, as log-log
+    /// interpolation from one bone assumes: the search lands on the fewest count exactly.
+    #[test]
+    fn the_bone_count_search_finds_the_fewest_bones_of_a_power_law() {
+        let rigid = |k: usize| 10.0 / (k as f64).sqrt();
+        let fit = |k: usize| rigid(k) / k as f64;
+        let curve: Vec<(usize, f64)> = (1..=40).map(|k| (k, rigid(k))).collect();
+        let fewest = (1..=40).find(|&k| fit(k) <= 1.0).expect("40 bones reach it");
+        assert_eq!(fewest, 5);
+        let mut fits = vec![(40, fit(40))];
+        while let Some(next) = next_bone_count(&fits, &curve, 1.0, 40) {
+            assert!(fits.iter().all(|f| f.0 != next), "{next} bones fitted twice");
+            fits.push((next, fit(next)));
+        }
+        assert_eq!(fits.iter().map(|f| f.0).collect::<Vec<_>>(), [40, 5, 4], "the first guess is exact, the one below it checked");
+    }
+
+    #[test]
+    fn after_misses_only_the_most_bones_are_tried_once() {
+        let curve: Vec<(usize, f64)> = (1..=12).map(|k| (k, 3.0 / k as f64)).collect();
+        assert_eq!(next_bone_count(&[(12, 2.0)], &curve, 1.0, 30), Some(30));
+        assert_eq!(next_bone_count(&[(12, 2.0), (30, 1.5)], &curve, 1.0, 30), None);
+    }
+
+    #[test]
+    fn between_a_miss_and_a_hit_the_next_count_lies_strictly_inside() {
+        let curve: Vec<(usize, f64)> = (1..=40).map(|k| (k, 4.0 / k as f64)).collect();
+        for (miss, hit) in [(10, 40), (3, 8), (19, 21)] {
+            let fits = [(hit, 0.5), (miss, 1.5)];
+            let next = next_bone_count(&fits, &curve, 1.0, 40).expect("a count in between");
+            assert!(miss < next && next < hit, "{next} not between {miss} and {hit}");
+        }
+        assert_eq!(next_bone_count(&[(21, 0.5), (20, 1.5)], &curve, 1.0, 40), None, "nothing left between");
+    }
 }

@@ -3,7 +3,7 @@
 //! truths need the glTF reader.
 
 use nalgebra::{Rotation3, Vector3};
-use crate::rig_common::{self, chain_rig, chain_rig_stretching, rigid_pieces};
+use crate::rig_common::{self, chain_rig, chain_rig_stretching, elastic_blob, rigid_pieces};
 use skelcache::math::metrics::compare;
 use skelcache::math::skinning::skin;
 use skelcache::model::{MeshAnimation, Rig, SkinningMethod, Topology};
@@ -168,22 +168,36 @@ fn target_error_stops_adding_bones() {
     assert!(report.rmse_pct <= 2.0, "{report:?}");
 }
 
+/// For each target: auto mode with `--target-error` reaches it within `bones`, and two bones
+/// fewer miss it (the count is the fewest, or one above).
+fn assert_fewest_bones_reach(anim: &MeshAnimation, targets: &[f64], bones: usize) {
+    let frames = all_frames(anim);
+    let rmse = |options: &FitOptions| {
+        let fit = fit_rig(anim, None, options, SkeletonSource::Auto).expect("fit");
+        (fit.rig.skeleton.joint_count(), compare(anim, &reconstruct(&fit.rig, anim, &frames), None).rmse_pct)
+    };
+    for &target in targets {
+        let (found, error) = rmse(&FitOptions { bones, target_rmse_pct: Some(target), ..Default::default() });
+        assert!(error <= target, "target {target} %: {found} bones give {error} %");
+        let (_, fewer) = rmse(&FitOptions { bones: found - 2, ..Default::default() });
+        assert!(fewer > target, "target {target} %: {found} bones ({error} %) where {} give {fewer} %", found - 2);
+    }
+}
+
 #[test]
 fn a_target_error_is_reached_with_the_fewest_bones_to_within_one() {
     // The segmentation's rigid clusters reach a target long after the fit's blended weights do:
     // CesiumMan asked for 0.5 % got 9 bones and 0.22 %, for 0.2 % 23 bones and 0.06 %.
     let (anim, _) = gltf_truth("gltf/CesiumMan.gltf");
-    let frames = all_frames(&anim);
-    let rmse = |options: &FitOptions| {
-        let fit = fit_rig(&anim, None, options, SkeletonSource::Auto).expect("fit");
-        (fit.rig.skeleton.joint_count(), compare(&anim, &reconstruct(&fit.rig, &anim, &frames), None).rmse_pct)
-    };
-    for target in [0.5, 0.2] {
-        let (bones, error) = rmse(&FitOptions { bones: 40, target_rmse_pct: Some(target), ..Default::default() });
-        assert!(error <= target, "target {target} %: {bones} bones give {error} %");
-        let (_, fewer) = rmse(&FitOptions { bones: bones - 2, ..Default::default() });
-        assert!(fewer > target, "target {target} %: {bones} bones ({error} %) where {} give {fewer} %", bones - 2);
-    }
+    assert_fewest_bones_reach(&anim, &[0.5, 0.2], 40);
+}
+
+#[test]
+fn on_an_elastic_body_a_target_error_is_reached_with_the_fewest_bones_to_within_one() {
+    // No rigid clusters follow an elastic body closely, so its segmentation reaches a target at
+    // many more bones than its fit needs, and a search that scaled the clusters' errors by the
+    // ratio the fit had at that count asked 1 % of this blob and got 26 bones at 0.17 %.
+    assert_fewest_bones_reach(&elastic_blob(24, 36, 90), &[1.0, 0.5], 30);
 }
 
 #[test]

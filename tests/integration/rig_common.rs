@@ -138,3 +138,56 @@ pub fn shared_data(relative: &str) -> Option<std::path::PathBuf> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     ["../shared/data", "../../shared/data"].iter().map(|d| root.join(d).join(relative)).find(|p| p.exists())
 }
+
+/// An elastic body with no skeleton in it: an ellipsoid (`rings` x `around` vertices and two poles)
+/// that squashes and stretches at constant volume, bends, twists and swells in two moving bumps,
+/// while it hops forward and turns. No rigid clusters fit it closely; blended bones do better.
+pub fn elastic_blob(rings: usize, around: usize, frames: usize) -> MeshAnimation {
+    use std::f64::consts::{PI, TAU};
+    let mut rest: Vec<Vector3<f64>> = Vec::new();
+    for r in 0..rings {
+        let theta = PI * (r + 1) as f64 / (rings + 1) as f64;
+        for a in 0..around {
+            let phi = TAU * a as f64 / around as f64;
+            rest.push(Vector3::new(0.6 * theta.sin() * phi.cos(), theta.cos(), 0.5 * theta.sin() * phi.sin()));
+        }
+    }
+    let (top, bottom) = (rest.len() as u32, rest.len() as u32 + 1);
+    rest.extend([Vector3::new(0.0, 1.0, 0.0), Vector3::new(0.0, -1.0, 0.0)]);
+    let (mut counts, mut indices) = (Vec::new(), Vec::new());
+    let at = |r: usize, a: usize| (r * around + a % around) as u32;
+    for r in 0..rings - 1 {
+        for a in 0..around {
+            counts.push(4);
+            indices.extend([at(r, a), at(r, a + 1), at(r + 1, a + 1), at(r + 1, a)]);
+        }
+    }
+    for a in 0..around {
+        counts.extend([3, 3]);
+        indices.extend([top, at(0, a + 1), at(0, a), bottom, at(rings - 1, a), at(rings - 1, a + 1)]);
+    }
+    let bumps = [(Vector3::new(0.4, 0.5, 0.0), Vector3::new(1.0, 0.3, 0.0), 1.1, 0.0), (Vector3::new(-0.2, -0.6, 0.3), Vector3::new(0.0, -0.4, 1.0), 1.7, 2.0)];
+    let frames: Vec<Vec<[f32; 3]>> = (0..frames)
+        .map(|f| {
+            let t = f as f64 / 30.0;
+            let stretch = 1.0 + 0.35 * (TAU * 0.7 * t).sin();
+            let (bend, twist, yaw) = (0.4 * (TAU * 0.4 * t).sin(), 0.8 * (TAU * 0.3 * t).sin(), 0.5 * t);
+            let hop = Vector3::new(0.3 * t, 0.3 * (TAU * 0.7 * t).sin().abs(), 0.0);
+            rest.iter()
+                .map(|x| {
+                    let mut p = Vector3::new(x.x / stretch.sqrt(), x.y * stretch, x.z / stretch.sqrt());
+                    p.x += bend * p.y * p.y;
+                    let (s, c) = (twist * p.y).sin_cos();
+                    p = Vector3::new(c * p.x - s * p.z, p.y, s * p.x + c * p.z);
+                    for (centre, direction, frequency, phase) in &bumps {
+                        let fall = (-(x - centre).norm_squared() / 0.15).exp();
+                        p += direction.normalize() * (0.15 * (TAU * frequency * t + phase).sin() * fall);
+                    }
+                    let p = Rotation3::from_euler_angles(0.0, yaw, 0.0) * p + hop;
+                    [p.x as f32, p.y as f32, p.z as f32]
+                })
+                .collect()
+        })
+        .collect();
+    MeshAnimation::new("blob", Some(Topology { face_vertex_counts: counts, face_vertex_indices: indices }), frames, 30.0, 0.0).expect("valid")
+}
