@@ -219,35 +219,30 @@ impl<'a> FitInputs<'a> {
         let (first, mut curve) = self.auto_fit(bones, Some(target), &mut first_warnings);
         let mut fits = vec![(first.skeleton.joint_count(), self.fit_rms(&first))];
         // A segmentation that stopped short of both the count and the target could split no more.
-        let stuck = |count: usize, curve: &[(usize, f64)]| count < bones && curve.last().is_none_or(|c| c.1 > target);
-        let mut most = if stuck(fits[0].0, &curve) { fits[0].0 } else { bones };
-        let mut best = (first, first_warnings);
+        let stuck = fits[0].0 < bones && curve.last().is_none_or(|c| c.1 > target);
+        let mut most = if stuck { fits[0].0 } else { bones };
+        let mut found = vec![(first, first_warnings)];
         for _ in 1..TARGET_FITS {
             let Some(next) = next_bone_count(&fits, &curve, target, most) else { break };
             let mut next_warnings = Vec::new();
-            let (found, next_curve) = self.auto_fit(next, None, &mut next_warnings);
+            let (fit, next_curve) = self.auto_fit(next, None, &mut next_warnings);
             if next_curve.len() > curve.len() {
                 curve = next_curve;
             }
-            let error = self.fit_rms(&found);
-            if found.skeleton.joint_count() < next {
-                most = most.min(found.skeleton.joint_count());
+            let count = fit.skeleton.joint_count();
+            if count < next {
+                most = most.min(count);
             }
-            fits.push((found.skeleton.joint_count(), error));
-            let best_error = fits.iter().find(|f| f.0 == best.0.skeleton.joint_count()).map_or(f64::INFINITY, |f| f.1);
-            let (count, best_count) = (found.skeleton.joint_count(), best.0.skeleton.joint_count());
-            let better = match (error <= target, best_error <= target) {
-                (true, true) => count < best_count,
-                (true, false) => true,
-                (false, true) => false,
-                (false, false) => error < best_error,
-            };
-            if better {
-                best = (found, next_warnings);
-            }
+            fits.push((count, self.fit_rms(&fit)));
+            found.push((fit, next_warnings));
         }
-        warnings.extend(best.1);
-        best.0
+        // The fewest bones within the target, else the smallest error.
+        let within = |i: &usize| fits[*i].1 <= target;
+        let pick = (0..fits.len()).filter(within).min_by_key(|&i| fits[i].0);
+        let pick = pick.or_else(|| (0..fits.len()).min_by(|&i, &j| fits[i].1.total_cmp(&fits[j].1))).unwrap_or(0);
+        let (best, best_warnings) = found.swap_remove(pick);
+        warnings.extend(best_warnings);
+        best
     }
 
     /// RMS skinning error of a fit over the fitted frames, scene units.
