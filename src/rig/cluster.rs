@@ -41,30 +41,46 @@ pub fn fit_cluster_motions(
     cluster_count: usize,
     fallback: Option<&[RigidMotion]>,
 ) -> Vec<RigidMotion> {
-    let mut members = vec![0usize; cluster_count];
-    for &l in labels {
-        members[l] += 1;
+    let mut motions = fallback.map_or_else(|| vec![RigidMotion::identity(); samples.frames.len() * cluster_count], <[RigidMotion]>::to_vec);
+    refit_clusters(samples, labels, cluster_count, &vec![true; cluster_count], &mut motions);
+    motions
+}
+
+/// Refits the motions (entry `f * cluster_count + c`) of the clusters marked `changed`; the others,
+/// and changed clusters with fewer than three members, keep theirs. A cluster whose members did
+/// not change would refit to the same motion, and after a split or a reassignment pass most
+/// clusters' members did not.
+fn refit_clusters(samples: &Samples, labels: &[usize], cluster_count: usize, changed: &[bool], motions: &mut [RigidMotion]) {
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); cluster_count];
+    for (v, &l) in labels.iter().enumerate() {
+        if changed[l] {
+            members[l].push(v);
+        }
     }
-    samples
-        .frames
-        .par_iter()
-        .enumerate()
-        .flat_map_iter(|(f, frame)| {
-            let mut sums = vec![RigidFitSums::new(); cluster_count];
-            for (v, &l) in labels.iter().enumerate() {
-                sums[l].add(&samples.rest[v], &point(&frame[v]), 1.0);
+    let refitted: Vec<(usize, &[usize])> = members.iter().enumerate().filter(|m| m.1.len() >= 3).map(|(c, m)| (c, m.as_slice())).collect();
+    motions.par_chunks_mut(cluster_count.max(1)).zip(samples.frames.par_iter()).for_each(|(frame_motions, frame)| {
+        for &(c, members) in &refitted {
+            let mut sums = RigidFitSums::new();
+            for &v in members {
+                sums.add(&samples.rest[v], &point(&frame[v]), 1.0);
             }
-            let members = &members;
-            sums.into_iter().enumerate().map(move |(c, s)| {
-                let keep = fallback.map_or(RigidMotion::identity(), |m| m[f * cluster_count + c]);
-                if members[c] >= 3 {
-                    s.solve().unwrap_or(keep)
-                } else {
-                    keep
-                }
-            })
-        })
-        .collect()
+            if let Some(motion) = sums.solve() {
+                frame_motions[c] = motion;
+            }
+        }
+    });
+}
+
+/// The clusters whose members differ between two labellings of the same vertices.
+fn changed_clusters(before: &[usize], after: &[usize], cluster_count: usize) -> Vec<bool> {
+    let mut changed = vec![false; cluster_count];
+    for (&a, &b) in before.iter().zip(after) {
+        if a != b {
+            changed[a] = true;
+            changed[b] = true;
+        }
+    }
+    changed
 }
 
 /// The sampled positions of every vertex side by side (vertex-major): the segmentation measures
@@ -92,6 +108,12 @@ impl Trajectories {
 fn by_cluster(motions: &[RigidMotion], count: usize) -> Vec<RigidMotion> {
     let frames = motions.len() / count.max(1);
     (0..count).flat_map(|c| (0..frames).map(move |f| motions[f * count + c])).collect()
+}
+
+/// Per-frame motions of `count - 1` clusters (entry `f * (count - 1) + c`) with an identity motion
+/// for a new last cluster on every frame.
+fn by_frame_with_new_cluster(motions: &[RigidMotion], count: usize) -> Vec<RigidMotion> {
+    motions.chunks(count - 1).flat_map(|frame| frame.iter().copied().chain([RigidMotion::identity()])).collect()
 }
 
 /// Squared error of the vertex at rest position `x` with trajectory `trajectory` under one
@@ -152,12 +174,15 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
         }
         match split(samples, &trajectories, &labels, &errors, count, &motions, worst) {
             Some(new_labels) => {
-                labels = new_labels;
                 count += 1;
                 unsplittable.push(false);
                 unsplittable.iter_mut().for_each(|u| *u = false);
-                motions = fit_cluster_motions(samples, &labels, count, None);
+                // The split cluster and the new one change; every other keeps its motion.
+                motions = by_frame_with_new_cluster(&motions, count);
+                refit_clusters(samples, &new_labels, count, &changed_clusters(&labels, &new_labels, count), &mut motions);
+                labels = new_labels;
                 for _ in 0..options.passes {
+                    let before = labels.clone();
                     let moved = reassign(&by_cluster(&motions, count), &error_of, neighbours, &mut labels, count);
                     let (l, c) = compact(&labels, count);
                     if c != count {
@@ -166,7 +191,7 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
                         unsplittable.truncate(count);
                         motions = fit_cluster_motions(samples, &labels, count, None);
                     } else {
-                        motions = fit_cluster_motions(samples, &labels, count, Some(&motions));
+                        refit_clusters(samples, &labels, count, &changed_clusters(&before, &labels, count), &mut motions);
                     }
                     if moved == 0 {
                         break;
@@ -322,5 +347,37 @@ pub(crate) fn bounds(points: &[Vector3<f64>]) -> (Vector3<f64>, Vector3<f64>) {
         (Vector3::zeros(), Vector3::zeros())
     } else {
         (lo, hi)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Refitting only the clusters whose members changed gives every motion a fit of all of
+    /// them would, to the bit: the others' members, hence their sums, are the same.
+    #[test]
+    fn refitting_the_changed_clusters_equals_refitting_all() {
+        let (vertices, count) = (300usize, 6usize);
+        let mut state = 7u64;
+        let mut uniform = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let rest: Vec<Vector3<f64>> = (0..vertices).map(|_| Vector3::new(uniform(), uniform(), uniform())).collect();
+        let frames: Vec<Vec<[f32; 3]>> =
+            (0..5).map(|_| rest.iter().map(|x| [(x.x + 0.1 * uniform()) as f32, (x.y + 0.2 * uniform()) as f32, (x.z + 0.1 * uniform()) as f32]).collect()).collect();
+        let samples = Samples { rest, frames: frames.iter().map(|f| f.as_slice()).collect() };
+        let before: Vec<usize> = (0..vertices).map(|v| v * count / vertices).collect();
+        let mut after = before.clone();
+        // Vertices move between clusters 1 and 2, and from 5 into 4; clusters 0 and 3 keep theirs.
+        for v in [55, 60, 101, 140, 260] {
+            after[v] = if v < 100 { 2 } else if v < 150 { 1 } else { 4 };
+        }
+        let changed = changed_clusters(&before, &after, count);
+        assert_eq!(changed, [false, true, true, false, true, true]);
+        let mut motions = fit_cluster_motions(&samples, &before, count, None);
+        refit_clusters(&samples, &after, count, &changed, &mut motions);
+        assert_eq!(motions, fit_cluster_motions(&samples, &after, count, None));
     }
 }
