@@ -298,7 +298,7 @@ impl PoseSolver {
         for _ in 0..self.max_iterations {
             let (hess, grad) = self.gauss_newton(&s, &(&qs - &b));
             let accepted = levenberg_marquardt_step(&hess, &grad, &mut lambda, energy, |step| {
-                let trial = self.rotation_step(&s, step, &[]);
+                let trial = self.rotation_step(&s, step);
                 let (e, q_trial) = self.energy(&trial, &b, constant);
                 (e, (trial, q_trial))
             });
@@ -360,9 +360,9 @@ impl PoseSolver {
 /// vertices directly: Gauss-Newton / LM with a forward-difference Jacobian over the same joint
 /// parameters, on a strided sample of the vertices, started from the linear-blend solution.
 impl PoseSolver {
-    /// `r` moved by a Gauss-Newton step: each bone's rotation by the exponential of its three step
-    /// values, each root's translation by its three.
-    fn rotation_step(&self, r: &DVector<f64>, step: &DVector<f64>, roots: &[(usize, usize)]) -> DVector<f64> {
+    /// `r` moved by a Gauss-Newton step of the rotations: each bone's rotation left-multiplied by
+    /// the exponential of its three step values (the step's first 3B entries).
+    fn rotation_step(&self, r: &DVector<f64>, step: &DVector<f64>) -> DVector<f64> {
         let mut trial = r.clone();
         for j in 0..self.bones {
             let w = Vector3::new(step[3 * j], step[3 * j + 1], step[3 * j + 2]);
@@ -373,6 +373,14 @@ impl PoseSolver {
                 }
             }
         }
+        trial
+    }
+
+    /// `rotation_step`, and each of the `roots` (bone, slot of its position in r) moved by its
+    /// three step values after the rotations': the dual-quaternion solve keeps the root positions
+    /// among its unknowns, where the linear one eliminates them.
+    fn rotation_and_root_step(&self, r: &DVector<f64>, step: &DVector<f64>, roots: &[(usize, usize)]) -> DVector<f64> {
+        let mut trial = self.rotation_step(r, step);
         for (i, &(_, slot)) in roots.iter().enumerate() {
             for a in 0..3 {
                 trial[slot + a] += step[3 * self.bones + 3 * i + a];
@@ -419,13 +427,13 @@ impl PoseSolver {
             for k in 0..nt {
                 let mut step = DVector::zeros(nt);
                 step[k] = h;
-                let moved = self.dq_residuals(&self.rotation_step(&r, &step, &roots), frame, sample);
+                let moved = self.dq_residuals(&self.rotation_and_root_step(&r, &step, &roots), frame, sample);
                 jac.set_column(k, &((moved - &res) / h));
             }
             let jtj = jac.tr_mul(&jac);
             let grad = jac.tr_mul(&res);
             let accepted = levenberg_marquardt_step(&jtj, &grad, &mut lambda, energy, |step| {
-                let trial = self.rotation_step(&r, step, &roots);
+                let trial = self.rotation_and_root_step(&r, step, &roots);
                 let trial_res = self.dq_residuals(&trial, frame, sample);
                 (trial_res.norm_squared(), (trial, trial_res))
             });

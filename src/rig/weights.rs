@@ -831,6 +831,42 @@ mod tests {
     }
 
     #[test]
+    fn the_cholesky_inverse_is_the_inverse_and_refuses_what_is_not_positive_definite() {
+        let mut next = uniform(3);
+        for n in 1..=6 {
+            let g = DMatrix::from_fn(n, n + 2, |_, _| next());
+            let m = &g * g.transpose() + DMatrix::identity(n, n) * 1e-3;
+            let mut inverse: Vec<f64> = (0..n * n).map(|x| m[(x / n, x % n)]).collect();
+            assert!(invert_positive_definite(&mut inverse, n));
+            let want = m.clone().try_inverse().expect("invertible");
+            let off = (0..n * n).map(|x| (inverse[x] - want[(x / n, x % n)]).abs()).fold(0.0, f64::max);
+            assert!(off < 1e-9 * want.norm(), "n {n}: off by {off}");
+            // A negative diagonal entry: not positive definite, whatever the rest.
+            let mut entries: Vec<f64> = (0..n * n).map(|x| m[(x / n, x % n)]).collect();
+            entries[n * n - 1] = -1.0;
+            assert!(!invert_positive_definite(&mut entries, n), "n {n}: an indefinite matrix inverted");
+        }
+    }
+
+    #[test]
+    fn a_support_whose_block_is_singular_is_solved_through_the_general_inverse() {
+        // Bone 1 has no moment at the vertex (a zero row and column of A, without the solve's
+        // ridge): A_SS on {0, 1} is singular, so it has no Cholesky factor, but the sum-to-one
+        // KKT system is regular. That is the fallback's case.
+        let a = DMatrix::from_row_slice(2, 2, &[2.0, 0.0, 0.0, 0.0]);
+        let b = DVector::from_row_slice(&[1.5, 0.0]);
+        let support = [0usize, 1];
+        assert!(ActiveKkt::kkt_inverse(&a, &support).is_none(), "A_SS has a zero pivot: no Cholesky inverse");
+        let kkt = ActiveKkt::new(&a, &b, &support).expect("the KKT system is regular");
+        let fresh = sum_to_one_least_squares(&a, &b, &support).expect("regular");
+        for (i, w) in fresh.iter().enumerate() {
+            assert!((kkt.solution[i] - w).abs() < 1e-12, "weight {i}: {} against {w}", kkt.solution[i]);
+        }
+        // min 2 w0^2 - 3 w0 with w0 + w1 = 1 (bone 1 costs nothing): w0 = 3/4.
+        assert!((fresh[0] - 0.75).abs() < 1e-12 && (fresh[1] - 0.25).abs() < 1e-12, "{fresh:?}");
+    }
+
+    #[test]
     fn every_swap_read_off_the_bordered_inverse_is_the_fresh_solve_of_its_support() {
         // Normal equations of 9 candidate bones moving much alike (a shared motion plus a little
         // of their own) and a target they cannot reach with non-negative weights, so that swaps
