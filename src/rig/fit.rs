@@ -212,8 +212,8 @@ impl<'a> FitInputs<'a> {
     /// The fewest bones (at most `bones`) whose fit's RMS error is within `target`. Splitting stops
     /// where the segmentation's rigid clusters reach the target, but the fit's blended weights and
     /// translating joints end far below it (CesiumMan: 9 bones and 0.22 % for a 0.5 % target; an
-    /// elastic body's clusters never reach 1 % where 6 fitted bones do): the counts below are
-    /// searched with `next_bone_count`, within `TARGET_FITS` fits.
+    /// elastic body's clusters reach a target at many more bones than its fit needs, if at all):
+    /// the counts below are searched with `next_bone_count`, within `TARGET_FITS` fits.
     fn auto_skeleton_to_target(&self, bones: usize, target: f64, warnings: &mut Vec<String>) -> Found {
         let mut first_warnings = Vec::new();
         let (first, mut curve) = self.auto_fit(bones, Some(target), &mut first_warnings);
