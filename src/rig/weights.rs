@@ -439,10 +439,26 @@ pub fn quadratic_objective(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)
     w.iter().map(|&(p, wp)| wp * (w.iter().map(|&(q, wq)| a[(p, q)] * wq).sum::<f64>() - 2.0 * b[p])).sum()
 }
 
+/// Whether the weights `w` (positive, summing to one) minimise w^T a w - 2 b^T w over the whole
+/// simplex of the candidates, not only on their support: the KKT conditions of that convex
+/// problem, r = a w - b equal on the support (it is the support's sum-to-one solution) and no
+/// smaller off it (adding any other candidate would not lower the objective). Then no swap of
+/// the sparse problem can do better, since its feasible set lies inside the simplex, and the
+/// swap search is skipped. Exact in exact arithmetic; where candidates move almost alike, the
+/// support's solves round at some 1e-11 of the objective's scale, and a swap the search would
+/// take for such a gain is skipped too (35 of the some 15,000 vertex solves of Fox's fit).
+fn minimises_over_the_simplex(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)]) -> bool {
+    let r = |i: usize| w.iter().map(|&(j, wj)| a[(i, j)] * wj).sum::<f64>() - b[i];
+    let Some(&(first, _)) = w.first() else { return false };
+    let on_support = r(first);
+    w.iter().all(|&(_, wj)| wj > 0.0) && (0..a.nrows()).filter(|i| !w.iter().any(|p| p.0 == *i)).all(|i| r(i) >= on_support)
+}
+
 /// `simplex_least_squares`, then a local search over which `k` candidates are active: dropping
 /// the smallest weight first is greedy and can keep a bone that only stands in for a better one
 /// (a 1 % influence of the wrong joint), so every swap of an active bone for an inactive one is
-/// tried, the best improvement taken, until none improves.
+/// tried, the best improvement taken, until none improves. Weights that already minimise over
+/// the whole simplex of the candidates (`minimises_over_the_simplex`) need no search.
 ///
 /// A swap's support is the active set less one bone plus one candidate, so each round inverts
 /// the active set's KKT matrix once, borders it with each candidate (`Bordered`) and reads every
@@ -452,7 +468,7 @@ pub fn quadratic_objective(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)
 pub fn sparse_simplex_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, k: usize) -> Vec<(usize, f64)> {
     let c = a.nrows();
     let mut best = simplex_least_squares(a, b, k);
-    if c <= k || best.len() < k {
+    if c <= k || best.len() < k || minimises_over_the_simplex(a, b, &best) {
         return best;
     }
     let mut best_value = quadratic_objective(a, b, &best);
@@ -941,5 +957,48 @@ mod tests {
             below_k += usize::from(want.len() < k);
         }
         assert!(below_k > 10, "only {below_k} cases end below {k} bones: the cases do not test the negative drops");
+    }
+
+    #[test]
+    fn weights_minimising_over_the_simplex_are_the_sparse_problems_global_optimum() {
+        // 8 candidates, k = 4, targets mostly inside the cone of a few bones (the certificate's
+        // case) and some outside it: wherever the certificate holds, no support of at most k
+        // bones does better (every support enumerated), and where the search improves on the
+        // greedy pass the certificate never held.
+        let mut next = uniform(5);
+        let (c, rows, k) = (8usize, 30usize, 4usize);
+        let (mut certified, mut improved) = (0, 0);
+        for case in 0..200 {
+            let shared: Vec<f64> = (0..rows).map(|_| next()).collect();
+            let m = DMatrix::from_fn(rows, c, |r, _| shared[r] + 0.3 * next());
+            let mix: Vec<f64> = (0..c).map(|i| if i < 4 { 0.25 + 0.2 * next() } else { 0.6 * next() }).collect();
+            let y = DVector::from_fn(rows, |r, _| (0..c).map(|i| mix[i] * m[(r, i)]).sum::<f64>() + 0.05 * next());
+            let (a, b) = (m.transpose() * &m, m.transpose() * y);
+            let scale = (0..c).map(|i| a[(i, i)]).fold(0.0, f64::max);
+            let greedy = simplex_least_squares(&a, &b, k);
+            let mut optimum = f64::INFINITY;
+            for mask in 1u32..(1 << c) {
+                let support: Vec<usize> = (0..c).filter(|i| mask & (1 << i) != 0).collect();
+                if support.len() > k {
+                    continue;
+                }
+                let Some(w) = sum_to_one_least_squares(&a, &b, &support) else { continue };
+                if w.iter().all(|&x| x >= 0.0) {
+                    let pairs: Vec<(usize, f64)> = support.iter().copied().zip(w).collect();
+                    optimum = optimum.min(quadratic_objective(&a, &b, &pairs));
+                }
+            }
+            let greedy_value = quadratic_objective(&a, &b, &greedy);
+            if greedy.len() == k && minimises_over_the_simplex(&a, &b, &greedy) {
+                certified += 1;
+                assert!(greedy_value <= optimum + 1e-12 * scale, "case {case}: certified at {greedy_value}, a support reaches {optimum}");
+            }
+            let searched = quadratic_objective(&a, &b, &sparse_simplex_least_squares(&a, &b, k));
+            if searched < greedy_value - 1e-12 * scale {
+                improved += 1;
+                assert!(!minimises_over_the_simplex(&a, &b, &greedy), "case {case}: certified, yet the search improved it");
+            }
+        }
+        assert!(certified > 20 && improved > 0, "{certified} certified, {improved} improved by the search: the cases test too little");
     }
 }
