@@ -827,6 +827,17 @@ mod tests {
         }
     }
 
+    /// Normal equations (a, b) of `c` candidate bones moving much alike (a shared motion over
+    /// `rows` coordinates plus a little of their own) and a target mixing them by `mix(i, next)`
+    /// plus noise.
+    fn alike_bones(next: &mut dyn FnMut() -> f64, rows: usize, c: usize, mix: impl Fn(usize, &mut dyn FnMut() -> f64) -> f64) -> (DMatrix<f64>, DVector<f64>) {
+        let shared: Vec<f64> = (0..rows).map(|_| next()).collect();
+        let m = DMatrix::from_fn(rows, c, |r, _| shared[r] + 0.3 * next());
+        let mix: Vec<f64> = (0..c).map(|i| mix(i, &mut *next)).collect();
+        let y = DVector::from_fn(rows, |r, _| (0..c).map(|i| mix[i] * m[(r, i)]).sum::<f64>() + 0.05 * next());
+        (m.transpose() * &m, m.transpose() * y)
+    }
+
     #[test]
     fn candidates_gather_the_bones_of_the_two_ring_and_the_tree_neighbours() {
         // A path of six vertices 0 - 1 - 2 - 3 - 4 - 5, vertex v on bone v; bones 0 -> 1 -> ... -> 5.
@@ -892,12 +903,9 @@ mod tests {
         let (c, rows, k) = (9usize, 30usize, 4usize);
         let (mut compared, mut with_drops) = (0, 0);
         for _ in 0..60 {
-            let shared: Vec<f64> = (0..rows).map(|_| next()).collect();
-            let m = DMatrix::from_fn(rows, c, |r, _| shared[r] + 0.3 * next());
             // A target outside the cone of the bones (a negative share of two of them).
             let mix = [0.5, 0.4, -0.3, 0.3, 0.5, -0.4, 0.0, 0.0, 0.0];
-            let y = DVector::from_fn(rows, |r, _| (0..c).map(|i| mix[i] * m[(r, i)]).sum::<f64>() + 0.05 * next());
-            let (a, b) = (m.transpose() * &m, m.transpose() * y);
+            let (a, b) = alike_bones(&mut next, rows, c, |i, _| mix[i]);
             let scale = (0..c).map(|i| a[(i, i)]).fold(0.0, f64::max);
             let active: Vec<usize> = (0..k).collect();
             let kkt = ActiveKkt::new(&a, &b, &active).expect("a positive definite system");
@@ -940,11 +948,7 @@ mod tests {
         let (c, rows, k) = (12usize, 40usize, 4usize);
         let mut below_k = 0;
         for case in 0..300 {
-            let shared: Vec<f64> = (0..rows).map(|_| next()).collect();
-            let m = DMatrix::from_fn(rows, c, |r, _| shared[r] + 0.3 * next());
-            let mix: Vec<f64> = (0..c).map(|_| next() * 1.5).collect();
-            let y = DVector::from_fn(rows, |r, _| (0..c).map(|i| mix[i] * m[(r, i)]).sum::<f64>() + 0.05 * next());
-            let (a, b) = (m.transpose() * &m, m.transpose() * y);
+            let (a, b) = alike_bones(&mut next, rows, c, |_, next| next() * 1.5);
             let mut got = simplex_least_squares(&a, &b, k);
             let mut want = simplex_least_squares_from(&a, &b, (0..c).collect(), k);
             got.sort_by_key(|p| p.0);
@@ -969,11 +973,7 @@ mod tests {
         let (c, rows, k) = (8usize, 30usize, 4usize);
         let (mut certified, mut improved) = (0, 0);
         for case in 0..200 {
-            let shared: Vec<f64> = (0..rows).map(|_| next()).collect();
-            let m = DMatrix::from_fn(rows, c, |r, _| shared[r] + 0.3 * next());
-            let mix: Vec<f64> = (0..c).map(|i| if i < 4 { 0.25 + 0.2 * next() } else { 0.6 * next() }).collect();
-            let y = DVector::from_fn(rows, |r, _| (0..c).map(|i| mix[i] * m[(r, i)]).sum::<f64>() + 0.05 * next());
-            let (a, b) = (m.transpose() * &m, m.transpose() * y);
+            let (a, b) = alike_bones(&mut next, rows, c, |i, next| if i < 4 { 0.25 + 0.2 * next() } else { 0.6 * next() });
             let scale = (0..c).map(|i| a[(i, i)]).fold(0.0, f64::max);
             let greedy = simplex_least_squares(&a, &b, k);
             let mut optimum = f64::INFINITY;
