@@ -45,6 +45,7 @@ pub fn run(args: &ConvertArgs) -> Result<i32> {
     }
     println!("{} -> {}", report.input, report.output);
     println!("  rig       {} bones, depth {}, {} frames, {} vertices", report.bones, report.depth, report.frames, report.vertices);
+    crate::cli::print_bone_search(&report.bone_search);
     println!("  detail    {} model, {} blend shapes", report.model, report.blend_shapes);
     let b = &report.stage_bytes;
     let mb = |n: u64| n as f64 / 1e6;

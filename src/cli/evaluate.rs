@@ -46,6 +46,7 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
     let e = &evaluation;
     println!("{}: {} frames, {} vertices, {} mode", e.input, e.frames, e.vertices, e.mode);
     println!("  rig       {} bones, depth {}, {} root(s), {} influences", e.bones, e.depth, e.roots, e.influences);
+    crate::cli::print_bone_search(&e.bone_search);
     let which = if e.test_frames == 0 { "all frames".to_string() } else { format!("{} test frames", e.test_frames) };
     println!("  coarse    rmse {:.4}%  max {:.4}% of the diagonal ({which})", e.coarse.rmse_pct, e.coarse.max_pct);
     println!("  hybrid    rmse {:.4}%  max {:.4}% ({} detail model)", e.hybrid.rmse_pct, e.hybrid.max_pct, e.model);

@@ -174,3 +174,13 @@ pub(crate) fn print_json<T: serde::Serialize>(value: &T) -> Result<()> {
     println!("{text}");
     Ok(())
 }
+
+/// The text report's line for `--target-error`'s search, when it ran: each whole fit's bones and
+/// error in the order made, those over the target marked.
+pub(crate) fn print_bone_search(search: &[crate::rig::BoneCountFit]) {
+    if search.is_empty() {
+        return;
+    }
+    let fits: Vec<String> = search.iter().map(|f| format!("{} ({:.3}%{})", f.bones, f.rmse_pct, if f.within { "" } else { ", over" })).collect();
+    println!("  bones     fits tried: {}", fits.join(", "));
+}

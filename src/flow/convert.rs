@@ -23,7 +23,7 @@ use crate::math::metrics::{compare_in_chunks, ErrorReport};
 use crate::model::rig_stage::usd_joint_names;
 use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage};
 use crate::progress::{phase, timed, Phase};
-use crate::rig::{fit_rig, FitOptions, SkeletonSource};
+use crate::rig::{fit_rig, BoneCountFit, FitOptions, SkeletonSource};
 
 /// Chunks of frames in which `convert` makes the detail offsets to measure the hybrid error: a
 /// chunk's offsets and skinned meshes (2 x 12 bytes a point) are a quarter of the cache's size.
@@ -48,6 +48,8 @@ pub struct Conversion {
     pub model: DetailModel,
     /// Joints whose distance to their parent is solved per frame (`RigFit::translating_joints`).
     pub translating_joints: Vec<usize>,
+    /// `RigFit::bone_search`.
+    pub bone_search: Vec<BoneCountFit>,
     pub warnings: Vec<String>,
 }
 
@@ -125,7 +127,7 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         name: anim.name.clone(),
         detail: Some(detail),
     };
-    Ok(Conversion { stage, coarse, hybrid, model, translating_joints: fit.translating_joints, warnings: fit.warnings })
+    Ok(Conversion { stage, coarse, hybrid, model, translating_joints: fit.translating_joints, bone_search: fit.bone_search, warnings: fit.warnings })
 }
 
 /// A whole conversion: read the cache, convert it, write the rig stage.
@@ -163,6 +165,9 @@ pub struct ConvertReport {
     pub depth: usize,
     /// The joints whose distance to their parent varies per frame, and by how much.
     pub translating_joints: Vec<JointTranslation>,
+    /// With `--target-error`, the whole fits that searched for the fewest bones, in order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub bone_search: Vec<BoneCountFit>,
     pub model: String,
     pub blend_shapes: usize,
     /// The stage's bytes, per part.
@@ -226,6 +231,7 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
         bones: rig.skeleton.joint_count(),
         depth: rig.skeleton.depth(),
         translating_joints: translation_use(rig, &conversion.translating_joints, anim.diagonal()),
+        bone_search: conversion.bone_search.clone(),
         model: conversion.model.kind().name().to_string(),
         blend_shapes: conversion.stage.detail.as_ref().map_or(0, |d| d.shape_offsets.len()),
         stage_bytes,

@@ -21,7 +21,7 @@ use crate::math::metrics::{compare, compare_vertices, ErrorReport};
 use crate::math::skinning::ResidualSpace;
 use crate::progress::{phase, timed, Phase};
 use crate::model::{MeshAnimation, Rig, SkinningMethod, Transform};
-use crate::rig::{fit_rig, solve_motion, SkeletonSource};
+use crate::rig::{fit_rig, solve_motion, BoneCountFit, SkeletonSource};
 
 /// Which frames train and which test.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize)]
@@ -135,6 +135,9 @@ pub struct Evaluation {
     pub joints: Vec<JointErrors>,
     /// The joints whose distance to their parent varies per frame, and by how much.
     pub translating_joints: Vec<JointTranslation>,
+    /// With `--target-error`, the whole fits that searched for the fewest bones, in order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub bone_search: Vec<BoneCountFit>,
     /// Time of the rig fit and the test frames' pose solve (reading excluded).
     pub seconds: f64,
     /// Where `seconds` went: the fit's phases (segmentation, weights, pose, translation) and
@@ -264,6 +267,7 @@ pub fn evaluate(options: &EvaluateOptions) -> Result<Evaluation> {
         hybrid_regions,
         joints,
         translating_joints,
+        bone_search: fit.bone_search,
         seconds,
         phases,
         detail_seconds,

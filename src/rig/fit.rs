@@ -92,6 +92,20 @@ pub struct RigFit {
     /// Joints whose distance to their parent is solved per frame: those a given skeleton's
     /// animation translates, or in auto mode those whose constant length cost too much accuracy.
     pub translating_joints: Vec<usize>,
+    /// With a target error, the whole fits that searched for the fewest bones reaching it, in the
+    /// order made (the rig is the fewest within the target, else the smallest error); empty
+    /// otherwise.
+    pub bone_search: Vec<BoneCountFit>,
+}
+
+/// One whole fit of the search for the fewest bones within `--target-error`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct BoneCountFit {
+    pub bones: usize,
+    /// Its RMS error over the fitted frames, % of the diagonal.
+    pub rmse_pct: f64,
+    /// Whether that is within the target.
+    pub within: bool,
 }
 
 /// Fits a rig to the frames `frames` of `anim` (every frame when None).
@@ -104,7 +118,7 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
         SkeletonSource::Skeleton { skeleton, .. } => fit.given_skeleton(skeleton, &mut warnings)?,
         SkeletonSource::SkeletonAndWeights { skeleton, weights, .. } => fit.given_weights(skeleton, weights, &mut warnings)?,
     };
-    let Found { skeleton, weights, motions, translating } = found;
+    let Found { skeleton, weights, motions, translating, bone_search } = found;
     // Dual-quaternion skinning: the linear-blend fit's skeleton; the motion re-solved for
     // dual-quaternion blending, the weights refitted under it (unless they were given), and the
     // motion solved again for the new weights. Without that last solve the training frames'
@@ -134,7 +148,7 @@ pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOpti
         joint_world,
         method: options.method,
     };
-    Ok(RigFit { rig, frames, warnings, translating_joints: translating })
+    Ok(RigFit { rig, frames, warnings, translating_joints: translating, bone_search })
 }
 
 /// What a fit found before the motion is turned into joint transforms.
@@ -145,6 +159,8 @@ struct Found {
     motions: Vec<Matrix3x4<f64>>,
     /// Joints whose distance to their parent is solved per frame.
     translating: Vec<usize>,
+    /// `RigFit::bone_search`.
+    bone_search: Vec<BoneCountFit>,
 }
 
 /// The checked inputs of a fit, shared by its three sources.
@@ -240,8 +256,10 @@ impl<'a> FitInputs<'a> {
         let within = |i: &usize| fits[*i].1 <= target;
         let pick = (0..fits.len()).filter(within).min_by_key(|&i| fits[i].0);
         let pick = pick.or_else(|| (0..fits.len()).min_by(|&i, &j| fits[i].1.total_cmp(&fits[j].1))).unwrap_or(0);
-        let (best, best_warnings) = found.swap_remove(pick);
+        let (mut best, best_warnings) = found.swap_remove(pick);
         warnings.extend(best_warnings);
+        let percent = 100.0 / self.diagonal;
+        best.bone_search = fits.iter().map(|&(bones, rms)| BoneCountFit { bones, rmse_pct: rms * percent, within: rms <= target }).collect();
         best
     }
 
@@ -316,7 +334,7 @@ impl<'a> FitInputs<'a> {
             parents: pivots.parents.clone(),
             bind_transforms: pivots.pivots.iter().map(Matrix4::new_translation).collect(),
         };
-        (Found { skeleton, weights, motions, translating }, curve)
+        (Found { skeleton, weights, motions, translating, bone_search: Vec::new() }, curve)
     }
 
     /// Weights and motion for a given skeleton.
@@ -339,7 +357,7 @@ impl<'a> FitInputs<'a> {
         let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * self.diagonal);
         let (weights, motions) = alternate(samples, &self.neighbours, &solve, &pivots.parents, &w, &m, options.iterations, wo);
         report_translating(&translating, skeleton, warnings);
-        Ok(Found { skeleton: skeleton.clone(), weights, motions, translating })
+        Ok(Found { skeleton: skeleton.clone(), weights, motions, translating, bone_search: Vec::new() })
     }
 
     /// The motion only, for a given skeleton and weights.
@@ -354,7 +372,7 @@ impl<'a> FitInputs<'a> {
         let (solve, translating) = fit_offsets(&pivots, &free, samples.frames.len(), 1e-4 * self.diagonal);
         report_translating(&translating, skeleton, warnings);
         let (motions, _) = phase("pose", || PoseSolver::new(&samples.rest, weights, &solve).solve_frames(&samples.frames, &free));
-        Ok(Found { skeleton: skeleton.clone(), weights: weights.clone(), motions, translating })
+        Ok(Found { skeleton: skeleton.clone(), weights: weights.clone(), motions, translating, bone_search: Vec::new() })
     }
 }
 

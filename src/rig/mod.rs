@@ -14,7 +14,7 @@ pub mod rigid;
 pub mod translation;
 pub mod weights;
 
-pub use fit::{fit_rig, solve_motion, FitOptions, RigFit, SkeletonSource};
+pub use fit::{fit_rig, solve_motion, BoneCountFit, FitOptions, RigFit, SkeletonSource};
 
 use std::ops::Range;
 

@@ -174,12 +174,19 @@ fn assert_fewest_bones_reach(anim: &MeshAnimation, targets: &[f64], bones: usize
     let frames = all_frames(anim);
     let rmse = |options: &FitOptions| {
         let fit = fit_rig(anim, None, options, SkeletonSource::Auto).expect("fit");
-        (fit.rig.skeleton.joint_count(), compare(anim, &reconstruct(&fit.rig, anim, &frames), None).rmse_pct)
+        (fit.rig.skeleton.joint_count(), compare(anim, &reconstruct(&fit.rig, anim, &frames), None).rmse_pct, fit.bone_search)
     };
     for &target in targets {
-        let (found, error) = rmse(&FitOptions { bones, target_rmse_pct: Some(target), ..Default::default() });
+        let (found, error, search) = rmse(&FitOptions { bones, target_rmse_pct: Some(target), ..Default::default() });
         assert!(error <= target, "target {target} %: {found} bones give {error} %");
-        let (_, fewer) = rmse(&FitOptions { bones: found - 2, ..Default::default() });
+        // The search as reported: the rig is its fewest bones within the target, at the error
+        // measured on the rig itself.
+        let fewest = search.iter().filter(|f| f.within).min_by_key(|f| f.bones).expect("a fit within the target");
+        assert_eq!(fewest.bones, found, "{search:?}");
+        assert!((fewest.rmse_pct - error).abs() < 1e-3 * error, "reported {} %, measured {error} %", fewest.rmse_pct);
+        assert!(search.iter().all(|f| f.within == (f.rmse_pct <= target)), "{search:?}");
+        let (_, fewer, without_target) = rmse(&FitOptions { bones: found - 2, ..Default::default() });
+        assert!(without_target.is_empty(), "no search without a target");
         assert!(fewer > target, "target {target} %: {found} bones ({error} %) where {} give {fewer} %", found - 2);
     }
 }
