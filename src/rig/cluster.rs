@@ -34,14 +34,9 @@ pub struct Segmentation {
 }
 
 /// Rigid motion of every cluster in every frame of `samples`, fitted to the cluster's members.
-/// A cluster with fewer than three members keeps the motion of `fallback` (when given) or identity.
-pub fn fit_cluster_motions(
-    samples: &Samples,
-    labels: &[usize],
-    cluster_count: usize,
-    fallback: Option<&[RigidMotion]>,
-) -> Vec<RigidMotion> {
-    let mut motions = fallback.map_or_else(|| vec![RigidMotion::identity(); samples.frames.len() * cluster_count], <[RigidMotion]>::to_vec);
+/// A cluster with fewer than three members keeps the identity.
+pub fn fit_cluster_motions(samples: &Samples, labels: &[usize], cluster_count: usize) -> Vec<RigidMotion> {
+    let mut motions = vec![RigidMotion::identity(); samples.frames.len() * cluster_count];
     refit_clusters(samples, labels, cluster_count, &vec![true; cluster_count], &mut motions);
     motions
 }
@@ -58,8 +53,14 @@ fn refit_clusters(samples: &Samples, labels: &[usize], cluster_count: usize, cha
         }
     }
     let refitted: Vec<(usize, &[usize])> = members.iter().enumerate().filter(|m| m.1.len() >= 3).map(|(c, m)| (c, m.as_slice())).collect();
+    fit_members(samples, &refitted, cluster_count, motions);
+}
+
+/// Fits the motion of each `(cluster, members)` in every frame to its members (entry
+/// `f * cluster_count + cluster` of `motions`); a fit that fails keeps its entry.
+fn fit_members(samples: &Samples, clusters: &[(usize, &[usize])], cluster_count: usize, motions: &mut [RigidMotion]) {
     motions.par_chunks_mut(cluster_count.max(1)).zip(samples.frames.par_iter()).for_each(|(frame_motions, frame)| {
-        for &(c, members) in &refitted {
+        for &(c, members) in clusters {
             let mut sums = RigidFitSums::new();
             for &v in members {
                 sums.add(&samples.rest[v], &point(&frame[v]), 1.0);
@@ -135,7 +136,7 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
         let per = trajectories.frames;
         vertex_error(&samples.rest[v], trajectories.of(v), &grouped[c * per..(c + 1) * per])
     };
-    let mut motions = fit_cluster_motions(samples, &labels, count, None);
+    let mut motions = fit_cluster_motions(samples, &labels, count);
     let mut errors: Vec<f64> = {
         let grouped = by_cluster(&motions, count);
         (0..n).into_par_iter().map(|v| error_of(&grouped, v, 0)).collect()
@@ -189,7 +190,7 @@ pub fn segment(samples: &Samples, neighbours: &[Vec<u32>], options: &ClusterOpti
                         labels = l;
                         count = c;
                         unsplittable.truncate(count);
-                        motions = fit_cluster_motions(samples, &labels, count, None);
+                        motions = fit_cluster_motions(samples, &labels, count);
                     } else {
                         refit_clusters(samples, &labels, count, &changed_clusters(&before, &labels, count), &mut motions);
                     }
@@ -235,31 +236,18 @@ fn split(
         side[index_of(v)] = true;
     }
     let frames = samples.frames.len();
-    let old: Vec<RigidMotion> = (0..frames).map(|f| motions[f * count + c]).collect();
-    let mut pair = [old.clone(), old];
+    // The two sides' motions per frame (entry 2f + side, side 1 the new cluster), from the old one.
+    let mut by_frame: Vec<RigidMotion> = (0..frames).flat_map(|f| [motions[f * count + c]; 2]).collect();
     for _ in 0..6 {
-        for (s, motions) in pair.iter_mut().enumerate() {
-            let fitted: Vec<RigidMotion> = samples
-                .frames
-                .par_iter()
-                .enumerate()
-                .map(|(f, frame)| {
-                    let mut sums = RigidFitSums::new();
-                    for (i, &v) in members.iter().enumerate() {
-                        if side[i] == (s == 1) {
-                            sums.add(&samples.rest[v], &point(&frame[v]), 1.0);
-                        }
-                    }
-                    sums.solve().unwrap_or(motions[f])
-                })
-                .collect();
-            *motions = fitted;
-        }
+        let sides: [Vec<usize>; 2] = [false, true].map(|s| members.iter().zip(&side).filter(|m| *m.1 == s).map(|m| *m.0).collect());
+        fit_members(samples, &[(0, &sides[0]), (1, &sides[1])], 2, &mut by_frame);
+        let grouped = by_cluster(&by_frame, 2);
+        let pair = [&grouped[..frames], &grouped[frames..]];
         let new_side: Vec<bool> = members
             .par_iter()
             .map(|&v| {
                 let (x, trajectory) = (&samples.rest[v], trajectories.of(v));
-                vertex_error(x, trajectory, &pair[1]) < vertex_error(x, trajectory, &pair[0])
+                vertex_error(x, trajectory, pair[1]) < vertex_error(x, trajectory, pair[0])
             })
             .collect();
         let changed = new_side != side;
@@ -376,8 +364,8 @@ mod tests {
         }
         let changed = changed_clusters(&before, &after, count);
         assert_eq!(changed, [false, true, true, false, true, true]);
-        let mut motions = fit_cluster_motions(&samples, &before, count, None);
+        let mut motions = fit_cluster_motions(&samples, &before, count);
         refit_clusters(&samples, &after, count, &changed, &mut motions);
-        assert_eq!(motions, fit_cluster_motions(&samples, &after, count, None));
+        assert_eq!(motions, fit_cluster_motions(&samples, &after, count));
     }
 }

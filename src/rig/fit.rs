@@ -181,6 +181,19 @@ impl<'a> FitInputs<'a> {
         if options.influences == 0 {
             return Err(Error::usage("influences must be at least 1"));
         }
+        // The command line's parsers refuse these already; the Python functions reach here.
+        let refuse = |name: &str, value: f64, positive: bool| {
+            let bad = !value.is_finite() || value < 0.0 || (positive && value == 0.0);
+            let wanted = if positive { "> 0" } else { ">= 0" };
+            if bad { Err(Error::usage(format!("{name} must be a number {wanted}, not {value}"))) } else { Ok(()) }
+        };
+        if let Some(target) = options.target_rmse_pct {
+            refuse("target_error", target, true)?;
+        }
+        if let Some(tolerance) = options.translation_tolerance {
+            refuse("translation_tolerance", tolerance, false)?;
+        }
+        refuse("translation_floor", options.translation_floor_pct, false)?;
         let diagonal = anim.diagonal();
         if !(diagonal > 0.0) {
             return Err(Error::invalid(&anim.name, "degenerate mesh: frame 0's bounding box has zero size (every vertex at one point)"));
@@ -484,7 +497,7 @@ fn auto_skeleton(
     };
     let (seg, motions) = phase("segmentation", || {
         let seg = cluster::segment(&sub, neighbours, &cluster_options);
-        let motions = cluster::fit_cluster_motions(samples, &seg.labels, seg.cluster_count, None);
+        let motions = cluster::fit_cluster_motions(samples, &seg.labels, seg.cluster_count);
         (seg, motions)
     });
     let count = seg.cluster_count;
@@ -747,7 +760,7 @@ fn init_motions(samples: &Samples, labels: &[usize], parents: &[Option<usize>]) 
     // A vertex whose weights are all zero names no bone; let it start on the first.
     let labels: Vec<usize> = labels.iter().map(|&l| if l < bones { l } else { 0 }).collect();
     let labels = &labels[..];
-    let motions = cluster::fit_cluster_motions(samples, labels, bones, None);
+    let motions = cluster::fit_cluster_motions(samples, labels, bones);
     let mut members = vec![0usize; bones];
     labels.iter().for_each(|&l| members[l] += 1);
     let mut out: Vec<Matrix3x4<f64>> = motions.iter().map(|m| m.to_affine()).collect();

@@ -273,6 +273,18 @@ def test_numbers_that_mean_nothing_are_refused_by_name(skelcache_cli, flags, wor
         assert word in result.stderr
 
 
+@pytest.mark.parametrize("keyword,value", [
+    ("target_error", -1.0), ("target_error", float("nan")), ("translation_floor", -0.5), ("translation_tolerance", float("inf")),
+])
+def test_the_python_functions_refuse_them_by_name_too(keyword, value):
+    # The command line's parsers refuse these before a fit; the Python functions pass them to the
+    # fit itself, which must refuse them as well rather than fit with them.
+    import skelcache
+
+    with pytest.raises(skelcache.SkelcacheError, match=keyword):
+        skelcache.evaluate(CACHE, topology=MESH, model="none", **{keyword: value})
+
+
 def test_a_bad_output_is_refused_before_the_bake(skelcache_cli, rig, tmp_path):
     start = time.monotonic()
     one_error_line(run(skelcache_cli, "--quiet", "bake", str(rig), "-o", str(tmp_path / "out.xyz")), "out.xyz", ".pc2")
