@@ -445,8 +445,9 @@ pub fn quadratic_objective(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)
 /// smaller off it (adding any other candidate would not lower the objective). Then no swap of
 /// the sparse problem can do better, since its feasible set lies inside the simplex, and the
 /// swap search is skipped. Exact in exact arithmetic; where candidates move almost alike, the
-/// support's solves round at some 1e-11 of the objective's scale, and a swap the search would
-/// take for such a gain is skipped too (35 of the some 15,000 vertex solves of Fox's fit).
+/// support's solves round at about 3e-11 of the objective's scale, and a swap the search would
+/// take for such a gain is skipped too (35 vertex solves in one fit of Fox, whose 1,728 vertices
+/// are solved once per alternation).
 fn minimises_over_the_simplex(a: &DMatrix<f64>, b: &DVector<f64>, w: &[(usize, f64)]) -> bool {
     let r = |i: usize| w.iter().map(|&(j, wj)| a[(i, j)] * wj).sum::<f64>() - b[i];
     let Some(&(first, _)) = w.first() else { return false };
