@@ -81,7 +81,7 @@ def evaluate(
 
 def bake(
     stage: PathLike, output: PathLike, *, frames: Optional[tuple[float, float]] = None,
-    no_detail: bool = False, confidence_primvar: bool = False, glb_rig: bool = False, report: Optional[PathLike] = None,
+    no_detail: bool = False, confidence_primvar: bool = False, glb_rig: bool = False, over: bool = False, report: Optional[PathLike] = None,
     quiet: bool = True,
 ) -> dict[str, Any]:
     """Bakes a composed (possibly edited) rig stage, detail included, into a point cache."""

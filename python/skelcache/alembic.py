@@ -102,114 +102,39 @@ def list_polymeshes(path: str | os.PathLike[str]) -> list[tuple[str, int]]:
         raise SkelcacheError(f"{path}: corrupt Alembic archive: {e}") from None
 
 
-def _frame_timing(path: str, time_sampling, samples: int) -> tuple[float, float]:
-    """(fps, start frame) of a time sampling whose samples are evenly spaced."""
-    kind = time_sampling.getTimeSamplingType()
-    if kind.isUniform():
-        step = float(kind.getTimePerCycle())
-    else:
-        times = np.array([time_sampling.getSampleTime(i) for i in range(samples)], dtype=np.float64)
-        steps = np.diff(times)
-        step = float(np.median(steps))
-        if step <= 0 or np.max(np.abs(steps - step)) > 1e-6 * max(step, 1e-12):
-            worst = int(np.argmax(np.abs(steps - step)))
-            raise SkelcacheError(
-                f"{path}: the point samples are not evenly spaced in time (sample {worst + 1} is "
-                f"{steps[worst]:.6g} s after sample {worst}, most are {step:.6g} s apart); a point cache needs a fixed rate"
-            )
-    if not (np.isfinite(step) and step > 0):
-        raise SkelcacheError(f"{path}: the time sampling has a step of {step} s; it must be positive")
-    fps = 1.0 / step
-    start = float(time_sampling.getSampleTime(0)) * fps
-    # Rates and frames are stored as seconds in doubles: 1/24 s reads back as 24.000000000000004 fps.
-    fps = float(round(fps)) if abs(fps - round(fps)) < 1e-6 else fps
-    start = float(round(start)) if abs(start - round(start)) < 1e-6 else start
-    return fps, start
-
-
 def read_alembic(path: str | os.PathLike[str], prim: str | None = None) -> dict[str, Any]:
-    """Reads the animated PolyMesh of an Ogawa .abc as the dict ``skelcache.read`` returns.
+    """Reads an Ogawa .abc as the dict ``skelcache.read`` returns: the archive as USD scene
+    description (alembic_scene), read as a USD asset is (usd.point_cache.read_stage): every
+    deforming PolyMesh and SubD under the root (``prim``: a full name "/Bone/BoneShape", or an
+    object's own name), in the root's space through the animated xforms, at every sample time."""
+    from pathlib import Path
 
-    ``prim`` names the mesh by its full name ("/Bone/BoneShape") or by its own name ("BoneShape").
-    Faces come back counter-clockwise (see the module's notes).
-    """
+    from pxr import Usd
+
+    from .alembic_scene import archive_layer
+    from .usd.errors import UsdInputError
+    from .usd.point_cache import read_stage
+
+    from pxr import UsdGeom
+
     path = os.fspath(path)
-    Abc, AbcGeom = _modules()
-    archive = _open(path)
+    layer, warnings = archive_layer(path)
+    stage = Usd.Stage.Open(layer)
+    meshes = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    names = ", ".join(str(m.GetPath()) for m in meshes)
+    if not meshes:
+        raise SkelcacheError(f"{path}: the archive has no PolyMesh")
+    if prim is not None:
+        named = [p for p in stage.Traverse() if prim in (str(p.GetPath()), p.GetName())]
+        if not named:
+            raise SkelcacheError(f"{path}: no PolyMesh named {prim!r} (the archive has {names})")
+        prim = str(named[0].GetPath())
+    elif not any(UsdGeom.Mesh(m).GetPointsAttr().GetNumTimeSamples() > 1 for m in meshes):
+        raise SkelcacheError(f"{path}: no animated PolyMesh: {names} each have a single sample")
     try:
-        meshes = _polymeshes(archive)
-        if not meshes:
-            raise SkelcacheError(f"{path}: the archive has no PolyMesh")
-        schemas = [AbcGeom.IPolyMesh(m, Abc.WrapExistingFlag.kWrapExisting).getSchema() for m in meshes]
-        names = [m.getFullName() for m in meshes]
-        if prim is not None:
-            chosen = [i for i, m in enumerate(meshes) if prim in (m.getFullName(), m.getName())]
-            if not chosen:
-                raise SkelcacheError(f"{path}: no PolyMesh named {prim!r} (the archive has {', '.join(names)})")
-            index = chosen[0]
-        else:
-            animated = [i for i, s in enumerate(schemas) if s.getNumSamples() > 1]
-            if not animated:
-                raise SkelcacheError(
-                    f"{path}: no animated PolyMesh: {', '.join(names)} each have a single sample"
-                )
-            index = animated[0]
-        obj, schema = meshes[index], schemas[index]
-        samples = int(schema.getNumSamples())
-        if samples < 2:
-            raise SkelcacheError(f"{path}: {names[index]} has {samples} sample(s); at least 2 are needed")
-
-        sampling = schema.getTimeSampling()
-
-        def sample_at(s: int):
-            # Boost.Python resolves ISampleSelector(int) to the time overload (seconds), not the
-            # index one: select each sample by its own time instead.
-            return schema.getValue(Abc.ISampleSelector(sampling.getSampleTime(s), Abc.ISampleSelector.TimeIndexType.kNearIndex))
-
-        first = sample_at(0)
-        vertices = len(first.getPositions())
-        counts = np.array(first.getFaceCounts(), dtype=np.int32)
-        indices_cw = np.array(first.getFaceIndices(), dtype=np.int32)
-        changing_faces = schema.getTopologyVariance() == AbcGeom.MeshTopologyVariance.kHeterogenousTopology
-
-        positions = np.empty((samples, vertices, 3), dtype=np.float32)
-        for s in range(samples):
-            sample = first if s == 0 else sample_at(s)
-            points = np.asarray(sample.getPositions(), dtype=np.float32)
-            if points.shape != (vertices, 3):
-                raise SkelcacheError(
-                    f"{path}: {names[index]} sample {s} has {len(points)} points but sample 0 has {vertices}"
-                )
-            if changing_faces and s > 0:
-                if not (
-                    np.array_equal(np.asarray(sample.getFaceCounts()), counts)
-                    and np.array_equal(np.asarray(sample.getFaceIndices()), indices_cw)
-                ):
-                    raise SkelcacheError(
-                        f"{path}: {names[index]} changes its faces at sample {s}; a point cache needs one topology"
-                    )
-            positions[s] = points
-
-        fps, start_frame = _frame_timing(path, schema.getTimeSampling(), samples)
-    except RuntimeError as e:
-        raise SkelcacheError(f"{path}: corrupt or truncated Alembic archive: {e}") from None
-
-    if counts.size and (counts.min() < 3 or int(counts.sum()) != indices_cw.size):
-        raise SkelcacheError(
-            f"{path}: {names[index]} has inconsistent faces ({counts.size} faces, counts summing to "
-            f"{int(counts.sum())}, {indices_cw.size} indices)"
-        )
-    return {
-        "positions": positions,
-        "face_vertex_counts": counts,
-        "face_vertex_indices": reverse_faces(counts, indices_cw).astype(np.int32),
-        "fps": fps,
-        "start_frame": start_frame,
-        "name": obj.getName(),
-        "up_axis": None,
-        "meters_per_unit": None,
-        "pieces": [],
-    }
+        return read_stage(stage, Path(path), prim, warnings)
+    except UsdInputError as e:
+        raise SkelcacheError(str(e)) from None
 
 
 def reader(path: str, options: dict[str, Any]) -> dict[str, Any]:
@@ -225,32 +150,45 @@ def _imath_array(kind, values: np.ndarray):
 
 
 def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> None:
-    """Writes a point cache (the dict ``read`` returns) as an Ogawa .abc holding one animated
-    PolyMesh, /<name>, sampled uniformly at the animation's rate from its start frame. Faces are
-    written clockwise, Alembic's convention (the reverse of what ``read_alembic`` returns), through a
-    temporary file renamed at the end."""
-    import imath
-    from alembic3d import AbcCoreAbstract
+    """Writes a point cache (the dict ``read`` returns) as an Ogawa .abc, through a temporary file
+    renamed at the end: with a source asset (a bake of a converted asset), the asset's hierarchy
+    (alembic_scene.write_archive: xforms, meshes with their uv and face sets); else one animated
+    PolyMesh, /<name>. Samples at the animation's times; faces clockwise, Alembic's convention."""
+    from pxr import Usd
 
-    Abc, AbcGeom = _modules()
+    from .alembic_scene import write_archive
+    from .usd.point_cache_write import baked_asset_layer, sample_times
+
     path = os.fspath(path)
     positions = np.asarray(animation["positions"], dtype=np.float32)
     if positions.ndim != 3 or positions.shape[2] != 3 or len(positions) == 0:
         raise SkelcacheError(f"{path}: positions must have shape (frames, vertices, 3)")
-    fps = float(animation.get("fps") or 30.0)
-    start = float(animation.get("start_frame") or 0.0)
+    _modules()
+    if animation.get("source") and animation.get("pieces"):
+        stage = Usd.Stage.Open(baked_asset_layer(animation, positions))
+    else:
+        stage = Usd.Stage.Open(_single_mesh_layer(animation, positions))
+    with replacing(path) as tmp:
+        write_archive(stage, str(tmp), sample_times(animation, len(positions)))
+
+
+def _single_mesh_layer(animation: dict[str, Any], positions: np.ndarray):
+    """An animation without a source asset as a USD layer of one Mesh, /<name>."""
+    from pxr import Sdf, Tf, UsdGeom, Vt
+
+    from .usd.point_cache_write import sample_times
+
+    layer = Sdf.Layer.CreateAnonymous("mesh.usda")
+    layer.timeCodesPerSecond = float(animation.get("fps") or 30.0)
+    spec = Sdf.PrimSpec(layer, Tf.MakeValidIdentifier(str(animation.get("name") or "mesh") or "mesh"), Sdf.SpecifierDef, "Mesh")
     counts = animation.get("face_vertex_counts")
     counts = np.zeros(0, np.int32) if counts is None else np.asarray(counts, dtype=np.int32)
     indices = animation.get("face_vertex_indices")
-    indices = np.zeros(0, np.int32) if indices is None else reverse_faces(counts, np.asarray(indices, dtype=np.int32)).astype(np.int32)
-    name = str(animation.get("name") or "mesh") or "mesh"
-    with replacing(path) as tmp:
-        archive = Abc.OArchive(str(tmp))
-        sampling = archive.addTimeSampling(AbcCoreAbstract.TimeSampling(1.0 / fps, start / fps))
-        mesh = AbcGeom.OPolyMesh(archive.getTop(), name, sampling)
-        schema = mesh.getSchema()
-        face_indices = _imath_array(imath.IntArray, indices)
-        face_counts = _imath_array(imath.IntArray, counts)
-        for frame in positions:
-            schema.set(AbcGeom.OPolyMeshSchemaSample(_imath_array(imath.V3fArray, frame), face_indices, face_counts))
-        del schema, mesh, archive  # the archive is finished when its last reference goes
+    indices = np.zeros(0, np.int32) if indices is None else np.asarray(indices, dtype=np.int32)
+    Sdf.AttributeSpec(spec, "faceVertexCounts", Sdf.ValueTypeNames.IntArray).default = Vt.IntArray.FromNumpy(counts)
+    Sdf.AttributeSpec(spec, "faceVertexIndices", Sdf.ValueTypeNames.IntArray).default = Vt.IntArray.FromNumpy(indices)
+    Sdf.AttributeSpec(spec, "orientation", Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform).default = UsdGeom.Tokens.rightHanded
+    points = Sdf.AttributeSpec(spec, "points", Sdf.ValueTypeNames.Point3fArray).path
+    for t, frame in zip(sample_times(animation, len(positions)), positions):
+        layer.SetTimeSample(points, t, Vt.Vec3fArray.FromNumpy(frame))
+    return layer

@@ -65,7 +65,7 @@ class Bridge:
         return composed_files(path)
 
     @_collecting_pxr_diagnostics
-    def write_point_cache(self, path: str, animation: dict, confidence) -> None:
+    def write_point_cache(self, path: str, animation: dict, confidence, over: bool = False) -> None:
         suffix = Path(path).suffix.lower()
         conf = None if confidence is None else np.asarray(confidence, dtype=np.float64)
         if suffix == ".abc":
@@ -75,7 +75,7 @@ class Bridge:
         else:
             from .usd.point_cache_write import write_point_cache_stage
 
-            write_point_cache_stage(path, animation, confidence=conf)
+            write_point_cache_stage(path, animation, confidence=conf, over=over)
 
     @_collecting_pxr_diagnostics
     def write_shape_weights_layer(self, rig: str, out: str, times, weights) -> None:

@@ -26,6 +26,10 @@ pub struct BakeArgs {
     /// predicted weights) instead of one morph target per baked frame.
     #[arg(long)]
     pub glb_rig: bool,
+    /// USD output of a converted USD asset: write only the baked points and extents, at the
+    /// original asset's prim paths, as an override layer to compose over the asset.
+    #[arg(long)]
+    pub over: bool,
     /// Also write the review report (as `skelcache report` does) to this HTML file.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -41,13 +45,15 @@ pub fn run(args: &BakeArgs) -> Result<i32> {
         no_detail: args.no_detail,
         confidence_primvar: args.confidence_primvar,
         glb_rig: args.glb_rig,
+        over: args.over,
         report: args.report.clone(),
     };
     let report = bake_file(&request)?;
     if args.json {
         return print_json(&report).map(|_| 0);
     }
-    for warning in [low_confidence_warning(&report.low_confidence), weights_outside_warning(&report.weights_outside)].into_iter().flatten() {
+    let warnings = [low_confidence_warning(&report.low_confidence), weights_outside_warning(&report.weights_outside)].into_iter().flatten();
+    for warning in report.warnings.iter().cloned().chain(warnings) {
         eprintln!("skelcache: warning: {warning}");
     }
     let detail = match &report.model {

@@ -58,7 +58,10 @@ pub fn predict_shape_weights(stage: &RigStage, model: &DetailModel) -> Result<(V
 pub fn drop_history_frames(mut stage: RigStage) -> RigStage {
     let (count, joints) = (stage.history_frames, stage.rig.skeleton.joint_count());
     stage.rig.joint_world.drain(..(count * joints).min(stage.rig.joint_world.len()));
-    stage.start_frame += count as f64;
+    stage.start_frame = stage.time_code(count.min(stage.frame_count()));
+    if let Some(times) = stage.sample_times.as_mut() {
+        times.drain(..count.min(times.len()));
+    }
     if let Some(detail) = stage.detail.as_mut() {
         detail.shape_weights.drain(..count.min(detail.shape_weights.len()));
     }
@@ -112,6 +115,10 @@ pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_deta
     let mut animation = MeshAnimation::from_flat(stage.name.clone(), Some(stage.topology.clone()), positions, vertices, stage.fps, stage.start_frame)?;
     animation.up_axis = stage.up_axis;
     animation.meters_per_unit = stage.meters_per_unit;
+    animation.sample_times = stage.sample_times.clone();
+    animation.frames_per_second = stage.frames_per_second;
+    animation.pieces = stage.pieces.clone();
+    animation.source = stage.source.clone();
     Ok(Baked { stage, animation, shape_weights: weights, confidence, model: model.map(|m| m.kind().name().to_string()) })
 }
 
@@ -136,6 +143,8 @@ pub struct BakeRequest {
     pub confidence_primvar: bool,
     /// .glb output: write the rig itself instead of one morph target per baked frame.
     pub glb_rig: bool,
+    /// USD output: only the baked points, as an override layer for the asset the rig came from.
+    pub over: bool,
     /// Also write the review report of the bake (flow::report) here.
     pub report: Option<PathBuf>,
 }
@@ -146,14 +155,14 @@ pub struct LowConfidence {
     pub confidence: f64,
 }
 
-/// The frames (time codes from `start`) whose confidence is below `LOW_CONFIDENCE`.
-pub fn low_confidence(confidence: Option<&[f64]>, start: f64) -> Vec<LowConfidence> {
+/// The frames (at their time codes `times`) whose confidence is below `LOW_CONFIDENCE`.
+pub fn low_confidence(confidence: Option<&[f64]>, times: &[f64]) -> Vec<LowConfidence> {
     confidence
         .unwrap_or(&[])
         .iter()
-        .enumerate()
-        .filter(|(_, &c)| c < LOW_CONFIDENCE)
-        .map(|(f, &c)| LowConfidence { frame: start + f as f64, confidence: c })
+        .zip(times)
+        .filter(|(&c, _)| c < LOW_CONFIDENCE)
+        .map(|(&c, &t)| LowConfidence { frame: t, confidence: c })
         .collect()
 }
 
@@ -178,15 +187,15 @@ pub struct WeightsOutside {
     pub highest: f64,
 }
 
-/// The frames (time codes from `start`) whose weights leave [0, 1].
-pub fn weights_outside(weights: Option<&[Vec<f32>]>, start: f64) -> Vec<WeightsOutside> {
+/// The frames (at their time codes `times`) whose weights leave [0, 1].
+pub fn weights_outside(weights: Option<&[Vec<f32>]>, times: &[f64]) -> Vec<WeightsOutside> {
     weights
         .unwrap_or(&[])
         .iter()
-        .enumerate()
-        .filter_map(|(f, w)| {
+        .zip(times)
+        .filter_map(|(w, &t)| {
             let (lowest, highest) = w.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x as f64), hi.max(x as f64)));
-            (lowest < 0.0 || highest > 1.0).then_some(WeightsOutside { frame: start + f as f64, lowest, highest })
+            (lowest < 0.0 || highest > 1.0).then_some(WeightsOutside { frame: t, lowest, highest })
         })
         .collect()
 }
@@ -214,6 +223,9 @@ pub struct BakeReport {
     pub model: Option<String>,
     pub low_confidence: Vec<LowConfidence>,
     pub weights_outside: Vec<WeightsOutside>,
+    /// What the output does not carry (meshes merged into one point cache, sample times it
+    /// cannot hold).
+    pub warnings: Vec<String>,
     pub seconds: f64,
     /// Wall time per phase (reading the stage, the model, prediction, skinning, writing), in run order.
     pub phases: Vec<Phase>,
@@ -242,6 +254,9 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
     if request.confidence_primvar && !bridge::writes(&request.output) {
         return Err(Error::usage("--confidence-primvar needs a USD output (.usd, .usda, .usdc)"));
     }
+    if request.over && !formats::is_usd_layer(&request.output) {
+        return Err(Error::usage("--over writes a USD override layer: give a .usd, .usda or .usdc output"));
+    }
     if let Some(report) = &request.report {
         super::report::check_output(report, &[path, request.output.as_path()])?;
     }
@@ -260,8 +275,8 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
         phase("write", || {
             if request.glb_rig {
                 formats::glb_write::write_rig(&baked.stage, baked.shape_weights.as_deref(), &request.output)
-            } else if request.confidence_primvar {
-                bridge.write_point_cache(&baked.animation, &request.output, confidence)
+            } else if request.confidence_primvar || request.over {
+                bridge.write_point_cache(&baked.animation, &request.output, confidence.filter(|_| request.confidence_primvar), request.over)
             } else {
                 formats::write(&baked.animation, &request.output)
             }
@@ -283,8 +298,9 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
         vertices: baked.animation.vertex_count,
         detail: !request.no_detail,
         model: baked.model.clone(),
-        low_confidence: low_confidence(confidence, baked.stage.start_frame),
-        weights_outside: weights_outside(baked.shape_weights.as_deref(), baked.stage.start_frame),
+        low_confidence: low_confidence(confidence, &baked.stage.time_codes()),
+        weights_outside: weights_outside(baked.shape_weights.as_deref(), &baked.stage.time_codes()),
+        warnings: formats::carry_warnings(&baked.animation, &request.output),
         seconds,
         phases,
     })

@@ -110,7 +110,7 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         rotation_feature: model.features.rotation,
         history: model.features.history,
         residual_space: model.space,
-        training_range: (anim.start_frame, anim.start_frame + (anim.frame_count() - 1) as f64),
+        training_range: (anim.time_code(0), anim.time_code(anim.frame_count() - 1)),
         training_rmse_pct: hybrid.rmse_pct,
     };
     let topology = anim.topology.clone().ok_or_else(|| {
@@ -126,8 +126,29 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         meters_per_unit: anim.meters_per_unit,
         name: anim.name.clone(),
         detail: Some(detail),
+        sample_times: anim.sample_times.clone(),
+        frames_per_second: anim.frames_per_second,
+        pieces: anim.pieces.clone(),
+        source: anim.source.clone(),
     };
-    Ok(Conversion { stage, coarse, hybrid, model, translating_joints: fit.translating_joints, bone_search: fit.bone_search, warnings: fit.warnings })
+    let mut warnings = anim.warnings.clone();
+    if anim.sample_times.as_deref().is_some_and(|t| !evenly_spaced(t)) && model.features.history > 1 {
+        warnings.push(format!(
+            "{}: the samples are unevenly spaced (sub-frame samples): the detail model looks back {} samples, not a fixed time, so a bake at other sample times predicts from differently spaced history",
+            anim.name, model.features.history - 1
+        ));
+    }
+    warnings.extend(fit.warnings);
+    Ok(Conversion { stage, coarse, hybrid, model, translating_joints: fit.translating_joints, bone_search: fit.bone_search, warnings })
+}
+
+/// True when consecutive `times` are equally far apart.
+fn evenly_spaced(times: &[f64]) -> bool {
+    let step = match times {
+        [a, b, ..] => b - a,
+        _ => return true,
+    };
+    times.windows(2).all(|w| ((w[1] - w[0]) - step).abs() <= 1e-9 * step.abs().max(1.0))
 }
 
 /// A whole conversion: read the cache, convert it, write the rig stage.

@@ -58,6 +58,7 @@ pub fn fit_pose_file(request: &FitPoseRequest) -> Result<FitPoseReport> {
     let frames: Vec<usize> = (0..anim.frame_count()).collect();
     stage.rig.joint_world = solve_motion(&stage.rig, &anim, &frames)?;
     stage.start_frame = anim.start_frame;
+    stage.sample_times = anim.sample_times.clone();
     let coarse = compare(&anim, &skinned_copy(&anim, &stage.rig, &frames, None, ResidualSpace::Rest)?, None);
     if let Some(model) = stored_model(&stage, &request.rig)? {
         let (weights, _) = predict_shape_weights(&stage, &model)?;

@@ -181,8 +181,8 @@ pub fn check_output(output: &Path, others: &[&Path]) -> Result<()> {
 fn confidence_of(baked: &Baked) -> Option<Confidence> {
     let per_frame = baked.confidence.clone()?;
     Some(Confidence {
-        low_frames: low_confidence(Some(&per_frame), baked.stage.start_frame),
-        weights_outside: weights_outside(baked.shape_weights.as_deref(), baked.stage.start_frame),
+        low_frames: low_confidence(Some(&per_frame), &baked.stage.time_codes()),
+        weights_outside: weights_outside(baked.shape_weights.as_deref(), &baked.stage.time_codes()),
         per_frame,
         threshold: LOW_CONFIDENCE,
     })
@@ -232,7 +232,7 @@ fn heat_maps(input: &MeshAnimation, approximations: &[(&'static str, &MeshAnimat
             for side in [Side::Front, Side::Back] {
                 let image = format!("heat/{kind}/{f}/{side:?}");
                 blobs.push((image.clone(), render_heat_map(input.frame(f), triangles, e, scale, stage.up_axis, side, width, height)));
-                maps.push(HeatMap { frame: f, time: stage.start_frame + f as f64, kind, side, rmse_pct, max_pct, scale_pct: scale, width, height, image });
+                maps.push(HeatMap { frame: f, time: stage.time_code(f), kind, side, rmse_pct, max_pct, scale_pct: scale, width, height, image });
             }
         }
     }

@@ -36,14 +36,14 @@ pub fn resolve_file(request: &ResolveRequest) -> Result<ResolveReport> {
         .ok_or_else(|| Error::usage(format!("{}: the stage holds no detail model to resolve (convert it with skelcache convert)", path.display())))?;
     let (weights, confidence) = predict_shape_weights(&stage, &model)?;
     let stage = drop_history_frames(stage);
-    let times: Vec<f64> = (0..stage.frame_count()).map(|f| stage.start_frame + f as f64).collect();
+    let times = stage.time_codes();
     bridge.write_shape_weights_layer(path, &request.output, &times, &weights)?;
     Ok(ResolveReport {
         stage: path.display().to_string(),
         output: request.output.display().to_string(),
         frames: times.len(),
         model: model.kind().name().to_string(),
-        low_confidence: low_confidence(Some(&confidence), stage.start_frame),
-        weights_outside: weights_outside(Some(&weights), stage.start_frame),
+        low_confidence: low_confidence(Some(&confidence), &times),
+        weights_outside: weights_outside(Some(&weights), &times),
     })
 }

@@ -35,8 +35,8 @@ pub trait Bridge: Send + Sync {
     /// payloads, the assets they name), resolved.
     fn composed_files(&self, path: &Path) -> Result<Vec<PathBuf>>;
     /// Writes a point cache that Rust does not write itself (USD, Alembic), with an optional
-    /// per-frame confidence.
-    fn write_point_cache(&self, anim: &MeshAnimation, path: &Path, confidence: Option<&[f64]>) -> Result<()>;
+    /// per-frame confidence; with `over`, a USD override layer of the animation's source asset.
+    fn write_point_cache(&self, anim: &MeshAnimation, path: &Path, confidence: Option<&[f64]>, over: bool) -> Result<()>;
     /// Writes an override layer over `rig` holding only the blend-shape weights at `times`.
     fn write_shape_weights_layer(&self, rig: &Path, out: &Path, times: &[f64], weights: &[Vec<f32>]) -> Result<()>;
     /// Writes a layer that sublayers `rig` and holds `stage`'s joint motion and shape weights as the

@@ -132,7 +132,7 @@ pub fn read_frames_full(path: &Path, topology: Option<&Path>, fallback_fps: f64,
         up_axis: None,
         meters_per_unit: None,
         name: stem(path),
-        pieces: Vec::new(),
+        ..MeshAnimation::default()
     };
     check_read(&animation, path)?;
     Ok(MddRead { animation, rest, rate_assumed, file_frames: frames })
@@ -175,7 +175,7 @@ fn rate_of_times(path: &Path, times: &[f32], fallback_fps: f64) -> Result<(f64, 
     Ok((fps, start, false))
 }
 
-/// Writes `anim` as MDD: times `(start_frame + f) / fps` seconds, no rest frame (the LightWave layout).
+/// Writes `anim` as MDD: times `time_code(f) / fps` seconds, no rest frame (the LightWave layout).
 pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
     anim.check()?;
     let frames = count_i32(anim.frame_count(), "frames")?;
@@ -185,7 +185,7 @@ pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
         header.extend_from_slice(&frames.to_be_bytes());
         header.extend_from_slice(&points.to_be_bytes());
         for f in 0..anim.frame_count() {
-            header.extend_from_slice(&(((anim.start_frame + f as f64) / anim.fps) as f32).to_be_bytes());
+            header.extend_from_slice(&((anim.time_code(f) / anim.fps) as f32).to_be_bytes());
         }
         w.write_all(&header).map_err(|e| Error::io(path, e))?;
         let mut buffer = Vec::with_capacity(anim.vertex_count * 12);

@@ -186,8 +186,33 @@ pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
         Format::Mdd => mdd::write(anim, path),
         Format::Gltf => glb_write::write_morph_animation(anim, path),
         Format::Vat => vat::write(anim, path),
-        format @ (Format::Usd | Format::Alembic) => bridge::get(&format!("writing {} ({})", path.display(), format.name()))?.write_point_cache(anim, path, None),
+        format @ (Format::Usd | Format::Alembic) => bridge::get(&format!("writing {} ({})", path.display(), format.name()))?.write_point_cache(anim, path, None, false),
     }
+}
+
+/// What writing `anim` to `path` does not carry, one warning each: several meshes merged into one
+/// point cache (the formats that hold one mesh, and USD or Alembic without the source asset),
+/// and sample times a format without times cannot hold.
+pub fn carry_warnings(anim: &MeshAnimation, path: &Path) -> Vec<String> {
+    let mut warnings = Vec::new();
+    let format = output_format(path).ok();
+    let keeps_meshes = matches!(format, Some(Format::Usd)) && anim.source.is_some();
+    if anim.pieces.len() > 1 && !keeps_meshes {
+        let runs: Vec<String> = anim.pieces.iter().map(|p| format!("{} (vertices {}-{})", p.name, p.first_vertex, p.first_vertex + p.vertex_count - 1)).collect();
+        warnings.push(format!("{}: the {} meshes are merged into one point cache: {}", path.display(), anim.pieces.len(), runs.join(", ")));
+    }
+    let holds_times = matches!(format, Some(Format::Usd | Format::Mdd));
+    if anim.sample_times.is_some() && !holds_times {
+        warnings.push(format!(
+            "{}: the samples' own time codes ({} to {}) are not kept: {} stores one frame per time code from {}",
+            path.display(),
+            anim.time_code(0),
+            anim.time_code(anim.frame_count().saturating_sub(1)),
+            format.map_or("the format", |f| f.name()),
+            anim.start_frame
+        ));
+    }
+    warnings
 }
 
 /// The format `write` gives `path`, checked before any work: a path without an extension is an

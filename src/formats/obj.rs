@@ -49,7 +49,7 @@ pub fn read_sequence(path: &Path) -> Result<MeshAnimation> {
         up_axis: None,
         meters_per_unit: None,
         name: sequence_name(path, &files[0].1),
-        pieces: Vec::new(),
+        ..MeshAnimation::default()
     };
     check_read(&anim, path)?;
     Ok(anim)

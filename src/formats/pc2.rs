@@ -104,7 +104,7 @@ pub fn read_frames_at_rate(path: &Path, topology: Option<&Path>, scene_fps: f64,
         up_axis: None,
         meters_per_unit: None,
         name: stem(path),
-        pieces: Vec::new(),
+        ..MeshAnimation::default()
     };
     check_read(&anim, path)?;
     Ok((anim, samples))

@@ -18,7 +18,17 @@ pub struct MeshPiece {
     pub vertex_count: usize,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+/// The scene an animation was read from (a USD stage, a rig stage): the file and the prim its meshes
+/// sit under, so that writers put the meshes back at their paths with everything that is not points.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SourceAsset {
+    /// The composed stage (its root layer).
+    pub file: std::path::PathBuf,
+    /// Path of the asset's root prim: the meshes' positions are in its space.
+    pub root: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct MeshAnimation {
     /// Faces as given; `None` for formats without topology (PC2, MDD) read without `--topology`.
     pub topology: Option<Topology>,
@@ -35,6 +45,16 @@ pub struct MeshAnimation {
     pub name: String,
     /// The meshes that were concatenated into this one; empty when there was a single mesh.
     pub pieces: Vec<MeshPiece>,
+    /// Time code of every frame, when the samples are not one per time code from `start_frame`
+    /// (a stage sampled every 10 codes, sub-frame samples for motion blur); None otherwise.
+    pub sample_times: Option<Vec<f64>>,
+    /// Playback rate in frames per second, when the file states one apart from its time codes'
+    /// rate `fps` (USD's framesPerSecond beside timeCodesPerSecond).
+    pub frames_per_second: Option<f64>,
+    /// The scene the meshes came from, when a writer can put them back into it.
+    pub source: Option<SourceAsset>,
+    /// What the reader could not carry (a dropped attribute, a prim it skipped), one line each.
+    pub warnings: Vec<String>,
 }
 
 impl MeshAnimation {
@@ -78,7 +98,7 @@ impl MeshAnimation {
             up_axis: None,
             meters_per_unit: None,
             name: name.into(),
-            pieces: Vec::new(),
+            ..MeshAnimation::default()
         };
         anim.check()?;
         Ok(anim)
@@ -90,6 +110,16 @@ impl MeshAnimation {
         } else {
             self.positions.len() / self.vertex_count
         }
+    }
+
+    /// The time code of frame `f`.
+    pub fn time_code(&self, f: usize) -> f64 {
+        sample_time(self.sample_times.as_deref(), self.start_frame, f)
+    }
+
+    /// Every frame's time code.
+    pub fn time_codes(&self) -> Vec<f64> {
+        (0..self.frame_count()).map(|f| self.time_code(f)).collect()
     }
 
     pub fn frame(&self, f: usize) -> &[[f32; 3]] {
@@ -150,8 +180,40 @@ impl MeshAnimation {
         if let Some(topology) = &self.topology {
             topology.check(self.vertex_count, &self.name)?;
         }
+        if let Some(times) = &self.sample_times {
+            check_sample_times(times, frames, &self.name)?;
+        }
         Ok(())
     }
+}
+
+/// The time code of frame `f`: `times[f]` when the samples have their own times, else `start + f`.
+pub fn sample_time(times: Option<&[f64]>, start: f64, f: usize) -> f64 {
+    match times {
+        Some(times) => times[f],
+        None => start + f as f64,
+    }
+}
+
+/// Sample times, or None when they are exactly one per time code from their first (the default).
+pub fn irregular_times(times: &[f64]) -> Option<Vec<f64>> {
+    let first = *times.first()?;
+    let regular = times.iter().enumerate().all(|(f, &t)| (t - (first + f as f64)).abs() <= 1e-9 * t.abs().max(1.0));
+    (!regular).then(|| times.to_vec())
+}
+
+/// Refuses sample times that are not one per frame, finite and increasing.
+pub fn check_sample_times(times: &[f64], frames: usize, what: &str) -> Result<()> {
+    if times.len() != frames {
+        return Err(Error::invalid(what, format!("{} sample times for {frames} frames", times.len())));
+    }
+    if let Some(f) = times.iter().position(|t| !t.is_finite()) {
+        return Err(Error::invalid(what, format!("frame {f}'s time code {} is not finite", times[f])));
+    }
+    if let Some(f) = times.windows(2).position(|w| w[1] <= w[0]) {
+        return Err(Error::invalid(what, format!("time codes must increase: frame {} is at {} after {}", f + 1, times[f + 1], times[f])));
+    }
+    Ok(())
 }
 
 /// Axis-aligned bounds of `points`: (min, max).

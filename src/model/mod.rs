@@ -7,7 +7,7 @@ pub mod rig_stage;
 pub mod topology;
 
 pub use blend_shape::BlendShape;
-pub use mesh_animation::{bounds_of, check_frames, MeshAnimation, MeshPiece, UpAxis};
+pub use mesh_animation::{bounds_of, check_frames, irregular_times, sample_time, MeshAnimation, MeshPiece, SourceAsset, UpAxis};
 pub use rig::{Rig, SkinWeights, Skeleton, SkinningMethod, Transform};
 pub use rig_stage::{BlendShapeData, DetailLayer, RigStage};
 pub use topology::Topology;

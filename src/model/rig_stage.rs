@@ -5,7 +5,7 @@
 // The detail layer names the detail model's kind, features and space by the detail module's own
 // enums: the one place below `flow` where `model` looks up at `detail`.
 use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
-use crate::model::{BlendShape, Rig, Topology, UpAxis};
+use crate::model::{sample_time, BlendShape, MeshPiece, Rig, SourceAsset, Topology, UpAxis};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetailLayer {
@@ -58,11 +58,30 @@ pub struct RigStage {
     pub meters_per_unit: Option<f64>,
     pub name: String,
     pub detail: Option<DetailLayer>,
+    /// Time code of every frame when they are not `start_frame + f` (`MeshAnimation::sample_times`).
+    pub sample_times: Option<Vec<f64>>,
+    /// Playback rate when the stage states one apart from `fps` (`MeshAnimation::frames_per_second`).
+    pub frames_per_second: Option<f64>,
+    /// The meshes whose points the rig's rest positions concatenate, in order (empty: one mesh).
+    pub pieces: Vec<MeshPiece>,
+    /// The scene the meshes came from: the input asset when converting, the composed rig stage when
+    /// it was read back.
+    pub source: Option<SourceAsset>,
 }
 
 impl RigStage {
     pub fn frame_count(&self) -> usize {
         self.rig.frame_count()
+    }
+
+    /// The time code of frame `f`.
+    pub fn time_code(&self, f: usize) -> f64 {
+        sample_time(self.sample_times.as_deref(), self.start_frame, f)
+    }
+
+    /// Every frame's time code.
+    pub fn time_codes(&self) -> Vec<f64> {
+        (0..self.frame_count()).map(|f| self.time_code(f)).collect()
     }
 }
 

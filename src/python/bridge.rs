@@ -9,7 +9,7 @@ use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
 
-use super::{animation_dict, python_error, topology_from, transforms_array, with_array};
+use super::{animation_dict, pieces_from, pieces_list, python_error, set_timing_and_source, timing_and_source_from, topology_from, transforms_array, with_array};
 use crate::error::{Error, Result};
 use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
 use crate::formats::bridge::{Bridge, StageBytes};
@@ -52,6 +52,8 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
     d.set_item("meters_per_unit", stage.meters_per_unit)?;
     d.set_item("skinning_method", match rig.method { SkinningMethod::DualQuaternion => "dualQuaternion", SkinningMethod::Linear => "linear" })?;
     d.set_item("name", &stage.name)?;
+    d.set_item("pieces", pieces_list(py, &stage.pieces)?)?;
+    set_timing_and_source(&d, stage.sample_times.as_deref(), stage.frames_per_second, stage.source.as_ref())?;
     if let Some(detail) = &stage.detail {
         let shapes = detail.shape_offsets.len();
         // Sparse, as the stage stores them: per shape the points it moves and their offsets.
@@ -285,7 +287,16 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
         .unwrap_or_default();
     let number = |key: &str| optional(key).and_then(|x| x.extract::<f64>().ok());
     let detail = detail_from_dict(dict, v, world_shape[0], path)?;
+    let (sample_times, frames_per_second, source) = timing_and_source_from(dict, world_shape[0], path)?;
+    let pieces = match optional("pieces") {
+        Some(p) => pieces_from(&p, v, path)?,
+        None => Vec::new(),
+    };
     Ok(RigStage {
+        sample_times,
+        frames_per_second,
+        pieces,
+        source,
         rig,
         topology,
         fps: number("fps").filter(|f| f.is_finite() && *f > 0.0).ok_or_else(|| bad("the rig has no frame rate (fps > 0)".into()))?,
@@ -343,11 +354,11 @@ impl Bridge for PyBridge {
         })
     }
 
-    fn write_point_cache(&self, anim: &MeshAnimation, path: &Path, confidence: Option<&[f64]>) -> Result<()> {
+    fn write_point_cache(&self, anim: &MeshAnimation, path: &Path, confidence: Option<&[f64]>, over: bool) -> Result<()> {
         Python::attach(|py| {
             let d = animation_dict(py, anim).map_err(|e| to_py(py, path, e))?;
             let confidence = confidence.map(|c| c.to_vec());
-            call(py, &self.0, "write_point_cache", path, (path.display().to_string(), d, confidence)).map(|_| ())
+            call(py, &self.0, "write_point_cache", path, (path.display().to_string(), d, confidence, over)).map(|_| ())
         })
     }
 

@@ -179,6 +179,7 @@ pub(super) fn bake<'py>(py: Python<'py>, stage: PathBuf, output: PathBuf, option
         no_detail: o.flag("no_detail")?,
         confidence_primvar: o.flag("confidence_primvar")?,
         glb_rig: o.flag("glb_rig")?,
+        over: o.flag("over")?,
         report: o.take("report")?,
     };
     let quiet = o.take("quiet")?.unwrap_or(true);

@@ -23,7 +23,7 @@ use pyo3::types::{PyDict, PyList};
 
 use crate::error::{Error, Result};
 use crate::formats::{self, gltf, Format, ReadOptions};
-use crate::model::{MeshAnimation, MeshPiece, Rig, Topology, Transform, UpAxis};
+use crate::model::{MeshAnimation, MeshPiece, Rig, SourceAsset, Topology, Transform, UpAxis};
 
 create_exception!(
     skelcache,
@@ -78,16 +78,91 @@ fn animation_dict<'py>(py: Python<'py>, anim: &MeshAnimation) -> PyResult<Bound<
     dict.set_item("name", &anim.name)?;
     dict.set_item("up_axis", anim.up_axis.map(|a| if a == UpAxis::Y { "Y" } else { "Z" }))?;
     dict.set_item("meters_per_unit", anim.meters_per_unit)?;
-    let pieces = PyList::empty(py);
-    for piece in &anim.pieces {
+    dict.set_item("pieces", pieces_list(py, &anim.pieces)?)?;
+    set_timing_and_source(&dict, anim.sample_times.as_deref(), anim.frames_per_second, anim.source.as_ref())?;
+    dict.set_item("warnings", anim.warnings.clone())?;
+    Ok(dict)
+}
+
+/// `pieces` as a list of dicts ("name", "first_vertex", "vertex_count").
+fn pieces_list<'py>(py: Python<'py>, pieces: &[MeshPiece]) -> PyResult<Bound<'py, PyList>> {
+    let list = PyList::empty(py);
+    for piece in pieces {
         let p = PyDict::new(py);
         p.set_item("name", &piece.name)?;
         p.set_item("first_vertex", piece.first_vertex)?;
         p.set_item("vertex_count", piece.vertex_count)?;
-        pieces.append(p)?;
+        list.append(p)?;
     }
-    dict.set_item("pieces", pieces)?;
-    Ok(dict)
+    Ok(list)
+}
+
+/// `pieces_list`'s dicts read back, each checked to lie inside `vertex_count` vertices.
+fn pieces_from(pieces: &Bound<'_, PyAny>, vertex_count: usize, path: &Path) -> Result<Vec<MeshPiece>> {
+    let bad = |msg: String| Error::format(path, None, msg);
+    let list = pieces.try_iter().map_err(|_| bad("\"pieces\" is not a list".to_string()))?;
+    let mut out = Vec::new();
+    for (k, piece) in list.enumerate() {
+        let piece = piece.map_err(|e| bad(format!("pieces[{k}]: {e}")))?;
+        let get = |key: &str| piece.get_item(key).map_err(|_| bad(format!("pieces[{k}] has no {key:?}")));
+        let parsed = MeshPiece {
+            name: get("name")?.extract().map_err(|_| bad(format!("pieces[{k}].name is not a string")))?,
+            first_vertex: get("first_vertex")?.extract().map_err(|_| bad(format!("pieces[{k}].first_vertex is not a count")))?,
+            vertex_count: get("vertex_count")?.extract().map_err(|_| bad(format!("pieces[{k}].vertex_count is not a count")))?,
+        };
+        if parsed.first_vertex + parsed.vertex_count > vertex_count {
+            return Err(bad(format!("pieces[{k}] ({}) runs past the {vertex_count} vertices", parsed.name)));
+        }
+        out.push(parsed);
+    }
+    Ok(out)
+}
+
+/// The keys an animation dict and a rig dict share beyond their frames: "times" (every frame's time
+/// code, or None for one per time code from start_frame), "frames_per_second" and "source" (a dict
+/// of "file" and "root", or None).
+fn set_timing_and_source(dict: &Bound<'_, PyDict>, times: Option<&[f64]>, frames_per_second: Option<f64>, source: Option<&SourceAsset>) -> PyResult<()> {
+    dict.set_item("times", times.map(|t| t.to_vec()))?;
+    dict.set_item("frames_per_second", frames_per_second)?;
+    match source {
+        Some(source) => {
+            let s = PyDict::new(dict.py());
+            s.set_item("file", source.file.display().to_string())?;
+            s.set_item("root", &source.root)?;
+            dict.set_item("source", s)?;
+        }
+        None => dict.set_item("source", dict.py().None())?,
+    }
+    Ok(())
+}
+
+/// `set_timing_and_source`'s keys read back: (sample times unless one per time code, frames per
+/// second, source), checked against `frames`.
+fn timing_and_source_from(dict: &Bound<'_, PyDict>, frames: usize, path: &Path) -> Result<(Option<Vec<f64>>, Option<f64>, Option<SourceAsset>)> {
+    let bad = |msg: String| Error::format(path, None, msg);
+    let optional = |key: &str| dict.get_item(key).ok().flatten().filter(|v| !v.is_none());
+    let times = match optional("times") {
+        Some(t) => {
+            let times: Vec<f64> = with_array(&t, "float64", "times", &path.display().to_string(), |flat: &[f64], _| Ok(flat.to_vec()))?;
+            crate::model::mesh_animation::check_sample_times(&times, frames, &path.display().to_string())?;
+            crate::model::irregular_times(&times)
+        }
+        None => None,
+    };
+    let frames_per_second = match optional("frames_per_second") {
+        Some(v) => Some(v.extract::<f64>().ok().filter(|f| f.is_finite() && *f > 0.0).ok_or_else(|| bad("\"frames_per_second\" is not a positive number".into()))?),
+        None => None,
+    };
+    let source = match optional("source") {
+        Some(s) => {
+            let get = |key: &str| -> Result<String> {
+                s.get_item(key).ok().and_then(|v| v.extract::<String>().ok()).ok_or_else(|| bad(format!("source.{key} is not a string")))
+            };
+            Some(SourceAsset { file: PathBuf::from(get("file")?), root: get("root")? })
+        }
+        None => None,
+    };
+    Ok((times, frames_per_second, source))
 }
 
 /// Row-major (n, 4, 4) copies of column-major nalgebra matrices.
@@ -226,20 +301,12 @@ fn animation_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<MeshAnim
         anim.meters_per_unit = Some(v.extract::<f64>().map_err(|_| bad("\"meters_per_unit\" is not a number".to_string()))?);
     }
     if let Some(pieces) = item("pieces")?.filter(|v| !v.is_none()) {
-        let list = pieces.try_iter().map_err(|_| bad("\"pieces\" is not a list".to_string()))?;
-        for (k, piece) in list.enumerate() {
-            let piece = piece.map_err(|e| bad(format!("pieces[{k}]: {e}")))?;
-            let get = |key: &str| piece.get_item(key).map_err(|_| bad(format!("pieces[{k}] has no {key:?}")));
-            let parsed = MeshPiece {
-                name: get("name")?.extract().map_err(|_| bad(format!("pieces[{k}].name is not a string")))?,
-                first_vertex: get("first_vertex")?.extract().map_err(|_| bad(format!("pieces[{k}].first_vertex is not a count")))?,
-                vertex_count: get("vertex_count")?.extract().map_err(|_| bad(format!("pieces[{k}].vertex_count is not a count")))?,
-            };
-            if parsed.first_vertex + parsed.vertex_count > anim.vertex_count {
-                return Err(bad(format!("pieces[{k}] ({}) runs past the {} vertices", parsed.name, anim.vertex_count)));
-            }
-            anim.pieces.push(parsed);
-        }
+        anim.pieces = pieces_from(&pieces, anim.vertex_count, path)?;
+    }
+    let frames = anim.frame_count();
+    (anim.sample_times, anim.frames_per_second, anim.source) = timing_and_source_from(dict, frames, path)?;
+    if let Some(warnings) = item("warnings")?.filter(|v| !v.is_none()) {
+        anim.warnings = warnings.extract().map_err(|_| bad("\"warnings\" is not a list of strings".to_string()))?;
     }
     Ok(anim)
 }

@@ -187,4 +187,4 @@ def test_console_script_prim_and_corrupt_points(skelcache_cli, tmp_path):
     assert result.returncode == 1 and result.stdout == ""
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1
-    assert re.search(r"corrupt\.abc: BoneShape: frame \d+, vertex \d+ has a non-finite position", lines[0]), lines[0]
+    assert re.search(r"corrupt\.abc: /Bone/BoneShape: frame \d+ \(time [\d.]+\), vertex \d+ has a non-finite position", lines[0]), lines[0]

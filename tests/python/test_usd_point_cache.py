@@ -83,7 +83,7 @@ def test_prim_option_chooses_one_mesh_and_ambiguity_lists_candidates(tmp_path):
         read_point_cache(tmp_path / "a.usda", prim="/Nope")
 
 
-def test_world_transform_is_applied_when_asked(tmp_path):
+def test_points_are_in_the_asset_roots_space(tmp_path):
     from pxr import Gf, Usd, UsdGeom
 
     base = np.random.default_rng(3).normal(size=(5, 3))
@@ -91,8 +91,12 @@ def test_world_transform_is_applied_when_asked(tmp_path):
     stage = Usd.Stage.Open(str(tmp_path / "w.usda"))
     UsdGeom.Xformable(stage.GetPrimAtPath("/Char")).AddTranslateOp().Set(Gf.Vec3d(10, 0, 0))
     stage.GetRootLayer().Save()
+    # The root's own transform stays on the root (the rig is written under it): not in the points.
     np.testing.assert_allclose(read_point_cache(tmp_path / "w.usda")["positions"], expected, atol=1e-6)
-    np.testing.assert_allclose(read_point_cache(tmp_path / "w.usda", world=True)["positions"], expected + [10, 0, 0], atol=1e-5)
+    # A transform between the root and the mesh is: the points are in the root's space.
+    UsdGeom.Xformable(stage.GetPrimAtPath("/Char/Body")).AddTranslateOp().Set(Gf.Vec3d(10, 0, 0))
+    stage.GetRootLayer().Save()
+    np.testing.assert_allclose(read_point_cache(tmp_path / "w.usda")["positions"], expected + [10, 0, 0], atol=1e-5)
 
 
 def test_static_or_broken_stages_are_refused_clearly(tmp_path):

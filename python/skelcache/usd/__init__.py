@@ -57,8 +57,15 @@ class RigDict(TypedDict, total=False):
     blend_shape_names: list[str]  # read back only
     detail_model: Optional[DetailModelDict]
     history_frames: int  # read back only: leading frames read as the model's look-back
-    times: npt.NDArray[np.float64]  # read back only
-    mesh_path: str  # read back only
+    # (F) time code of every frame; None (written) for one per time code from start_frame.
+    times: Optional[npt.NDArray[np.float64]]
+    frames_per_second: Optional[float]  # playback rate, when the stage states one apart from fps
+    # The meshes the points concatenate: [{"name": prim path, "first_vertex", "vertex_count"}];
+    # empty for one mesh of no known path.
+    pieces: list[dict]
+    # The asset the meshes come from ({"file", "root"}: asset.py), or None.
+    source: Optional[dict]
+    mesh_path: str  # read back only: the first mesh
     skeleton_path: str  # read back only
 
 

@@ -61,77 +61,57 @@ def _open_stage(path: Path):
     return stage
 
 
-def _is_animated(mesh) -> bool:
-    return mesh.GetPointsAttr().GetNumTimeSamples() > 1
+def read_point_cache(path: str | Path, prim: str | None = None) -> dict:
+    """Reads the asset of a USD stage into the dict the native core takes (asset.py: its root, and
+    every deforming Mesh under it at every sample time, in the root's space).
 
-
-def _meshes_under(prim):
-    from pxr import Usd, UsdGeom
-
-    return [UsdGeom.Mesh(p) for p in Usd.PrimRange(prim) if p.IsA(UsdGeom.Mesh)]
-
-
-def find_meshes(stage, path: Path, prim_path: str | None):
-    """The meshes that make the animation: the named prim (a Mesh, or every Mesh under it), else the
-    animated meshes when they belong to one top-level prim; an error lists the candidates otherwise."""
-    from pxr import Sdf, UsdGeom
-
-    if prim_path:
-        prim = stage.GetPrimAtPath(Sdf.Path(prim_path)) if Sdf.Path.IsValidPathString(prim_path) else None
-        if prim is None or not prim.IsValid():
-            raise UsdInputError(f"{path}: no prim at {prim_path}")
-        meshes = _meshes_under(prim)
-        if not meshes:
-            raise UsdInputError(f"{path}: {prim_path} is a {prim.GetTypeName() or 'typeless prim'} with no Mesh under it")
-        return meshes
-    animated = [m for m in _meshes_under(stage.GetPseudoRoot()) if _is_animated(m)]
-    if not animated:
-        raise UsdInputError(f"{path}: no Mesh has time-sampled points (at least 2 samples are needed)")
-    tops = {m.GetPath().GetPrefixes()[0] for m in animated}
-    if len(animated) > 1 and len(tops) > 1:
-        names = ", ".join(sorted(str(m.GetPath()) for m in animated))
-        raise UsdInputError(f"{path}: several animated meshes belong to different characters ({names}); choose one with --prim")
-    return animated
-
-
-def _sample_times(meshes) -> list[float]:
-    times: set[float] = set()
-    for mesh in meshes:
-        times.update(mesh.GetPointsAttr().GetTimeSamples())
-    return sorted(times)
-
-
-def read_point_cache(path: str | Path, prim: str | None = None, world: bool = False) -> dict:
-    """Reads the animated mesh(es) of a USD stage into the dict the native core takes.
-
-    Several meshes are concatenated (their prims recorded as pieces); a mesh with fewer samples is
-    evaluated at every sample time of the others (pxr interpolates). With `world`, points are
-    transformed by each mesh's local-to-world transform at each time."""
+    The meshes are concatenated, each recorded as a piece (its prim path and vertices); a mesh with
+    fewer samples is evaluated at every sample time of the others (pxr interpolates). "times" are
+    the samples' time codes as authored, "fps" the stage's timeCodesPerSecond and
+    "frames_per_second" its framesPerSecond; "source" names the stage and the root, "warnings" what
+    the rig and the bake will not carry."""
     from pxr import Tf
 
     path = Path(path)
     try:
-        return _read_point_cache(path, prim, world)
+        return _read_point_cache(path, prim)
     except Tf.ErrorException as e:
         # pxr reads values when they are asked for: a corrupt one is found here, not on opening.
         raise UsdInputError(f"{path}: pxr cannot read the stage's data: {pxr_reason(e) or 'it is corrupt'}") from None
 
 
-def _read_point_cache(path: Path, prim: str | None, world: bool) -> dict:
+def _read_point_cache(path: Path, prim: str | None) -> dict:
+    return read_stage(_open_stage(path), path, prim)
+
+
+def read_stage(stage, path: Path, prim: str | None, warnings: list[str] | None = None) -> dict:
+    """`read_point_cache` of an open `stage` whose source file is `path` (a USD file, or an
+    Alembic archive translated by alembic_scene), with the translation's `warnings` first."""
     from pxr import Usd, UsdGeom
 
-    stage = _open_stage(path)
-    meshes = find_meshes(stage, path, prim)
-    times = _sample_times(meshes)
+    from .asset import apply, dropped_attribute_warnings, find_root, instances_under, mesh_faces, relative_transform, transform_times
+
+    root, meshes = find_root(stage, path, prim)
+    warnings = list(warnings or []) + [f"{path}: {p.GetPath()} is instanced: its meshes are carried as authored, not fitted" for p in instances_under(root)]
+    # A Mesh at the top of the stage has no prim above it to be the SkelRoot: the rig holds its
+    # points and faces under a SkelRoot of its own, not the rest of the stage.
+    in_asset = not root.IsPseudoRoot()
+    if not in_asset:
+        warnings.append(f"{path}: {meshes[0].GetPath()} is at the top of the stage: the rig and the bake put its points and faces under /Character (a SkelRoot must sit above a skinned Mesh); its other attributes are not carried")
+    sampled: set[float] = set()
+    for mesh in meshes:
+        sampled.update(mesh.GetPointsAttr().GetTimeSamples())
+        sampled.update(transform_times(mesh.GetPrim(), root))
+    times = sorted(sampled)
     if len(times) < 2:
         raise UsdInputError(f"{path}: the points have {len(times)} time sample(s); at least 2 are needed")
+    caches = [UsdGeom.XformCache(Usd.TimeCode(t)) for t in times]
     counts, indices, pieces, frames_per_mesh = [], [], [], []
     first = 0
     for mesh in meshes:
         mesh_path = str(mesh.GetPath())
-        face_counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(times[0]) or [], dtype=np.int32)
-        face_indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(times[0]) or [], dtype=np.int32)
-        xform_cache = UsdGeom.XformCache()
+        face_counts, face_indices = mesh_faces(mesh, times[0], path, warnings)
+        warnings += dropped_attribute_warnings(mesh, path)
         frames = []
         for f, t in enumerate(times):
             points = mesh.GetPointsAttr().Get(t)
@@ -140,14 +120,11 @@ def _read_point_cache(path: Path, prim: str | None, world: bool) -> dict:
             p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
             if frames and len(p) != len(frames[0]):
                 raise UsdInputError(f"{path}: {mesh_path} has {len(p)} points at time {t} (frame {f}) but {len(frames[0])} at time {times[0]}")
-            if world:
-                xform_cache.SetTime(Usd.TimeCode(t))
-                m = np.asarray(xform_cache.GetLocalToWorldTransform(mesh.GetPrim()), dtype=np.float64)
-                p = p @ m[:3, :3] + m[3, :3]
-            frames.append(p)
-        bad = np.flatnonzero(~np.isfinite(np.asarray(frames)).all(axis=(0, 2)))
+            frames.append(apply(p, relative_transform(caches[f], mesh.GetPrim(), root)))
+        bad = np.argwhere(~np.isfinite(np.asarray(frames)).all(axis=2))
         if len(bad):
-            raise UsdInputError(f"{path}: {mesh_path} vertex {bad[0]} has a non-finite position")
+            f, v = bad[0]
+            raise UsdInputError(f"{path}: {mesh_path}: frame {f} (time {times[f]:g}), vertex {v} has a non-finite position")
         vertex_count = len(frames[0])
         if len(face_indices) and face_indices.max(initial=0) >= vertex_count:
             raise UsdInputError(f"{path}: {mesh_path} faceVertexIndices refer to vertex {face_indices.max()} but the mesh has {vertex_count} points")
@@ -157,16 +134,18 @@ def _read_point_cache(path: Path, prim: str | None, world: bool) -> dict:
         frames_per_mesh.append(np.asarray(frames, dtype=np.float32))
         first += vertex_count
     positions = np.concatenate(frames_per_mesh, axis=1)
-    fps = stage.GetTimeCodesPerSecond()
     return {
         "positions": np.ascontiguousarray(positions, dtype=np.float32),
         "face_vertex_counts": np.concatenate(counts).astype(np.int32),
         "face_vertex_indices": np.concatenate(indices).astype(np.int32),
-        "fps": float(fps),
+        "fps": float(stage.GetTimeCodesPerSecond()),
+        "frames_per_second": float(stage.GetFramesPerSecond()) if stage.GetRootLayer().HasFramesPerSecond() else None,
         "start_frame": float(times[0]),
-        "name": path.stem if len(meshes) > 1 else meshes[0].GetPrim().GetName(),
-        "pieces": pieces if len(meshes) > 1 else [],
+        "name": root.GetName() if in_asset and len(meshes) > 1 else meshes[0].GetPrim().GetName(),
+        "pieces": pieces,
         "up_axis": str(UsdGeom.GetStageUpAxis(stage)),
         "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
         "times": np.asarray(times, dtype=np.float64),
+        "source": {"file": str(path.resolve()), "root": str(root.GetPath())} if in_asset else None,
+        "warnings": warnings,
     }

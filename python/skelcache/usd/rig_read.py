@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .asset import MESHES_REL, apply, mesh_faces, row_matrix
 from .errors import UsdInputError
 from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
 from .point_cache import _open_stage
@@ -37,9 +38,11 @@ def _parents_of(joint_paths) -> list[int]:
 
 
 def frame_times(stage, frames: tuple[float, float] | None, sampled: list[float], history: int = 0) -> list[float]:
-    """Time codes to evaluate: every whole time code of --frames A:B (inside the stage's range),
-    else of the root layer's range, else (an override layer that authors no range) of the `sampled`
-    animation's range; `history` more before a --frames range (the detail model's look-back)."""
+    """Time codes to evaluate: every frame (a whole frame at the stage's framesPerSecond: every
+    time code when it equals timeCodesPerSecond) and every authored animation sample (sub-frame
+    samples, samples between frames) of --frames A:B (inside the stage's range), else of the root
+    layer's range, else (an override layer that authors no range) of the `sampled` animation's
+    range; `history` more before a --frames range (the detail model's look-back)."""
     name = stage.GetRootLayer().identifier
     if stage.HasAuthoredTimeCodeRange():
         available = (stage.GetStartTimeCode(), stage.GetEndTimeCode())
@@ -55,9 +58,32 @@ def frame_times(stage, frames: tuple[float, float] | None, sampled: list[float],
     # Past the stage's range UsdSkel holds the last sample: a bake there would be frames of nothing new.
     if start < available[0] - 1e-9 or end > available[1] + 1e-9:
         raise UsdInputError(f"--frames {start:g}:{end:g} is outside {name}'s frames {available[0]:g}:{available[1]:g}")
-    if frames is not None:
-        start -= history
-    return [start + k for k in range(int(np.floor(end - start + 1e-9)) + 1)]
+    layer = stage.GetRootLayer()
+    step = stage.GetTimeCodesPerSecond() / stage.GetFramesPerSecond() if layer.HasFramesPerSecond() and stage.GetFramesPerSecond() > 0 else 1.0
+    if frames is None and not (sampled and _on_grid(sampled, step)):
+        # A range whose samples are not all on the frame grid: the grid from its first sample.
+        origin = start
+    else:
+        origin = 0.0
+    grid = [origin + k * step for k in range(int(np.ceil((start - origin) / step - 1e-9)), int(np.floor((end - origin) / step + 1e-9)) + 1)]
+    times = _merged(grid + [t for t in sampled if start - 1e-9 <= t <= end + 1e-9])
+    if frames is not None and history:
+        before = [t for t in _merged(sampled + [start - k * step for k in range(1, history + 1)]) if t < start - 1e-9]
+        times = before[-history:] + times
+    return times
+
+
+def _on_grid(times: list[float], step: float) -> bool:
+    return all(abs(t / step - round(t / step)) < 1e-6 for t in times)
+
+
+def _merged(times: list[float]) -> list[float]:
+    """Sorted times with those closer than 1e-6 codes merged."""
+    out: list[float] = []
+    for t in sorted(times):
+        if not out or t - out[-1] > 1e-6:
+            out.append(t)
+    return out
 
 
 def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, blend_shapes: str = "always") -> RigDict:
@@ -87,14 +113,15 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     skel_query = cache.GetSkelQuery(skeleton)
     if not skel_query:
         raise UsdInputError(f"{path}: {skeleton.GetPath()} is not a valid Skeleton")
-    skinning = binding.GetSkinningTargets()[0]
-    mesh_prim = skinning.GetPrim()
-    mesh = UsdGeom.Mesh(mesh_prim)
+    targets = {str(t.GetPrim().GetPath()): t for t in binding.GetSkinningTargets()}
+    skinned = _bound_meshes(path, root, binding, targets)
     # A bake without detail reads nothing of it: neither are its checks run.
     with_detail = blend_shapes != "names"
-    shape_targets = blend_shape_targets(mesh_prim) if with_detail else []
-    problems = skeleton_problems(skeleton.GetPrim(), with_detail) + mesh_problems(mesh_prim, with_detail, shape_targets)
-    model_prim = _detail_model_prim(root, mesh_prim) if with_detail else None
+    shape_targets = [blend_shape_targets(t.GetPrim()) if with_detail else [] for t in skinned]
+    problems = skeleton_problems(skeleton.GetPrim(), with_detail)
+    for t, shapes in zip(skinned, shape_targets):
+        problems += mesh_problems(t.GetPrim(), with_detail, shapes)
+    model_prim = _detail_model_prim(root, skinned[0].GetPrim()) if with_detail else None
     detail_model = read_detail_model(model_prim) if model_prim else None
     if model_prim:
         problems += detail_model_problems(model_prim, detail_model)
@@ -109,38 +136,79 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     history_frames = max(int(detail_model["history"]) - 1, 0) if frames is not None and modelled else 0
     times = frame_times(stage, frames, list(anim_query.GetJointTransformTimeSamples()) if anim_query else [], history_frames)
     world = np.stack([_column_vector(skel_query.ComputeJointSkelTransforms(t)) for t in times])
-    indices, weights = skinning.ComputeVaryingJointInfluences(len(mesh.GetPointsAttr().Get()), Usd.TimeCode.Default())
-    influences = skinning.GetNumInfluencesPerComponent()
-    geom_bind = np.asarray(skinning.GetGeomBindTransform(), dtype=np.float64).T
-    rest = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64)
-    # einsum rather than @: a float64 matmul wakes OpenBLAS's threads, which then spin for a while
-    # on the cores the bake needs next.
-    rest = np.einsum("ij,kj->ik", rest, geom_bind[:3, :3]) + geom_bind[:3, 3]
+    meshes = [_read_bound_mesh(t) for t in skinned]
+    influences = {m["influences"] for m in meshes}
+    if len(influences) > 1:
+        raise UsdInputError(f"{path}: the bound meshes have different numbers of joint influences per point ({sorted(influences)}); skelcache reads one for all")
+    first, pieces = 0, []
+    for t, m in zip(skinned, meshes):
+        m["first"] = first
+        pieces.append({"name": str(t.GetPrim().GetPath()), "first_vertex": first, "vertex_count": len(m["rest"])})
+        first += len(m["rest"])
     rig = {
-        "rest_positions": rest,
-        "face_vertex_counts": np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int32),
-        "face_vertex_indices": np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), dtype=np.int32),
+        "rest_positions": np.concatenate([m["rest"] for m in meshes]),
+        "face_vertex_counts": np.concatenate([m["counts"] for m in meshes]),
+        "face_vertex_indices": np.concatenate([m["indices"] + m["first"] for m in meshes]).astype(np.int32),
         "joint_names": [j.rsplit("/", 1)[-1] for j in joints],
         "joint_paths": joints,
         "parents": parents,
         "bind_transforms": _column_vector(bind),
         "joint_world": world,
-        "joint_indices": np.asarray(indices, dtype=np.int32).reshape(-1, influences),
-        "joint_weights": np.asarray(weights, dtype=np.float32).reshape(-1, influences),
+        "joint_indices": np.concatenate([m["joint_indices"] for m in meshes]),
+        "joint_weights": np.concatenate([m["joint_weights"] for m in meshes]),
         "fps": float(stage.GetTimeCodesPerSecond()),
+        "frames_per_second": float(stage.GetFramesPerSecond()),
         "start_frame": float(times[0]),
         "times": np.asarray(times),
         "up_axis": str(UsdGeom.GetStageUpAxis(stage)),
         "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
-        "skinning_method": "dualQuaternion" if str(skinning.GetSkinningMethod()) == "dualQuaternion" else "linear",
-        "mesh_path": str(mesh_prim.GetPath()),
+        "skinning_method": "dualQuaternion" if str(skinned[0].GetSkinningMethod()) == "dualQuaternion" else "linear",
+        "mesh_path": pieces[0]["name"],
         "skeleton_path": str(skeleton.GetPath()),
+        # The pieces are recorded for a stage of several meshes, or of one that is not skelcache's own Body.
+        "pieces": pieces if len(pieces) > 1 or pieces[0]["name"] != "/Character/Body" else [],
+        "source": {"file": str(path.resolve()), "root": str(root.GetPath())},
     }
     rig["detail_model"] = detail_model
     rig["history_frames"] = history_frames
-    _read_blend_shapes(rig, skinning, skel_query, times, shape_targets, with_offsets=with_detail,
+    _read_blend_shapes(rig, skinned, meshes, skel_query, times, shape_targets, with_offsets=with_detail,
                        with_weights=blend_shapes == "always" or (blend_shapes == "unless-model" and not modelled))
     return rig
+
+
+def _bound_meshes(path: Path, root, binding, targets: dict) -> list:
+    """The skinning queries of the meshes the rig binds, in the order of its points: the SkelRoot's
+    skelcache:meshes, else (a stage that does not list them) the first skinned mesh."""
+    rel = root.GetPrim().GetRelationship(MESHES_REL)
+    listed = [str(t) for t in rel.GetTargets()] if rel else []
+    if not listed:
+        return [binding.GetSkinningTargets()[0]]
+    missing = [p for p in listed if p not in targets]
+    if missing:
+        raise UsdInputError(f"{path}: {missing[0]} is listed in {root.GetPath()}.{MESHES_REL} but is not a Mesh skinned by {binding.GetSkeleton().GetPath()}")
+    return [targets[p] for p in listed]
+
+
+def _read_bound_mesh(skinning) -> dict:
+    """One skinned mesh's rest points (in the SkelRoot's space: through its geomBindTransform),
+    faces (wound right-handed) and joint influences."""
+    from pxr import Usd, UsdGeom
+
+    mesh = UsdGeom.Mesh(skinning.GetPrim())
+    local = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64).reshape(-1, 3)
+    indices, weights = skinning.ComputeVaryingJointInfluences(len(local), Usd.TimeCode.Default())
+    influences = skinning.GetNumInfluencesPerComponent()
+    geom_bind = row_matrix(skinning.GetGeomBindTransform())
+    counts, face_indices = mesh_faces(mesh, Usd.TimeCode.EarliestTime(), mesh.GetPath(), [])
+    return {
+        "rest": apply(local, geom_bind),
+        "geom_bind": geom_bind,
+        "counts": counts,
+        "indices": face_indices,
+        "influences": influences,
+        "joint_indices": np.asarray(indices, dtype=np.int32).reshape(-1, influences),
+        "joint_weights": np.asarray(weights, dtype=np.float32).reshape(-1, influences),
+    }
 
 
 def _detail_model_prim(root, mesh_prim):
@@ -165,29 +233,36 @@ def _refuse_errors(path: Path, problems: list) -> None:
         raise UsdInputError(f"{path}: {first.prim}: {first.message} (fix: {first.fix}{more})")
 
 
-def _read_blend_shapes(rig, skinning, skel_query, times, shape_targets, with_offsets: bool, with_weights: bool) -> None:
-    """The blend shapes from `shape_targets` (blend_shape_targets of the mesh, checked)."""
+def _read_blend_shapes(rig, skinned, meshes, skel_query, times, shape_targets, with_offsets: bool, with_weights: bool) -> None:
+    """The blend shapes from each mesh's `shape_targets` (blend_shape_targets, checked), joined by
+    name across the meshes into shapes over the rig's points, in the SkelRoot's space."""
     from pxr import UsdSkel
 
-    binding = UsdSkel.BindingAPI(skinning.GetPrim())
-    names = [str(n) for n in binding.GetBlendShapesAttr().Get() or []]
+    per_mesh = [[str(n) for n in UsdSkel.BindingAPI(t.GetPrim()).GetBlendShapesAttr().Get() or []] for t in skinned]
+    # In the SkelAnimation's order (the model's basis order), then any the animation does not name.
+    anim_query = skel_query.GetAnimQuery()
+    anim_names = [str(n) for n in anim_query.GetBlendShapeOrder()] if anim_query else []
+    on_meshes = set(n for mesh_names in per_mesh for n in mesh_names)
+    names = [n for n in anim_names if n in on_meshes] + list(dict.fromkeys(n for mesh_names in per_mesh for n in mesh_names if n not in anim_names))
     rig["blend_shape_names"] = names
     rig["blend_shape_offsets"], rig["blend_shape_point_indices"], rig["blend_shape_weights"] = None, None, None
     if not names or not with_offsets:
         return
     # Sparse, as the stage stores them: never a (shapes, points, 3) array.
-    offsets, points = [], []
-    for _, _, values, point_indices in shape_targets:
-        values = np.asarray(values, dtype=np.float32).reshape(-1, 3)
-        indices = np.asarray(point_indices, dtype=np.int32) if point_indices else np.arange(len(values), dtype=np.int32)
-        moved = np.any(values != 0.0, axis=1)
-        offsets.append(np.ascontiguousarray(values[moved]))
-        points.append(np.ascontiguousarray(indices[moved]))
-    rig["blend_shape_offsets"], rig["blend_shape_point_indices"] = offsets, points
+    parts = {n: ([], []) for n in names}
+    for mesh_names, targets, m in zip(per_mesh, shape_targets, meshes):
+        to_root = m["geom_bind"][:3, :3]
+        for name, (_, _, values, point_indices) in zip(mesh_names, targets):
+            values = np.asarray(values, dtype=np.float32).reshape(-1, 3)
+            indices = np.asarray(point_indices, dtype=np.int32) if point_indices else np.arange(len(values), dtype=np.int32)
+            moved = np.any(values != 0.0, axis=1)
+            offsets, points = parts[name]
+            offsets.append(np.einsum("ij,jk->ik", values[moved].astype(np.float64), to_root).astype(np.float32))
+            points.append(indices[moved] + m["first"])
+    rig["blend_shape_offsets"] = [np.ascontiguousarray(np.concatenate(parts[n][0])) for n in names]
+    rig["blend_shape_point_indices"] = [np.ascontiguousarray(np.concatenate(parts[n][1]).astype(np.int32)) for n in names]
     if not with_weights:
         return
-    anim_query = skel_query.GetAnimQuery()
-    anim_names = [str(n) for n in anim_query.GetBlendShapeOrder()] if anim_query else []
     weights = np.zeros((len(times), len(names)), dtype=np.float32)
     for f, t in enumerate(times):
         values = anim_query.ComputeBlendShapeWeights(t) if anim_query else []

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._atomic import replacing
+from .asset import MESHES_REL, apply, relative_transform, unique_child_name
 from .errors import UsdInputError
 from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
 
@@ -19,10 +20,7 @@ if TYPE_CHECKING:
     from . import DetailModelDict, RigDict
 
 CHARACTER = "/Character"
-SKELETON = CHARACTER + "/Skeleton"
-ANIMATION = SKELETON + "/Anim"
 BODY = CHARACTER + "/Body"
-DETAIL_MODEL = CHARACTER + "/DetailModel"
 
 
 def local_transforms(world: np.ndarray, parents) -> np.ndarray:
@@ -76,13 +74,38 @@ def write_rig_stage_parts(path: str | Path, rig: RigDict) -> dict[str, int]:
     return parts
 
 
+def frame_times(rig: dict, frames: int) -> list[float]:
+    """The time code of each of the rig dict's `frames` frames: its "times", else one per time code
+    from its start_frame."""
+    times = rig.get("times")
+    if times is None:
+        start = float(rig["start_frame"])
+        return [start + f for f in range(frames)]
+    times = [float(t) for t in times]
+    if len(times) != frames:
+        raise UsdInputError(f"rig: {len(times)} times for {frames} frames")
+    return times
+
+
+class _BoundMesh:
+    """A mesh the rig binds: its prim path, its run of the rig's points, and its geomBindTransform
+    (row-vector 4x4: its bind-time transform into the SkelRoot's space, where the rig lives)."""
+
+    def __init__(self, path: str, first: int, count: int, geom_bind: np.ndarray):
+        self.path, self.first, self.count, self.geom_bind = path, first, count, geom_bind
+
+    @property
+    def points(self) -> slice:
+        return slice(self.first, self.first + self.count)
+
+
 def _author(stage, rig: dict) -> dict:
-    from pxr import Gf, Sdf, UsdGeom, UsdSkel, Vt
+    from pxr import Sdf, UsdGeom, UsdSkel, Vt
 
     fps = float(rig["fps"])
-    start = float(rig["start_frame"])
     world = np.asarray(rig["joint_world"], dtype=np.float64)
     frames = world.shape[0]
+    times = frame_times(rig, frames)
     parents = [int(p) for p in rig["parents"]]
     bind = np.asarray(rig["bind_transforms"], dtype=np.float64)
     paths = [str(p) for p in rig["joint_paths"]]
@@ -90,90 +113,178 @@ def _author(stage, rig: dict) -> dict:
         raise UsdInputError(f"rig: {len(paths)} joint paths for {len(parents)} joints")
     joints = Vt.TokenArray(paths)
 
+    layer = stage.GetRootLayer()
+    source = rig.get("source")
+    if source:
+        root_path = _copy_source_asset(stage, rig)
+    else:
+        root_path = CHARACTER
+        stage.SetDefaultPrim(UsdSkel.Root.Define(stage, CHARACTER).GetPrim())
     stage.SetTimeCodesPerSecond(fps)
-    stage.SetFramesPerSecond(fps)
-    stage.SetStartTimeCode(start)
-    stage.SetEndTimeCode(start + frames - 1)
+    stage.SetFramesPerSecond(float(rig.get("frames_per_second") or fps))
+    stage.SetStartTimeCode(times[0])
+    stage.SetEndTimeCode(times[-1])
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if str(rig["up_axis"]).upper() == "Z" else UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, float(rig.get("meters_per_unit") or 1.0))
 
-    root = UsdSkel.Root.Define(stage, CHARACTER)
-    stage.SetDefaultPrim(root.GetPrim())
-
-    skeleton = UsdSkel.Skeleton.Define(stage, SKELETON)
+    skeleton_path = Sdf.Path(root_path).AppendChild(unique_child_name(stage, root_path, "Skeleton"))
+    skeleton = UsdSkel.Skeleton.Define(stage, skeleton_path)
     skeleton.CreateJointsAttr(joints)
     skeleton.CreateBindTransformsAttr(_gf_matrices(bind))
     skeleton.CreateRestTransformsAttr(_gf_matrices(local_transforms(bind, parents)))
 
-    anim = UsdSkel.Animation.Define(stage, ANIMATION)
+    anim = UsdSkel.Animation.Define(stage, skeleton_path.AppendChild("Anim"))
     anim.CreateJointsAttr(joints)
     parts = {"skeleton_animation": 2 * bind.nbytes, "mesh_weights": 0, "blend_shapes": 0, "model": 0}
     # The time samples (and the blend shapes, below) are authored at the Sdf level in one change
-    # block, so the stage recomposes once rather than after every edit. Measured on a 10k x 175 rig
-    # with 910 shapes, that saved little (the write 0.45-0.49 -> 0.44-0.46 s; the first pxr import
-    # is half of it), but it keeps the cost flat in the number of shapes and frames.
+    # block, so the stage recomposes once rather than after every edit, which keeps the cost flat
+    # in the number of shapes and frames.
     samples = [anim.CreateTranslationsAttr().GetPath(), anim.CreateRotationsAttr().GetPath(), anim.CreateScalesAttr().GetPath()]
     local = local_transforms(world, parents)
-    layer = stage.GetRootLayer()
     with Sdf.ChangeBlock():
         for f in range(frames):
             for attr, value in zip(samples, UsdSkel.DecomposeTransforms(_gf_matrices(local[f]))):
-                layer.SetTimeSample(attr, start + f, value)
+                layer.SetTimeSample(attr, times[f], value)
     # float3 translations, quatf rotations, half3 scales per joint and frame.
     parts["skeleton_animation"] += frames * len(paths) * (12 + 16 + 6)
-    binding = UsdSkel.BindingAPI.Apply(skeleton.GetPrim())
-    binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
 
+    meshes = _bound_meshes(stage, rig, root_path, times[0])
+    stage.GetPrimAtPath(root_path).CreateRelationship(MESHES_REL, custom=True).SetTargets([Sdf.Path(m.path) for m in meshes])
     rest = np.asarray(rig["rest_positions"], dtype=np.float64)
-    mesh = UsdGeom.Mesh.Define(stage, BODY)
-    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(rest.astype(np.float32)))
-    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.asarray(rig["face_vertex_counts"], dtype=np.int32)))
-    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(rig["face_vertex_indices"], dtype=np.int32)))
-    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-    mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*rest.min(axis=0)), Gf.Vec3f(*rest.max(axis=0))]))
-    mesh_binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
-    mesh_binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
     indices = np.asarray(rig["joint_indices"], dtype=np.int32)
     weights = np.asarray(rig["joint_weights"], dtype=np.float32)
-    influences = indices.shape[1]
-    mesh_binding.CreateJointIndicesPrimvar(False, influences).Set(Vt.IntArray.FromNumpy(indices.reshape(-1)))
-    mesh_binding.CreateJointWeightsPrimvar(False, influences).Set(Vt.FloatArray.FromNumpy(weights.reshape(-1)))
-    mesh_binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
-    if rig.get("skinning_method") == "dualQuaternion":
-        mesh_binding.CreateSkinningMethodAttr(UsdSkel.Tokens.dualQuaternion)
+    bindings = []
+    for m in meshes:
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(m.path)) if source else UsdGeom.Mesh.Define(stage, m.path)
+        points = apply(rest[m.points], np.linalg.inv(m.geom_bind)).astype(np.float32)
+        mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
+        mesh.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([points.min(axis=0), points.max(axis=0)])))
+        if not source:
+            counts, face_indices = _faces_of(rig, m)
+            mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts))
+            mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(face_indices))
+            mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+            parts["mesh_weights"] += 4 * (len(counts) + len(face_indices))
+        binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+        binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
+        influences = indices.shape[1]
+        binding.CreateJointIndicesPrimvar(False, influences).Set(Vt.IntArray.FromNumpy(np.ascontiguousarray(indices[m.points]).reshape(-1)))
+        binding.CreateJointWeightsPrimvar(False, influences).Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(weights[m.points]).reshape(-1)))
+        binding.CreateGeomBindTransformAttr(_gf_matrix(m.geom_bind))
+        if rig.get("skinning_method") == "dualQuaternion":
+            binding.CreateSkinningMethodAttr(UsdSkel.Tokens.dualQuaternion)
+        parts["mesh_weights"] += 12 * m.count + indices[m.points].nbytes + weights[m.points].nbytes
+        bindings.append((m, mesh, binding))
 
-    parts["mesh_weights"] = 12 * len(rest) + 4 * (len(rig["face_vertex_counts"]) + len(rig["face_vertex_indices"])) + indices.nbytes + weights.nbytes
-    parts["blend_shapes"] = _author_blend_shapes(stage, rig, mesh_binding, anim, start)
+    parts["blend_shapes"] = _author_blend_shapes(stage, rig, bindings, anim, times)
     if rig.get("detail_model") is not None:
-        parts["model"] = _author_detail_model(stage, rig["detail_model"], skeleton, mesh, paths, start, frames)
+        model_path = Sdf.Path(root_path).AppendChild(unique_child_name(stage, root_path, "DetailModel"))
+        parts["model"] = _author_detail_model(stage, model_path, rig["detail_model"], skeleton, [mesh for _, mesh, _ in bindings], paths, times)
     return parts
 
 
-def _author_blend_shapes(stage, rig, mesh_binding, anim, start) -> int:
-    """The detail blend shapes and their weights; returns the bytes authored."""
+def _copy_source_asset(stage, rig: dict) -> str:
+    """Copies the rig's source asset into `stage` (asset.copy_asset) and makes its root the
+    SkelRoot; returns the root's path. The deforming meshes lose their per-frame point data."""
+    from .asset import SOURCE_TYPE_KEY, clear_point_data, copy_asset, open_source_stage
+
+    source = rig["source"]
+    from pxr import Sdf
+
+    layer = stage.GetRootLayer()
+    with Sdf.ChangeBlock():
+        copy_asset(open_source_stage(source["file"]), source["root"], layer)
+    root = layer.GetPrimAtPath(source["root"])
+    if root is None:
+        raise UsdInputError(f"{source['file']}: the asset's root {source['root']} is gone")
+    root.customData = dict(root.customData, **{SOURCE_TYPE_KEY: root.typeName})
+    root.typeName = "SkelRoot"
+    for piece in rig.get("pieces") or []:
+        spec = layer.GetPrimAtPath(piece["name"])
+        if spec is None or spec.typeName != "Mesh":
+            raise UsdInputError(f"{source['file']}: {piece['name']} is not a Mesh of the asset any more")
+        clear_point_data(spec)
+    return source["root"]
+
+
+def _bound_meshes(stage, rig: dict, root_path: str, bind_time: float) -> list[_BoundMesh]:
+    """The meshes to bind: the source asset's (each bound where it sat at `bind_time`), else one
+    Mesh per piece under the SkelRoot (named after the piece), else one Body."""
+    from pxr import Tf, Usd, UsdGeom
+
+    point_count = len(rig["rest_positions"])
+    pieces = rig.get("pieces") or []
+    if rig.get("source"):
+        cache = UsdGeom.XformCache(Usd.TimeCode(bind_time))
+        root = stage.GetPrimAtPath(root_path)
+        return [_BoundMesh(p["name"], int(p["first_vertex"]), int(p["vertex_count"]), relative_transform(cache, stage.GetPrimAtPath(p["name"]), root)) for p in pieces]
+    if len(pieces) <= 1:
+        return [_BoundMesh(BODY, 0, point_count, np.eye(4))]
+    names, taken = [], set()
+    for p in pieces:
+        base = Tf.MakeValidIdentifier(str(p["name"]) or "Mesh")
+        name, k = base, 1
+        while name in taken or name in ("Skeleton", "DetailModel"):
+            name, k = f"{base}_{k}", k + 1
+        taken.add(name)
+        names.append(name)
+    return [_BoundMesh(f"{root_path}/{name}", int(p["first_vertex"]), int(p["vertex_count"]), np.eye(4)) for name, p in zip(names, pieces)]
+
+
+def _faces_of(rig: dict, mesh: _BoundMesh) -> tuple[np.ndarray, np.ndarray]:
+    """The faces of the rig's topology whose first vertex is `mesh`'s, indexed from its first point."""
+    counts = np.asarray(rig["face_vertex_counts"], dtype=np.int32)
+    indices = np.asarray(rig["face_vertex_indices"], dtype=np.int32)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    mine = (indices[starts] >= mesh.first) & (indices[starts] < mesh.first + mesh.count) if len(counts) else np.zeros(0, dtype=bool)
+    corner_owner = np.repeat(mine, counts)
+    corners = indices[corner_owner]
+    if len(corners) and (corners.min() < mesh.first or corners.max() >= mesh.first + mesh.count):
+        raise UsdInputError(f"rig: a face of {mesh.path} uses a point of another mesh")
+    return np.ascontiguousarray(counts[mine]), np.ascontiguousarray(corners - mesh.first, dtype=np.int32)
+
+
+def _gf_matrix(m: np.ndarray):
+    from pxr import Gf
+
+    return Gf.Matrix4d(np.asarray(m, dtype=np.float64).tolist())
+
+
+def _author_blend_shapes(stage, rig, bindings, anim, times) -> int:
+    """The detail blend shapes on each bound mesh (the points of its own that a shape moves, in its
+    own space; a shape that moves none of a mesh's points is not on it, one that moves no point at
+    all is on the first) and their weights; returns the bytes authored."""
     from pxr import Sdf, Vt
 
     offsets = rig.get("blend_shape_offsets")
     if offsets is None or len(offsets) == 0:
         return 0
-    point_count = len(rig["rest_positions"])
     shapes = sparse_blend_shapes(offsets, rig.get("blend_shape_point_indices"))
     weights = np.asarray(rig["blend_shape_weights"], dtype=np.float32)
     names = [f"Detail_{k}" for k in range(len(shapes))]
-    targets = []
     authored = weights.nbytes
     layer = stage.GetRootLayer()
-    body = layer.GetPrimAtPath(BODY)
     weights_attr = anim.CreateBlendShapeWeightsAttr().GetPath()
     with Sdf.ChangeBlock():
-        for name, (points, offset) in zip(names, shapes):
-            shape = Sdf.PrimSpec(body, name, Sdf.SpecifierDef, "BlendShape")
-            authored += _author_offsets(shape, points, offset, point_count)
-            targets.append(shape.path)
+        for i, (m, _, _) in enumerate(bindings):
+            body = layer.GetPrimAtPath(m.path)
+            to_local = np.linalg.inv(m.geom_bind[:3, :3])
+            m.shape_names, m.shape_targets = [], []
+            for name, (points, offset) in zip(names, shapes):
+                mine = (points >= m.first) & (points < m.first + m.count)
+                if not mine.any() and (len(points) or i > 0):
+                    continue
+                local_offsets = np.einsum("ij,jk->ik", offset[mine].astype(np.float64), to_local).astype(np.float32)
+                shape = Sdf.PrimSpec(body, name, Sdf.SpecifierDef, "BlendShape")
+                authored += _author_offsets(shape, points[mine] - m.first, local_offsets, m.count)
+                m.shape_names.append(name)
+                m.shape_targets.append(shape.path)
         for f, w in enumerate(weights):
-            layer.SetTimeSample(weights_attr, start + f, Vt.FloatArray.FromNumpy(w))
-    mesh_binding.CreateBlendShapesAttr(Vt.TokenArray(names))
-    mesh_binding.CreateBlendShapeTargetsRel().SetTargets(targets)
+            layer.SetTimeSample(weights_attr, times[f], Vt.FloatArray.FromNumpy(w))
+    for m, _, binding in bindings:
+        binding.CreateBlendShapesAttr(Vt.TokenArray(m.shape_names))
+        binding.CreateBlendShapeTargetsRel().SetTargets(m.shape_targets)
     anim.CreateBlendShapesAttr(Vt.TokenArray(names))
     return authored
 
@@ -218,11 +329,12 @@ def _author_offsets(shape, points: np.ndarray, offsets: np.ndarray, point_count:
     return 16 * len(points)
 
 
-def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frames) -> int:
-    """The detail-model prim; returns the payload's bytes."""
-    from pxr import Sdf, Vt, Gf
+def _author_detail_model(stage, model_path, model: dict, skeleton, meshes, paths, times) -> int:
+    """The detail-model prim at `model_path`, naming the Skeleton and every bound mesh (in the
+    order of the rig's points); returns the payload's bytes."""
+    from pxr import Gf, Sdf, Vt
 
-    prim = stage.DefinePrim(DETAIL_MODEL, DETAIL_MODEL_TYPE)
+    prim = stage.DefinePrim(model_path, DETAIL_MODEL_TYPE)
 
     def uniform(name, type_name, value):
         prim.CreateAttribute(name, type_name, custom=False, variability=Sdf.VariabilityUniform).Set(value)
@@ -237,14 +349,15 @@ def _author_detail_model(stage, model: dict, skeleton, mesh, paths, start, frame
     uniform("skelcache:rotationFeature", Sdf.ValueTypeNames.Token, str(model.get("rotation_feature", "expMap")))
     uniform("skelcache:history", Sdf.ValueTypeNames.Int, int(model.get("history", 1)))
     uniform("skelcache:residualSpace", Sdf.ValueTypeNames.Token, str(model.get("residual_space", "rest")))
-    first, last = model.get("training_range", (start, start + frames - 1))
+    first, last = model.get("training_range", (times[0], times[-1]))
     uniform("skelcache:trainingRange", Sdf.ValueTypeNames.Double2, Gf.Vec2d(float(first), float(last)))
     uniform("skelcache:trainingRmsePct", Sdf.ValueTypeNames.Double, float(model.get("training_rmse_pct", 0.0)))
     prim.CreateRelationship("skelcache:skeleton", custom=False).SetTargets([skeleton.GetPath()])
-    prim.CreateRelationship("skelcache:mesh", custom=False).SetTargets([mesh.GetPath()])
-    # The mesh names its model too: a model prim deleted from under its blend shapes is then found
+    prim.CreateRelationship("skelcache:mesh", custom=False).SetTargets([mesh.GetPath() for mesh in meshes])
+    # Each mesh names its model too: a model prim deleted from under its blend shapes is then found
     # out, instead of a bake keeping their authored weights.
-    mesh.GetPrim().CreateRelationship(DETAIL_MODEL_LINK, custom=True).SetTargets([prim.GetPath()])
+    for mesh in meshes:
+        mesh.GetPrim().CreateRelationship(DETAIL_MODEL_LINK, custom=True).SetTargets([prim.GetPath()])
     payload = np.frombuffer(bytes(model.get("payload", b"")), dtype=np.uint8)
     uniform("skelcache:payload", Sdf.ValueTypeNames.UCharArray, Vt.UCharArray.FromNumpy(payload))
     return len(payload)

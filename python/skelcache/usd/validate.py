@@ -348,19 +348,23 @@ def detail_model_problems(prim, model: dict | None = None) -> list:
     problems = []
     model = read_detail_model(prim) if model is None else model
     mesh_rel, skel_rel = prim.GetRelationship("skelcache:mesh"), prim.GetRelationship("skelcache:skeleton")
-    mesh_prim = stage.GetPrimAtPath(mesh_rel.GetTargets()[0]) if mesh_rel and mesh_rel.GetTargets() else None
+    # The model is trained on the points of every mesh it names, in order (one mesh, or each mesh
+    # of a converted asset), and predicts the weights of their blend shapes, joined by name.
+    mesh_prims = [stage.GetPrimAtPath(t) for t in (mesh_rel.GetTargets() if mesh_rel else [])]
     skel_prim = stage.GetPrimAtPath(skel_rel.GetTargets()[0]) if skel_rel and skel_rel.GetTargets() else None
     points, shapes, joints = None, None, None
-    if not mesh_prim or not mesh_prim.IsA(UsdGeom.Mesh):
+    if not mesh_prims or not all(m and m.IsA(UsdGeom.Mesh) for m in mesh_prims):
         problems.append(Problem(path, "detail-model-mesh", "skelcache:mesh does not target a Mesh", "target the Mesh whose blend shapes the model drives"))
     else:
-        points = UsdGeom.Mesh(mesh_prim).GetPointsAttr().Get()
-        if points is not None and len(points) != model["vertex_count"]:
-            problems.append(Problem(path, "detail-model-vertex-count", f"the model was trained on {model['vertex_count']} points but {mesh_prim.GetPath()} has {len(points)}",
+        counts = [len(UsdGeom.Mesh(m).GetPointsAttr().Get() or []) for m in mesh_prims]
+        points = range(sum(counts))
+        meshes = ", ".join(str(m.GetPath()) for m in mesh_prims)
+        if len(points) != model["vertex_count"]:
+            problems.append(Problem(path, "detail-model-vertex-count", f"the model was trained on {model['vertex_count']} points but {meshes} {'has' if len(counts) == 1 else 'have'} {len(points)}",
                                     "re-run skelcache convert on this mesh"))
-        shapes = UsdSkel.BindingAPI(mesh_prim).GetBlendShapesAttr().Get() or []
+        shapes = list(dict.fromkeys(str(n) for m in mesh_prims for n in UsdSkel.BindingAPI(m).GetBlendShapesAttr().Get() or []))
         if len(shapes) != model["basis_size"]:
-            problems.append(Problem(path, "detail-model-basis", f"the model predicts {model['basis_size']} blend-shape weights but {mesh_prim.GetPath()} has {len(shapes)} blend shapes",
+            problems.append(Problem(path, "detail-model-basis", f"the model predicts {model['basis_size']} blend-shape weights but {meshes} {'has' if len(counts) == 1 else 'have'} {len(shapes)} blend shapes",
                                     "keep the detail blend shapes that skelcache wrote"))
     if not skel_prim or not skel_prim.IsA(UsdSkel.Skeleton):
         problems.append(Problem(path, "detail-model-skeleton", "skelcache:skeleton does not target a Skeleton", "target the Skeleton whose motion drives the model"))

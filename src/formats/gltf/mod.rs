@@ -206,6 +206,7 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<GltfRead> {
         meters_per_unit: Some(1.0),
         name: format!("{stem}_{clip_name}"),
         pieces,
+        ..MeshAnimation::default()
     };
     crate::formats::check_read(&anim, path)?;
 

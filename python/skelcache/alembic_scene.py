@@ -1,0 +1,359 @@
+"""Alembic archives as USD scene description and back, so that an Alembic asset goes through the same
+asset flow as a USD one (skelcache/usd/asset.py): one schema in the middle, adapters at the edges.
+
+Alembic -> USD (`archive_layer`): every IXform an Xform (its matrix per sample as one
+xformOp:transform, `!resetXformStack!` where it does not inherit), every IPolyMesh and ISubD a Mesh
+(points per sample, faces as stored with orientation leftHanded, Alembic's clockwise winding, the
+way USD's own Alembic plugin maps it; uv as primvars:st with its indices and scope; N as normals;
+velocities; face sets as GeomSubsets; a SubD's scheme and creases). Sample times in seconds become
+time codes at the archive's frame rate: a uniform or cyclic sampling's cycle (3 samples per frame
+give sub-frame codes), else the median step. Anything else (cameras, curves, points, arbitrary
+geometry parameters) is named in the warnings and not carried.
+
+USD -> Alembic (`write_archive`): the reverse for a baked stage: Xforms and Meshes with their
+hierarchy, points, faces (wound clockwise), st, normals and GeomSubsets as face sets. Materials have
+no Alembic form: their face sets keep the subsets' names.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import numpy as np
+
+from ._native import SkelcacheError
+from .alembic import _modules, _open, reverse_faces
+
+_SCOPES = {"kVertexScope": "vertex", "kVaryingScope": "varying", "kFacevaryingScope": "faceVarying", "kUniformScope": "uniform", "kConstantScope": "constant"}
+
+
+def _frame_rate(sampling, samples: int) -> float:
+    """Frames per second of an Alembic time sampling: one frame per cycle of a uniform or cyclic
+    sampling, else the median step between the samples."""
+    kind = sampling.getTimeSamplingType()
+    if kind.isUniform() or kind.isCyclic():
+        step = float(kind.getTimePerCycle())
+    else:
+        times = np.array([sampling.getSampleTime(i) for i in range(samples)], dtype=np.float64)
+        step = float(np.median(np.diff(times))) if samples > 1 else 1.0 / 24.0
+    if not (np.isfinite(step) and step > 0):
+        raise SkelcacheError(f"the time sampling has a step of {step} s; it must be positive")
+    fps = 1.0 / step
+    return float(round(fps)) if abs(fps - round(fps)) < 1e-6 else fps
+
+
+def _code(seconds: float, fps: float) -> float:
+    code = seconds * fps
+    # Times are stored in seconds as doubles: 1001/24 s reads back as 1000.9999999999999.
+    return float(round(code, 6))
+
+
+def _sample_times(schema) -> list[float]:
+    sampling = schema.getTimeSampling()
+    return [float(sampling.getSampleTime(i)) for i in range(int(schema.getNumSamples()))]
+
+
+def _selector(seconds: float):
+    Abc, _ = _modules()
+    # Boost.Python resolves ISampleSelector(int) to the time overload: select by each sample's time.
+    return Abc.ISampleSelector(seconds, Abc.ISampleSelector.TimeIndexType.kNearIndex)
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_layer(path: str, mtime: float):
+    return _translate(path)
+
+
+def archive_layer(path: str | os.PathLike[str]):
+    """The archive at `path` as an anonymous USD layer and the warnings of what it does not carry;
+    translated once per file version in a process (the reader and the rig writer both ask)."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise SkelcacheError(f"{path}: no such file")
+    try:
+        return _cached_layer(os.path.abspath(path), os.path.getmtime(path))
+    except OSError as e:
+        raise SkelcacheError(f"{path}: {e.strerror or e}") from None
+
+
+def _translate(path: str):
+    from pxr import Sdf, UsdGeom
+
+    Abc, AbcGeom = _modules()
+    archive = _open(path)
+    warnings: list[str] = []
+    layer = Sdf.Layer.CreateAnonymous(os.path.basename(path) + ".usda")
+    try:
+        fps = _archive_rate(archive)
+        codes: list[float] = []
+        with Sdf.ChangeBlock():
+            for child in archive.getTop().children:
+                _object(layer, layer.pseudoRoot, child, fps, codes, warnings, path)
+            layer.timeCodesPerSecond = fps
+            layer.framesPerSecond = fps
+            if codes:
+                layer.startTimeCode, layer.endTimeCode = min(codes), max(codes)
+            tops = [c for c in layer.rootPrims]
+            if len(tops) == 1:
+                layer.defaultPrim = tops[0].name
+            layer.pseudoRoot.SetInfo(UsdGeom.Tokens.upAxis, UsdGeom.Tokens.y)
+    except RuntimeError as e:
+        raise SkelcacheError(f"{path}: corrupt or truncated Alembic archive: {e}") from None
+    return layer, warnings
+
+
+def _archive_rate(archive) -> float:
+    """The frame rate of the archive's first animated geometry (else its first animated xform)."""
+    Abc, AbcGeom = _modules()
+    found = []
+    stack = [archive.getTop()]
+    while stack:
+        obj = stack.pop()
+        md = obj.getMetaData()
+        for kind in (AbcGeom.IPolyMesh, AbcGeom.ISubD, AbcGeom.IXform):
+            if kind.matches(md):
+                schema = kind(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema()
+                if schema.getNumSamples() > 1:
+                    found.append((kind is AbcGeom.IXform, schema))
+        stack.extend(reversed(list(obj.children)))
+    if not found:
+        return 24.0
+    _, schema = sorted(found, key=lambda f: f[0])[0]
+    return _frame_rate(schema.getTimeSampling(), int(schema.getNumSamples()))
+
+
+def _identifier(name: str) -> str:
+    from pxr import Tf
+
+    return Tf.MakeValidIdentifier(name or "_")
+
+
+def _object(layer, parent, obj, fps, codes, warnings, path) -> None:
+    from pxr import Sdf
+
+    Abc, AbcGeom = _modules()
+    md = obj.getMetaData()
+    name = _identifier(obj.getName())
+    if AbcGeom.IXform.matches(md):
+        spec = Sdf.PrimSpec(parent, name, Sdf.SpecifierDef, "Xform")
+        _xform(layer, spec, AbcGeom.IXform(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema(), fps, codes)
+    elif AbcGeom.IPolyMesh.matches(md) or AbcGeom.ISubD.matches(md):
+        subd = AbcGeom.ISubD.matches(md)
+        schema = (AbcGeom.ISubD if subd else AbcGeom.IPolyMesh)(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema()
+        spec = Sdf.PrimSpec(parent, name, Sdf.SpecifierDef, "Mesh")
+        _mesh(layer, spec, schema, subd, fps, codes, warnings, path)
+    else:
+        spec = Sdf.PrimSpec(parent, name, Sdf.SpecifierDef, "Xform")
+        schema_name = md.get("schema") or "untyped"
+        if schema_name:
+            warnings.append(f"{path}: {obj.getFullName()} is an Alembic {schema_name} object: only its place in the hierarchy is carried")
+    for child in obj.children:
+        _object(layer, spec, child, fps, codes, warnings, path)
+
+
+def _attribute(spec, name, type_name, variability=None):
+    from pxr import Sdf
+
+    return Sdf.AttributeSpec(spec, name, type_name, variability if variability is not None else Sdf.VariabilityVarying)
+
+
+def _xform(layer, spec, schema, fps, codes) -> None:
+    from pxr import Gf, Sdf, Vt
+
+    if schema.isConstantIdentity() and schema.getInheritsXforms():
+        return
+    attr = _attribute(spec, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d)
+    times = _sample_times(schema)
+    for t in times:
+        matrix = Gf.Matrix4d(*[[schema.getValue(_selector(t)).getMatrix()[i][j] for j in range(4)] for i in range(4)])
+        if len(times) == 1:
+            attr.default = matrix
+        else:
+            code = _code(t, fps)
+            codes.append(code)
+            layer.SetTimeSample(attr.path, code, matrix)
+    order = ["xformOp:transform"] if schema.getInheritsXforms() else ["!resetXformStack!", "xformOp:transform"]
+    _attribute(spec, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Sdf.VariabilityUniform).default = Vt.TokenArray(order)
+
+
+def _mesh(layer, spec, schema, subd, fps, codes, warnings, path) -> None:
+    from pxr import Sdf, UsdGeom, Vt
+
+    times = _sample_times(schema)
+    if not times:
+        return
+    first = schema.getValue(_selector(times[0]))
+    uniform = Sdf.VariabilityUniform
+    _attribute(spec, "orientation", Sdf.ValueTypeNames.Token, uniform).default = UsdGeom.Tokens.leftHanded
+    scheme = UsdGeom.Tokens.none
+    if subd:
+        scheme = {"catmull-clark": UsdGeom.Tokens.catmullClark, "loop": UsdGeom.Tokens.loop, "bilinear": UsdGeom.Tokens.bilinear}.get(str(first.getSubdivisionScheme()), UsdGeom.Tokens.catmullClark)
+        for attr, getter, type_name in (("creaseIndices", "getCreaseIndices", Sdf.ValueTypeNames.IntArray), ("creaseLengths", "getCreaseLengths", Sdf.ValueTypeNames.IntArray),
+                                        ("creaseSharpnesses", "getCreaseSharpnesses", Sdf.ValueTypeNames.FloatArray), ("cornerIndices", "getCornerIndices", Sdf.ValueTypeNames.IntArray),
+                                        ("cornerSharpnesses", "getCornerSharpnesses", Sdf.ValueTypeNames.FloatArray)):
+            values = np.asarray(getattr(first, getter)())
+            if len(values):
+                _attribute(spec, attr, type_name).default = (Vt.IntArray if type_name == Sdf.ValueTypeNames.IntArray else Vt.FloatArray).FromNumpy(values.astype(np.int32 if type_name == Sdf.ValueTypeNames.IntArray else np.float32))
+    _attribute(spec, "subdivisionScheme", Sdf.ValueTypeNames.Token, uniform).default = scheme
+    counts_attr = _attribute(spec, "faceVertexCounts", Sdf.ValueTypeNames.IntArray)
+    indices_attr = _attribute(spec, "faceVertexIndices", Sdf.ValueTypeNames.IntArray)
+    points_attr = _attribute(spec, "points", Sdf.ValueTypeNames.Point3fArray)
+    changing = schema.getTopologyVariance() == schema.getTopologyVariance().__class__.kHeterogenousTopology if hasattr(schema, "getTopologyVariance") else False
+    for t in times:
+        sample = first if t == times[0] else schema.getValue(_selector(t))
+        points = Vt.Vec3fArray.FromNumpy(np.asarray(sample.getPositions(), dtype=np.float32).reshape(-1, 3))
+        counts = Vt.IntArray.FromNumpy(np.asarray(sample.getFaceCounts(), dtype=np.int32))
+        indices = Vt.IntArray.FromNumpy(np.asarray(sample.getFaceIndices(), dtype=np.int32))
+        if len(times) == 1:
+            points_attr.default, counts_attr.default, indices_attr.default = points, counts, indices
+            continue
+        code = _code(t, fps)
+        codes.append(code)
+        layer.SetTimeSample(points_attr.path, code, points)
+        if t == times[0]:
+            counts_attr.default, indices_attr.default = counts, indices
+        elif changing:
+            layer.SetTimeSample(counts_attr.path, code, counts)
+            layer.SetTimeSample(indices_attr.path, code, indices)
+    _geom_param(layer, spec, schema.getUVsParam(), "primvars:st", Sdf.ValueTypeNames.TexCoord2fArray, np.float32, 2, times, fps)
+    if not subd:
+        _geom_param(layer, spec, schema.getNormalsParam(), "normals", Sdf.ValueTypeNames.Normal3fArray, np.float32, 3, times, fps)
+        velocities = schema.getVelocitiesProperty()
+        if velocities.valid() and velocities.getNumSamples():
+            attr = _attribute(spec, "velocities", Sdf.ValueTypeNames.Vector3fArray)
+            for i in range(int(velocities.getNumSamples())):
+                value = Vt.Vec3fArray.FromNumpy(np.asarray(velocities.getValue(_selector(times[min(i, len(times) - 1)])), dtype=np.float32).reshape(-1, 3))
+                layer.SetTimeSample(attr.path, _code(times[min(i, len(times) - 1)], fps), value)
+    for name in schema.getFaceSetNames():
+        face_set = schema.getFaceSet(name).getSchema()
+        faces = np.asarray(face_set.getValue(_selector(times[0])).getFaces(), dtype=np.int32)
+        subset = Sdf.PrimSpec(spec, _identifier(name), Sdf.SpecifierDef, "GeomSubset")
+        _attribute(subset, "elementType", Sdf.ValueTypeNames.Token, uniform).default = "face"
+        _attribute(subset, "familyName", Sdf.ValueTypeNames.Token, uniform).default = "materialBind"
+        _attribute(subset, "indices", Sdf.ValueTypeNames.IntArray).default = Vt.IntArray.FromNumpy(faces)
+    arbitrary = schema.getArbGeomParams()
+    if arbitrary.valid() and arbitrary.getNumProperties():
+        names = ", ".join(arbitrary.getPropertyHeader(i).getName() for i in range(arbitrary.getNumProperties()))
+        warnings.append(f"{path}: {spec.path}'s arbitrary geometry parameters ({names}) are not carried")
+
+
+def _geom_param(layer, spec, param, name, type_name, dtype, width, times, fps) -> None:
+    """An Alembic geometry parameter (uv, N) as a primvar-style attribute with its interpolation
+    and, when indexed, its indices."""
+    from pxr import UsdGeom, Vt
+
+    if not param.valid() or not param.getNumSamples():
+        return
+    array = Vt.Vec2fArray if width == 2 else Vt.Vec3fArray
+    attr = _attribute(spec, name, type_name)
+    attr.SetInfo(UsdGeom.Tokens.interpolation, _SCOPES.get(str(param.getScope()).split(".")[-1], "faceVarying"))
+    indexed = param.isIndexed()
+    index_attr = _attribute(spec, name + ":indices", __import__("pxr").Sdf.ValueTypeNames.IntArray) if indexed and name.startswith("primvars:") else None
+    constant = param.isConstant()
+    for t in times[:1] if constant else times:
+        sample = param.getIndexedValue(_selector(t)) if index_attr is not None else param.getExpandedValue(_selector(t))
+        values = array.FromNumpy(np.asarray(sample.getVals(), dtype=dtype).reshape(-1, width))
+        if constant:
+            attr.default = values
+        else:
+            layer.SetTimeSample(attr.path, _code(t, fps), values)
+        if index_attr is not None:
+            indices = Vt.IntArray.FromNumpy(np.asarray(sample.getIndices(), dtype=np.int32))
+            if constant:
+                index_attr.default = indices
+            else:
+                layer.SetTimeSample(index_attr.path, _code(t, fps), indices)
+
+
+# ---------------------------------------------------------------------------------------------
+# USD -> Alembic
+
+
+def write_archive(stage, path: str, times: list[float]) -> None:
+    """Writes the Xforms and Meshes of `stage` (a baked asset) as the Ogawa archive `path` (a
+    temporary the caller renames), sampled at `times` (time codes) where a prim's data varies."""
+    import imath
+    from alembic3d import AbcCoreAbstract
+    from pxr import Usd, UsdGeom
+
+    Abc, AbcGeom = _modules()
+    tcps = stage.GetTimeCodesPerSecond()
+    seconds = [t / tcps for t in times]
+    archive = Abc.OArchive(path)
+    if len(seconds) > 1 and np.allclose(np.diff(seconds), seconds[1] - seconds[0], rtol=1e-9, atol=0):
+        sampling = AbcCoreAbstract.TimeSampling(seconds[1] - seconds[0], seconds[0])
+    else:
+        vector = AbcCoreAbstract.TimeVector()
+        for s in seconds:
+            vector.append(s)
+        sampling = AbcCoreAbstract.TimeSampling(AbcCoreAbstract.TimeSamplingType(AbcCoreAbstract.AcyclicFlag.kAcyclic), vector)
+    index = archive.addTimeSampling(sampling)
+    objects = []  # kept alive until the archive is written
+
+    def out_array(kind, values):
+        a = kind(len(values))
+        np.asarray(a)[:] = values
+        return a
+
+    def visit(prim, parent):
+        if prim.IsA(UsdGeom.Mesh):
+            objects.append(_write_mesh(prim, parent, index, times, out_array, imath))
+            node = objects[-1]
+        elif prim.IsA(UsdGeom.Xformable) or prim.GetTypeName() in ("", "Scope"):
+            if prim.GetTypeName() in ("Material", "Shader", "NodeGraph") or prim.IsA(UsdGeom.Subset):
+                return
+            node = AbcGeom.OXform(parent, prim.GetName(), index)
+            objects.append(node)
+            xformable = UsdGeom.Xformable(prim)
+            if xformable:
+                varying = xformable.TransformMightBeTimeVarying()
+                for t in times if varying else times[:1]:
+                    m = np.asarray(xformable.GetLocalTransformation(Usd.TimeCode(t)), dtype=np.float64).reshape(4, 4)
+                    sample = AbcGeom.XformSample()
+                    sample.setMatrix(imath.M44d(*m.ravel().tolist()))
+                    sample.setInheritsXforms(not xformable.GetResetXformStack())
+                    node.getSchema().set(sample)
+        else:
+            return
+        for child in prim.GetChildren():
+            visit(child, node)
+
+    for prim in stage.GetPseudoRoot().GetChildren():
+        visit(prim, archive.getTop())
+    del objects, archive
+
+
+def _write_mesh(prim, parent, index, times, out_array, imath):
+    from pxr import Usd, UsdGeom
+
+    Abc, AbcGeom = _modules()
+    mesh = UsdGeom.Mesh(prim)
+    node = AbcGeom.OPolyMesh(parent, prim.GetName(), index)
+    schema = node.getSchema()
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(Usd.TimeCode.EarliestTime()), dtype=np.int32)
+    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(Usd.TimeCode.EarliestTime()), dtype=np.int32)
+    left = mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded
+    # Alembic winds faces clockwise: a rightHanded mesh's faces are reversed, a leftHanded one's kept.
+    clockwise = indices if left else reverse_faces(counts, indices).astype(np.int32)
+    face_indices, face_counts = out_array(imath.IntArray, clockwise), out_array(imath.IntArray, counts)
+    points_attr = mesh.GetPointsAttr()
+    varying = points_attr.GetNumTimeSamples() > 1
+    st = UsdGeom.PrimvarsAPI(prim).GetPrimvar("st")
+    for k, t in enumerate(times if varying else times[:1]):
+        points = np.asarray(points_attr.Get(t), dtype=np.float32).reshape(-1, 3)
+        sample = AbcGeom.OPolyMeshSchemaSample(out_array(imath.V3fArray, points), face_indices, face_counts)
+        if k == 0 and st and st.HasAuthoredValue():
+            values = np.asarray(st.Get(), dtype=np.float32).reshape(-1, 2)
+            scope = {"faceVarying": AbcGeom.GeometryScope.kFacevaryingScope, "vertex": AbcGeom.GeometryScope.kVertexScope}.get(st.GetInterpolation(), AbcGeom.GeometryScope.kFacevaryingScope)
+            uv = AbcGeom.OV2fGeomParamSample(out_array(imath.V2fArray, values), scope)
+            if st.IsIndexed():
+                uv.setIndices(out_array(imath.UnsignedIntArray, np.asarray(st.GetIndices(), dtype=np.uint32)))
+            sample.setUVs(uv)
+        schema.set(sample)
+    for subset in UsdGeom.Subset.GetAllGeomSubsets(mesh):
+        face_set = schema.createFaceSet(subset.GetPrim().GetName()).getSchema()
+        faces = AbcGeom.OFaceSetSchemaSample()
+        faces.setFaces(out_array(imath.IntArray, np.asarray(subset.GetIndicesAttr().Get(), dtype=np.int32)))
+        face_set.set(faces)
+    return node

@@ -1,0 +1,230 @@
+"""A production-shaped USD asset built with pxr from the built-in character, for the tests that take
+an asset through convert and bake as a studio's cache would go:
+
+    /Asset                Xform, kind component, a custom attribute, an animated translate
+      Geo                 Xform with an animated rotation
+        Body              Mesh, deforming: catmullClark with creases, faceVarying indexed st,
+                          normals, displayColor, a custom primvar, userProperties, two GeomSubsets
+                          bound to materials
+        Shirt             Mesh, deforming (the character's skirt), leftHanded, its own material
+        Eyes              Mesh, static, placed by an xformOp:translate
+        Prop              Mesh, rigid: constant points moved by an animated xformOp
+      Looks               Materials (UsdPreviewSurface)
+
+Timing: timeCodesPerSecond 240, framesPerSecond 24, from frame 1001, with sub-frame samples (a
+quarter frame either side of every frame, as motion blur samples them).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+TCPS, FPS, START_FRAME = 240.0, 24.0, 1001
+STEP = TCPS / FPS
+
+
+def sample_times(frames: int) -> list[float]:
+    """Three samples per frame (a quarter frame before, on, after) for `frames` // 3 frames."""
+    times = []
+    for f in range(frames // 3):
+        base = (START_FRAME + f) * STEP
+        times += [base - STEP / 4, base, base + STEP / 4]
+    return times
+
+
+def components(vertex_count: int, counts, indices) -> np.ndarray:
+    """The connected component of each vertex (union-find over the faces' edges)."""
+    parent = np.arange(vertex_count)
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    start = 0
+    for n in counts:
+        face = indices[start:start + n]
+        for a, b in zip(face, np.roll(face, 1)):
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                parent[ra] = rb
+        start += n
+    return np.array([find(i) for i in range(vertex_count)])
+
+
+def _submesh(vertices: np.ndarray, counts, indices):
+    """The faces whose vertices are all in `vertices` (sorted), reindexed."""
+    remap = -np.ones(int(indices.max()) + 1, dtype=np.int64)
+    remap[vertices] = np.arange(len(vertices))
+    out_counts, out_indices = [], []
+    start = 0
+    for n in counts:
+        face = indices[start:start + n]
+        if (remap[face] >= 0).all():
+            out_counts.append(n)
+            out_indices.extend(remap[face])
+        start += n
+    return np.asarray(out_counts, dtype=np.int32), np.asarray(out_indices, dtype=np.int32)
+
+
+def _cube(centre, size):
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64) * size / 2 + centre
+    faces = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
+    return corners, np.full(6, 4, dtype=np.int32), np.asarray(faces, dtype=np.int32).ravel()
+
+
+def parent_transforms(times):
+    """The animated transforms of /Asset (a translate) and /Geo (a rotation about Y), per time."""
+    s = np.asarray([(t - times[0]) / (times[-1] - times[0]) for t in times])
+    asset_translate = np.stack([0.3 * s, 0.0 * s, -0.2 * s], axis=1)
+    geo_rotate = 25.0 * np.sin(2 * np.pi * s)
+    return asset_translate, geo_rotate
+
+
+def build_asset(path: Path, synth_dir: Path) -> dict:
+    """Writes the asset to `path` from the synth character in `synth_dir` (character.pc2 and .obj);
+    returns what was authored: the mesh paths, the sample times, each mesh's world points per time."""
+    from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, Vt
+
+    import skelcache
+
+    anim = skelcache.read(str(synth_dir / "character.pc2"), topology=str(synth_dir / "character.obj"))
+    samples = 3 * (len(anim["positions"]) // 3)
+    positions = np.asarray(anim["positions"], dtype=np.float64)[:samples]
+    counts = np.asarray(anim["face_vertex_counts"])
+    indices = np.asarray(anim["face_vertex_indices"])
+    labels = components(positions.shape[1], counts, indices)
+    # The skirt is the component that moves most against the rest: the Shirt; the rest the Body.
+    sizes = {c: int((labels == c).sum()) for c in set(labels.tolist())}
+    skirt = max(sizes, key=lambda c: (sizes[c] if sizes[c] < positions.shape[1] / 2 else -1, c))
+    shirt_vertices = np.flatnonzero(labels == skirt)
+    body_vertices = np.flatnonzero(labels != skirt)
+    times = sample_times(samples)
+    asset_translate, geo_rotate = parent_transforms(times)
+
+    stage = Usd.Stage.CreateNew(str(path))
+    stage.SetTimeCodesPerSecond(TCPS)
+    stage.SetFramesPerSecond(FPS)
+    stage.SetStartTimeCode(times[0])
+    stage.SetEndTimeCode(times[-1])
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+    asset = UsdGeom.Xform.Define(stage, "/Asset")
+    stage.SetDefaultPrim(asset.GetPrim())
+    Usd.ModelAPI(asset.GetPrim()).SetKind(Kind.Tokens.component)
+    asset.GetPrim().CreateAttribute("studio:assetVersion", Sdf.ValueTypeNames.String, custom=True).Set("v012")
+    asset.GetPrim().SetCustomDataByKey("studio:owner", "cfx")
+    translate = asset.AddTranslateOp()
+    geo = UsdGeom.Xform.Define(stage, "/Asset/Geo")
+    rotate = geo.AddRotateYOp()
+    for k, t in enumerate(times):
+        translate.Set(Gf.Vec3d(*asset_translate[k]), t)
+        rotate.Set(float(geo_rotate[k]), t)
+
+    looks = UsdGeom.Scope.Define(stage, "/Asset/Looks")
+    materials = {}
+    for name, colour in (("Skin", (0.8, 0.6, 0.5)), ("Cloth", (0.2, 0.3, 0.7)), ("Eye", (0.9, 0.9, 0.9))):
+        material = UsdShade.Material.Define(stage, f"/Asset/Looks/{name}")
+        shader = UsdShade.Shader.Define(stage, f"/Asset/Looks/{name}/Surface")
+        shader.CreateIdAttr("UsdPreviewSurface")
+        shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*colour))
+        material.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+        materials[name] = material
+    del looks
+
+    rng = np.random.default_rng(7)
+    # The points each Mesh holds, in its own space: the character's (world) points through the
+    # inverse of the parents' transforms, so that the world points are the character's.
+    cache_inverse = []
+    xform_cache = UsdGeom.XformCache()
+    for t in times:
+        xform_cache.SetTime(Usd.TimeCode(t))
+        cache_inverse.append(np.asarray(xform_cache.GetLocalToWorldTransform(geo.GetPrim()), dtype=np.float64).reshape(4, 4))
+
+    def to_local(world, k):
+        inv = np.linalg.inv(cache_inverse[k])
+        return world @ inv[:3, :3] + inv[3, :3]
+
+    def deforming(name, vertices, left_handed):
+        mesh = UsdGeom.Mesh.Define(stage, f"/Asset/Geo/{name}")
+        c, i = _submesh(vertices, counts, indices)
+        if left_handed:
+            # The same surface wound the other way round: leftHanded keeps it facing out.
+            start = 0
+            i = i.copy()
+            for n in c:
+                i[start + 1:start + n] = i[start + 1:start + n][::-1]
+                start += n
+            mesh.CreateOrientationAttr(UsdGeom.Tokens.leftHanded)
+        mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(c))
+        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(i))
+        points = mesh.CreatePointsAttr()
+        extent = mesh.CreateExtentAttr()
+        normals = mesh.CreateNormalsAttr()
+        mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+        for k, t in enumerate(times):
+            local = to_local(positions[k][vertices], k).astype(np.float32)
+            points.Set(Vt.Vec3fArray.FromNumpy(local), t)
+            extent.Set(Vt.Vec3fArray.FromNumpy(np.stack([local.min(0), local.max(0)])), t)
+            normals.Set(Vt.Vec3fArray.FromNumpy(np.tile(np.float32([0, 1, 0]), (len(vertices), 1))), t)
+        api = UsdGeom.PrimvarsAPI(mesh)
+        corners = len(i)
+        st = api.CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.faceVarying)
+        uv_values = rng.random((corners // 2 + 1, 2)).astype(np.float32)
+        st.Set(Vt.Vec2fArray.FromNumpy(uv_values))
+        st.SetIndices(Vt.IntArray.FromNumpy(rng.integers(0, len(uv_values), corners).astype(np.int32)))
+        api.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(0.7, 0.5, 0.4)]))
+        api.CreatePrimvar("studio:mask", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).Set(Vt.FloatArray.FromNumpy(rng.random(len(vertices)).astype(np.float32)))
+        mesh.GetPrim().CreateAttribute("userProperties:department", Sdf.ValueTypeNames.String, custom=True).Set("cfx")
+        return mesh, c
+
+    body, body_counts = deforming("Body", body_vertices, left_handed=False)
+    body.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.catmullClark)
+    body.CreateCreaseIndicesAttr(Vt.IntArray([0, 1, 2]))
+    body.CreateCreaseLengthsAttr(Vt.IntArray([3]))
+    body.CreateCreaseSharpnessesAttr(Vt.FloatArray([4.0]))
+    half = len(body_counts) // 2
+    for name, faces in (("skin", range(half)), ("cloth", range(half, len(body_counts)))):
+        subset = UsdGeom.Subset.Define(stage, f"/Asset/Geo/Body/{name}")
+        subset.CreateElementTypeAttr(UsdGeom.Tokens.face)
+        subset.CreateFamilyNameAttr(UsdShade.Tokens.materialBind)
+        subset.CreateIndicesAttr(Vt.IntArray(list(faces)))
+        UsdShade.MaterialBindingAPI.Apply(subset.GetPrim()).Bind(materials["Skin" if name == "skin" else "Cloth"])
+    UsdGeom.Subset.SetFamilyType(body, UsdShade.Tokens.materialBind, UsdGeom.Tokens.nonOverlapping)
+    shirt, _ = deforming("Shirt", shirt_vertices, left_handed=True)
+    shirt.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    UsdShade.MaterialBindingAPI.Apply(shirt.GetPrim()).Bind(materials["Cloth"])
+
+    head = positions[0][body_vertices][np.argmax(positions[0][body_vertices][:, 1])]
+    corners, c, i = _cube(np.zeros(3), 0.04)
+    eyes = UsdGeom.Mesh.Define(stage, "/Asset/Geo/Eyes")
+    eyes.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(corners.astype(np.float32)))
+    eyes.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(c))
+    eyes.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(i))
+    eyes.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([corners.min(0), corners.max(0)]).astype(np.float32)))
+    eyes.AddTranslateOp().Set(Gf.Vec3d(*head.tolist()))
+    UsdShade.MaterialBindingAPI.Apply(eyes.GetPrim()).Bind(materials["Eye"])
+    prop = UsdGeom.Mesh.Define(stage, "/Asset/Geo/Prop")
+    corners, c, i = _cube(np.array([0.4, 1.0, 0.0]), 0.1)
+    prop.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(corners.astype(np.float32)))
+    prop.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(c))
+    prop.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(i))
+    prop.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([corners.min(0), corners.max(0)]).astype(np.float32)))
+    spin = prop.AddRotateZOp()
+    for k, t in enumerate(times):
+        spin.Set(float(3.0 * k), t)
+    stage.GetRootLayer().Save()
+    return {"times": times, "meshes": ["/Asset/Geo/Body", "/Asset/Geo/Shirt", "/Asset/Geo/Eyes", "/Asset/Geo/Prop"]}
+
+
+def world_points(stage, mesh_path: str, time: float) -> np.ndarray:
+    """A mesh's points at `time` in world space, as pxr composes them."""
+    from pxr import Usd, UsdGeom
+
+    prim = stage.GetPrimAtPath(mesh_path)
+    points = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(time), dtype=np.float64)
+    m = np.asarray(UsdGeom.XformCache(Usd.TimeCode(time)).GetLocalToWorldTransform(prim), dtype=np.float64).reshape(4, 4)
+    return points @ m[:3, :3] + m[3, :3]
