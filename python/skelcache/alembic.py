@@ -1,16 +1,16 @@
-"""Alembic (.abc, Ogawa) point caches, read through the official PyAlembic (the alembic3d wheel).
+"""Alembic (.abc, Ogawa) point caches, read and written through the official PyAlembic (the
+alembic3d wheel), by way of USD scene description (alembic_scene.py): an archive is read as a USD
+asset is (every deforming PolyMesh and SubD under its root, through its animated xforms, at every
+sample time, uniform, cyclic or acyclic), and a bake of a converted asset is written as the
+asset's hierarchy again.
 
-What is read: one animated PolyMesh (the first one found depth-first whose points have more than
-one sample, or the one named by ``prim``), every sample of its points, its faces, and the frame
-rate and start frame from the points' time sampling.
+Winding: Alembic stores faces clockwise (Maya's convention seen from the front). The translation
+keeps them as stored with orientation leftHanded, as USD's own Alembic plugin does; what the core
+reads is reversed to counter-clockwise, the convention of OBJ, glTF and USD's default
+``rightHanded`` orientation: face ``[a, b, c, d]`` becomes ``[d, c, b, a]`` (reverse_faces).
 
-Winding: Alembic stores faces clockwise (Maya's convention seen from the front). skelcache
-reverses every face to counter-clockwise, the convention of OBJ, glTF and USD's default
-``rightHanded`` orientation, so the faces keep their outward normals in everything skelcache
-writes. Face ``[a, b, c, d]`` in the file becomes ``[d, c, b, a]``; the face order is unchanged.
-
-Alembic records no up axis or unit; both are left unknown (Alembic from Maya and Houdini is
-conventionally Y-up; Blender converts its Z-up to Y-up on export).
+Alembic records no up axis or unit: the translation says Y-up (the convention of Maya and Houdini;
+Blender converts its Z-up to Y-up on export) and leaves the unit unknown.
 """
 
 from __future__ import annotations
@@ -132,21 +132,16 @@ def read_alembic(path: str | os.PathLike[str], prim: str | None = None) -> dict[
     elif not any(UsdGeom.Mesh(m).GetPointsAttr().GetNumTimeSamples() > 1 for m in meshes):
         raise SkelcacheError(f"{path}: no animated PolyMesh: {names} each have a single sample")
     try:
-        return read_stage(stage, Path(path), prim, warnings)
+        animation = read_stage(stage, Path(path), prim, warnings)
     except UsdInputError as e:
         raise SkelcacheError(str(e)) from None
+    animation["meters_per_unit"] = None  # Alembic records no unit
+    return animation
 
 
 def reader(path: str, options: dict[str, Any]) -> dict[str, Any]:
     """The reader registered with the native module for format "alembic"."""
     return read_alembic(path, prim=options.get("prim"))
-
-
-def _imath_array(kind, values: np.ndarray):
-    """An imath array holding `values` (imath arrays expose a writable numpy view)."""
-    array = kind(len(values))
-    np.asarray(array)[:] = values
-    return array
 
 
 def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> None:

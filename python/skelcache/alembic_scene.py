@@ -135,6 +135,8 @@ def _object(layer, parent, obj, fps, codes, warnings, path) -> None:
     Abc, AbcGeom = _modules()
     md = obj.getMetaData()
     name = _identifier(obj.getName())
+    if AbcGeom.IFaceSet.matches(md):
+        return  # a mesh's face set: a GeomSubset of its Mesh (_mesh)
     if AbcGeom.IXform.matches(md):
         spec = Sdf.PrimSpec(parent, name, Sdf.SpecifierDef, "Xform")
         _xform(layer, spec, AbcGeom.IXform(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema(), fps, codes)
@@ -240,34 +242,50 @@ def _mesh(layer, spec, schema, subd, fps, codes, warnings, path) -> None:
 
 def _geom_param(layer, spec, param, name, type_name, dtype, width, times, fps) -> None:
     """An Alembic geometry parameter (uv, N) as a primvar-style attribute with its interpolation
-    and, when indexed, its indices."""
-    from pxr import UsdGeom, Vt
+    and, when indexed, its indices: one value when every sample holds the same (writers often
+    repeat an unchanging uv per sample), else one per sample."""
+    from pxr import Sdf, UsdGeom, Vt
 
     if not param.valid() or not param.getNumSamples():
         return
     array = Vt.Vec2fArray if width == 2 else Vt.Vec3fArray
+    indexed = param.isIndexed() and name.startswith("primvars:")
+    samples = []
+    for t in times[:1] if param.isConstant() else times:
+        sample = param.getIndexedValue(_selector(t)) if indexed else param.getExpandedValue(_selector(t))
+        values = np.array(sample.getVals(), dtype=dtype).reshape(-1, width)
+        indices = np.array(sample.getIndices(), dtype=np.int32) if indexed else None
+        samples.append((t, values, indices))
+    same = all(np.array_equal(v, samples[0][1]) and (i is None or np.array_equal(i, samples[0][2])) for _, v, i in samples[1:])
     attr = _attribute(spec, name, type_name)
     attr.SetInfo(UsdGeom.Tokens.interpolation, _SCOPES.get(str(param.getScope()).split(".")[-1], "faceVarying"))
-    indexed = param.isIndexed()
-    index_attr = _attribute(spec, name + ":indices", __import__("pxr").Sdf.ValueTypeNames.IntArray) if indexed and name.startswith("primvars:") else None
-    constant = param.isConstant()
-    for t in times[:1] if constant else times:
-        sample = param.getIndexedValue(_selector(t)) if index_attr is not None else param.getExpandedValue(_selector(t))
-        values = array.FromNumpy(np.asarray(sample.getVals(), dtype=dtype).reshape(-1, width))
-        if constant:
-            attr.default = values
+    index_attr = _attribute(spec, name + ":indices", Sdf.ValueTypeNames.IntArray) if indexed else None
+    for t, values, indices in samples[:1] if same else samples:
+        if same:
+            attr.default = array.FromNumpy(values)
+            if index_attr is not None:
+                index_attr.default = Vt.IntArray.FromNumpy(indices)
         else:
-            layer.SetTimeSample(attr.path, _code(t, fps), values)
-        if index_attr is not None:
-            indices = Vt.IntArray.FromNumpy(np.asarray(sample.getIndices(), dtype=np.int32))
-            if constant:
-                index_attr.default = indices
-            else:
-                layer.SetTimeSample(index_attr.path, _code(t, fps), indices)
+            layer.SetTimeSample(attr.path, _code(t, fps), array.FromNumpy(values))
+            if index_attr is not None:
+                layer.SetTimeSample(index_attr.path, _code(t, fps), Vt.IntArray.FromNumpy(indices))
 
 
 # ---------------------------------------------------------------------------------------------
 # USD -> Alembic
+
+
+def imath_array(kind, values):
+    """An imath array of `kind` holding `values`. Most imath arrays expose a writable numpy view;
+    UnsignedIntArray's numpy form is a copy, so it is filled element by element."""
+    array = kind(len(values))
+    view = np.asarray(array)
+    if view.size and np.shares_memory(view, np.asarray(array)):
+        view[:] = values
+    else:
+        for k, v in enumerate(np.asarray(values).reshape(len(values), -1) if view.ndim > 1 else np.asarray(values)):
+            array[k] = int(v) if kind.__name__ in ("UnsignedIntArray", "IntArray") else v
+    return array
 
 
 def write_archive(stage, path: str, times: list[float]) -> None:
@@ -291,17 +309,15 @@ def write_archive(stage, path: str, times: list[float]) -> None:
     index = archive.addTimeSampling(sampling)
     objects = []  # kept alive until the archive is written
 
-    def out_array(kind, values):
-        a = kind(len(values))
-        np.asarray(a)[:] = values
-        return a
+    out_array = imath_array
 
     def visit(prim, parent):
         if prim.IsA(UsdGeom.Mesh):
             objects.append(_write_mesh(prim, parent, index, times, out_array, imath))
             node = objects[-1]
         elif prim.IsA(UsdGeom.Xformable) or prim.GetTypeName() in ("", "Scope"):
-            if prim.GetTypeName() in ("Material", "Shader", "NodeGraph") or prim.IsA(UsdGeom.Subset):
+            # Looks and other groups without geometry have no Alembic form; Xforms (locators) do.
+            if not prim.IsA(UsdGeom.Xformable) and not any(p.IsA(UsdGeom.Mesh) for p in Usd.PrimRange(prim)):
                 return
             node = AbcGeom.OXform(parent, prim.GetName(), index)
             objects.append(node)
@@ -321,7 +337,8 @@ def write_archive(stage, path: str, times: list[float]) -> None:
 
     for prim in stage.GetPseudoRoot().GetChildren():
         visit(prim, archive.getTop())
-    del objects, archive
+    objects.clear()  # the archive is finished when its last object and then itself are released
+    del archive
 
 
 def _write_mesh(prim, parent, index, times, out_array, imath):

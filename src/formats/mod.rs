@@ -196,12 +196,12 @@ pub fn write(anim: &MeshAnimation, path: &Path) -> Result<()> {
 pub fn carry_warnings(anim: &MeshAnimation, path: &Path) -> Vec<String> {
     let mut warnings = Vec::new();
     let format = output_format(path).ok();
-    let keeps_meshes = matches!(format, Some(Format::Usd)) && anim.source.is_some();
+    let keeps_meshes = matches!(format, Some(Format::Usd | Format::Alembic)) && anim.source.is_some();
     if anim.pieces.len() > 1 && !keeps_meshes {
         let runs: Vec<String> = anim.pieces.iter().map(|p| format!("{} (vertices {}-{})", p.name, p.first_vertex, p.first_vertex + p.vertex_count - 1)).collect();
         warnings.push(format!("{}: the {} meshes are merged into one point cache: {}", path.display(), anim.pieces.len(), runs.join(", ")));
     }
-    let holds_times = matches!(format, Some(Format::Usd | Format::Mdd));
+    let holds_times = matches!(format, Some(Format::Usd | Format::Mdd | Format::Alembic));
     if anim.sample_times.is_some() && !holds_times {
         warnings.push(format!(
             "{}: the samples' own time codes ({} to {}) are not kept: {} stores one frame per time code from {}",

@@ -228,3 +228,159 @@ def world_points(stage, mesh_path: str, time: float) -> np.ndarray:
     points = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(time), dtype=np.float64)
     m = np.asarray(UsdGeom.XformCache(Usd.TimeCode(time)).GetLocalToWorldTransform(prim), dtype=np.float64).reshape(4, 4)
     return points @ m[:3, :3] + m[3, :3]
+
+
+# ---------------------------------------------------------------------------------------------
+# The same asset as an Alembic archive, written with alembic3d directly.
+
+
+def _imath(kind, values):
+    array = kind(len(values))
+    if kind.__name__ == "UnsignedIntArray":  # its numpy form is a copy, not a view
+        for k, v in enumerate(values):
+            array[k] = int(v)
+    else:
+        np.asarray(array)[:] = values
+    return array
+
+
+def build_alembic_asset(path: Path, synth_dir: Path) -> dict:
+    """The asset's hierarchy as an Ogawa archive: /Asset (xform, animated translate) > Geo (xform,
+    animated rotation) > Body and Shirt (deforming PolyMeshes with faceVarying indexed uv, N and a
+    face set on the Body) and EyesXform > Eyes (static, placed by its xform). Cyclic sampling of
+    three samples per frame at 24 fps from frame 1001 (the sub-frame samples of motion blur).
+    Returns the sample times (seconds), the mesh names and each mesh's world points per sample."""
+    import imath
+    from alembic3d import Abc, AbcCoreAbstract, AbcGeom
+
+    import skelcache
+
+    anim = skelcache.read(str(synth_dir / "character.pc2"), topology=str(synth_dir / "character.obj"))
+    samples = 3 * (len(anim["positions"]) // 3)
+    positions = np.asarray(anim["positions"], dtype=np.float64)[:samples]
+    counts = np.asarray(anim["face_vertex_counts"])
+    indices = np.asarray(anim["face_vertex_indices"])
+    labels = components(positions.shape[1], counts, indices)
+    sizes = {c: int((labels == c).sum()) for c in set(labels.tolist())}
+    skirt = max(sizes, key=lambda c: (sizes[c] if sizes[c] < positions.shape[1] / 2 else -1, c))
+    parts = {"Body": np.flatnonzero(labels != skirt), "Shirt": np.flatnonzero(labels == skirt)}
+    frame = 1.0 / FPS
+    seconds = []
+    for f in range(samples // 3):
+        base = (START_FRAME + f) * frame
+        seconds += [base - frame / 4, base, base + frame / 4]
+    asset_translate, geo_rotate = parent_transforms(seconds)
+
+    def matrix(translate=(0, 0, 0), rotate_y=0.0):
+        c, s = np.cos(np.radians(rotate_y)), np.sin(np.radians(rotate_y))
+        m = np.eye(4)
+        m[0, 0], m[0, 2], m[2, 0], m[2, 2] = c, -s, s, c  # row-vector: p' = p @ m
+        m[3, :3] = translate
+        return m
+
+    asset_m = [matrix(translate=asset_translate[k]) for k in range(samples)]
+    geo_m = [matrix(rotate_y=geo_rotate[k]) for k in range(samples)]
+    rng = np.random.default_rng(11)
+    archive = Abc.OArchive(str(path))
+    sampling = archive.addTimeSampling(AbcCoreAbstract.TimeSampling(AbcCoreAbstract.TimeSamplingType(3, frame), _time_vector(AbcCoreAbstract, seconds[:3])))
+    asset = AbcGeom.OXform(archive.getTop(), "Asset", sampling)
+    geo = AbcGeom.OXform(asset, "Geo", sampling)
+    for node, ms in ((asset, asset_m), (geo, geo_m)):
+        for m in ms:
+            sample = AbcGeom.XformSample()
+            sample.setMatrix(imath.M44d(*m.ravel().tolist()))
+            node.getSchema().set(sample)
+    world = {}
+    uvs = {}
+    objects = [archive, asset, geo]
+    for name, vertices in parts.items():
+        c, i = _submesh(vertices, counts, indices)
+        # Alembic winds faces clockwise.
+        start, clockwise = 0, i.copy()
+        for n in c:
+            clockwise[start:start + n] = i[start:start + n][::-1]
+            start += n
+        mesh = AbcGeom.OPolyMesh(geo, name, sampling)
+        objects.append(mesh)
+        schema = mesh.getSchema()
+        uv_values = rng.random((len(i) // 2 + 1, 2)).astype(np.float32)
+        uv_indices = rng.integers(0, len(uv_values), len(i)).astype(np.uint32)
+        uvs[name] = (uv_values, uv_indices)
+        world[name] = []
+        for k in range(samples):
+            inverse = np.linalg.inv(geo_m[k] @ asset_m[k])
+            local = (positions[k][vertices] @ inverse[:3, :3] + inverse[3, :3]).astype(np.float32)
+            world[name].append(positions[k][vertices])
+            uv = AbcGeom.OV2fGeomParamSample(_imath(imath.V2fArray, uv_values), AbcGeom.GeometryScope.kFacevaryingScope)
+            uv.setIndices(_imath(imath.UnsignedIntArray, uv_indices))
+            normals = AbcGeom.ON3fGeomParamSample(_imath(imath.V3fArray, np.tile(np.float32([0, 1, 0]), (len(i), 1))), AbcGeom.GeometryScope.kFacevaryingScope)
+            schema.set(AbcGeom.OPolyMeshSchemaSample(_imath(imath.V3fArray, local), _imath(imath.IntArray, clockwise.astype(np.int32)), _imath(imath.IntArray, c.astype(np.int32)), uv, normals))
+        if name == "Body":
+            face_set = schema.createFaceSet("skin").getSchema()
+            faces = AbcGeom.OFaceSetSchemaSample()
+            faces.setFaces(_imath(imath.IntArray, np.arange(len(c) // 2, dtype=np.int32)))
+            face_set.set(faces)
+    head = positions[0][parts["Body"]][np.argmax(positions[0][parts["Body"]][:, 1])]
+    eyes_xform = AbcGeom.OXform(geo, "EyesXform", sampling)
+    sample = AbcGeom.XformSample()
+    sample.setMatrix(imath.M44d(*matrix(translate=head).ravel().tolist()))
+    eyes_xform.getSchema().set(sample)
+    corners, c, i = _cube(np.zeros(3), 0.04)
+    eyes = AbcGeom.OPolyMesh(eyes_xform, "Eyes", sampling)
+    eyes.getSchema().set(AbcGeom.OPolyMeshSchemaSample(_imath(imath.V3fArray, corners.astype(np.float32)), _imath(imath.IntArray, i[::-1].copy()), _imath(imath.IntArray, c)))
+    objects += [eyes_xform, eyes]
+    del objects, archive, asset, geo, eyes, eyes_xform, mesh, schema
+    return {"seconds": seconds, "world": world, "uvs": uvs}
+
+
+def _time_vector(AbcCoreAbstract, values):
+    vector = AbcCoreAbstract.TimeVector()
+    for v in values:
+        vector.append(v)
+    return vector
+
+
+def alembic_objects(path: Path) -> dict:
+    """Every object of an archive by full name: its schema, and for a PolyMesh its world points per
+    sample (its xforms' matrices composed), uv values and indices, and face sets; read with
+    alembic3d alone."""
+    from alembic3d import Abc, AbcGeom
+
+    archive = Abc.IArchive(str(path))
+    out = {}
+
+    def select(t):
+        return Abc.ISampleSelector(t, Abc.ISampleSelector.TimeIndexType.kNearIndex)
+
+    def visit(obj, xforms):
+        md = obj.getMetaData()
+        entry = {"schema": md.get("schema")}
+        if AbcGeom.IXform.matches(md):
+            xforms = xforms + [AbcGeom.IXform(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema()]
+        if AbcGeom.IPolyMesh.matches(md):
+            schema = AbcGeom.IPolyMesh(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema()
+            sampling = schema.getTimeSampling()
+            times = [sampling.getSampleTime(k) for k in range(schema.getNumSamples())]
+            entry["times"] = times
+            entry["world"] = []
+            for t in times:
+                m = np.eye(4)
+                for x in xforms:
+                    local = np.array([[x.getValue(select(t)).getMatrix()[r][c] for c in range(4)] for r in range(4)])
+                    m = local @ m
+                p = np.asarray(schema.getValue(select(t)).getPositions(), dtype=np.float64)
+                entry["world"].append(p @ m[:3, :3] + m[3, :3])
+            uv = schema.getUVsParam()
+            if uv.valid():
+                value = uv.getIndexedValue(select(times[0]))
+                indices = value.getIndices()
+                entry["uv"] = (np.asarray(value.getVals(), dtype=np.float32).reshape(-1, 2), np.array([indices[k] for k in range(len(indices))], dtype=np.uint32))
+            entry["face_sets"] = {n: np.asarray(schema.getFaceSet(n).getSchema().getValue().getFaces()) for n in schema.getFaceSetNames()}
+            entry["faces"] = np.asarray(schema.getValue(select(times[0])).getFaceIndices())
+        out[obj.getFullName()] = entry
+        for child in obj.children:
+            visit(child, xforms)
+
+    for child in archive.getTop().children:
+        visit(child, [])
+    return out

@@ -211,3 +211,63 @@ def test_stages_validate(converted, skelcache_cli):
     for name in ("rig", "baked"):
         done = run(skelcache_cli, "validate", str(converted[name]))
         assert done.returncode == 0, done.stdout + done.stderr
+
+
+@pytest.fixture(scope="module")
+def alembic_converted(tmp_path_factory, skelcache_cli):
+    """The asset as an Alembic archive (written with alembic3d), converted, baked back to .abc."""
+    from assets import build_alembic_asset
+
+    pytest.importorskip("alembic3d")
+    folder = tmp_path_factory.mktemp("alembic_asset")
+    asset, rig, baked = folder / "asset.abc", folder / "rig.usdc", folder / "baked.abc"
+    built = build_alembic_asset(asset, SMALL)
+    done = run(skelcache_cli, "convert", str(asset), "-o", str(rig), "--json")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    done = run(skelcache_cli, "bake", str(rig), "-o", str(baked), "--json")
+    assert done.returncode == 0, done.stderr
+    return {"asset": asset, "rig": rig, "baked": baked, "report": report, "bake": json.loads(done.stdout), **built}
+
+
+def test_alembic_asset_comes_back_as_the_same_archive(alembic_converted):
+    """Read with alembic3d alone: the same objects, uv values and indices, face sets, faces and
+    cyclic sub-frame sample times, and world points (through the xforms) within the fit error."""
+    from assets import alembic_objects
+
+    original, baked = alembic_objects(alembic_converted["asset"]), alembic_objects(alembic_converted["baked"])
+    assert sorted(baked) == sorted(original)
+    assert alembic_converted["bake"]["warnings"] == []
+    points = np.concatenate([original[m]["world"][0] for m in ("/Asset/Geo/Body", "/Asset/Geo/Shirt")])
+    diagonal = float(np.linalg.norm(np.ptp(points, axis=0)))
+    bound = alembic_converted["report"]["hybrid"]["max_pct"] / 100 * diagonal * 1.01 + 1e-6 * diagonal
+    for name, entry in original.items():
+        assert baked[name]["schema"] == entry["schema"], name
+        if "world" not in entry:
+            continue
+        np.testing.assert_allclose(baked[name]["times"], entry["times"], rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(baked[name]["faces"], entry["faces"])
+        assert baked[name]["face_sets"].keys() == entry["face_sets"].keys()
+        for face_set, faces in entry["face_sets"].items():
+            np.testing.assert_array_equal(baked[name]["face_sets"][face_set], faces)
+        if "uv" in entry:
+            assert len(np.unique(entry["uv"][1])) > 100, "the fixture's uv indices should vary"
+            np.testing.assert_array_equal(baked[name]["uv"][0], entry["uv"][0])
+            np.testing.assert_array_equal(baked[name]["uv"][1], entry["uv"][1])
+        for ours, theirs in zip(baked[name]["world"], entry["world"]):
+            assert np.linalg.norm(ours - theirs, axis=1).max() <= bound, name
+
+
+def test_alembic_rig_stage_has_every_mesh_with_its_uvs_and_face_sets(alembic_converted):
+    from pxr import UsdGeom
+
+    rig = _open(alembic_converted["rig"])
+    assert rig.GetDefaultPrim().GetPath() == "/Asset" and rig.GetDefaultPrim().GetTypeName() == "SkelRoot"
+    for name, (values, indices) in alembic_converted["uvs"].items():
+        st = UsdGeom.PrimvarsAPI(rig.GetPrimAtPath(f"/Asset/Geo/{name}")).GetPrimvar("st")
+        assert st.GetInterpolation() == "faceVarying"
+        np.testing.assert_array_equal(np.asarray(st.Get()), values)
+        np.testing.assert_array_equal(np.asarray(st.GetIndices()), indices)
+    assert [s.GetPrim().GetName() for s in UsdGeom.Subset.GetAllGeomSubsets(UsdGeom.Mesh(rig.GetPrimAtPath("/Asset/Geo/Body")))] == ["skin"]
+    assert rig.GetTimeCodesPerSecond() == FPS
+    assert any("/Asset/Geo/Body.normals is not carried" in w for w in alembic_converted["report"]["warnings"])
