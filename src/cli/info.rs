@@ -42,8 +42,23 @@ struct Info {
     frames: usize,
     vertices: usize,
     faces: usize,
+    /// Time codes per second (USD's timeCodesPerSecond; the sampling rate where a format has no
+    /// time codes).
     fps: f64,
     start_frame: f64,
+    /// Playback frames per second, when the file states one apart from `fps`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frames_per_second: Option<f64>,
+    /// First and last sample's time codes.
+    time_codes: (f64, f64),
+    /// True when the samples are not one per time code (every 10 codes, sub-frame samples).
+    own_sample_times: bool,
+    /// The meshes the points concatenate (prim paths, glTF primitives), in order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    meshes: Vec<String>,
+    /// What a conversion of this input will not carry.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    warnings: Vec<String>,
     /// Bounds over all frames (`bbox.sampled`: over `bbox.frames` evenly spaced ones); the
     /// diagonal is frame 0's, the scale of every error figure.
     bbox: Bbox,
@@ -83,6 +98,11 @@ pub fn run(args: &InfoArgs) -> Result<i32> {
         faces: anim.topology.as_ref().map_or(0, |t| t.face_count()),
         fps: anim.fps,
         start_frame: anim.start_frame,
+        frames_per_second: anim.frames_per_second,
+        time_codes: (anim.time_code(0), anim.time_code(anim.frame_count() - 1)),
+        own_sample_times: anim.sample_times.is_some(),
+        meshes: anim.pieces.iter().map(|p| p.name.clone()).collect(),
+        warnings: anim.warnings.clone(),
         bbox: Bbox { min, max, diagonal: anim.diagonal(), frames: anim.frame_count(), sampled: anim.frame_count() < frames },
         clips,
         clip,
@@ -92,7 +112,24 @@ pub fn run(args: &InfoArgs) -> Result<i32> {
         print_json(&info)?;
     } else {
         println!("{}: {}", info.path, info.format);
-        println!("  frames    {} at {} fps (start {})", info.frames, info.fps, info.start_frame);
+        match (info.own_sample_times, info.frames_per_second.filter(|&f| f != info.fps)) {
+            (false, None) => println!("  frames    {} at {} fps (start {})", info.frames, info.fps, info.start_frame),
+            (own, playback) => println!(
+                "  samples   {} at time codes {} to {}{} ({} time codes per second{})",
+                info.frames,
+                info.time_codes.0,
+                info.time_codes.1,
+                if own { ", their own times" } else { "" },
+                info.fps,
+                playback.map_or(String::new(), |f| format!(", {f} frames per second"))
+            ),
+        }
+        if info.meshes.len() > 1 {
+            println!("  meshes    {} ({})", info.meshes.len(), info.meshes.join(", "));
+        }
+        for warning in &info.warnings {
+            eprintln!("skelcache: warning: {warning}");
+        }
         println!("  vertices  {}", info.vertices);
         println!("  faces     {}", info.faces);
         println!("  bbox      {:?} .. {:?} (diagonal {:.4})", info.bbox.min, info.bbox.max, info.bbox.diagonal);

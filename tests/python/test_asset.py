@@ -271,3 +271,38 @@ def test_alembic_rig_stage_has_every_mesh_with_its_uvs_and_face_sets(alembic_con
     assert [s.GetPrim().GetName() for s in UsdGeom.Subset.GetAllGeomSubsets(UsdGeom.Mesh(rig.GetPrimAtPath("/Asset/Geo/Body")))] == ["skin"]
     assert rig.GetTimeCodesPerSecond() == FPS
     assert any("/Asset/Geo/Body.normals is not carried" in w for w in alembic_converted["report"]["warnings"])
+
+
+def _blender(stage, out, time) -> dict:
+    import os
+    import subprocess
+
+    python = os.environ.get("SKELCACHE_BLENDER_PYTHON") or str(ROOT / ".venv-blender" / "bin" / "python")
+    if not os.path.exists(python):
+        pytest.fail(f"{python}: Blender's Python environment is missing (run `make setup blender-venv`, or set SKELCACHE_BLENDER_PYTHON)")
+    done = subprocess.run([python, str(ROOT / "tests" / "blender" / "asset_import.py"), str(stage), str(out), str(time)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(out.read_text())
+
+
+def test_blender_opens_the_rig_and_the_bake_with_their_uv_maps_and_material_slots(converted, tmp_path):
+    """Blender's own USD importer: every mesh of the rig stage and of the bake with the UV map and
+    the material slots it has from the original, the UVs loop for loop; the bake's points, imported
+    alike, the original's within the fit's error."""
+    time = converted["times"][3]
+    original = _blender(converted["asset"], tmp_path / "original.json", time)
+    for name in ("rig", "baked"):
+        opened = _blender(converted[name], tmp_path / f"{name}.json", time)
+        for mesh, entry in original.items():
+            assert mesh in opened, f"{name}: Blender made no {mesh}"
+            assert opened[mesh]["materials"] == entry["materials"], f"{name}: {mesh}"
+            assert opened[mesh]["uv_maps"].keys() == entry["uv_maps"].keys(), f"{name}: {mesh}"
+            for uv, values in entry["uv_maps"].items():
+                np.testing.assert_allclose(opened[mesh]["uv_maps"][uv], values, atol=1e-6)
+    assert original["Body"]["materials"] == ["Skin", "Cloth"] and list(original["Body"]["uv_maps"]) == ["st"]
+    baked = _blender(converted["baked"], tmp_path / "baked.json", time)
+    points = np.concatenate([np.asarray(original[m]["points"]) for m in ("Body", "Shirt")])
+    diagonal = float(np.linalg.norm(np.ptp(points, axis=0)))
+    bound = converted["report"]["hybrid"]["max_pct"] / 100 * diagonal * 1.01 + 1e-6 * diagonal
+    for mesh in original:
+        assert np.linalg.norm(np.asarray(baked[mesh]["points"]) - np.asarray(original[mesh]["points"]), axis=1).max() <= bound, mesh

@@ -272,10 +272,28 @@ def _bound_mesh_problems(stage, mesh, with_detail: bool, shape_targets: list | N
         problems.append(Problem(path, "dcc-skinning-method",
                                 "the Mesh is skinned by dual quaternions; Blender's USD importer does not read skel:skinningMethod and deforms it by linear blend skinning",
                                 "convert without --dual-quaternion for a rig that opens the same in Blender", "warning"))
+    animated = _animated_transform_above(mesh.GetPrim())
+    if animated is not None:
+        problems.append(Problem(path, "dcc-animated-transform",
+                                f"{animated.GetPath()} above the skinned Mesh has an animated transform: UsdSkel (and skelcache's bake) ignore it, Blender's USD importer applies it on top of the skinning, so the mesh moves away from its bake in Blender",
+                                "keep transforms between the SkelRoot and a skinned mesh unanimated for a rig that opens the same in Blender", "warning"))
     if with_detail:
         problems += _blend_shape_problems(mesh, binding, point_count, blend_shape_targets(mesh.GetPrim()) if shape_targets is None else shape_targets)
         problems += _detail_model_link_problems(stage, mesh)
     return problems
+
+
+def _animated_transform_above(prim):
+    """The nearest prim from `prim` up to (not including) its SkelRoot whose transform is animated."""
+    from pxr import UsdGeom, UsdSkel
+
+    p = prim
+    while p and not p.IsPseudoRoot() and not p.IsA(UsdSkel.Root):
+        xformable = UsdGeom.Xformable(p)
+        if xformable and xformable.TransformMightBeTimeVarying():
+            return p
+        p = p.GetParent()
+    return None
 
 
 def _detail_model_link_problems(stage, mesh) -> list:
