@@ -130,6 +130,7 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         frames_per_second: anim.frames_per_second,
         pieces: anim.pieces.clone(),
         source: anim.source.clone(),
+        render: None,
     };
     let mut warnings = anim.warnings.clone();
     if anim.sample_times.as_deref().is_some_and(|t| !evenly_spaced(t)) && model.features.history > 1 {
@@ -226,7 +227,11 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
         let anim = phase("read", || formats::read(&request.input.path, &request.input.read))?;
         let given = phase("read", || request.skeleton.as_deref().map(read_given_skeleton).transpose())?;
         let bar = crate::progress::bar(2, "convert");
-        let conversion = convert(&anim, given.as_ref(), &request.options)?;
+        let mut conversion = convert(&anim, given.as_ref(), &request.options)?;
+        // glTF states each mesh's UVs and material; the rig stage carries them.
+        if formats::Format::of_path(&request.input.path)? == formats::Format::Gltf {
+            conversion.stage.render = Some(phase("read", || formats::gltf::read_render(&request.input.path))?);
+        }
         bar.inc(1);
         let stage_bytes = phase("write", || bridge.write_rig_stage(&conversion.stage, &request.output))?;
         bar.finish_and_clear();

@@ -5,7 +5,7 @@
 // The detail layer names the detail model's kind, features and space by the detail module's own
 // enums: the one place below `flow` where `model` looks up at `detail`.
 use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
-use crate::model::{sample_time, BlendShape, MeshPiece, Rig, SourceAsset, Topology, UpAxis};
+use crate::model::{sample_time, BlendShape, MeshPiece, RenderData, Rig, SourceAsset, Topology, UpAxis};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetailLayer {
@@ -67,6 +67,9 @@ pub struct RigStage {
     /// The scene the meshes came from: the input asset when converting, the composed rig stage when
     /// it was read back.
     pub source: Option<SourceAsset>,
+    /// UVs and materials of the meshes, from an input that states them without a source asset
+    /// (glTF); written into the stage, not read back (the stage itself then carries them).
+    pub render: Option<RenderData>,
 }
 
 impl RigStage {

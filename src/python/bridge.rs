@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
 use crate::formats::bridge::{Bridge, StageBytes};
 use crate::model::rig_stage::usd_joint_paths;
-use crate::model::{BlendShape, BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
+use crate::model::{BlendShape, BlendShapeData, DetailLayer, MeshAnimation, RenderData, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
 
 pub(super) struct PyBridge(pub Py<PyAny>);
 
@@ -54,6 +54,9 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
     d.set_item("name", &stage.name)?;
     d.set_item("pieces", pieces_list(py, &stage.pieces)?)?;
     set_timing_and_source(&d, stage.sample_times.as_deref(), stage.frames_per_second, stage.source.as_ref())?;
+    if let Some(render) = &stage.render {
+        d.set_item("render", render_dict(py, render)?)?;
+    }
     if let Some(detail) = &stage.detail {
         let shapes = detail.shape_offsets.len();
         // Sparse, as the stage stores them: per shape the points it moves and their offsets.
@@ -82,6 +85,45 @@ fn rig_stage_dict<'py>(py: Python<'py>, stage: &RigStage) -> PyResult<Bound<'py,
             d.set_item("detail_model", m)?;
         }
     }
+    Ok(d)
+}
+
+/// `RenderData` as the rig dict's "render": {"meshes": [{"uv": (V, 2) float32 or None, "material":
+/// index or None}], "materials": [{"name", "base_color", "metallic", "roughness", "texture": {"name",
+/// "mime_type", "bytes"} or None}]}.
+fn render_dict<'py>(py: Python<'py>, render: &RenderData) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let meshes = PyList::empty(py);
+    for mesh in &render.meshes {
+        let m = PyDict::new(py);
+        match &mesh.uv {
+            Some(uv) => m.set_item("uv", shaped(py, &[uv.len(), 2], uv.as_flattened().to_vec())?)?,
+            None => m.set_item("uv", py.None())?,
+        }
+        m.set_item("material", mesh.material)?;
+        meshes.append(m)?;
+    }
+    d.set_item("meshes", meshes)?;
+    let materials = PyList::empty(py);
+    for material in &render.materials {
+        let m = PyDict::new(py);
+        m.set_item("name", &material.name)?;
+        m.set_item("base_color", material.base_color.to_vec())?;
+        m.set_item("metallic", material.metallic)?;
+        m.set_item("roughness", material.roughness)?;
+        match &material.base_color_texture {
+            Some(t) => {
+                let texture = PyDict::new(py);
+                texture.set_item("name", &t.name)?;
+                texture.set_item("mime_type", &t.mime_type)?;
+                texture.set_item("bytes", PyBytes::new(py, &t.bytes))?;
+                m.set_item("texture", texture)?;
+            }
+            None => m.set_item("texture", py.None())?,
+        }
+        materials.append(m)?;
+    }
+    d.set_item("materials", materials)?;
     Ok(d)
 }
 
@@ -297,6 +339,7 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
         frames_per_second,
         pieces,
         source,
+        render: None,
         rig,
         topology,
         fps: number("fps").filter(|f| f.is_finite() && *f > 0.0).ok_or_else(|| bad("the rig has no frame rate (fps > 0)".into()))?,

@@ -68,7 +68,7 @@ def write_rig_stage_parts(path: str | Path, rig: RigDict) -> dict[str, int]:
     _check_rig(rig)
     with replacing(path) as tmp:
         stage = Usd.Stage.CreateNew(str(tmp))
-        parts = _author(stage, rig)
+        parts = _author(stage, rig, path.with_name(path.stem + "_textures"))
         stage.GetRootLayer().Save()
     parts["stage"] = path.stat().st_size
     return parts
@@ -99,7 +99,7 @@ class _BoundMesh:
         return slice(self.first, self.first + self.count)
 
 
-def _author(stage, rig: dict) -> dict:
+def _author(stage, rig: dict, textures_dir: Path | None = None) -> dict:
     from pxr import Sdf, UsdGeom, UsdSkel, Vt
 
     fps = float(rig["fps"])
@@ -177,6 +177,8 @@ def _author(stage, rig: dict) -> dict:
         parts["mesh_weights"] += 12 * m.count + indices[m.points].nbytes + weights[m.points].nbytes
         bindings.append((m, mesh, binding))
 
+    if rig.get("render") and not source:
+        _author_render(stage, rig["render"], [(m, mesh) for m, mesh, _ in bindings], root_path, textures_dir)
     parts["blend_shapes"] = _author_blend_shapes(stage, rig, bindings, anim, times)
     if rig.get("detail_model") is not None:
         model_path = Sdf.Path(root_path).AppendChild(unique_child_name(stage, root_path, "DetailModel"))
@@ -223,7 +225,8 @@ def _bound_meshes(stage, rig: dict, root_path: str, bind_time: float) -> list[_B
         return [_BoundMesh(BODY, 0, point_count, np.eye(4))]
     names, taken = [], set()
     for p in pieces:
-        base = Tf.MakeValidIdentifier(str(p["name"]) or "Mesh")
+        # A glTF piece is "node/mesh/primitive": the Mesh is named after its node.
+        base = Tf.MakeValidIdentifier(str(p["name"]).strip("/").split("/")[0] or "Mesh")
         name, k = base, 1
         while name in taken or name in ("Skeleton", "DetailModel"):
             name, k = f"{base}_{k}", k + 1
@@ -243,6 +246,69 @@ def _faces_of(rig: dict, mesh: _BoundMesh) -> tuple[np.ndarray, np.ndarray]:
     if len(corners) and (corners.min() < mesh.first or corners.max() >= mesh.first + mesh.count):
         raise UsdInputError(f"rig: a face of {mesh.path} uses a point of another mesh")
     return np.ascontiguousarray(counts[mine]), np.ascontiguousarray(corners - mesh.first, dtype=np.int32)
+
+
+def _author_render(stage, render: dict, meshes, root_path: str, textures_dir: Path | None) -> None:
+    """The meshes' UVs (primvars:st, one per point) and materials (UsdPreviewSurface under
+    <root>/Looks, a base colour texture through the st primvar, its image written into
+    `textures_dir` beside the stage and named relative to it)."""
+    from pxr import Gf, Sdf, Tf, UsdGeom, UsdShade
+
+    looks = None
+    materials = {}
+    entries = render.get("meshes") or []
+    for (m, mesh), entry in zip(meshes, entries):
+        if entry.get("uv") is not None:
+            uv = np.ascontiguousarray(np.asarray(entry["uv"], dtype=np.float32).reshape(-1, 2))
+            if len(uv) == m.count:
+                from pxr import Vt
+
+                UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex).Set(Vt.Vec2fArray.FromNumpy(uv))
+        index = entry.get("material")
+        if index is None or index >= len(render.get("materials") or []):
+            continue
+        if index not in materials:
+            if looks is None:
+                looks = Sdf.Path(root_path).AppendChild(unique_child_name(stage, root_path, "Looks"))
+                UsdGeom.Scope.Define(stage, looks)
+            spec = render["materials"][index]
+            name = unique_child_name(stage, looks, Tf.MakeValidIdentifier(spec["name"] or f"material_{index}"))
+            material = UsdShade.Material.Define(stage, looks.AppendChild(name))
+            surface = UsdShade.Shader.Define(stage, material.GetPath().AppendChild("PreviewSurface"))
+            surface.CreateIdAttr("UsdPreviewSurface")
+            r, g, b, a = (float(x) for x in spec["base_color"])
+            surface.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(float(spec["metallic"]))
+            surface.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(float(spec["roughness"]))
+            surface.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(a)
+            diffuse = surface.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f)
+            texture = spec.get("texture")
+            if texture is not None and textures_dir is not None:
+                file = _write_texture(textures_dir, name, texture)
+                reader = UsdShade.Shader.Define(stage, material.GetPath().AppendChild("st"))
+                reader.CreateIdAttr("UsdPrimvarReader_float2")
+                reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+                image = UsdShade.Shader.Define(stage, material.GetPath().AppendChild("BaseColor"))
+                image.CreateIdAttr("UsdUVTexture")
+                image.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(f"./{textures_dir.name}/{file}"))
+                image.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
+                image.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
+                image.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(r, g, b, a))
+                diffuse.ConnectToSource(image.ConnectableAPI(), "rgb")
+            else:
+                diffuse.Set(Gf.Vec3f(r, g, b))
+            material.CreateSurfaceOutput().ConnectToSource(surface.ConnectableAPI(), "surface")
+            materials[index] = material
+        UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(materials[index])
+
+
+def _write_texture(folder: Path, name: str, texture: dict) -> str:
+    """Writes a texture's image into `folder` (atomically); returns its file name."""
+    ext = {"image/png": ".png", "image/jpeg": ".jpg"}.get(str(texture.get("mime_type")), ".png")
+    folder.mkdir(exist_ok=True)
+    file = folder / f"{name}{ext}"
+    with replacing(file) as tmp:
+        tmp.write_bytes(bytes(texture["bytes"]))
+    return file.name
 
 
 def _gf_matrix(m: np.ndarray):

@@ -19,6 +19,7 @@ mod scene;
 mod clips;
 mod pose;
 mod meshes;
+mod render;
 mod truth;
 
 use container::*;
@@ -28,6 +29,8 @@ use clips::*;
 use pose::*;
 use meshes::*;
 use truth::*;
+
+pub use render::read_render;
 
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap};
