@@ -39,6 +39,9 @@ def main(stage: str, out: str, frame: float) -> None:
         meshes[obj.name] = {
             "uv_maps": uv_maps,
             "materials": [slot.material.name if slot.material else None for slot in obj.material_slots],
+            # The size of every image a material's nodes read: a texture that loaded has pixels.
+            "textures": sorted({tuple(node.image.size) for slot in obj.material_slots if slot.material and slot.material.node_tree
+                                for node in slot.material.node_tree.nodes if node.type == "TEX_IMAGE" and node.image}),
             "points": (co.reshape(-1, 3) @ to_world[:3, :3].T + to_world[:3, 3]).tolist(),
             "armature": any(m.type == "ARMATURE" for m in obj.modifiers),
         }

@@ -165,8 +165,7 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
         "skinning_method": "dualQuaternion" if str(skinned[0].GetSkinningMethod()) == "dualQuaternion" else "linear",
         "mesh_path": pieces[0]["name"],
         "skeleton_path": str(skeleton.GetPath()),
-        # The pieces are recorded for a stage of several meshes, or of one that is not skelcache's own Body.
-        "pieces": pieces if len(pieces) > 1 or pieces[0]["name"] != "/Character/Body" else [],
+        "pieces": pieces,
         "source": {"file": str(path.resolve()), "root": str(root.GetPath())},
     }
     rig["detail_model"] = detail_model
