@@ -58,6 +58,9 @@ def test_gltf_rig_stage_has_its_uvs_and_textured_material(name, clip, tmp_path, 
         texture = shader.GetInput("diffuseColor").GetConnectedSources()[0][0].source
         file = UsdShade.Shader(texture.GetPrim()).GetInput("file").Get()
         assert file.resolvedPath and (rig.parent / file.path).stat().st_size > 1000, file
+    # pxr's validators and skelcache's pass the materials (a primvar reader's varname is a string).
+    done = run(skelcache_cli, "validate", str(rig))
+    assert done.returncode == 0, done.stdout
     baked = tmp_path / "baked.usda"
     done = run(skelcache_cli, "bake", str(rig), "-o", str(baked))
     assert done.returncode == 0, done.stderr

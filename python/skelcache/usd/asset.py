@@ -21,12 +21,15 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import UsdInputError
+from .plugin import DETAIL_MODEL_TYPE
 
 # Attributes of a deforming mesh that are not carried: they describe the input's points, frame by
 # frame, and would contradict the baked ones. Consumers compute normals from the points.
 POINT_ATTRIBUTES_DROPPED = ("normals", "primvars:normals", "primvars:normals:indices", "velocities", "accelerations")
 # customData key on the SkelRoot naming the type its prim had in the input (an Xform, a Scope).
 SOURCE_TYPE_KEY = "skelcacheSourceTypeName"
+# The prims a rig stage adds to the asset, which a bake takes away (strip_rig).
+RIG_TYPES = {"Skeleton", "SkelAnimation", "BlendShape", DETAIL_MODEL_TYPE}
 # Relationship on the SkelRoot listing the bound meshes in the order the rig's points concatenate.
 MESHES_REL = "skelcache:meshes"
 
@@ -94,6 +97,19 @@ def transform_times(prim, root) -> set[float]:
                 times.update(op.GetTimeSamples())
         p = p.GetParent()
     return times
+
+
+def transform_varies(prim, root) -> bool:
+    """True when a transform between `root` (exclusive) and `prim` (inclusive) is animated."""
+    from pxr import UsdGeom
+
+    p = prim
+    while p and p != root and not p.IsPseudoRoot():
+        xformable = UsdGeom.Xformable(p)
+        if xformable and xformable.TransformMightBeTimeVarying():
+            return True
+        p = p.GetParent()
+    return False
 
 
 def find_root(stage, path, prim_path: str | None):
@@ -183,7 +199,8 @@ def _targets_outside(layer, root) -> set:
         stack = [spec]
         while stack:
             s = stack.pop()
-            stack.extend(s.nameChildren)
+            # A rig's own prims bind nothing outside it (and a stage has hundreds of BlendShapes).
+            stack.extend(c for c in s.nameChildren if c.typeName not in RIG_TYPES)
             targets = []
             for rel in s.relationships:
                 targets.extend(rel.targetPathList.GetAddedOrExplicitItems())
@@ -202,24 +219,53 @@ def _targets_outside(layer, root) -> set:
     return {p for p in outside if not any(p != q and p.HasPrefix(q) for q in outside)} - {Sdf.Path.emptyPath}
 
 
-def copy_asset(source_stage, root_path: str, layer) -> None:
+def copy_asset(source_stage, root_path: str, layer, exclude_types=frozenset()) -> None:
     """Copies the composed asset under `root_path` of `source_stage` into the empty `layer`, at the
     same paths: the root's subtree as it composes (Flatten: references, payloads, variants and
     sublayers resolved), the prims outside it that it binds or connects to (materials), their
     ancestors (with their own transforms but not their other children), the layer's metadata and
-    the defaultPrim."""
+    the defaultPrim. Prims of `exclude_types` are left out with everything under them."""
     from pxr import Sdf
 
-    flat = source_stage.Flatten()
+    flat = _composed_layer(source_stage)
     root = Sdf.Path(root_path)
     keep = {root} | _targets_outside(flat, root)
+
+    def copy_value(*_):
+        return True
+
+    def copy_children(field, src_layer, src_path, in_src, dst_layer, dst_path, in_dst):
+        if field != "primChildren" or not in_src or not exclude_types:
+            return True
+        spec = src_layer.GetPrimAtPath(src_path)
+        names = [name for name, child in spec.nameChildren.items() if child.typeName not in exclude_types]
+        return (True, names, names)
+
     for top in sorted({p.GetPrefixes()[0] for p in keep}):
-        Sdf.CopySpec(flat, top, layer, top)
+        Sdf.CopySpec(flat, top, layer, top, copy_value, copy_children)
     _prune(layer.pseudoRoot, keep)
     for key in ("upAxis", "metersPerUnit", "timeCodesPerSecond", "framesPerSecond", "startTimeCode", "endTimeCode", "customLayerData", "documentation", "kilogramsPerUnit"):
         if flat.pseudoRoot.HasInfo(key):
             layer.pseudoRoot.SetInfo(key, flat.pseudoRoot.GetInfo(key))
     layer.defaultPrim = root.GetPrefixes()[0].name
+
+
+def _composed_layer(stage):
+    """The stage's composition as one layer: its root layer itself when nothing composes into it
+    (no other layer, no composition arc: what convert writes), which saves copying its blend shapes
+    and model twice; else Flatten."""
+    from pxr import Usd
+
+    layer = stage.GetRootLayer()
+    if [used for used in stage.GetUsedLayers() if used not in (layer, stage.GetSessionLayer())] or stage.GetSessionLayer().rootPrims:
+        return stage.Flatten()
+    prims = iter(Usd.PrimRange.AllPrims(stage.GetPseudoRoot()))
+    for prim in prims:
+        if prim.GetTypeName() in RIG_TYPES:
+            prims.PruneChildren()
+        elif prim.HasAuthoredReferences() or prim.HasAuthoredPayloads() or prim.HasAuthoredInherits() or prim.HasAuthoredSpecializes() or prim.HasVariantSets():
+            return stage.Flatten()
+    return layer
 
 
 def _prune(spec, keep: set) -> None:
@@ -259,8 +305,6 @@ def strip_rig(layer, root_path: str) -> None:
     removed, the root given back the type it had in the input."""
     from pxr import Sdf
 
-    from .plugin import DETAIL_MODEL_TYPE
-
     root = layer.GetPrimAtPath(root_path)
     if root is None:
         return
@@ -268,12 +312,11 @@ def strip_rig(layer, root_path: str) -> None:
     if source_type is not None:
         root.typeName = source_type
         root.ClearInfo("customData") if len(root.customData) == 1 else root.customData.__delitem__(SOURCE_TYPE_KEY)
-    rig_types = {"Skeleton", "SkelAnimation", "BlendShape", DETAIL_MODEL_TYPE}
     stack = [root]
     while stack:
         spec = stack.pop()
         for child in list(spec.nameChildren):
-            if child.typeName in rig_types:
+            if child.typeName in RIG_TYPES:
                 del spec.nameChildren[child.name]
             else:
                 stack.append(child)

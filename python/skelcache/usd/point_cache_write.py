@@ -107,7 +107,7 @@ def baked_asset_layer(animation: dict, positions: np.ndarray, confidence: np.nda
     transforms at that time."""
     from pxr import Sdf, Usd, UsdGeom, Vt
 
-    from .asset import apply, clear_point_data, copy_asset, open_source_stage, relative_transform, strip_rig
+    from .asset import RIG_TYPES, apply, clear_point_data, copy_asset, open_source_stage, relative_transform, strip_rig, transform_varies
 
     source = animation["source"]
     times = sample_times(animation, len(positions))
@@ -122,10 +122,17 @@ def baked_asset_layer(animation: dict, positions: np.ndarray, confidence: np.nda
         if not prim or not prim.IsA(UsdGeom.Mesh):
             raise UsdInputError(f"{source['file']}: {piece['name']} is not a Mesh of the asset")
         meshes.append(prim)
-    caches = [UsdGeom.XformCache(Usd.TimeCode(t)) for t in times]
     local = {}
+    caches = None
     for piece, prim in zip(pieces, meshes):
         run = positions[:, piece["first_vertex"]:piece["first_vertex"] + piece["vertex_count"]]
+        if not transform_varies(prim, root):
+            # One transform for every sample; none at all (the points as baked) when it is the identity.
+            to_local = np.linalg.inv(relative_transform(UsdGeom.XformCache(), prim, root))
+            identity = np.array_equal(to_local, np.eye(4))
+            local[piece["name"]] = run if identity else np.stack([apply(frame.astype(np.float64), to_local) for frame in run]).astype(np.float32)
+            continue
+        caches = caches or [UsdGeom.XformCache(Usd.TimeCode(t)) for t in times]
         local[piece["name"]] = np.stack([apply(run[f].astype(np.float64), np.linalg.inv(relative_transform(caches[f], prim, root))) for f in range(len(times))]).astype(np.float32)
     layer = Sdf.Layer.CreateAnonymous("baked.usda")
     with Sdf.ChangeBlock():
@@ -137,7 +144,7 @@ def baked_asset_layer(animation: dict, positions: np.ndarray, confidence: np.nda
                 if stage.GetRootLayer().pseudoRoot.HasInfo(key):
                     layer.pseudoRoot.SetInfo(key, stage.GetRootLayer().pseudoRoot.GetInfo(key))
         else:
-            copy_asset(stage, source["root"], layer)
+            copy_asset(stage, source["root"], layer, exclude_types=RIG_TYPES)
             strip_rig(layer, source["root"])
         layer.timeCodesPerSecond = float(animation.get("fps") or stage.GetTimeCodesPerSecond())
         if animation.get("frames_per_second"):

@@ -286,7 +286,7 @@ def _author_render(stage, render: dict, meshes, root_path: str, textures_dir: Pa
                 file = _write_texture(textures_dir, name, texture)
                 reader = UsdShade.Shader.Define(stage, material.GetPath().AppendChild("st"))
                 reader.CreateIdAttr("UsdPrimvarReader_float2")
-                reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+                reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
                 image = UsdShade.Shader.Define(stage, material.GetPath().AppendChild("BaseColor"))
                 image.CreateIdAttr("UsdUVTexture")
                 image.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(f"./{textures_dir.name}/{file}"))
@@ -336,12 +336,13 @@ def _author_blend_shapes(stage, rig, bindings, anim, times) -> int:
         for i, (m, _, _) in enumerate(bindings):
             body = layer.GetPrimAtPath(m.path)
             to_local = np.linalg.inv(m.geom_bind[:3, :3])
+            identity = np.array_equal(to_local, np.eye(3))
             m.shape_names, m.shape_targets = [], []
             for name, (points, offset) in zip(names, shapes):
                 mine = (points >= m.first) & (points < m.first + m.count)
                 if not mine.any() and (len(points) or i > 0):
                     continue
-                local_offsets = np.einsum("ij,jk->ik", offset[mine].astype(np.float64), to_local).astype(np.float32)
+                local_offsets = offset[mine] if identity else np.einsum("ij,jk->ik", offset[mine].astype(np.float64), to_local).astype(np.float32)
                 shape = Sdf.PrimSpec(body, name, Sdf.SpecifierDef, "BlendShape")
                 authored += _author_offsets(shape, points[mine] - m.first, local_offsets, m.count)
                 m.shape_names.append(name)
