@@ -6,7 +6,8 @@ framesPerSecond 24 and sub-frame samples), built from the built-in character at 
 --small). One row per input format: the conversion's time and error, the stage against the cache,
 the bake's time and its world-space error against the input measured through pxr (USD) or
 alembic3d alone (Alembic), and for USD pxr's UsdSkel.BakeSkinning of the same rig stage in the
-same run (open, bake, export), its error and the ratio of the two bake times.
+same process (copy, bake, export; ours through skelcache.bake, each the fastest of 3), its error and
+the ratio of the two bake times.
 
     python bench/asset_roundtrip.py [--small] [--json OUT]
 """
@@ -48,22 +49,38 @@ def _usd_errors(original, other, meshes, times) -> tuple[float, float]:
     return 100 * float(np.sqrt(np.mean(d ** 2))) / diagonal, 100 * float(d.max()) / diagonal
 
 
-def usd_row(cli, folder: Path, synth: Path) -> dict:
+def _timed(work) -> float:
+    started = time.perf_counter()
+    work()
+    return time.perf_counter() - started
+
+
+def _pxr_bake(rig: Path, out: Path):
+    """pxr's UsdSkel.BakeSkinning of the rig stage into a copy of it, exported: the stage baked."""
     from pxr import Sdf, Usd, UsdSkel
+
+    layer = Sdf.Layer.CreateAnonymous(".usdc")
+    layer.TransferContent(Sdf.Layer.FindOrOpen(str(rig)))
+    stage = Usd.Stage.Open(layer)
+    UsdSkel.BakeSkinning(stage.Traverse())
+    stage.GetRootLayer().Export(str(out))
+    return stage
+
+
+def usd_row(cli, folder: Path, synth: Path) -> dict:
+    from pxr import Usd
 
     from assets import build_asset
 
     asset, rig, baked = folder / "asset.usdc", folder / "rig.usdc", folder / "baked.usdc"
     built = build_asset(asset, synth)
+    import skelcache
+
     convert, convert_s = _run(cli, "convert", str(asset), "-o", str(rig))
-    _, bake_s = _run(cli, "bake", str(rig), "-o", str(baked))
-    started = time.perf_counter()
-    layer = Sdf.Layer.CreateAnonymous(".usdc")
-    layer.TransferContent(Sdf.Layer.FindOrOpen(str(rig)))
-    stage = Usd.Stage.Open(layer)
-    UsdSkel.BakeSkinning(stage.Traverse())
-    stage.GetRootLayer().Export(str(folder / "pxr_baked.usdc"))
-    pxr_s = time.perf_counter() - started
+    # Both bakes in this process (pxr imported on both sides), fastest of 3.
+    bake_s = min(_timed(lambda: skelcache.bake(rig, baked)) for _ in range(3))
+    pxr_s = min(_timed(lambda: _pxr_bake(rig, folder / "pxr_baked.usdc")) for _ in range(3))
+    stage = _pxr_bake(rig, folder / "pxr_baked.usdc")
     original = Usd.Stage.Open(str(asset))
     deforming = ["/Asset/Geo/Body", "/Asset/Geo/Shirt"]
     ours = _usd_errors(original, Usd.Stage.Open(str(baked)), deforming, built["times"])

@@ -246,14 +246,19 @@ def test_every_output_format_reads_back_independently(rig, cli, tmp_path):
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Character/Body"))
     usd = np.asarray([mesh.GetPointsAttr().Get(t) for t in mesh.GetPointsAttr().GetTimeSamples()])
     np.testing.assert_array_equal(usd, expected)
-    assert not mesh.GetPrim().HasAPI(__import__("pxr").UsdSkel.BindingAPI)
+    from pxr import UsdSkel
+
+    assert not mesh.GetPrim().HasAPI(UsdSkel.BindingAPI)
     assert UsdGeom.PrimvarsAPI(mesh).GetPrimvar("skelcache:confidence").Get(0.0) is not None
 
     ok(run(cli, "bake", str(path), "-o", str(tmp_path / "out.abc")))
     from alembic3d import Abc, AbcGeom
 
     archive = Abc.IArchive(str(tmp_path / "out.abc"))
-    schema = AbcGeom.IPolyMesh(archive.getTop().getChild(0), Abc.WrapExistingFlag.kWrapExisting).getSchema()
+    # The archive has the rig stage's hierarchy: the Xform /Character over the PolyMesh Body.
+    character = archive.getTop().getChild(0)
+    assert character.getName() == "Character" and AbcGeom.IXform.matches(character.getMetaData())
+    schema = AbcGeom.IPolyMesh(character.getChild("Body"), Abc.WrapExistingFlag.kWrapExisting).getSchema()
     sampling = schema.getTimeSampling()
     abc = np.asarray([np.asarray(schema.getValue(Abc.ISampleSelector(sampling.getSampleTime(i), Abc.ISampleSelector.TimeIndexType.kNearIndex)).getPositions()) for i in range(schema.getNumSamples())])
     np.testing.assert_array_equal(abc, expected)
