@@ -292,3 +292,69 @@ def test_the_python_api_returns_the_summary(tmp_path):
     assert all(Path(o).exists() for s in summary["shots"] for o in s["outputs"])
     assert skelcache.batch.run(manifest)["skipped"] == 2
     assert skelcache.batch.load(manifest).shots[1].rig == tmp_path / "out" / "cesium" / "cesium_rig.usdc"
+
+
+def test_no_shot_writes_over_an_input_of_any_shot(skelcache_cli, tmp_path):
+    """Issue 33: an output (bake output, rig, report) over an input of any shot is refused when the
+    manifest loads, with one line naming the shot, the output and the input, before anything is
+    written: the shot's own input, another shot's, the same file by a hard link, a folder holding
+    an input, a file an input's glob matches."""
+    for name in ("character.pc2", "character.obj", "truth.json"):
+        shutil.copy(SMALL / name, tmp_path / name)
+    shutil.copy(SMALL / "skinning.pc2", tmp_path / "other.pc2")
+    os.link(tmp_path / "character.pc2", tmp_path / "hardlink.pc2")
+    (tmp_path / "seq").mkdir()
+    (tmp_path / "seq" / "f_0001.obj").write_bytes((SMALL / "character.obj").read_bytes())
+    before = {p.name: digest(p) for p in tmp_path.iterdir() if p.is_file()}
+    small = 'topology = "character.obj"\nskeleton = "truth.json"\nconvert = { bones = 6, model = "linear" }\n'
+    cases = {
+        # A shot's bake output is its own input: today it converts, then bakes over character.pc2, exit 0.
+        f'[[shot]]\nname = "hero"\ninput = "character.pc2"\n{small}bake = {{ outputs = ["{{manifest_dir}}/character.pc2"] }}\n':
+            ["shot 'hero'", "bake.outputs", f"refusing to write {tmp_path / 'character.pc2'}", "the shot's own input",
+             f"({tmp_path / 'character.pc2'})"],
+        # Across two shots: the second bakes over the first's input.
+        f'[[shot]]\nname = "a"\ninput = "character.pc2"\n{small}\n'
+        f'[[shot]]\nname = "b"\ninput = "other.pc2"\n{small}bake = {{ outputs = ["{{manifest_dir}}/character.pc2"] }}\n':
+            ["shot 'b'", "bake.outputs", str(tmp_path / "character.pc2"), "the input of shot 'a'"],
+        # Another shot's topology, through a path that only names the same file after resolving.
+        f'[[shot]]\nname = "a"\ninput = "character.pc2"\n{small}\n'
+        f'[[shot]]\nname = "b"\ninput = "other.pc2"\n{small}bake = {{ outputs = ["{{manifest_dir}}/seq/../character.obj"] }}\n':
+            ["shot 'b'", "bake.outputs", "the topology of shot 'a'", str(tmp_path / "character.obj")],
+        # The same file under another name (a hard link): os.path.samefile's test.
+        f'[[shot]]\nname = "hero"\ninput = "character.pc2"\n{small}bake = {{ outputs = ["{{manifest_dir}}/hardlink.pc2"] }}\n':
+            ["shot 'hero'", "bake.outputs", str(tmp_path / "hardlink.pc2"), "the same file as the shot's own input",
+             str(tmp_path / "character.pc2")],
+        # The rig over the edit layer another shot bakes.
+        f'[[shot]]\nname = "a"\ninput = "character.pc2"\n{small}\n'
+        f'[[shot]]\nname = "b"\ninput = "other.pc2"\n{small}bake = {{ edit = "{{manifest_dir}}/out/a/a_rig.usdc" }}\n':
+            ["shot 'a'", "rig", str(tmp_path / "out" / "a" / "a_rig.usdc"), "the bake.edit of shot 'b'"],
+        # An OBJ-sequence bake into the folder holding the input.
+        f'[[shot]]\nname = "hero"\ninput = "character.pc2"\n{small}bake = {{ outputs = ["{{manifest_dir}}"] }}\n':
+            ["shot 'hero'", "bake.outputs", "a folder holding the shot's own input"],
+        # A report (beside the rig) inside another shot's OBJ-sequence folder, and a glob's match.
+        f'[[shot]]\nname = "a"\ninput = "seq"\n\n[[shot]]\nname = "b"\ninput = "other.pc2"\n{small}rig = "{{manifest_dir}}/seq/b.usdc"\n':
+            ["shot 'b'", "rig", "inside the input of shot 'a', a folder", str(tmp_path / "seq")],
+        # A glob's matches in the folder an OBJ-sequence bake replaces, and a glob that would read its frames.
+        f'[[shot]]\nname = "a"\ninput = "seq/f_*.obj"\n\n[[shot]]\nname = "b"\ninput = "other.pc2"\n{small}bake = {{ outputs = ["{{manifest_dir}}/seq"] }}\n':
+            ["shot 'b'", "bake.outputs", "a folder holding the input of shot 'a'", str(tmp_path / "seq" / "f_0001.obj")],
+        f'[[shot]]\nname = "a"\ninput = "s*/frame_*.obj"\n\n[[shot]]\nname = "b"\ninput = "other.pc2"\n{small}bake = {{ outputs = ["{{manifest_dir}}/seq2"] }}\n':
+            ["shot 'b'", "bake.outputs", str(tmp_path / "seq2"), "the input of shot 'a', the pattern", "s*/frame_*.obj", "matches the OBJ frames it would hold"],
+    }
+    for text, words in cases.items():
+        manifest = tmp_path / "m.toml"
+        manifest.write_text(text)
+        result = run(skelcache_cli, "--quiet", "batch", "run", str(manifest), "--jobs", "1")
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 1 and len(lines) == 1, (text, result.returncode, result.stderr)
+        assert all(w in lines[0] for w in words), (text, lines[0])
+        assert "Traceback" not in result.stderr
+        assert {p.name: digest(p) for p in tmp_path.iterdir() if p.is_file() and p.name != "m.toml"} == before
+        assert not (tmp_path / "out").exists() and not (tmp_path / "logs").exists(), text
+
+    # Outputs beside the inputs, not over them, still load.
+    import skelcache.batch
+
+    manifest = tmp_path / "ok.toml"
+    manifest.write_text(f'[[shot]]\nname = "hero"\ninput = "character.pc2"\n{small}bake = {{ outputs = ["{{manifest_dir}}/character_baked.pc2", "{{manifest_dir}}/baked_seq"] }}\n'
+                        f'[[shot]]\nname = "seq"\ninput = "seq/f_*.obj"\nrig = "{{manifest_dir}}/seq_rig.usda"\n')
+    assert [s.name for s in skelcache.batch.load(manifest).shots] == ["hero", "seq"]

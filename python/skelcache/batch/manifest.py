@@ -5,7 +5,10 @@ field."""
 
 from __future__ import annotations
 
+import fnmatch
+import glob
 import json
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,13 +41,21 @@ class Shot:
     bake_options: dict[str, Any] = field(default_factory=dict)
     validate: bool = True
 
+    def input_fields(self) -> list[tuple[str, Path]]:
+        """The shot's inputs with the manifest field that names each."""
+        fields = [("input", self.input), *((k, Path(self.read[k])) for k in PATH_FIELDS if k in self.read)]
+        return fields + ([("bake.edit", self.bake_stage)] if self.bake_stage else [])
+
     def inputs(self) -> list[Path]:
         """The files whose bytes the shot's outputs are made from."""
-        files = [self.input, *(Path(self.read[k]) for k in PATH_FIELDS if k in self.read)]
-        return files + ([self.bake_stage] if self.bake_stage else [])
+        return [file for _, file in self.input_fields()]
 
     def outputs(self) -> list[Path]:
         return [self.rig, *self.bake_outputs]
+
+    def written(self) -> list[tuple[str, Path]]:
+        """Every file the shot writes (outputs and report) with the field it comes from."""
+        return [("rig", self.rig), *(("bake.outputs", o) for o in self.bake_outputs), ("report", self.report)]
 
     @property
     def report(self) -> Path:
@@ -166,10 +177,97 @@ def load(path: str | Path) -> Manifest:
             options["frames"] = tuple(bake["frames"])
         shots.append(Shot(index, name, source, rig, Path(values["output_dir"]), read, dict(s.get("convert", {})),
                           outputs, stage, options, bool(s.get("validate", True))))
-    every = [(o, shot.name) for shot in shots for o in shot.outputs()]
+    every = [(o, shot.name) for shot in shots for _, o in shot.written()]
     owners: dict[Path, str] = {}
     for output, name in every:
         if output in owners and owners[output] != name:
             raise ManifestError(f"{path}: shot {name!r}: {output} is also an output of shot {owners[output]!r}")
         owners[output] = name
+    _refuse_outputs_over_inputs(path, shots)
     return Manifest(path, tuple(shots))
+
+
+def _is_pattern(file: Path) -> bool:
+    return any(c in str(file) for c in "*?")
+
+
+def _glob_matches(file: Path, pattern: Path) -> bool:
+    """Whether a glob matches `file` (a wildcard stays within one component, as in glob)."""
+    return len(file.parts) == len(pattern.parts) and all(fnmatch.fnmatchcase(f, p) for f, p in zip(file.parts, pattern.parts))
+
+
+def _identity(file: Path) -> tuple[int, int] | None:
+    """The file's device and inode (one file under two names: a hard link, a bind mount), if it exists."""
+    try:
+        st = os.stat(file)
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _refuse_outputs_over_inputs(path: Path, shots: list[Shot]) -> None:
+    """No shot writes over an input of any shot, its own included: the same file (by resolved
+    path, or by inode when both exist: a hard link), a folder holding an input (an OBJ-sequence
+    output replaces its folder), a file inside an input folder (an OBJ sequence), or a file an
+    input's glob matches. The inputs are indexed once, so a manifest of thousands of shots is
+    checked in one pass over its outputs."""
+    Owner = tuple[str, str, Path]  # shot, field, input
+    by_path: dict[Path, Owner] = {}
+    by_inode: dict[tuple[int, int], Owner] = {}
+    by_ancestor: dict[Path, Owner] = {}  # every folder above an input
+    patterns: dict[Path, list[Owner]] = {}  # glob inputs by the folder above their first wildcard
+    for shot in shots:
+        for field_name, file in shot.input_fields():
+            file = Path(os.path.abspath(file))
+            owner = (shot.name, field_name, file)
+            pattern = _is_pattern(file)
+            # A glob's matches are named as themselves.
+            for match in sorted(Path(m) for m in glob.glob(str(file))) if pattern else [file]:
+                found = (shot.name, field_name, match)
+                for key in {match, Path(os.path.realpath(match))}:
+                    by_path.setdefault(key, found)
+                    for parent in key.parents:
+                        by_ancestor.setdefault(parent, found)
+                if (identity := _identity(match)) is not None:
+                    by_inode.setdefault(identity, found)
+            if pattern:
+                folder = file.parent
+                while _is_pattern(folder):
+                    folder = folder.parent
+                patterns.setdefault(folder, []).append(owner)
+                # The folder the matches are in: an output replacing it replaces them.
+                by_ancestor.setdefault(folder, owner)
+
+    def conflict(output: Path) -> tuple[Owner, str] | None:
+        names = [output, Path(os.path.realpath(output))]
+        identity = _identity(output)
+        for key in names:
+            if key in by_path:
+                return by_path[key], "it is {whose} ({input})"
+        if identity is not None and identity in by_inode:
+            return by_inode[identity], "it is the same file as {whose} ({input})"
+        for key in names:
+            if key in by_ancestor:
+                return by_ancestor[key], "it is a folder holding {whose} ({input})"
+        for key in names:
+            for parent in key.parents:
+                if parent in by_path:
+                    return by_path[parent], "it is inside {whose}, a folder ({input})"
+        # A glob input matching the output, or the frames an OBJ-sequence output writes in it
+        # (`frame_<number>.obj`), would read them as input.
+        for key in names:
+            for probe, what in ((key, "it"), (key / "frame_0000.obj", "the OBJ frames it would hold")):
+                for parent in probe.parents:
+                    for owner in patterns.get(parent, []):
+                        if _glob_matches(probe, owner[2]):
+                            return owner, "{whose}, the pattern {input}, matches " + what
+        return None
+
+    for shot in shots:
+        for out_field, output in shot.written():
+            found = conflict(Path(os.path.abspath(output)))
+            if found:
+                (other, in_field, input_file), text = found
+                whose = f"the shot's own {in_field}" if other == shot.name else f"the {in_field} of shot {other!r}"
+                raise ManifestError(f"{path}: shot {shot.name!r}: {out_field}: refusing to write {output}: "
+                                    + text.format(whose=whose, input=input_file))
