@@ -153,11 +153,16 @@ where
 }
 
 /// Writes a folder of files through `write` (given the temporary folder) and renames it to `target`.
-/// An existing `target` folder is replaced only once the new one is complete.
-pub fn write_dir_atomic<F>(target: &Path, write: F) -> Result<()>
+/// An existing `target` folder is replaced only once the new one is complete, and only when every
+/// entry in it is one `replaceable` allows (the files an earlier run of the writer made): the
+/// check is made again once the old folder is moved aside, so a file that arrived meanwhile puts
+/// the old folder back and fails the write, and the old folder's entries are then removed one by
+/// one, never a whole tree.
+pub fn write_dir_atomic<F>(target: &Path, replaceable: &dyn Fn(&Path) -> bool, write: F) -> Result<()>
 where
     F: FnOnce(&Path) -> Result<()>,
 {
+    refuse_replacing(target, target, replaceable)?;
     let tracked = Temporary::track(temporary_beside(target), true);
     let tmp = tracked.path.as_path();
     let _ = fs::remove_dir_all(tmp);
@@ -166,11 +171,19 @@ where
         write(tmp)?;
         // The old folder and the new one swap under the lock: a stop sees the old or the new.
         commit(|| {
-            if target.exists() {
+            if fs::symlink_metadata(target).is_ok() {
                 let old = tmp.with_extension("old");
                 fs::rename(target, &old).map_err(|e| Error::io(target, e))?;
+                if let Err(e) = refuse_replacing(&old, target, replaceable) {
+                    let _ = fs::rename(&old, target);
+                    return Err(e);
+                }
                 fs::rename(tmp, target).map_err(|e| Error::io(target, e))?;
-                fs::remove_dir_all(&old).map_err(|e| Error::io(&old, e))
+                for entry in fs::read_dir(&old).map_err(|e| Error::io(&old, e))? {
+                    let entry = entry.map_err(|e| Error::io(&old, e))?;
+                    fs::remove_file(entry.path()).map_err(|e| Error::io(&entry.path(), e))?;
+                }
+                fs::remove_dir(&old).map_err(|e| Error::io(&old, e))
             } else {
                 fs::rename(tmp, target).map_err(|e| Error::io(target, e))
             }
@@ -180,6 +193,28 @@ where
         let _ = fs::remove_dir_all(tmp);
     }
     result
+}
+
+/// Refuses to replace the folder `dir` (the output `target`, or it moved aside) unless every entry
+/// in it is a file (not a link, not a folder) that `replaceable` allows; nothing there is fine.
+fn refuse_replacing(dir: &Path, target: &Path, replaceable: &dyn Fn(&Path) -> bool) -> Result<()> {
+    let Ok(meta) = fs::symlink_metadata(dir) else { return Ok(()) };
+    if !meta.is_dir() {
+        return Err(Error::usage(format!("{}: exists and is not a folder", target.display())));
+    }
+    for entry in fs::read_dir(dir).map_err(|e| Error::io(target, e))? {
+        let entry = entry.map_err(|e| Error::io(target, e))?;
+        let is_file = entry.file_type().map(|t| t.is_file()).unwrap_or(false);
+        if !(is_file && replaceable(&entry.path())) {
+            let shown = target.join(entry.file_name());
+            return Err(Error::usage(format!(
+                "{}: refusing to replace this folder: it holds {}, which this command did not write",
+                target.display(),
+                shown.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Writes several files as one output: every file goes to a temporary first, and only when all are

@@ -90,7 +90,9 @@ pub fn topology_for_cache(mesh: &Path, cache: &Path, vertex_count: usize) -> Res
 /// Writes one OBJ per frame into the folder `path`, named `frame_<number>.obj` with the numbers
 /// zero-padded and counting from the start frame (from 0 when that is not a whole non-negative
 /// number). Faces are kept as n-gons; coordinates are printed in the shortest form that reads back
-/// to the same float32. An existing folder is replaced only if it holds nothing but OBJ files.
+/// to the same float32. An existing folder is replaced only if it holds nothing but files named as
+/// this writer names its frames (an earlier bake's: `is_written_frame`); any other file there, an
+/// OBJ of other name included, is refused by name before anything is written.
 pub fn write_sequence(anim: &MeshAnimation, path: &Path) -> Result<()> {
     anim.check()?;
     let text = path.to_string_lossy();
@@ -103,7 +105,6 @@ pub fn write_sequence(anim: &MeshAnimation, path: &Path) -> Result<()> {
             path.display()
         )));
     }
-    refuse_replacing_foreign_folder(path)?;
     let first = if anim.start_frame >= 0.0 && anim.start_frame.fract() == 0.0 && anim.start_frame < 1e15 {
         anim.start_frame as u64
     } else {
@@ -111,14 +112,15 @@ pub fn write_sequence(anim: &MeshAnimation, path: &Path) -> Result<()> {
     };
     let frames = anim.frame_count();
     let last = first + frames as u64 - 1;
-    let width = last.to_string().len().max(4);
+    let width = last.to_string().len().max(MIN_FRAME_DIGITS);
     let faces = face_block(anim.topology.as_ref());
     let bar = crate::progress::bar(frames as u64, "write obj");
-    atomic::write_dir_atomic(path, |dir| {
+    atomic::write_dir_atomic(path, &is_written_frame, |dir| {
         let written: Vec<Result<()>> = (0..frames)
             .into_par_iter()
             .map(|f| {
-                let file = dir.join(format!("frame_{:0width$}.obj", first + f as u64));
+                let name = format!("{FRAME_PREFIX}{:0width$}.obj", first + f as u64);
+                let file = dir.join(&name);
                 let mut text = Vec::with_capacity(anim.vertex_count * 36 + faces.len() + 64);
                 let _ = writeln!(text, "# skelcache: frame {} of {} ({} vertices)", f + 1, frames, anim.vertex_count);
                 for p in anim.frame(f) {
@@ -137,6 +139,17 @@ pub fn write_sequence(anim: &MeshAnimation, path: &Path) -> Result<()> {
     Ok(())
 }
 
+const FRAME_PREFIX: &str = "frame_";
+const MIN_FRAME_DIGITS: usize = 4;
+
+/// Whether `file` is named as `write_sequence` names a frame: `frame_`, at least four digits, `.obj`.
+fn is_written_frame(file: &Path) -> bool {
+    let Some(name) = file.file_name().and_then(|n| n.to_str()) else { return false };
+    name.strip_prefix(FRAME_PREFIX)
+        .and_then(|rest| rest.strip_suffix(".obj"))
+        .is_some_and(|digits| digits.len() >= MIN_FRAME_DIGITS && digits.bytes().all(|b| b.is_ascii_digit()))
+}
+
 /// The `f` lines shared by every frame, 1-based as OBJ wants.
 fn face_block(topology: Option<&Topology>) -> Vec<u8> {
     let mut text = Vec::new();
@@ -150,28 +163,6 @@ fn face_block(topology: Option<&Topology>) -> Vec<u8> {
         }
     }
     text
-}
-
-/// Replacing a folder deletes what is in it; do that only to a previous OBJ sequence.
-fn refuse_replacing_foreign_folder(path: &Path) -> Result<()> {
-    if !path.exists() {
-        return Ok(());
-    }
-    if !path.is_dir() {
-        return Err(Error::usage(format!("{}: exists and is not a folder", path.display())));
-    }
-    for entry in fs::read_dir(path).map_err(|e| Error::io(path, e))? {
-        let entry = entry.map_err(|e| Error::io(path, e))?;
-        let name = entry.path();
-        if !(name.is_file() && is_obj(&name)) {
-            return Err(Error::usage(format!(
-                "{}: refusing to replace this folder: it holds {}, which is not an OBJ frame",
-                path.display(),
-                name.display()
-            )));
-        }
-    }
-    Ok(())
 }
 
 fn is_obj(path: &Path) -> bool {

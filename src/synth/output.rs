@@ -24,7 +24,9 @@ pub fn write_character(character: &SynthCharacter, dir: &Path) -> Result<()> {
     if dir.is_file() {
         return Err(Error::usage(format!("{}: --out must be a folder, not a file", dir.display())));
     }
-    atomic::write_dir_atomic(dir, |tmp| {
+    // Every file of an existing folder is replaced, as before issue 33 (`synth --out` names the
+    // character's own folder); one holding a folder or a link is refused.
+    atomic::write_dir_atomic(dir, &|_| true, |tmp| {
         write_rest_obj(character, &tmp.join(MESH_FILE))?;
         rig_json::write(&character.truth, &tmp.join(TRUTH_FILE))?;
         write_regions(character, &tmp.join(REGIONS_FILE))?;

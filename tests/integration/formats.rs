@@ -464,6 +464,55 @@ fn obj_writer_will_not_replace_a_folder_of_other_files() {
     assert_eq!(listing(dir.path()), ["shots"]);
 }
 
+/// Issue 33: an OBJ-sequence bake into an existing folder removes only the frames an earlier bake
+/// named as it names them (`frame_<4+ digits>.obj`); any other OBJ there (a mesh, another
+/// sequence's frames, a frame named by hand) is refused by name before anything is written.
+#[test]
+fn obj_writer_replaces_only_its_own_frames_and_refuses_other_objs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("e3");
+    fs::create_dir(&out).unwrap();
+    // An earlier bake's frames (four and five digits), longer than the new one: all of them go.
+    for name in ["frame_0000.obj", "frame_0001.obj", "frame_0002.obj", "frame_0003.obj", "frame_10000.obj"] {
+        fs::write(out.join(name), "v 0 0 0\n").unwrap();
+    }
+    let anim = animation(2, 30.0, 0.0, None);
+    formats::write(&anim, &out).unwrap();
+    assert_eq!(listing(&out), ["frame_0000.obj", "frame_0001.obj"]);
+    assert_eq!(bits(&obj::read_sequence(&out).unwrap()), bits(&anim));
+    assert_eq!(listing(dir.path()), ["e3"], "no temporary or old folder left beside");
+
+    for foreign in ["scan_0001.obj", "character.obj", "hero_v2.obj", "frame_12.obj", "frame_0001_v2.obj", "FRAME_0001.obj", "frame_0001.OBJ"] {
+        let case = dir.path().join(format!("case_{}", foreign.replace('.', "_")));
+        fs::create_dir(&case).unwrap();
+        fs::write(case.join("frame_0000.obj"), "v 0 0 0\n").unwrap();
+        fs::write(case.join(foreign), "keep me").unwrap();
+        let msg = formats::write(&anim, &case).unwrap_err().to_string();
+        assert_has(&msg, &[&case.display().to_string(), "refusing to replace", foreign]);
+        assert_eq!(msg.lines().count(), 1, "{msg}");
+        let mut expected = vec!["frame_0000.obj".to_string(), foreign.to_string()];
+        expected.sort();
+        assert_eq!(listing(&case), expected, "{foreign}: nothing written or removed");
+        assert_eq!(fs::read_to_string(case.join(foreign)).unwrap(), "keep me");
+        assert_eq!(fs::read_to_string(case.join("frame_0000.obj")).unwrap(), "v 0 0 0\n");
+    }
+    // A folder or a link inside is not a frame either, whatever its name.
+    let nested = dir.path().join("nested");
+    fs::create_dir_all(nested.join("frame_0005.obj")).unwrap();
+    assert_has(&formats::write(&anim, &nested).unwrap_err().to_string(), &["refusing to replace", "frame_0005.obj"]);
+    assert!(nested.join("frame_0005.obj").is_dir());
+    #[cfg(unix)]
+    {
+        let linked = dir.path().join("linked");
+        fs::create_dir(&linked).unwrap();
+        std::os::unix::fs::symlink(dir.path().join("case_character_obj").join("character.obj"), linked.join("frame_0000.obj")).unwrap();
+        assert_has(&formats::write(&anim, &linked).unwrap_err().to_string(), &["refusing to replace", "frame_0000.obj"]);
+        assert!(fs::symlink_metadata(linked.join("frame_0000.obj")).unwrap().file_type().is_symlink());
+    }
+    let leftovers: Vec<String> = listing(dir.path()).into_iter().filter(|n| n.starts_with('.')).collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
 /// A write that fails part-way (the file-size limit is hit after the first megabyte has been
 /// buffered and flushed) leaves neither the target nor its temporary behind. The limit is set on a
 /// child copy of this test binary, so it cannot disturb the other tests.

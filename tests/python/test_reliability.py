@@ -243,6 +243,28 @@ def test_a_missing_or_read_only_output_folder_is_named(skelcache_cli, rig, tmp_p
 # 8. Minor.
 
 
+def test_a_bake_into_a_folder_removes_only_its_own_frames(skelcache_cli, rig, tmp_path):
+    """Issue 33: `mkdir e3; cp character.obj e3/scan_0001.obj; skelcache bake rig.usda -o e3` is
+    refused naming the folder and the file, which stays; a folder of an earlier bake's frames is
+    replaced by the new frames."""
+    folder = tmp_path / "e3"
+    folder.mkdir()
+    (folder / "scan_0001.obj").write_bytes(MESH.read_bytes())
+    line = one_error_line(run(skelcache_cli, "--quiet", "bake", str(rig), "-o", str(folder)), str(folder), "scan_0001.obj", "refusing")
+    assert "did not write" in line
+    assert sorted(p.name for p in folder.iterdir()) == ["scan_0001.obj"]
+    assert digest(folder / "scan_0001.obj") == digest(MESH)
+    assert leftovers(tmp_path) == []
+    (folder / "scan_0001.obj").unlink()
+    assert run(skelcache_cli, "--quiet", "bake", str(rig), "-o", str(folder)).returncode == 0
+    first = sorted(p.name for p in folder.iterdir())
+    assert len(first) == 40 and all(n.startswith("frame_") for n in first)
+    # Again, fewer frames: the earlier bake's frames all go, and only they.
+    assert run(skelcache_cli, "--quiet", "bake", str(rig), "--frames", "0:9", "-o", str(folder)).returncode == 0
+    assert sorted(p.name for p in folder.iterdir()) == first[:10]
+    assert leftovers(tmp_path) == []
+
+
 def test_an_obj_sequence_with_a_hole_is_refused(skelcache_cli, tmp_path):
     folder = tmp_path / "seq"
     folder.mkdir()
