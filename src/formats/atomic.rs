@@ -223,9 +223,10 @@ pub fn write_files_atomic(files: &[(PathBuf, Vec<u8>)]) -> Result<()> {
     let mut temporaries = Vec::with_capacity(files.len());
     let result = (|| {
         for (target, bytes) in files {
-            let tmp = Temporary::track(temporary_beside(target), false);
-            fs::write(&tmp.path, bytes).map_err(|e| create_error(target, &tmp.path, e))?;
-            temporaries.push(tmp);
+            // Kept before the write, so that one failing part-way (a full disk) is removed too.
+            temporaries.push(Temporary::track(temporary_beside(target), false));
+            let tmp = &temporaries[temporaries.len() - 1].path;
+            fs::write(tmp, bytes).map_err(|e| create_error(target, tmp, e))?;
         }
         commit(|| {
             for ((target, _), tmp) in files.iter().zip(&temporaries) {

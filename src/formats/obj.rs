@@ -128,7 +128,8 @@ pub fn write_sequence(anim: &MeshAnimation, path: &Path) -> Result<()> {
                     let _ = writeln!(text, "v {} {} {}", p[0], p[1], p[2]);
                 }
                 text.extend_from_slice(&faces);
-                fs::write(&file, &text).map_err(|e| Error::io(&file, e))?;
+                // Named as the output's frame, not the temporary folder's.
+                fs::write(&file, &text).map_err(|e| Error::io(&path.join(&name), e))?;
                 bar.inc(1);
                 Ok(())
             })

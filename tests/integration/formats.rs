@@ -525,9 +525,10 @@ fn writer_failing_part_way_leaves_nothing() {
             .map(|f| (0..3000).map(|v| [v as f32 * 0.123_456_7, f as f32 * 1.000_001, -(v as f32) / 7.0]).collect())
             .collect();
         let anim = MeshAnimation::new("big", None, frames, 30.0, 0.0).unwrap();
-        for name in ["big.pc2", "big.mdd", "seq"] {
+        for name in ["big.pc2", "big.mdd", "seq", "big.exr", "big.glb"] {
             let err = formats::write(&anim, &dir.join(name)).unwrap_err().to_string();
             assert!(err.contains("File too large"), "{name}: {err}");
+            assert!(err.contains(&dir.join(name).display().to_string()) && !err.contains(".tmp-"), "names the output, not its temporary: {err}");
         }
         assert!(listing(&dir).is_empty(), "left behind: {:?}", listing(&dir));
         return;
