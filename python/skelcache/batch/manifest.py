@@ -9,10 +9,11 @@ import fnmatch
 import glob
 import json
 import os
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from .._native import SkelcacheError
 
@@ -187,77 +188,97 @@ def load(path: str | Path) -> Manifest:
     return Manifest(path, tuple(shots))
 
 
-def _is_pattern(file: Path) -> bool:
+def _is_pattern(file: Path | str) -> bool:
     return any(c in str(file) for c in "*?")
 
 
-def _glob_matches(file: Path, pattern: Path) -> bool:
+def _glob_matches(file: str, pattern: str) -> bool:
     """Whether a glob matches `file` (a wildcard stays within one component, as in glob)."""
-    return len(file.parts) == len(pattern.parts) and all(fnmatch.fnmatchcase(f, p) for f, p in zip(file.parts, pattern.parts))
+    parts, wanted = file.split(os.sep), pattern.split(os.sep)
+    return len(parts) == len(wanted) and all(fnmatch.fnmatchcase(f, p) for f, p in zip(parts, wanted))
 
 
-def _identity(file: Path) -> tuple[int, int] | None:
-    """The file's device and inode (one file under two names: a hard link, a bind mount), if it exists."""
+def _stat(file: str) -> os.stat_result | None:
+    """The file's stat (its device and inode name one file under two names: a hard link, a link,
+    a bind mount), if it exists."""
     try:
-        st = os.stat(file)
+        return os.stat(file)
     except (OSError, ValueError):
         return None
-    return st.st_dev, st.st_ino
 
 
 def _refuse_outputs_over_inputs(path: Path, shots: list[Shot]) -> None:
     """No shot writes over an input of any shot, its own included: the same file (by resolved
     path, or by inode when both exist: a hard link), a folder holding an input (an OBJ-sequence
     output replaces its folder), a file inside an input folder (an OBJ sequence), or a file an
-    input's glob matches. The inputs are indexed once, so a manifest of thousands of shots is
-    checked in one pass over its outputs."""
-    Owner = tuple[str, str, Path]  # shot, field, input
-    by_path: dict[Path, Owner] = {}
+    input's glob matches. The inputs are indexed once (by path strings: pathlib's objects cost
+    seconds at ten thousand shots), so a large manifest is checked in one pass over its outputs."""
+    Owner = tuple[str, str, str]  # shot, field, input
+    by_path: dict[str, Owner] = {}
     by_inode: dict[tuple[int, int], Owner] = {}
-    by_ancestor: dict[Path, Owner] = {}  # every folder above an input
-    patterns: dict[Path, list[Owner]] = {}  # glob inputs by the folder above their first wildcard
+    by_ancestor: dict[str, Owner] = {}  # every folder above an input
+    folders: dict[str, Owner] = {}  # the inputs that are folders (OBJ sequences)
+    patterns: dict[str, list[Owner]] = {}  # glob inputs by the folder above their first wildcard
+    real_folders: dict[str, str] = {}
+
+    def realpath(file: str) -> str:
+        """The file in its folder's real path, resolved once for all the files in it (a link that
+        is the file itself leads to an inode that by_inode holds)."""
+        folder, name = os.path.split(file)
+        if folder not in real_folders:
+            real_folders[folder] = os.path.realpath(folder)
+        return os.path.join(real_folders[folder], name)
+
+    def above(file: str, owner: Owner) -> None:
+        for parent in _parents(file):
+            if parent in by_ancestor:
+                break  # and so is every folder above it
+            by_ancestor[parent] = owner
+
     for shot in shots:
         for field_name, file in shot.input_fields():
-            file = Path(os.path.abspath(file))
-            owner = (shot.name, field_name, file)
+            file = os.path.abspath(file)
             pattern = _is_pattern(file)
             # A glob's matches are named as themselves.
-            for match in sorted(Path(m) for m in glob.glob(str(file))) if pattern else [file]:
+            for match in sorted(glob.glob(file)) if pattern else [file]:
                 found = (shot.name, field_name, match)
-                for key in {match, Path(os.path.realpath(match))}:
+                st = _stat(match)
+                for key in {match, realpath(match)}:
                     by_path.setdefault(key, found)
-                    for parent in key.parents:
-                        by_ancestor.setdefault(parent, found)
-                if (identity := _identity(match)) is not None:
-                    by_inode.setdefault(identity, found)
+                    above(key, found)
+                    if st is not None and stat.S_ISDIR(st.st_mode):
+                        folders.setdefault(key, found)
+                if st is not None:
+                    by_inode.setdefault((st.st_dev, st.st_ino), found)
             if pattern:
-                folder = file.parent
+                folder = os.path.dirname(file)
                 while _is_pattern(folder):
-                    folder = folder.parent
-                patterns.setdefault(folder, []).append(owner)
+                    folder = os.path.dirname(folder)
+                patterns.setdefault(folder, []).append((shot.name, field_name, file))
                 # The folder the matches are in: an output replacing it replaces them.
-                by_ancestor.setdefault(folder, owner)
+                by_ancestor.setdefault(folder, (shot.name, field_name, file))
+                above(folder, (shot.name, field_name, file))
 
-    def conflict(output: Path) -> tuple[Owner, str] | None:
-        names = [output, Path(os.path.realpath(output))]
-        identity = _identity(output)
+    def conflict(output: str) -> tuple[Owner, str] | None:
+        names = [output, realpath(output)]
         for key in names:
             if key in by_path:
                 return by_path[key], "it is {whose} ({input})"
-        if identity is not None and identity in by_inode:
-            return by_inode[identity], "it is the same file as {whose} ({input})"
+        st = _stat(output)
+        if st is not None and (st.st_dev, st.st_ino) in by_inode:
+            return by_inode[st.st_dev, st.st_ino], "it is the same file as {whose} ({input})"
         for key in names:
             if key in by_ancestor:
                 return by_ancestor[key], "it is a folder holding {whose} ({input})"
-        for key in names:
-            for parent in key.parents:
-                if parent in by_path:
-                    return by_path[parent], "it is inside {whose}, a folder ({input})"
+        for key in names if folders else []:
+            for parent in _parents(key):
+                if parent in folders:
+                    return folders[parent], "it is inside {whose}, a folder ({input})"
         # A glob input matching the output, or the frames an OBJ-sequence output writes in it
         # (`frame_<number>.obj`), would read them as input.
-        for key in names:
-            for probe, what in ((key, "it"), (key / "frame_0000.obj", "the OBJ frames it would hold")):
-                for parent in probe.parents:
+        for key in names if patterns else []:
+            for probe, what in ((key, "it"), (os.path.join(key, "frame_0000.obj"), "the OBJ frames it would hold")):
+                for parent in _parents(probe):
                     for owner in patterns.get(parent, []):
                         if _glob_matches(probe, owner[2]):
                             return owner, "{whose}, the pattern {input}, matches " + what
@@ -265,9 +286,16 @@ def _refuse_outputs_over_inputs(path: Path, shots: list[Shot]) -> None:
 
     for shot in shots:
         for out_field, output in shot.written():
-            found = conflict(Path(os.path.abspath(output)))
+            found = conflict(os.path.abspath(output))
             if found:
                 (other, in_field, input_file), text = found
                 whose = f"the shot's own {in_field}" if other == shot.name else f"the {in_field} of shot {other!r}"
                 raise ManifestError(f"{path}: shot {shot.name!r}: {out_field}: refusing to write {output}: "
                                     + text.format(whose=whose, input=input_file))
+
+
+def _parents(path: str) -> Iterator[str]:
+    """The folders above an absolute path, nearest first."""
+    while (parent := os.path.dirname(path)) != path:
+        yield parent
+        path = parent
