@@ -168,7 +168,14 @@ where
     let _ = fs::remove_dir_all(tmp);
     let result = (|| {
         fs::create_dir_all(tmp).map_err(|e| create_error(target, tmp, e))?;
-        write(tmp)?;
+        // A file that cannot be written is named as the output's, not the temporary folder's.
+        write(tmp).map_err(|e| match e {
+            Error::Io { path, source } => match path.strip_prefix(tmp) {
+                Ok(inside) => Error::io(&target.join(inside), source),
+                Err(_) => Error::Io { path, source },
+            },
+            other => other,
+        })?;
         // The old folder and the new one swap under the lock: a stop sees the old or the new.
         commit(|| {
             if fs::symlink_metadata(target).is_ok() {

@@ -119,8 +119,7 @@ pub fn write_sequence(anim: &MeshAnimation, path: &Path) -> Result<()> {
         let written: Vec<Result<()>> = (0..frames)
             .into_par_iter()
             .map(|f| {
-                let name = format!("{FRAME_PREFIX}{:0width$}.obj", first + f as u64);
-                let file = dir.join(&name);
+                let file = dir.join(format!("{FRAME_PREFIX}{:0width$}.obj", first + f as u64));
                 let mut text = Vec::with_capacity(anim.vertex_count * 36 + faces.len() + 64);
                 let _ = writeln!(text, "# skelcache: frame {} of {} ({} vertices)", f + 1, frames, anim.vertex_count);
                 for p in anim.frame(f) {
@@ -128,8 +127,7 @@ pub fn write_sequence(anim: &MeshAnimation, path: &Path) -> Result<()> {
                     let _ = writeln!(text, "v {} {} {}", p[0], p[1], p[2]);
                 }
                 text.extend_from_slice(&faces);
-                // Named as the output's frame, not the temporary folder's.
-                fs::write(&file, &text).map_err(|e| Error::io(&path.join(&name), e))?;
+                fs::write(&file, &text).map_err(|e| Error::io(&file, e))?;
                 bar.inc(1);
                 Ok(())
             })
