@@ -15,6 +15,7 @@ conventionally Y-up; Blender converts its Z-up to Y-up on export).
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Any
 
@@ -217,22 +218,21 @@ def reader(path: str, options: dict[str, Any]) -> dict[str, Any]:
     return read_alembic(path, prim=options.get("prim"))
 
 
-def _imath_array(kind, values: np.ndarray):
-    """An imath array holding `values` (imath arrays expose a writable numpy view)."""
-    array = kind(len(values))
-    np.asarray(array)[:] = values
-    return array
-
-
 def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> None:
     """Writes a point cache (the dict ``read`` returns) as an Ogawa .abc holding one animated
     PolyMesh, /<name>, sampled uniformly at the animation's rate from its start frame. Faces are
     written clockwise, Alembic's convention (the reverse of what ``read_alembic`` returns), through a
-    temporary file renamed at the end."""
-    import imath
-    from alembic3d import AbcCoreAbstract
+    temporary file renamed at the end.
 
-    Abc, AbcGeom = _modules()
+    The archive is written by a process of its own (skelcache/_alembic_writer.py), the points
+    streamed to it frame by frame: Alembic's C++ writer aborts the process it runs in when a write
+    fails (std::ios_failure thrown through a destructor: "terminate called", SIGABRT), which no
+    Python code can catch. Checking free space first would not do (it changes while the archive is
+    written, and a file size limit or a quota is not free space), nor would writing elsewhere and
+    copying (the other place fills up the same way, and the archive would be held twice). Here the
+    abort ends only the writer's process; its failure is named by the OS's reason for a Python
+    write into the same temporary (skelcache._atomic.replacing), and the temporary is removed."""
+    _modules()  # alembic3d installed, or a clear error
     path = os.fspath(path)
     positions = np.asarray(animation["positions"], dtype=np.float32)
     if positions.ndim != 3 or positions.shape[2] != 3 or len(positions) == 0:
@@ -244,13 +244,54 @@ def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> No
     indices = animation.get("face_vertex_indices")
     indices = np.zeros(0, np.int32) if indices is None else reverse_faces(counts, np.asarray(indices, dtype=np.int32)).astype(np.int32)
     name = str(animation.get("name") or "mesh") or "mesh"
-    with replacing(path) as tmp:
-        archive = Abc.OArchive(str(tmp))
-        sampling = archive.addTimeSampling(AbcCoreAbstract.TimeSampling(1.0 / fps, start / fps))
-        mesh = AbcGeom.OPolyMesh(archive.getTop(), name, sampling)
-        schema = mesh.getSchema()
-        face_indices = _imath_array(imath.IntArray, indices)
-        face_counts = _imath_array(imath.IntArray, counts)
-        for frame in positions:
-            schema.set(AbcGeom.OPolyMeshSchemaSample(_imath_array(imath.V3fArray, frame), face_indices, face_counts))
-        del schema, mesh, archive  # the archive is finished when its last reference goes
+    expected = positions.nbytes + counts.nbytes + indices.nbytes + (1 << 16)
+    with replacing(path, expected_bytes=expected) as tmp:
+        header = {"path": str(tmp), "fps": fps, "start": start, "name": name, "frames": len(positions),
+                  "vertices": positions.shape[1], "counts": len(counts), "indices": len(indices)}
+        _write_in_child(path, header, [counts, indices, *positions])
+
+
+def _write_in_child(target: str, header: dict[str, Any], arrays: list[np.ndarray]) -> None:
+    """Runs the archive writer's process, sending it `header` and `arrays`; raises WriteFailed when
+    it does not end well."""
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import threading
+    from pathlib import Path
+
+    from . import _native
+    from ._atomic import WriteFailed
+
+    script = Path(__file__).with_name("_alembic_writer.py")
+    # A socket, not a pipe: a writer that ends early is an EPIPE (MSG_NOSIGNAL), not a SIGPIPE,
+    # whose default action the command line restores (src/cli/signals.rs).
+    ours, theirs = socket.socketpair()
+    errors: list[bytes] = []
+    try:
+        # -P: the script's folder (this package's modules, alembic.py among them) is not on its path.
+        process = subprocess.Popen([sys.executable, "-P", str(script)], stdin=theirs, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    finally:
+        theirs.close()
+    drain = threading.Thread(target=lambda: errors.append(process.stderr.read()), daemon=True)
+    drain.start()
+    _native.track_child(process.pid)  # a stop by a signal is passed on to it and waited for
+    try:
+        flags = getattr(socket, "MSG_NOSIGNAL", 0)
+        try:
+            ours.sendall(json.dumps(header).encode() + b"\n", flags)
+            for array in arrays:
+                ours.sendall(memoryview(np.ascontiguousarray(array)).cast("B"), flags)
+            ours.shutdown(socket.SHUT_WR)
+        except OSError:
+            pass  # the writer ended early: its exit says why
+        code = process.wait()
+    finally:
+        _native.untrack_child(process.pid)
+        ours.close()
+    drain.join()
+    if code != 0:
+        lines = [line.strip() for line in b"".join(errors).decode(errors="replace").splitlines() if line.strip()]
+        how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit {code}"
+        raise WriteFailed(f"{target}: the Alembic writer failed ({how}{': ' + lines[-1] if lines else ''})")

@@ -22,7 +22,7 @@ from ._native import SkelcacheError
 def write_example_edit(rig: str | os.PathLike, out: str | os.PathLike, joint: str = "l_shoulder", degrees: float = 60.0, slowdown: float = 1.5) -> Path:
     from pxr import Gf, Sdf, Usd, UsdSkel
 
-    from ._atomic import replacing
+    from ._atomic import replacing, save_layer
     from .usd.layers import _animation_path, _new_layer_over
 
     rig, out = Path(rig), Path(out)
@@ -52,7 +52,7 @@ def write_example_edit(rig: str | os.PathLike, out: str | os.PathLike, joint: st
             values = list(source.Get(t / slowdown))
             values[k] = values[k] * extra
             target.Set(values, t)
-        layer_stage.GetRootLayer().Save()
+        save_layer(layer_stage.GetRootLayer(), out)
     return out
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import resource
 import signal
 import subprocess
 import time
@@ -201,6 +202,63 @@ def test_a_closed_pipe_ends_the_console_script_quietly(skelcache_cli):
     process.stdout.close()  # the reader went away (`skelcache ... | head -0`)
     _, stderr = process.communicate(timeout=60)
     assert b"internal error" not in stderr and b"Traceback" not in stderr
+
+
+def fsize_limited(limit: int):
+    """A preexec_fn: files larger than `limit` bytes cannot be written (EFBIG, "File too large",
+    as a full disk gives ENOSPC), SIGXFSZ ignored so the write fails instead of killing."""
+    def apply():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return apply
+
+
+@pytest.mark.parametrize("command,output", [("bake", "b.abc"), ("bake", "b.usdc"), ("bake", "b.usda"), ("bake", "b.exr"),
+                                            ("bake", "b.pc2"), ("bake", "b.glb"), ("bake", "frames"),
+                                            ("convert", "rig.usdc"), ("convert", "rig.usda"), ("resolve", "weights.usda")])
+def test_a_write_the_file_system_refuses_is_one_line_with_the_os_reason(skelcache_cli, rig, tmp_path, command, output):
+    """Issue 33: a write that fails (a full disk; here a file size limit below each output's size) is one line naming the output and the OS's reason, exit 1: no abort of Alembic's C++
+    writer ("terminate called", SIGABRT), no empty reason from pxr, no temporary left behind."""
+    out = tmp_path / "out"
+    out.mkdir()
+    target = out / output
+    if command == "convert":
+        args = ["convert", str(CACHE), "--topology", str(MESH), "--skeleton", str(TRUTH), "--model", "linear", "-o", str(target)]
+    else:
+        args = [command, str(rig), "-o", str(target)]
+    # The small rig's weights layer is 5.5 kB, an OBJ frame about 25 kB, the others 250 kB or more.
+    limit = {"resolve": 4 << 10, "frames": 8 << 10}.get(command if command == "resolve" else output, 64 << 10)
+    result = subprocess.run([*skelcache_cli, "--quiet", *args], capture_output=True, text=True, timeout=300,
+                            preexec_fn=fsize_limited(limit), env=dict(os.environ, RUST_BACKTRACE="0"))
+    assert "terminate called" not in result.stderr and result.returncode != -signal.SIGABRT, result.stderr
+    line = one_error_line(result, str(target), "File too large")
+    assert line.rstrip() != f"skelcache: error: {target}:", line
+    assert list(out.iterdir()) == [], f"left behind: {sorted(p.name for p in out.iterdir())}"
+    # The same command without the limit writes the output (the limit is what failed it).
+    assert run(skelcache_cli, "--quiet", *args).returncode == 0 and target.exists()
+
+
+def test_a_failed_write_the_os_does_not_explain_keeps_the_writers_reason(tmp_path):
+    """When a Python write beside the temporary succeeds (the disk was not the cause), the writer's
+    own reason stands: pxr's, whose message starts with a newline, by its first error's words; any
+    other exception as it was. Either way the temporary and pxr's own beside it are removed."""
+    from skelcache._atomic import replacing
+
+    class ErrorException(RuntimeError):  # pxr's Tf.ErrorException, by name
+        pass
+
+    target = tmp_path / "x.usdc"
+    pxr_text = ("\n\tError in 'pxr::ArFilesystemWritableAsset::Write' at line 78 in file a.cpp : 'Error occurred writing file: Input/output error'"
+                "\n\tError in 'pxr::WriteToAsset' at line 242 in file b.cpp : 'Failed writing usdc data'")
+    for raised, expected in [(ErrorException(pxr_text), f"{target}: Error occurred writing file: Input/output error"),
+                             (RuntimeError("boom"), "boom")]:
+        with pytest.raises((OSError, RuntimeError)) as caught:
+            with replacing(target) as tmp:
+                tmp.write_bytes(b"partial")
+                (tmp.parent / f"{tmp.stem}.Ab12Cd").write_bytes(b"pxr's own temporary")
+                raise raised
+        assert str(caught.value) == expected
+        assert list(tmp_path.iterdir()) == []
 
 
 # 7. Messages that help.

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._atomic import replacing
+from .._atomic import replacing, save_layer
 from .errors import UsdInputError
 from .point_cache import _open_stage
 from .rig_stage import local_transforms, _gf_matrices
@@ -63,15 +63,16 @@ def write_shape_weights_layer(source: str | Path, out: str | Path, times: list[f
     from pxr import Sdf, Vt
 
     source, out = Path(source), Path(out)
-    with replacing(out) as tmp:
+    weights = np.asarray(weights, dtype=np.float32)
+    with replacing(out, expected_bytes=weights.nbytes) as tmp:
         layer_stage, composed = _new_layer_over(source, out, tmp)
         anim_path = _animation_path(composed, source)
         layer_stage.SetStartTimeCode(float(times[0]))
         layer_stage.SetEndTimeCode(float(times[-1]))
         attr = layer_stage.OverridePrim(anim_path).CreateAttribute("blendShapeWeights", Sdf.ValueTypeNames.FloatArray)
-        for t, w in zip(times, np.asarray(weights, dtype=np.float32)):
+        for t, w in zip(times, weights):
             attr.Set(Vt.FloatArray.FromNumpy(w), float(t))
-        layer_stage.GetRootLayer().Save()
+        save_layer(layer_stage.GetRootLayer(), out)
     return out
 
 
@@ -81,10 +82,11 @@ def write_animation_layer(source: str | Path, out: str | Path, rig: dict) -> Pat
     from pxr import Sdf, UsdSkel, Vt
 
     source, out = Path(source), Path(out)
-    with replacing(out) as tmp:
+    world = np.asarray(rig["joint_world"], dtype=np.float64)
+    # Translations, rotations and scales: about 40 of the 128 bytes of a joint's world matrix.
+    with replacing(out, expected_bytes=world.nbytes // 3) as tmp:
         layer_stage, composed = _new_layer_over(source, out, tmp)
         anim_path = _animation_path(composed, source)
-        world = np.asarray(rig["joint_world"], dtype=np.float64)
         start = float(rig.get("start_frame", 0.0))
         layer_stage.SetStartTimeCode(start)
         layer_stage.SetEndTimeCode(start + len(world) - 1)
@@ -102,5 +104,5 @@ def write_animation_layer(source: str | Path, out: str | Path, rig: dict) -> Pat
             attr = over.CreateAttribute("blendShapeWeights", Sdf.ValueTypeNames.FloatArray)
             for f, w in enumerate(np.asarray(rig["blend_shape_weights"], dtype=np.float32)):
                 attr.Set(Vt.FloatArray.FromNumpy(w), start + f)
-        layer_stage.GetRootLayer().Save()
+        save_layer(layer_stage.GetRootLayer(), out)
     return out

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._atomic import replacing
+from .._atomic import replacing, save_layer
 from .._native import frame_bounds
 from .errors import UsdInputError
 
@@ -29,7 +29,9 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
     # time sample, which costs more than the samples themselves.
     bounds = frame_bounds(positions)  # (F, 2, 3), in parallel in the native core
     counts = animation.get("face_vertex_counts")
-    with replacing(path) as tmp:
+    # What a failed save is retried with (skelcache._atomic): the points, their extents, the faces.
+    expected = positions.nbytes + bounds.nbytes + 8 * len(counts if counts is not None else ())
+    with replacing(path, expected_bytes=int(expected)) as tmp:
         layer = Sdf.Layer.CreateNew(str(tmp))
         with Sdf.ChangeBlock():
             layer.timeCodesPerSecond = fps
@@ -66,5 +68,5 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
                 layer.SetTimeSample(extent, t, Vt.Vec3fArray.FromNumpy(bounds[f]))
                 if conf is not None:
                     layer.SetTimeSample(conf, t, float(confidence[f]))
-        layer.Save()
+        save_layer(layer, path)
     return path

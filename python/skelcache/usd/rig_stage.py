@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._atomic import replacing
+from .._atomic import replacing, save_layer
 from .errors import UsdInputError
 from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
 
@@ -68,12 +68,28 @@ def write_rig_stage_parts(path: str | Path, rig: RigDict) -> dict[str, int]:
     if path.suffix not in (".usd", ".usda", ".usdc"):
         raise UsdInputError(f"{path}: a rig stage must be .usd, .usda or .usdc")
     _check_rig(rig)
-    with replacing(path) as tmp:
+    with replacing(path, expected_bytes=_expected_bytes(rig)) as tmp:
         stage = Usd.Stage.CreateNew(str(tmp))
         parts = _author(stage, rig)
-        stage.GetRootLayer().Save()
+        save_layer(stage.GetRootLayer(), path)
     parts["stage"] = path.stat().st_size
     return parts
+
+
+def _expected_bytes(rig: dict) -> int:
+    """About the stage's size (the arrays and bytes it holds), for a failed save's retry."""
+    def size(value) -> int:
+        if isinstance(value, dict):
+            return sum(size(v) for v in value.values())
+        if isinstance(value, (bytes, bytearray, memoryview)):
+            return len(value)
+        if isinstance(value, np.ndarray):
+            return value.nbytes
+        if isinstance(value, (list, tuple)) and value and not isinstance(value[0], str):
+            return sum(size(v) for v in value)
+        return 0
+
+    return size(rig)
 
 
 def _author(stage, rig: dict) -> dict:
