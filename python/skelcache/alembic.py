@@ -15,6 +15,7 @@ Blender converts its Z-up to Y-up on export) and leaves the unit unknown.
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Any
 
@@ -148,23 +149,37 @@ def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> No
     """Writes a point cache (the dict ``read`` returns) as an Ogawa .abc, through a temporary file
     renamed at the end: with a source asset (a bake of a converted asset), the asset's hierarchy
     (alembic_scene.write_archive: xforms, meshes with their uv and face sets); else one animated
-    PolyMesh, /<name>. Samples at the animation's times; faces clockwise, Alembic's convention."""
-    from pxr import Usd
+    PolyMesh, /<name>. Samples at the animation's times; faces clockwise, Alembic's convention.
 
-    from .alembic_scene import write_archive
+    The archive is written by a process of its own (skelcache/_alembic_writer.py, given the baked
+    scene as a USD layer): Alembic's C++ writer aborts the process it runs in when a write fails
+    (std::ios_failure thrown through a destructor: "terminate called", SIGABRT), which no Python
+    code can catch. Checking free space first would not do (it changes while the archive is written,
+    and a file size limit or a quota is not free space), nor would writing elsewhere and copying
+    (the other place fills up the same way, and the archive would be held twice). Here the abort
+    ends only the writer's process; its failure is named by the OS's reason for a Python write into
+    the same temporary (skelcache._atomic.replacing), and the temporary is removed."""
+    import tempfile
+
     from .usd.point_cache_write import baked_asset_layer, sample_times
 
     path = os.fspath(path)
     positions = np.asarray(animation["positions"], dtype=np.float32)
     if positions.ndim != 3 or positions.shape[2] != 3 or len(positions) == 0:
         raise SkelcacheError(f"{path}: positions must have shape (frames, vertices, 3)")
-    _modules()
+    _modules()  # alembic3d installed, or a clear error
     if animation.get("source") and animation.get("pieces"):
-        stage = Usd.Stage.Open(baked_asset_layer(animation, positions))
+        layer = baked_asset_layer(animation, positions)
     else:
-        stage = Usd.Stage.Open(_single_mesh_layer(animation, positions))
-    with replacing(path) as tmp:
-        write_archive(stage, str(tmp), sample_times(animation, len(positions)))
+        layer = _single_mesh_layer(animation, positions)
+    times = sample_times(animation, len(positions))
+    with tempfile.TemporaryDirectory(prefix="skelcache-abc-") as folder:
+        scene = os.path.join(folder, "scene.usdc")
+        if not layer.Export(scene):
+            raise SkelcacheError(f"{path}: the baked scene could not be handed to the Alembic writer")
+        del layer
+        with replacing(path, expected_bytes=positions.nbytes + (1 << 16)) as tmp:
+            _write_in_child(path, {"path": str(tmp), "scene": scene, "times": times}, [])
 
 
 def _single_mesh_layer(animation: dict[str, Any], positions: np.ndarray):
@@ -187,3 +202,49 @@ def _single_mesh_layer(animation: dict[str, Any], positions: np.ndarray):
     for t, frame in zip(sample_times(animation, len(positions)), positions):
         layer.SetTimeSample(points, t, Vt.Vec3fArray.FromNumpy(frame))
     return layer
+
+
+def _write_in_child(target: str, header: dict[str, Any], arrays: list[np.ndarray]) -> None:
+    """Runs the archive writer's process, sending it `header` (and any `arrays` after it); raises
+    WriteFailed when it does not end well."""
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import threading
+    from pathlib import Path
+
+    from . import _native
+    from ._atomic import WriteFailed
+
+    script = Path(__file__).with_name("_alembic_writer.py")
+    # A socket, not a pipe: a writer that ends early is an EPIPE (MSG_NOSIGNAL), not a SIGPIPE,
+    # whose default action the command line restores (src/cli/signals.rs).
+    ours, theirs = socket.socketpair()
+    errors: list[bytes] = []
+    try:
+        # -P: the script's folder (this package's modules, alembic.py among them) is not on its path.
+        process = subprocess.Popen([sys.executable, "-P", str(script)], stdin=theirs, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    finally:
+        theirs.close()
+    drain = threading.Thread(target=lambda: errors.append(process.stderr.read()), daemon=True)
+    drain.start()
+    _native.track_child(process.pid)  # a stop by a signal is passed on to it and waited for
+    try:
+        flags = getattr(socket, "MSG_NOSIGNAL", 0)
+        try:
+            ours.sendall(json.dumps(header).encode() + b"\n", flags)
+            for array in arrays:
+                ours.sendall(memoryview(np.ascontiguousarray(array)).cast("B"), flags)
+            ours.shutdown(socket.SHUT_WR)
+        except OSError:
+            pass  # the writer ended early: its exit says why
+        code = process.wait()
+    finally:
+        _native.untrack_child(process.pid)
+        ours.close()
+    drain.join()
+    if code != 0:
+        lines = [line.strip() for line in b"".join(errors).decode(errors="replace").splitlines() if line.strip()]
+        how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit {code}"
+        raise WriteFailed(f"{target}: the Alembic writer failed ({how}{': ' + lines[-1] if lines else ''})")

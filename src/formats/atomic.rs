@@ -153,24 +153,44 @@ where
 }
 
 /// Writes a folder of files through `write` (given the temporary folder) and renames it to `target`.
-/// An existing `target` folder is replaced only once the new one is complete.
-pub fn write_dir_atomic<F>(target: &Path, write: F) -> Result<()>
+/// An existing `target` folder is replaced only once the new one is complete, and only when every
+/// entry in it is one `replaceable` allows (the files an earlier run of the writer made): the
+/// check is made again once the old folder is moved aside, so a file that arrived meanwhile puts
+/// the old folder back and fails the write, and the old folder's entries are then removed one by
+/// one, never a whole tree.
+pub fn write_dir_atomic<F>(target: &Path, replaceable: &dyn Fn(&Path) -> bool, write: F) -> Result<()>
 where
     F: FnOnce(&Path) -> Result<()>,
 {
+    refuse_replacing(target, target, replaceable)?;
     let tracked = Temporary::track(temporary_beside(target), true);
     let tmp = tracked.path.as_path();
     let _ = fs::remove_dir_all(tmp);
     let result = (|| {
         fs::create_dir_all(tmp).map_err(|e| create_error(target, tmp, e))?;
-        write(tmp)?;
+        // A file that cannot be written is named as the output's, not the temporary folder's.
+        write(tmp).map_err(|e| match e {
+            Error::Io { path, source } => match path.strip_prefix(tmp) {
+                Ok(inside) => Error::io(&target.join(inside), source),
+                Err(_) => Error::Io { path, source },
+            },
+            other => other,
+        })?;
         // The old folder and the new one swap under the lock: a stop sees the old or the new.
         commit(|| {
-            if target.exists() {
+            if fs::symlink_metadata(target).is_ok() {
                 let old = tmp.with_extension("old");
                 fs::rename(target, &old).map_err(|e| Error::io(target, e))?;
+                if let Err(e) = refuse_replacing(&old, target, replaceable) {
+                    let _ = fs::rename(&old, target);
+                    return Err(e);
+                }
                 fs::rename(tmp, target).map_err(|e| Error::io(target, e))?;
-                fs::remove_dir_all(&old).map_err(|e| Error::io(&old, e))
+                for entry in fs::read_dir(&old).map_err(|e| Error::io(&old, e))? {
+                    let entry = entry.map_err(|e| Error::io(&old, e))?;
+                    fs::remove_file(entry.path()).map_err(|e| Error::io(&entry.path(), e))?;
+                }
+                fs::remove_dir(&old).map_err(|e| Error::io(&old, e))
             } else {
                 fs::rename(tmp, target).map_err(|e| Error::io(target, e))
             }
@@ -182,15 +202,38 @@ where
     result
 }
 
+/// Refuses to replace the folder `dir` (the output `target`, or it moved aside) unless every entry
+/// in it is a file (not a link, not a folder) that `replaceable` allows; nothing there is fine.
+fn refuse_replacing(dir: &Path, target: &Path, replaceable: &dyn Fn(&Path) -> bool) -> Result<()> {
+    let Ok(meta) = fs::symlink_metadata(dir) else { return Ok(()) };
+    if !meta.is_dir() {
+        return Err(Error::usage(format!("{}: exists and is not a folder", target.display())));
+    }
+    for entry in fs::read_dir(dir).map_err(|e| Error::io(target, e))? {
+        let entry = entry.map_err(|e| Error::io(target, e))?;
+        let is_file = entry.file_type().map(|t| t.is_file()).unwrap_or(false);
+        if !(is_file && replaceable(&entry.path())) {
+            let shown = target.join(entry.file_name());
+            return Err(Error::usage(format!(
+                "{}: refusing to replace this folder: it holds {}, which this command did not write",
+                target.display(),
+                shown.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Writes several files as one output: every file goes to a temporary first, and only when all are
 /// written are they renamed into place; a failure removes every temporary and touches no target.
 pub fn write_files_atomic(files: &[(PathBuf, Vec<u8>)]) -> Result<()> {
     let mut temporaries = Vec::with_capacity(files.len());
     let result = (|| {
         for (target, bytes) in files {
-            let tmp = Temporary::track(temporary_beside(target), false);
-            fs::write(&tmp.path, bytes).map_err(|e| create_error(target, &tmp.path, e))?;
-            temporaries.push(tmp);
+            // Kept before the write, so that one failing part-way (a full disk) is removed too.
+            temporaries.push(Temporary::track(temporary_beside(target), false));
+            let tmp = &temporaries[temporaries.len() - 1].path;
+            fs::write(tmp, bytes).map_err(|e| create_error(target, tmp, e))?;
         }
         commit(|| {
             for ((target, _), tmp) in files.iter().zip(&temporaries) {

@@ -5,11 +5,15 @@ field."""
 
 from __future__ import annotations
 
+import fnmatch
+import glob
 import json
+import os
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from .._native import SkelcacheError
 
@@ -38,13 +42,21 @@ class Shot:
     bake_options: dict[str, Any] = field(default_factory=dict)
     validate: bool = True
 
+    def input_fields(self) -> list[tuple[str, Path]]:
+        """The shot's inputs with the manifest field that names each."""
+        fields = [("input", self.input), *((k, Path(self.read[k])) for k in PATH_FIELDS if k in self.read)]
+        return fields + ([("bake.edit", self.bake_stage)] if self.bake_stage else [])
+
     def inputs(self) -> list[Path]:
         """The files whose bytes the shot's outputs are made from."""
-        files = [self.input, *(Path(self.read[k]) for k in PATH_FIELDS if k in self.read)]
-        return files + ([self.bake_stage] if self.bake_stage else [])
+        return [file for _, file in self.input_fields()]
 
     def outputs(self) -> list[Path]:
         return [self.rig, *self.bake_outputs]
+
+    def written(self) -> list[tuple[str, Path]]:
+        """Every file the shot writes (outputs and report) with the field it comes from."""
+        return [("rig", self.rig), *(("bake.outputs", o) for o in self.bake_outputs), ("report", self.report)]
 
     @property
     def report(self) -> Path:
@@ -166,10 +178,124 @@ def load(path: str | Path) -> Manifest:
             options["frames"] = tuple(bake["frames"])
         shots.append(Shot(index, name, source, rig, Path(values["output_dir"]), read, dict(s.get("convert", {})),
                           outputs, stage, options, bool(s.get("validate", True))))
-    every = [(o, shot.name) for shot in shots for o in shot.outputs()]
+    every = [(o, shot.name) for shot in shots for _, o in shot.written()]
     owners: dict[Path, str] = {}
     for output, name in every:
         if output in owners and owners[output] != name:
             raise ManifestError(f"{path}: shot {name!r}: {output} is also an output of shot {owners[output]!r}")
         owners[output] = name
+    _refuse_outputs_over_inputs(path, shots)
     return Manifest(path, tuple(shots))
+
+
+def _is_pattern(file: Path | str) -> bool:
+    return any(c in str(file) for c in "*?")
+
+
+def _glob_matches(file: str, pattern: str) -> bool:
+    """Whether a glob matches `file` (a wildcard stays within one component, as in glob)."""
+    parts, wanted = file.split(os.sep), pattern.split(os.sep)
+    return len(parts) == len(wanted) and all(fnmatch.fnmatchcase(f, p) for f, p in zip(parts, wanted))
+
+
+def _stat(file: str) -> os.stat_result | None:
+    """The file's stat (its device and inode name one file under two names: a hard link, a link,
+    a bind mount), if it exists."""
+    try:
+        return os.stat(file)
+    except (OSError, ValueError):
+        return None
+
+
+def _refuse_outputs_over_inputs(path: Path, shots: list[Shot]) -> None:
+    """No shot writes over an input of any shot, its own included: the same file (by resolved
+    path, or by inode when both exist: a hard link), a folder holding an input (an OBJ-sequence
+    output replaces its folder), a file inside an input folder (an OBJ sequence), or a file an
+    input's glob matches. The inputs are indexed once (by path strings: pathlib's objects cost
+    seconds at ten thousand shots), so a large manifest is checked in one pass over its outputs."""
+    Owner = tuple[str, str, str]  # shot, field, input
+    by_path: dict[str, Owner] = {}
+    by_inode: dict[tuple[int, int], Owner] = {}
+    by_ancestor: dict[str, Owner] = {}  # every folder above an input
+    folders: dict[str, Owner] = {}  # the inputs that are folders (OBJ sequences)
+    patterns: dict[str, list[Owner]] = {}  # glob inputs by the folder above their first wildcard
+    real_folders: dict[str, str] = {}
+
+    def realpath(file: str) -> str:
+        """The file in its folder's real path, resolved once for all the files in it (a link that
+        is the file itself leads to an inode that by_inode holds)."""
+        folder, name = os.path.split(file)
+        if folder not in real_folders:
+            real_folders[folder] = os.path.realpath(folder)
+        return os.path.join(real_folders[folder], name)
+
+    def above(file: str, owner: Owner) -> None:
+        for parent in _parents(file):
+            if parent in by_ancestor:
+                break  # and so is every folder above it
+            by_ancestor[parent] = owner
+
+    for shot in shots:
+        for field_name, file in shot.input_fields():
+            file = os.path.abspath(file)
+            pattern = _is_pattern(file)
+            # A glob's matches are named as themselves.
+            for match in sorted(glob.glob(file)) if pattern else [file]:
+                found = (shot.name, field_name, match)
+                st = _stat(match)
+                for key in {match, realpath(match)}:
+                    by_path.setdefault(key, found)
+                    above(key, found)
+                    if st is not None and stat.S_ISDIR(st.st_mode):
+                        folders.setdefault(key, found)
+                if st is not None:
+                    by_inode.setdefault((st.st_dev, st.st_ino), found)
+            if pattern:
+                folder = os.path.dirname(file)
+                while _is_pattern(folder):
+                    folder = os.path.dirname(folder)
+                patterns.setdefault(folder, []).append((shot.name, field_name, file))
+                # The folder the matches are in: an output replacing it replaces them.
+                by_ancestor.setdefault(folder, (shot.name, field_name, file))
+                above(folder, (shot.name, field_name, file))
+
+    def conflict(output: str) -> tuple[Owner, str] | None:
+        names = [output, realpath(output)]
+        for key in names:
+            if key in by_path:
+                return by_path[key], "it is {whose} ({input})"
+        st = _stat(output)
+        if st is not None and (st.st_dev, st.st_ino) in by_inode:
+            return by_inode[st.st_dev, st.st_ino], "it is the same file as {whose} ({input})"
+        for key in names:
+            if key in by_ancestor:
+                return by_ancestor[key], "it is a folder holding {whose} ({input})"
+        for key in names if folders else []:
+            for parent in _parents(key):
+                if parent in folders:
+                    return folders[parent], "it is inside {whose}, a folder ({input})"
+        # A glob input matching the output, or the frames an OBJ-sequence output writes in it
+        # (`frame_<number>.obj`), would read them as input.
+        for key in names if patterns else []:
+            for probe, what in ((key, "it"), (os.path.join(key, "frame_0000.obj"), "the OBJ frames it would hold")):
+                for parent in _parents(probe):
+                    for owner in patterns.get(parent, []):
+                        if _glob_matches(probe, owner[2]):
+                            return owner, "{whose}, the pattern {input}, matches " + what
+        return None
+
+    for shot in shots:
+        for out_field, output in shot.written():
+            found = conflict(os.path.abspath(output))
+            if found:
+                (other, in_field, input_file), text = found
+                whose = f"the shot's own {in_field}" if other == shot.name else f"the {in_field} of shot {other!r}"
+                raise ManifestError(f"{path}: shot {shot.name!r}: {out_field}: refusing to write {output}: "
+                                    + text.format(whose=whose, input=input_file))
+
+
+def _parents(path: str) -> Iterator[str]:
+    """The folders above an absolute path, nearest first."""
+    while (parent := os.path.dirname(path)) != path:
+        yield parent
+        path = parent

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._atomic import replacing
+from .._atomic import WriteFailed, replacing, save_layer
 from .._native import frame_bounds
 from .errors import UsdInputError
 
@@ -48,7 +48,9 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
     # time sample, which costs more than the samples themselves.
     bounds = frame_bounds(positions)  # (F, 2, 3), in parallel in the native core
     counts = animation.get("face_vertex_counts")
-    with replacing(path) as tmp:
+    # What a failed save is retried with (skelcache._atomic): the points, their extents, the faces.
+    expected = positions.nbytes + bounds.nbytes + 8 * len(counts if counts is not None else ())
+    with replacing(path, expected_bytes=int(expected)) as tmp:
         layer = Sdf.Layer.CreateNew(str(tmp))
         with Sdf.ChangeBlock():
             layer.timeCodesPerSecond = fps
@@ -85,16 +87,16 @@ def write_point_cache_stage(path: str | Path, animation: dict, confidence: np.nd
                 layer.SetTimeSample(extent, t, Vt.Vec3fArray.FromNumpy(bounds[f]))
                 if conf is not None:
                     layer.SetTimeSample(conf, t, float(confidence[f]))
-        layer.Save()
+        save_layer(layer, path)
     return path
 
 
 def write_asset_points(path: Path, animation: dict, positions: np.ndarray, confidence: np.ndarray | None, over: bool) -> Path:
     """`baked_asset_layer` saved at `path`, through a temporary renamed at the end."""
     layer = baked_asset_layer(animation, positions, confidence, over)
-    with replacing(path) as tmp:
+    with replacing(path, expected_bytes=positions.nbytes + (1 << 16)) as tmp:
         if not layer.Export(str(tmp)):
-            raise UsdInputError(f"{path}: pxr could not write the layer")
+            raise WriteFailed(f"{path}: the USD writer did not save it")
     return path
 
 
