@@ -358,3 +358,32 @@ def test_no_shot_writes_over_an_input_of_any_shot(skelcache_cli, tmp_path):
     manifest.write_text(f'[[shot]]\nname = "hero"\ninput = "character.pc2"\n{small}bake = {{ outputs = ["{{manifest_dir}}/character_baked.pc2", "{{manifest_dir}}/baked_seq"] }}\n'
                         f'[[shot]]\nname = "seq"\ninput = "seq/f_*.obj"\nrig = "{{manifest_dir}}/seq_rig.usda"\n')
     assert [s.name for s in skelcache.batch.load(manifest).shots] == ["hero", "seq"]
+
+
+def test_the_summary_names_what_a_shot_did_not_carry(tmp_path, skelcache_cli):
+    """A shot of a studio's asset (tests/python/assets.py) whose meshes' normals are dropped and
+    whose second bake output (a PC2) merges the meshes: the summary, in JSON and text, is "ok" with
+    each of those warnings, naming the prim and the attribute or the meshes."""
+    from assets import build_asset
+
+    build_asset(tmp_path / "asset.usda", SMALL)
+    manifest = tmp_path / "shots.toml"
+    manifest.write_text('''
+[defaults]
+output_dir = "{manifest_dir}/out/{shot}"
+convert = { bones = 8, model = "linear" }
+bake = { outputs = ["{output_dir}/{shot}.usdc", "{output_dir}/{shot}.pc2"] }
+
+[[shot]]
+name = "hero"
+input = "asset.usda"
+''')
+    done = run(skelcache_cli, "--quiet", "batch", "run", str(manifest), "--json")
+    assert done.returncode == 0, done.stderr
+    (shot,) = json.loads(done.stdout)["shots"]
+    assert shot["status"] == "ok"
+    assert any("/Asset/Geo/Body.normals is not carried" in w for w in shot["warnings"]), shot["warnings"]
+    assert any("hero.pc2: the 2 meshes are merged" in w for w in shot["warnings"]), shot["warnings"]
+    assert not any("hero.usdc" in w for w in shot["warnings"])
+    text = run(skelcache_cli, "batch", "run", str(manifest), "--force")
+    assert text.returncode == 0 and "warning: " in text.stderr and "Shirt.normals is not carried" in text.stderr, text.stderr

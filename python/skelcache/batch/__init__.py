@@ -264,9 +264,13 @@ def export_cuecmd(manifest: str | Path, out: str | Path) -> Path:
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    rows = [f"{s['shot']:<24} {s['status']:<8} {s.get('wall_seconds', 0):>8.1f} s  "
-            + (f"coarse {s['coarse_rmse_pct']:.4f}%  hybrid {s['hybrid_rmse_pct']:.4f}%" if "hybrid_rmse_pct" in s else s.get("error", ""))
-            for s in summary["shots"]]
+    rows = []
+    for s in summary["shots"]:
+        warnings = s.get("warnings") or []
+        rows.append(f"{s['shot']:<24} {s['status']:<8} {s.get('wall_seconds', 0):>8.1f} s  "
+                    + (f"coarse {s['coarse_rmse_pct']:.4f}%  hybrid {s['hybrid_rmse_pct']:.4f}%" if "hybrid_rmse_pct" in s else s.get("error", ""))
+                    + (f"  {len(warnings)} warning(s)" if warnings else ""))
+        rows += [f"    warning: {w}" for w in warnings]
     head = f"{summary['manifest']}: {summary['ok']} ok, {summary['skipped']} skipped, {summary['failed']} failed, {summary['crashed']} crashed in {summary['seconds']:.1f} s (logs: {summary['logs']})"
     return "\n".join([head, *rows])
 

@@ -74,6 +74,8 @@ def run_shot(shot: Shot, print_: str) -> dict[str, Any]:
         "hybrid_rmse_pct": converted["hybrid"]["rmse_pct"],
         "bones": converted["bones"],
         "low_confidence_frames": sum(len(b["low_confidence"]) for b in baked),
+        # What convert and the bakes did not carry (a dropped attribute, meshes merged into one cache).
+        "warnings": list(converted["warnings"]) + [w for b in baked for w in b.get("warnings", [])],
     }
     with replacing(stamp_path(shot)) as tmp:
         tmp.write_text(json.dumps({"fingerprint": print_, "shot": shot.name, "result": result}, indent=2))
