@@ -119,6 +119,7 @@ pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_deta
     animation.frames_per_second = stage.frames_per_second;
     animation.pieces = stage.pieces.clone();
     animation.source = stage.source.clone();
+    animation.render = stage.render.clone();
     Ok(Baked { stage, animation, shape_weights: weights, confidence, model: model.map(|m| m.kind().name().to_string()) })
 }
 

@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::formats::atomic;
 use nalgebra::{Rotation3, UnitQuaternion};
 
-use crate::model::{MeshAnimation, RigStage, SkinningMethod, Transform};
+use crate::model::{MeshAnimation, MeshPiece, RenderData, RigStage, SkinningMethod, Topology, Transform};
 
 const ARRAY_BUFFER: u32 = 34962;
 const ELEMENT_ARRAY_BUFFER: u32 = 34963;
@@ -122,6 +122,80 @@ impl GlbBuilder {
     }
 }
 
+/// A mesh's primitives and the document's materials: one primitive of `primitive`'s attributes and
+/// morph targets over all of `topology`'s triangles, or, with render data, one per piece (its
+/// triangles and its material) sharing those attributes and a TEXCOORD_0 (v down, as glTF has it)
+/// over every vertex; the materials (PBR factors, the base colour texture embedded as an image).
+/// Returns the primitives and the document's "materials", "textures", "images" and "samplers".
+fn primitives_and_materials(glb: &mut GlbBuilder, primitive: Value, topology: &Topology, pieces: &[MeshPiece], render: Option<&RenderData>, vertices: usize) -> (Vec<Value>, Value) {
+    let single = |glb: &mut GlbBuilder, mut primitive: Value| {
+        let indices: Vec<u32> = topology.triangles().into_iter().flatten().collect();
+        primitive["indices"] = json!(glb.indices(&indices));
+        primitive
+    };
+    let Some(render) = render.filter(|r| r.meshes.len() == pieces.len().max(1) && (r.materials.len() + r.meshes.iter().filter(|m| m.uv.is_some()).count()) > 0) else {
+        return (vec![single(glb, primitive)], json!({}));
+    };
+    let runs: Vec<(usize, usize)> = if pieces.is_empty() { vec![(0, vertices)] } else { pieces.iter().map(|p| (p.first_vertex, p.vertex_count)).collect() };
+    let mut primitive = primitive;
+    if render.meshes.iter().any(|m| m.uv.is_some()) {
+        let mut uv = vec![0.0f32; 2 * vertices];
+        for ((first, count), mesh) in runs.iter().zip(&render.meshes) {
+            if let Some(values) = mesh.uv.as_ref().filter(|v| v.len() == *count) {
+                for (k, [u, v]) in values.iter().enumerate() {
+                    uv[2 * (first + k)] = *u;
+                    uv[2 * (first + k) + 1] = 1.0 - v;
+                }
+            }
+        }
+        primitive["attributes"]["TEXCOORD_0"] = json!(glb.floats(&uv, "VEC2", 2, Some(ARRAY_BUFFER)));
+    }
+    let triangles = topology.triangles();
+    let mut primitives = Vec::new();
+    for ((first, count), mesh) in runs.iter().zip(&render.meshes) {
+        let range = *first as u32..(*first + *count) as u32;
+        let indices: Vec<u32> = triangles.iter().filter(|t| range.contains(&t[0])).flatten().copied().collect();
+        if indices.is_empty() {
+            continue;
+        }
+        let mut p = primitive.clone();
+        p["indices"] = json!(glb.indices(&indices));
+        if let Some(m) = mesh.material {
+            p["material"] = json!(m);
+        }
+        primitives.push(p);
+    }
+    let (mut textures, mut images) = (Vec::new(), Vec::new());
+    let materials: Vec<Value> = render
+        .materials
+        .iter()
+        .map(|m| {
+            let mut pbr = json!({"baseColorFactor": m.base_color, "metallicFactor": m.metallic, "roughnessFactor": m.roughness});
+            if let Some(texture) = &m.base_color_texture {
+                let view = glb.view(&texture.bytes, None);
+                images.push(json!({"name": texture.name, "bufferView": view, "mimeType": if texture.mime_type.is_empty() { "image/png" } else { texture.mime_type.as_str() }}));
+                textures.push(json!({"source": images.len() - 1, "sampler": 0}));
+                pbr["baseColorTexture"] = json!({"index": textures.len() - 1});
+            }
+            json!({"name": m.name, "pbrMetallicRoughness": pbr})
+        })
+        .collect();
+    let mut document = json!({"materials": materials});
+    if !textures.is_empty() {
+        document["textures"] = json!(textures);
+        document["images"] = json!(images);
+        document["samplers"] = json!([{}]);
+    }
+    (primitives, document)
+}
+
+/// Adds `extra`'s keys (materials, textures, images, samplers) to `document`.
+fn merge(document: &mut Value, extra: Value) {
+    if let (Some(target), Value::Object(extra)) = (document.as_object_mut(), extra) {
+        target.extend(extra);
+    }
+}
+
 /// Frame times in seconds, from the first frame.
 pub(crate) fn frame_seconds(frames: usize, fps: f64) -> Vec<f32> {
     (0..frames).map(|f| (f as f64 / fps) as f32).collect()
@@ -141,14 +215,16 @@ pub fn write_morph_animation(anim: &MeshAnimation, path: &Path) -> Result<()> {
         })
         .collect();
     let mut primitive = json!({"attributes": {"POSITION": position}, "targets": targets});
-    match &anim.topology {
+    let (primitives, materials) = match &anim.topology {
         Some(topology) => {
-            let indices: Vec<u32> = topology.triangles().into_iter().flatten().collect();
-            primitive["indices"] = json!(glb.indices(&indices));
             primitive["mode"] = json!(4);
+            primitives_and_materials(&mut glb, primitive, topology, &anim.pieces, anim.render.as_ref(), anim.vertex_count)
         }
-        None => primitive["mode"] = json!(0),
-    }
+        None => {
+            primitive["mode"] = json!(0);
+            (vec![primitive], json!({}))
+        }
+    };
     let times = frame_seconds(frames, anim.fps);
     let input = glb.scalars(&times, true);
     let mut one_hot = vec![0.0f32; frames * frames];
@@ -157,18 +233,19 @@ pub fn write_morph_animation(anim: &MeshAnimation, path: &Path) -> Result<()> {
     }
     let output = glb.scalars(&one_hot, false);
     let target_names: Vec<String> = (0..frames).map(|f| format!("frame_{}", anim.start_frame + f as f64)).collect();
-    let document = json!({
+    let mut document = json!({
         "asset": {"version": "2.0", "generator": concat!("skelcache ", env!("CARGO_PKG_VERSION"))},
         "scene": 0,
         "scenes": [{"nodes": [0]}],
         "nodes": [{"name": anim.name, "mesh": 0}],
-        "meshes": [{"name": anim.name, "primitives": [primitive], "weights": vec![0.0f32; frames], "extras": {"targetNames": target_names}}],
+        "meshes": [{"name": anim.name, "primitives": primitives, "weights": vec![0.0f32; frames], "extras": {"targetNames": target_names}}],
         "animations": [{
             "name": "bake",
             "samplers": [{"input": input, "output": output, "interpolation": "LINEAR"}],
             "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]
         }],
     });
+    merge(&mut document, materials);
     let bytes = glb.finish(document)?;
     atomic::write_file_atomic(path, |w| std::io::Write::write_all(w, &bytes).map_err(|e| Error::io(path, e)))
 }
@@ -221,13 +298,12 @@ pub fn write_rig(stage: &RigStage, shape_weights: Option<&[Vec<f32>]>, path: &Pa
         attributes[format!("WEIGHTS_{set}")] = json!(glb.floats(&weights, "VEC4", 4, Some(ARRAY_BUFFER)));
     }
     let mut primitive = json!({"attributes": attributes, "mode": 4});
-    let triangles: Vec<u32> = stage.topology.triangles().into_iter().flatten().collect();
-    primitive["indices"] = json!(glb.indices(&triangles));
     let shapes = stage.detail.as_ref().map_or(&[][..], |d| d.shape_offsets.as_slice());
     let weights = shape_weights.filter(|_| !shapes.is_empty());
     if weights.is_some() {
         primitive["targets"] = json!(shapes.iter().map(|s| json!({"POSITION": glb.vec3(&s.dense(vertices))})).collect::<Vec<_>>());
     }
+    let (primitives, materials) = primitives_and_materials(&mut glb, primitive, &stage.topology, &stage.pieces, stage.render.as_ref(), vertices);
     let inverse_bind: Vec<f32> = rig
         .skeleton
         .bind_transforms
@@ -266,7 +342,7 @@ pub fn write_rig(stage: &RigStage, shape_weights: Option<&[Vec<f32>]>, path: &Pa
             samplers.push(json!({"input": times, "output": output, "interpolation": "LINEAR"}));
         }
     }
-    let mut mesh = json!({"name": stage.name, "primitives": [primitive]});
+    let mut mesh = json!({"name": stage.name, "primitives": primitives});
     if let Some(weights) = weights {
         let flat: Vec<f32> = weights.iter().flatten().copied().collect();
         let output = glb.scalars(&flat, false);
@@ -278,7 +354,7 @@ pub fn write_rig(stage: &RigStage, shape_weights: Option<&[Vec<f32>]>, path: &Pa
     let roots: Vec<usize> = (0..joints).filter(|&j| rig.skeleton.parents[j].is_none()).map(|j| j + 1).collect();
     let mut scene_nodes = vec![0usize];
     scene_nodes.extend(roots);
-    let document = json!({
+    let mut document = json!({
         "asset": {"version": "2.0", "generator": concat!("skelcache ", env!("CARGO_PKG_VERSION"))},
         "scene": 0,
         "scenes": [{"nodes": scene_nodes}],
@@ -287,6 +363,7 @@ pub fn write_rig(stage: &RigStage, shape_weights: Option<&[Vec<f32>]>, path: &Pa
         "skins": [{"joints": (1..=joints).collect::<Vec<_>>(), "inverseBindMatrices": inverse_bind}],
         "animations": [{"name": "rig", "samplers": samplers, "channels": channels}],
     });
+    merge(&mut document, materials);
     let bytes = glb.finish(document)?;
     atomic::write_file_atomic(path, |w| std::io::Write::write_all(w, &bytes).map_err(|e| Error::io(path, e)))
 }

@@ -199,7 +199,12 @@ pub fn carry_warnings(anim: &MeshAnimation, path: &Path) -> Vec<String> {
     let keeps_meshes = matches!(format, Some(Format::Usd | Format::Alembic)) && anim.source.is_some();
     if anim.pieces.len() > 1 && !keeps_meshes {
         let runs: Vec<String> = anim.pieces.iter().map(|p| format!("{} (vertices {}-{})", p.name, p.first_vertex, p.first_vertex + p.vertex_count - 1)).collect();
-        warnings.push(format!("{}: the {} meshes are merged into one point cache: {}", path.display(), anim.pieces.len(), runs.join(", ")));
+        let into = if format == Some(Format::Gltf) && anim.render.is_some() {
+            "become the primitives of one glTF mesh, their names not kept"
+        } else {
+            "are merged into one point cache"
+        };
+        warnings.push(format!("{}: the {} meshes {into}: {}", path.display(), anim.pieces.len(), runs.join(", ")));
     }
     let holds_times = matches!(format, Some(Format::Usd | Format::Mdd | Format::Alembic));
     if anim.sample_times.is_some() && !holds_times {

@@ -55,6 +55,8 @@ pub struct MeshAnimation {
     pub source: Option<SourceAsset>,
     /// What the reader could not carry (a dropped attribute, a prim it skipped), one line each.
     pub warnings: Vec<String>,
+    /// UVs and materials per piece, for writers that carry them (.glb).
+    pub render: Option<crate::model::RenderData>,
 }
 
 impl MeshAnimation {

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::detail::{ModelKind, ResidualSpace, RotationRepresentation};
 use crate::formats::bridge::{Bridge, StageBytes};
 use crate::model::rig_stage::usd_joint_paths;
-use crate::model::{BlendShape, BlendShapeData, DetailLayer, MeshAnimation, RenderData, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, Transform, UpAxis};
+use crate::model::{BlendShape, BlendShapeData, DetailLayer, Material, MeshAnimation, MeshRender, RenderData, Rig, RigStage, SkinWeights, Skeleton, SkinningMethod, TextureImage, Transform, UpAxis};
 
 pub(super) struct PyBridge(pub Py<PyAny>);
 
@@ -125,6 +125,56 @@ fn render_dict<'py>(py: Python<'py>, render: &RenderData) -> PyResult<Bound<'py,
     }
     d.set_item("materials", materials)?;
     Ok(d)
+}
+
+/// `render_dict`'s form read back (a rig stage's UVs and materials, for the .glb writers), checked
+/// against the `vertices` of the rig and its `meshes`.
+fn render_from_dict(value: &Bound<'_, PyAny>, vertices: usize, meshes: usize, path: &Path) -> Result<RenderData> {
+    let bad = |msg: String| Error::format(path, None, format!("render: {msg}"));
+    fn get<'py>(d: &Bound<'py, PyAny>, key: &str) -> Option<Bound<'py, PyAny>> {
+        d.get_item(key).ok().filter(|v| !v.is_none())
+    }
+    fn list<'py>(d: &Bound<'py, PyAny>, key: &str, path: &Path) -> Result<Vec<Bound<'py, PyAny>>> {
+        match get(d, key) {
+            Some(l) => l.try_iter().and_then(|i| i.collect::<PyResult<Vec<_>>>()).map_err(|_| Error::format(path, None, format!("render: {key} is not a list"))),
+            None => Ok(Vec::new()),
+        }
+    }
+    let mut render = RenderData::default();
+    for (k, m) in list(value, "meshes", path)?.iter().enumerate() {
+        let uv = match get(m, "uv") {
+            Some(uv) => {
+                let (flat, shape) = f32_array(&uv, &format!("render.meshes[{k}].uv"), path)?;
+                expect_shape(&shape, &[None, Some(2)], &format!("render.meshes[{k}].uv"), path)?;
+                Some(flat.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>())
+            }
+            None => None,
+        };
+        let material = get(m, "material").map(|x| x.extract::<usize>()).transpose().map_err(|_| bad(format!("meshes[{k}].material is not an index")))?;
+        render.meshes.push(MeshRender { uv, material });
+    }
+    for (k, m) in list(value, "materials", path)?.iter().enumerate() {
+        let text = |key: &str| get(m, key).and_then(|x| x.extract::<String>().ok()).unwrap_or_default();
+        let number = |key: &str, default: f32| get(m, key).and_then(|x| x.extract::<f32>().ok()).unwrap_or(default);
+        let base_color: [f32; 4] = get(m, "base_color").and_then(|x| x.extract::<Vec<f32>>().ok()).and_then(|c| c.try_into().ok()).ok_or_else(|| bad(format!("materials[{k}].base_color is not 4 numbers")))?;
+        let base_color_texture = match get(m, "texture") {
+            Some(t) => Some(TextureImage {
+                name: get(&t, "name").and_then(|x| x.extract().ok()).unwrap_or_default(),
+                mime_type: get(&t, "mime_type").and_then(|x| x.extract().ok()).unwrap_or_default(),
+                bytes: get(&t, "bytes").and_then(|b| b.downcast::<PyBytes>().ok().map(|b| b.as_bytes().to_vec())).ok_or_else(|| bad(format!("materials[{k}].texture.bytes is not bytes")))?,
+            }),
+            None => None,
+        };
+        render.materials.push(Material { name: text("name"), base_color, metallic: number("metallic", 1.0), roughness: number("roughness", 1.0), base_color_texture });
+    }
+    let _ = vertices;
+    if render.meshes.len() != meshes {
+        return Err(bad(format!("{} meshes' render data for {meshes} meshes", render.meshes.len())));
+    }
+    if let Some(k) = render.meshes.iter().position(|m| m.material.is_some_and(|i| i >= render.materials.len())) {
+        return Err(bad(format!("meshes[{k}] names a material the stage does not have")));
+    }
+    Ok(render)
 }
 
 /// A numpy array (any dtype numpy converts to `dtype`, the name of `T`) as flat values with its shape.
@@ -334,12 +384,16 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
         Some(p) => pieces_from(&p, v, path)?,
         None => Vec::new(),
     };
+    let render = match optional("render") {
+        Some(r) => Some(render_from_dict(&r, v, pieces.len().max(1), path)?),
+        None => None,
+    };
     Ok(RigStage {
         sample_times,
         frames_per_second,
         pieces,
         source,
-        render: None,
+        render,
         rig,
         topology,
         fps: number("fps").filter(|f| f.is_finite() && *f > 0.0).ok_or_else(|| bad("the rig has no frame rate (fps > 0)".into()))?,

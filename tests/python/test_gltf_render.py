@@ -96,3 +96,44 @@ def test_robot_keeps_its_meshes_and_their_names(tmp_path, skelcache_cli):
     assert len(names) == len(nodes) == 19
     assert names == [n if nodes.count(n) == 1 else names[i] for i, n in enumerate(nodes)]
     assert "Head_2" in names and "Torso_2" in names
+
+
+def _image_bytes(gltf, index: int) -> bytes:
+    view = gltf.bufferViews[gltf.images[index].bufferView]
+    return gltf.binary_blob()[(view.byteOffset or 0):(view.byteOffset or 0) + view.byteLength]
+
+
+@pytest.mark.parametrize("glb_rig", [False, True])
+def test_baked_glb_keeps_the_uvs_and_textured_material_and_passes_the_khronos_validator(glb_rig, tmp_path, skelcache_cli):
+    import shutil
+    import subprocess
+
+    import pygltflib
+
+    from conftest import ROOT
+
+    source = DATA / "gltf" / "Fox.glb"
+    rig, out = tmp_path / "fox.usdc", tmp_path / "fox.glb"
+    done = run(skelcache_cli, "convert", str(source), "--clip", "Walk", "--bones", "8", "--model", "linear", "-o", str(rig))
+    assert done.returncode == 0, done.stderr
+    done = run(skelcache_cli, "bake", str(rig), "-o", str(out), *(["--glb-rig"] if glb_rig else []))
+    assert done.returncode == 0, done.stderr
+    original, baked = pygltflib.GLTF2().load(str(source)), pygltflib.GLTF2().load(str(out))
+    (primitive,) = baked.meshes[0].primitives
+    material = baked.materials[primitive.material]
+    texture = baked.textures[material.pbrMetallicRoughness.baseColorTexture.index]
+    # The image the original's material reads, byte for byte.
+    source_material = original.materials[original.meshes[0].primitives[0].material]
+    source_texture = original.textures[source_material.pbrMetallicRoughness.baseColorTexture.index]
+    assert _image_bytes(baked, texture.source) == _image_bytes(original, source_texture.source)
+    accessor = baked.accessors[primitive.attributes.TEXCOORD_0]
+    view = baked.bufferViews[accessor.bufferView]
+    uv = np.frombuffer(baked.binary_blob()[(view.byteOffset or 0):(view.byteOffset or 0) + 8 * accessor.count], dtype=np.float32).reshape(-1, 2)
+    expected = _gltf_uvs(source)[0]
+    np.testing.assert_allclose(uv, np.stack([expected[:, 0], 1.0 - expected[:, 1]], axis=1), atol=1e-6)
+    node = shutil.which("node")
+    assert node, "node is needed for the Khronos glTF-Validator"
+    checked = subprocess.run([node, str(ROOT / "tests" / "python" / "gltf_validator.js"), str(out)], capture_output=True, text=True, timeout=120)
+    assert checked.returncode == 0, checked.stderr
+    report = json.loads(checked.stdout)
+    assert report["numErrors"] == 0, report["messages"]

@@ -168,11 +168,77 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
         "pieces": pieces,
         "source": {"file": str(path.resolve()), "root": str(root.GetPath())},
     }
+    rig["render"] = _render_of([t.GetPrim() for t in skinned])
     rig["detail_model"] = detail_model
     rig["history_frames"] = history_frames
     _read_blend_shapes(rig, skinned, meshes, skel_query, times, shape_targets, with_offsets=with_detail,
                        with_weights=blend_shapes == "always" or (blend_shapes == "unless-model" and not modelled))
     return rig
+
+
+def _render_of(meshes) -> dict | None:
+    """The meshes' UVs (a vertex-interpolated st primvar, one per point) and UsdPreviewSurface
+    materials (factors, and the base colour texture's image bytes) in the form the .glb writers take
+    (bridge.rs render_from_dict); None when no mesh has either."""
+    from pxr import UsdGeom, UsdShade
+
+    entries, materials, index = [], [], {}
+    for prim in meshes:
+        st = UsdGeom.PrimvarsAPI(prim).GetPrimvar("st")
+        uv = None
+        if st and st.HasAuthoredValue() and st.GetInterpolation() in ("vertex", "varying"):
+            values = st.ComputeFlattened()
+            points = UsdGeom.Mesh(prim).GetPointsAttr().Get()
+            if values is not None and points is not None and len(values) == len(points):
+                uv = np.asarray(values, dtype=np.float32).reshape(-1, 2)
+        material, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
+        slot = None
+        if material:
+            key = str(material.GetPath())
+            if key not in index:
+                found = _preview_surface(material)
+                if found is not None:
+                    index[key] = len(materials)
+                    materials.append(found)
+            slot = index.get(key)
+        entries.append({"uv": uv, "material": slot})
+    if not materials and all(e["uv"] is None for e in entries):
+        return None
+    return {"meshes": entries, "materials": materials}
+
+
+def _preview_surface(material) -> dict | None:
+    """A Material's UsdPreviewSurface as PBR factors, its diffuseColor's UsdUVTexture read as bytes."""
+    from pxr import UsdShade
+
+    shader = material.ComputeSurfaceSource()[0]
+    if not shader or shader.GetIdAttr().Get() != "UsdPreviewSurface":
+        return None
+
+    def value(name, default):
+        i = shader.GetInput(name)
+        v = i.Get() if i else None
+        return default if v is None else v
+
+    colour = [float(c) for c in value("diffuseColor", (0.18, 0.18, 0.18))]
+    texture = None
+    diffuse = shader.GetInput("diffuseColor")
+    sources = diffuse.GetConnectedSources()[0] if diffuse else []
+    if sources:
+        image = UsdShade.Shader(sources[0].source.GetPrim())
+        file = image.GetInput("file").Get() if image.GetInput("file") else None
+        scale = image.GetInput("scale").Get() if image.GetInput("scale") else None
+        if file is not None and file.resolvedPath and Path(file.resolvedPath).is_file():
+            data = Path(file.resolvedPath).read_bytes()
+            texture = {"name": Path(file.path).stem, "mime_type": "image/jpeg" if file.resolvedPath.lower().endswith((".jpg", ".jpeg")) else "image/png", "bytes": data}
+            colour = [float(c) for c in scale][:3] if scale is not None else [1.0, 1.0, 1.0]
+    return {
+        "name": material.GetPrim().GetName(),
+        "base_color": colour + [float(value("opacity", 1.0))],
+        "metallic": float(value("metallic", 0.0)),
+        "roughness": float(value("roughness", 0.5)),
+        "texture": texture,
+    }
 
 
 def _bound_meshes(path: Path, root, binding, targets: dict) -> list:
