@@ -173,12 +173,15 @@ def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> No
     else:
         layer = _single_mesh_layer(animation, positions)
     times = sample_times(animation, len(positions))
-    with tempfile.TemporaryDirectory(prefix="skelcache-abc-") as folder:
-        scene = os.path.join(folder, "scene.usdc")
-        if not layer.Export(scene):
-            raise SkelcacheError(f"{path}: the baked scene could not be handed to the Alembic writer")
-        del layer
-        with replacing(path, expected_bytes=positions.nbytes + (1 << 16)) as tmp:
+    from ._atomic import WriteFailed
+
+    # The scene is handed over inside the output's temporary's block: a failure to write it (a full
+    # disk, a file size limit) is named by the OS's reason as the archive's own would be.
+    with replacing(path, expected_bytes=positions.nbytes + (1 << 16)) as tmp:
+        with tempfile.TemporaryDirectory(prefix="skelcache-abc-") as folder:
+            scene = os.path.join(folder, "scene.usdc")
+            if not layer.Export(scene):
+                raise WriteFailed(f"{path}: the baked scene could not be handed to the Alembic writer")
             _write_in_child(path, {"path": str(tmp), "scene": scene, "times": times}, [])
 
 
