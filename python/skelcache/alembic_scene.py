@@ -357,9 +357,19 @@ def _write_mesh(prim, parent, index, times, out_array, imath):
     points_attr = mesh.GetPointsAttr()
     varying = points_attr.GetNumTimeSamples() > 1
     st = UsdGeom.PrimvarsAPI(prim).GetPrimvar("st")
+    # Normals where the mesh still has them (a carried mesh's: a deforming one's are dropped on
+    # convert), in Alembic's winding: faceVarying values follow the faces' corners, reversed with them.
+    normals = mesh.GetNormalsAttr()
+    scopes = {"faceVarying": AbcGeom.GeometryScope.kFacevaryingScope, "vertex": AbcGeom.GeometryScope.kVertexScope, "varying": AbcGeom.GeometryScope.kVaryingScope}
+    normal_scope = scopes.get(mesh.GetNormalsInterpolation()) if normals and normals.HasAuthoredValue() else None
     for k, t in enumerate(times if varying else times[:1]):
         points = np.asarray(points_attr.Get(t), dtype=np.float32).reshape(-1, 3)
         sample = AbcGeom.OPolyMeshSchemaSample(out_array(imath.V3fArray, points), face_indices, face_counts)
+        if normal_scope is not None:
+            n = np.asarray(normals.Get(t), dtype=np.float32).reshape(-1, 3)
+            if normal_scope == AbcGeom.GeometryScope.kFacevaryingScope and not left:
+                n = n[reverse_faces(counts, np.arange(len(n)))]
+            sample.setNormals(AbcGeom.ON3fGeomParamSample(out_array(imath.V3fArray, n), normal_scope))
         if k == 0 and st and st.HasAuthoredValue():
             values = np.asarray(st.Get(), dtype=np.float32).reshape(-1, 2)
             scope = {"faceVarying": AbcGeom.GeometryScope.kFacevaryingScope, "vertex": AbcGeom.GeometryScope.kVertexScope}.get(st.GetInterpolation(), AbcGeom.GeometryScope.kFacevaryingScope)

@@ -327,7 +327,10 @@ def build_alembic_asset(path: Path, synth_dir: Path) -> dict:
     eyes_xform.getSchema().set(sample)
     corners, c, i = _cube(np.zeros(3), 0.04)
     eyes = AbcGeom.OPolyMesh(eyes_xform, "Eyes", sampling)
-    eyes.getSchema().set(AbcGeom.OPolyMeshSchemaSample(_imath(imath.V3fArray, corners.astype(np.float32)), _imath(imath.IntArray, i[::-1].copy()), _imath(imath.IntArray, c)))
+    eye_normals = rng.normal(size=(len(i), 3)).astype(np.float32)
+    eye_normals /= np.linalg.norm(eye_normals, axis=1, keepdims=True)
+    eyes.getSchema().set(AbcGeom.OPolyMeshSchemaSample(_imath(imath.V3fArray, corners.astype(np.float32)), _imath(imath.IntArray, i[::-1].copy()), _imath(imath.IntArray, c),
+                                                       AbcGeom.OV2fGeomParamSample(), AbcGeom.ON3fGeomParamSample(_imath(imath.V3fArray, eye_normals), AbcGeom.GeometryScope.kFacevaryingScope)))
     objects += [eyes_xform, eyes]
     del objects, archive, asset, geo, eyes, eyes_xform, mesh, schema
     return {"seconds": seconds, "world": world, "uvs": uvs}
@@ -376,6 +379,9 @@ def alembic_objects(path: Path) -> dict:
                 indices = value.getIndices()
                 entry["uv"] = (np.asarray(value.getVals(), dtype=np.float32).reshape(-1, 2), np.array([indices[k] for k in range(len(indices))], dtype=np.uint32))
             entry["face_sets"] = {n: np.asarray(schema.getFaceSet(n).getSchema().getValue().getFaces()) for n in schema.getFaceSetNames()}
+            normals = schema.getNormalsParam()
+            if normals.valid() and normals.getNumSamples():
+                entry["normals"] = np.asarray(normals.getExpandedValue(select(times[0])).getVals(), dtype=np.float32).reshape(-1, 3)
             entry["faces"] = np.asarray(schema.getValue(select(times[0])).getFaceIndices())
         out[obj.getFullName()] = entry
         for child in obj.children:

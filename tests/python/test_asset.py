@@ -256,6 +256,9 @@ def test_alembic_asset_comes_back_as_the_same_archive(alembic_converted):
             np.testing.assert_array_equal(baked[name]["uv"][1], entry["uv"][1])
         for ours, theirs in zip(baked[name]["world"], entry["world"]):
             assert np.linalg.norm(ours - theirs, axis=1).max() <= bound, name
+    # The static Eyes keep their N, corner for corner; the deforming meshes' are dropped (warned).
+    np.testing.assert_allclose(baked["/Asset/Geo/EyesXform/Eyes"]["normals"], original["/Asset/Geo/EyesXform/Eyes"]["normals"], atol=1e-6)
+    assert "normals" not in baked["/Asset/Geo/Body"] and "normals" in original["/Asset/Geo/Body"]
 
 
 def test_alembic_rig_stage_has_every_mesh_with_its_uvs_and_face_sets(alembic_converted):

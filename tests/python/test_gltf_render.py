@@ -71,13 +71,14 @@ def test_gltf_rig_stage_has_its_uvs_and_textured_material(name, clip, tmp_path, 
         assert UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
 
 
-def test_blender_opens_foxs_rig_with_its_uv_map_and_texture(tmp_path, skelcache_cli):
+@pytest.mark.parametrize("name, clip", [("Fox.glb", "Walk"), ("CesiumMan.gltf", None)])
+def test_blender_opens_the_rig_with_its_uv_map_and_texture(name, clip, tmp_path, skelcache_cli):
     from test_asset import _blender
 
-    rig = tmp_path / "fox.usdc"
-    done = run(skelcache_cli, "convert", str(DATA / "gltf" / "Fox.glb"), "--clip", "Walk", "--bones", "8", "--model", "linear", "-o", str(rig))
+    rig = tmp_path / "rig.usdc"
+    done = run(skelcache_cli, "convert", str(DATA / "gltf" / name), *(["--clip", clip] if clip else []), "--bones", "8", "--model", "linear", "-o", str(rig))
     assert done.returncode == 0, done.stderr
-    opened = _blender(rig, tmp_path / "fox.json", 0)
+    opened = _blender(rig, tmp_path / "rig.json", 0)
     (mesh,) = [m for m in opened.values() if m["armature"]]
     assert list(mesh["uv_maps"]) == ["st"] and len(mesh["materials"]) == 1
     assert mesh["textures"] and all(w > 0 and h > 0 for w, h in mesh["textures"]), mesh["textures"]
