@@ -395,10 +395,27 @@ fn bad_inputs_are_clear_errors() {
     let m = message(read(&path, &ReadOptions { fps: Some(-3.0), ..Default::default() }).unwrap_err());
     assert!(m.contains("-3"), "{m}");
 
+    // A buffer URI outside the glTF's folder is refused by name, never read: an absolute path, a
+    // file: URL, one climbing out with ".." (each naming a file that exists).
+    let outside = d.join("outside");
+    std::fs::create_dir(&outside).unwrap();
+    let path = write_bend(&outside, true);
+    let secret = d.join("secret.bin");
+    std::fs::write(&secret, std::fs::read(outside.join("bend.bin")).unwrap()).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    for uri in [secret.display().to_string(), format!("file://{}", secret.display()), "../secret.bin".to_string()] {
+        std::fs::write(&path, text.replace("\"bend.bin\"", &format!("{uri:?}"))).unwrap();
+        let m = message(read(&path, &ReadOptions::default()).unwrap_err());
+        assert!(m.contains("buffer 0") && m.contains("not a file inside the glTF's folder"), "{uri}: {m}");
+    }
+    std::fs::write(&path, &text).unwrap();
+    assert!(read(&path, &ReadOptions::default()).is_ok(), "a relative buffer beside the glTF is read");
+    std::fs::remove_file(&secret).unwrap();
+
     // Nothing was written beside the inputs.
     let mut names: Vec<String> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     names.sort();
-    assert_eq!(names, ["brain", "chunk.glb", "cut.glb", "image.glb", "nomesh", "notes.gltf", "other.gltf", "short", "stub.glb"]);
+    assert_eq!(names, ["brain", "chunk.glb", "cut.glb", "image.glb", "nomesh", "notes.gltf", "other.gltf", "outside", "short", "stub.glb"]);
 }
 
 #[test]

@@ -22,7 +22,6 @@ pub(super) fn load_document(path: &Path, bytes: &[u8]) -> Result<(gltf::Document
     check_indices(path, document.as_json())?;
     let document = gltf::Document::from_json(document.into_json()).map_err(invalid)?;
 
-    let base = path.parent().unwrap_or(Path::new("."));
     let mut buffers = Vec::new();
     for buffer in document.buffers() {
         let i = buffer.index();
@@ -36,11 +35,7 @@ pub(super) fn load_document(path: &Path, bytes: &[u8]) -> Result<(gltf::Document
                 data.0
             }
             gltf::buffer::Source::Uri(uri) => {
-                let relative = uri.strip_prefix("file://").or_else(|| uri.strip_prefix("file:")).unwrap_or(uri);
-                if relative.contains("://") {
-                    return Err(Error::format(path, None, format!("buffer {i}: unsupported URI '{uri}' (only relative files and data URIs)")));
-                }
-                let file = base.join(percent_decode(relative));
+                let file = file_inside(path, uri).map_err(|why| Error::format(path, None, format!("buffer {i}: {why}")))?;
                 std::fs::read(&file).map_err(|e| {
                     Error::format(path, None, format!("buffer {i}: cannot read its file '{uri}' ({}): {e}", file.display()))
                 })?
@@ -105,6 +100,19 @@ pub(super) fn check_glb_container(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// URI percent-decoding of a relative buffer path ("my%20mesh.bin").
+/// The file a URI of the glTF at `path` names, when it is a relative path inside the glTF's folder;
+/// otherwise why not. An absolute path, a `file:` URL or one that climbs out with `..` would make
+/// any readable file on the machine into vertex or image data.
+pub(super) fn file_inside(path: &Path, uri: &str) -> std::result::Result<PathBuf, String> {
+    let decoded = percent_decode(uri);
+    let relative = Path::new(&decoded);
+    let outside = uri.contains(':') || relative.is_absolute() || relative.components().any(|c| !matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir));
+    if outside {
+        return Err(format!("'{uri}' is not a file inside the glTF's folder (only relative files there and data URIs are read)"));
+    }
+    Ok(path.parent().unwrap_or(Path::new(".")).join(relative))
+}
+
 pub(super) fn percent_decode(s: &str) -> String {
     let bytes = s.as_bytes();
     let mut out = Vec::with_capacity(bytes.len());

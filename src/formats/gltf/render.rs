@@ -55,11 +55,7 @@ fn image(path: &Path, image: &gltf::Image, buffers: &[Vec<u8>]) -> Result<Textur
             (mime.unwrap_or_default(), data.0)
         }
         gltf::image::Source::Uri { uri, mime_type } => {
-            let relative = Path::new(uri);
-            if uri.contains("://") || relative.is_absolute() || relative.components().any(|c| matches!(c, std::path::Component::ParentDir)) {
-                return Err(Error::format(path, None, format!("image {i}: '{uri}' is not a file inside the glTF's folder (only relative files and data URIs are read)")));
-            }
-            let file = path.parent().unwrap_or(Path::new(".")).join(relative);
+            let file = file_inside(path, uri).map_err(|why| Error::format(path, None, format!("image {i}: {why}")))?;
             let bytes = std::fs::read(&file).map_err(|e| Error::format(path, None, format!("image {i}: cannot read its file '{uri}' ({}): {e}", file.display())))?;
             let mime = mime_type.map(str::to_string).unwrap_or_else(|| if uri.to_ascii_lowercase().ends_with(".png") { "image/png".into() } else { "image/jpeg".into() });
             (mime, bytes)
