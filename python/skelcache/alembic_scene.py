@@ -147,9 +147,7 @@ def _object(layer, parent, obj, fps, codes, warnings, path) -> None:
         _mesh(layer, spec, schema, subd, fps, codes, warnings, path)
     else:
         spec = Sdf.PrimSpec(parent, name, Sdf.SpecifierDef, "Xform")
-        schema_name = md.get("schema") or "untyped"
-        if schema_name:
-            warnings.append(f"{path}: {obj.getFullName()} is an Alembic {schema_name} object: only its place in the hierarchy is carried")
+        warnings.append(f"{path}: {obj.getFullName()} is an Alembic {md.get('schema') or 'untyped'} object: only its place in the hierarchy is carried")
     for child in obj.children:
         _object(layer, spec, child, fps, codes, warnings, path)
 
@@ -182,6 +180,8 @@ def _xform(layer, spec, schema, fps, codes) -> None:
 def _mesh(layer, spec, schema, subd, fps, codes, warnings, path) -> None:
     from pxr import Sdf, UsdGeom, Vt
 
+    _, AbcGeom = _modules()
+
     times = _sample_times(schema)
     if not times:
         return
@@ -201,7 +201,8 @@ def _mesh(layer, spec, schema, subd, fps, codes, warnings, path) -> None:
     counts_attr = _attribute(spec, "faceVertexCounts", Sdf.ValueTypeNames.IntArray)
     indices_attr = _attribute(spec, "faceVertexIndices", Sdf.ValueTypeNames.IntArray)
     points_attr = _attribute(spec, "points", Sdf.ValueTypeNames.Point3fArray)
-    changing = schema.getTopologyVariance() == schema.getTopologyVariance().__class__.kHeterogenousTopology if hasattr(schema, "getTopologyVariance") else False
+    # Faces that change are authored per sample, which the reader then names in a warning.
+    changing = schema.getTopologyVariance() == AbcGeom.MeshTopologyVariance.kHeterogenousTopology
     for t in times:
         sample = first if t == times[0] else schema.getValue(_selector(t))
         points = Vt.Vec3fArray.FromNumpy(np.asarray(sample.getPositions(), dtype=np.float32).reshape(-1, 3))
@@ -278,13 +279,14 @@ def _geom_param(layer, spec, param, name, type_name, dtype, width, times, fps) -
 def imath_array(kind, values):
     """An imath array of `kind` holding `values`. Most imath arrays expose a writable numpy view;
     UnsignedIntArray's numpy form is a copy, so it is filled element by element."""
+    import imath
+
     array = kind(len(values))
-    view = np.asarray(array)
-    if view.size and np.shares_memory(view, np.asarray(array)):
-        view[:] = values
+    if kind is imath.UnsignedIntArray:
+        for k, v in enumerate(values):
+            array[k] = int(v)
     else:
-        for k, v in enumerate(np.asarray(values).reshape(len(values), -1) if view.ndim > 1 else np.asarray(values)):
-            array[k] = int(v) if kind.__name__ in ("UnsignedIntArray", "IntArray") else v
+        np.asarray(array)[:] = values
     return array
 
 
@@ -309,11 +311,9 @@ def write_archive(stage, path: str, times: list[float]) -> None:
     index = archive.addTimeSampling(sampling)
     objects = []  # kept alive until the archive is written
 
-    out_array = imath_array
-
     def visit(prim, parent):
         if prim.IsA(UsdGeom.Mesh):
-            objects.append(_write_mesh(prim, parent, index, times, out_array, imath))
+            objects.append(_write_mesh(prim, parent, index, times))
             node = objects[-1]
         elif prim.IsA(UsdGeom.Xformable) or prim.GetTypeName() in ("", "Scope"):
             # Looks and other groups without geometry have no Alembic form; Xforms (locators) do.
@@ -341,7 +341,8 @@ def write_archive(stage, path: str, times: list[float]) -> None:
     del archive
 
 
-def _write_mesh(prim, parent, index, times, out_array, imath):
+def _write_mesh(prim, parent, index, times):
+    import imath
     from pxr import Usd, UsdGeom
 
     Abc, AbcGeom = _modules()
@@ -353,7 +354,7 @@ def _write_mesh(prim, parent, index, times, out_array, imath):
     left = mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded
     # Alembic winds faces clockwise: a rightHanded mesh's faces are reversed, a leftHanded one's kept.
     clockwise = indices if left else reverse_faces(counts, indices).astype(np.int32)
-    face_indices, face_counts = out_array(imath.IntArray, clockwise), out_array(imath.IntArray, counts)
+    face_indices, face_counts = imath_array(imath.IntArray, clockwise), imath_array(imath.IntArray, counts)
     points_attr = mesh.GetPointsAttr()
     varying = points_attr.GetNumTimeSamples() > 1
     st = UsdGeom.PrimvarsAPI(prim).GetPrimvar("st")
@@ -364,23 +365,23 @@ def _write_mesh(prim, parent, index, times, out_array, imath):
     normal_scope = scopes.get(mesh.GetNormalsInterpolation()) if normals and normals.HasAuthoredValue() else None
     for k, t in enumerate(times if varying else times[:1]):
         points = np.asarray(points_attr.Get(t), dtype=np.float32).reshape(-1, 3)
-        sample = AbcGeom.OPolyMeshSchemaSample(out_array(imath.V3fArray, points), face_indices, face_counts)
+        sample = AbcGeom.OPolyMeshSchemaSample(imath_array(imath.V3fArray, points), face_indices, face_counts)
         if normal_scope is not None:
             n = np.asarray(normals.Get(t), dtype=np.float32).reshape(-1, 3)
             if normal_scope == AbcGeom.GeometryScope.kFacevaryingScope and not left:
                 n = n[reverse_faces(counts, np.arange(len(n)))]
-            sample.setNormals(AbcGeom.ON3fGeomParamSample(out_array(imath.V3fArray, n), normal_scope))
+            sample.setNormals(AbcGeom.ON3fGeomParamSample(imath_array(imath.V3fArray, n), normal_scope))
         if k == 0 and st and st.HasAuthoredValue():
             values = np.asarray(st.Get(), dtype=np.float32).reshape(-1, 2)
             scope = {"faceVarying": AbcGeom.GeometryScope.kFacevaryingScope, "vertex": AbcGeom.GeometryScope.kVertexScope}.get(st.GetInterpolation(), AbcGeom.GeometryScope.kFacevaryingScope)
-            uv = AbcGeom.OV2fGeomParamSample(out_array(imath.V2fArray, values), scope)
+            uv = AbcGeom.OV2fGeomParamSample(imath_array(imath.V2fArray, values), scope)
             if st.IsIndexed():
-                uv.setIndices(out_array(imath.UnsignedIntArray, np.asarray(st.GetIndices(), dtype=np.uint32)))
+                uv.setIndices(imath_array(imath.UnsignedIntArray, np.asarray(st.GetIndices(), dtype=np.uint32)))
             sample.setUVs(uv)
         schema.set(sample)
     for subset in UsdGeom.Subset.GetAllGeomSubsets(mesh):
         face_set = schema.createFaceSet(subset.GetPrim().GetName()).getSchema()
         faces = AbcGeom.OFaceSetSchemaSample()
-        faces.setFaces(out_array(imath.IntArray, np.asarray(subset.GetIndicesAttr().Get(), dtype=np.int32)))
+        faces.setFaces(imath_array(imath.IntArray, np.asarray(subset.GetIndicesAttr().Get(), dtype=np.int32)))
         face_set.set(faces)
     return node

@@ -128,8 +128,8 @@ fn render_dict<'py>(py: Python<'py>, render: &RenderData) -> PyResult<Bound<'py,
 }
 
 /// `render_dict`'s form read back (a rig stage's UVs and materials, for the .glb writers), checked
-/// against the `vertices` of the rig and its `meshes`.
-fn render_from_dict(value: &Bound<'_, PyAny>, vertices: usize, meshes: usize, path: &Path) -> Result<RenderData> {
+/// against the rig's number of `meshes`.
+fn render_from_dict(value: &Bound<'_, PyAny>, meshes: usize, path: &Path) -> Result<RenderData> {
     let bad = |msg: String| Error::format(path, None, format!("render: {msg}"));
     fn get<'py>(d: &Bound<'py, PyAny>, key: &str) -> Option<Bound<'py, PyAny>> {
         d.get_item(key).ok().filter(|v| !v.is_none())
@@ -167,7 +167,6 @@ fn render_from_dict(value: &Bound<'_, PyAny>, vertices: usize, meshes: usize, pa
         };
         render.materials.push(Material { name: text("name"), base_color, metallic: number("metallic", 1.0), roughness: number("roughness", 1.0), base_color_texture });
     }
-    let _ = vertices;
     if render.meshes.len() != meshes {
         return Err(bad(format!("{} meshes' render data for {meshes} meshes", render.meshes.len())));
     }
@@ -385,7 +384,7 @@ fn rig_stage_from_dict(value: &Bound<'_, PyAny>, path: &Path) -> Result<RigStage
         None => Vec::new(),
     };
     let render = match optional("render") {
-        Some(r) => Some(render_from_dict(&r, v, pieces.len().max(1), path)?),
+        Some(r) => Some(render_from_dict(&r, pieces.len().max(1), path)?),
         None => None,
     };
     Ok(RigStage {

@@ -84,11 +84,10 @@ def parent_transforms(times):
     return asset_translate, geo_rotate
 
 
-def build_asset(path: Path, synth_dir: Path) -> dict:
-    """Writes the asset to `path` from the synth character in `synth_dir` (character.pc2 and .obj);
-    returns what was authored: the mesh paths, the sample times, each mesh's world points per time."""
-    from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, Vt
-
+def character_parts(synth_dir: Path):
+    """The synth character of `synth_dir` (character.pc2 and .obj): its positions (F, V, 3) over a
+    multiple of 3 frames, its faces, and its vertices split into the Shirt (the skirt: the largest
+    connected piece under half the mesh) and the Body (the rest)."""
     import skelcache
 
     anim = skelcache.read(str(synth_dir / "character.pc2"), topology=str(synth_dir / "character.obj"))
@@ -97,11 +96,19 @@ def build_asset(path: Path, synth_dir: Path) -> dict:
     counts = np.asarray(anim["face_vertex_counts"])
     indices = np.asarray(anim["face_vertex_indices"])
     labels = components(positions.shape[1], counts, indices)
-    # The skirt is the component that moves most against the rest: the Shirt; the rest the Body.
     sizes = {c: int((labels == c).sum()) for c in set(labels.tolist())}
     skirt = max(sizes, key=lambda c: (sizes[c] if sizes[c] < positions.shape[1] / 2 else -1, c))
-    shirt_vertices = np.flatnonzero(labels == skirt)
-    body_vertices = np.flatnonzero(labels != skirt)
+    return positions, counts, indices, {"Body": np.flatnonzero(labels != skirt), "Shirt": np.flatnonzero(labels == skirt)}
+
+
+def build_asset(path: Path, synth_dir: Path) -> dict:
+    """Writes the asset to `path` from the synth character in `synth_dir` (character.pc2 and .obj);
+    returns what was authored: the mesh paths, the sample times, each mesh's world points per time."""
+    from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, Vt
+
+    positions, counts, indices, parts = character_parts(synth_dir)
+    samples = len(positions)
+    body_vertices, shirt_vertices = parts["Body"], parts["Shirt"]
     times = sample_times(samples)
     asset_translate, geo_rotate = parent_transforms(times)
 
@@ -253,17 +260,8 @@ def build_alembic_asset(path: Path, synth_dir: Path) -> dict:
     import imath
     from alembic3d import Abc, AbcCoreAbstract, AbcGeom
 
-    import skelcache
-
-    anim = skelcache.read(str(synth_dir / "character.pc2"), topology=str(synth_dir / "character.obj"))
-    samples = 3 * (len(anim["positions"]) // 3)
-    positions = np.asarray(anim["positions"], dtype=np.float64)[:samples]
-    counts = np.asarray(anim["face_vertex_counts"])
-    indices = np.asarray(anim["face_vertex_indices"])
-    labels = components(positions.shape[1], counts, indices)
-    sizes = {c: int((labels == c).sum()) for c in set(labels.tolist())}
-    skirt = max(sizes, key=lambda c: (sizes[c] if sizes[c] < positions.shape[1] / 2 else -1, c))
-    parts = {"Body": np.flatnonzero(labels != skirt), "Shirt": np.flatnonzero(labels == skirt)}
+    positions, counts, indices, parts = character_parts(synth_dir)
+    samples = len(positions)
     frame = 1.0 / FPS
     seconds = []
     for f in range(samples // 3):

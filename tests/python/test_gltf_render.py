@@ -94,8 +94,9 @@ def test_robot_keeps_its_meshes_and_their_names(tmp_path, skelcache_cli):
     names = [p.GetName() for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
     info = json.loads(run(skelcache_cli, "info", str(DATA / "gltf" / "RobotExpressive.glb"), "--json").stdout)
     nodes = [m.split("/")[0] for m in info["meshes"]]
-    assert len(names) == len(nodes) == 19
-    assert names == [n if nodes.count(n) == 1 else names[i] for i, n in enumerate(nodes)]
+    # The robot's nodes are uniquely named: each Mesh is its node's name, in the file's order.
+    assert len(set(nodes)) == len(nodes) == 19
+    assert names == nodes
     assert "Head_2" in names and "Torso_2" in names
 
 

@@ -61,6 +61,14 @@ def apply(points: np.ndarray, m: np.ndarray) -> np.ndarray:
     return np.einsum("ij,jk->ik", points, m[:3, :3]) + m[3, :3]
 
 
+def apply_linear(vectors: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(N, 3) offsets through the 3x3 linear part `m` (row-vector), float32; as they are when `m` is
+    the identity (a mesh that sits at the SkelRoot's origin, the common case)."""
+    if np.array_equal(m, np.eye(3)):
+        return vectors
+    return np.einsum("ij,jk->ik", vectors.astype(np.float64), m).astype(np.float32)
+
+
 def relative_transform(cache, prim, root) -> np.ndarray:
     """`prim`'s transform into `root`'s space at the cache's time (row-vector 4x4)."""
     matrix, _ = cache.ComputeRelativeTransform(prim, root)
@@ -311,7 +319,11 @@ def strip_rig(layer, root_path: str) -> None:
     source_type = root.customData.get(SOURCE_TYPE_KEY)
     if source_type is not None:
         root.typeName = source_type
-        root.ClearInfo("customData") if len(root.customData) == 1 else root.customData.__delitem__(SOURCE_TYPE_KEY)
+        rest = {k: v for k, v in root.customData.items() if k != SOURCE_TYPE_KEY}
+        if rest:
+            root.customData = rest
+        else:
+            root.ClearInfo("customData")
     stack = [root]
     while stack:
         spec = stack.pop()

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .asset import MESHES_REL, apply, mesh_faces, row_matrix
+from .asset import MESHES_REL, apply, apply_linear, mesh_faces, row_matrix
 from .errors import UsdInputError
 from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
 from .point_cache import _open_stage
@@ -317,13 +317,12 @@ def _read_blend_shapes(rig, skinned, meshes, skel_query, times, shape_targets, w
     parts = {n: ([], []) for n in names}
     for mesh_names, targets, m in zip(per_mesh, shape_targets, meshes):
         to_root = m["geom_bind"][:3, :3]
-        identity = np.array_equal(to_root, np.eye(3))
         for name, (_, _, values, point_indices) in zip(mesh_names, targets):
             values = np.asarray(values, dtype=np.float32).reshape(-1, 3)
             indices = np.asarray(point_indices, dtype=np.int32) if point_indices else np.arange(len(values), dtype=np.int32)
             moved = np.any(values != 0.0, axis=1)
             offsets, points = parts[name]
-            offsets.append(values[moved] if identity else np.einsum("ij,jk->ik", values[moved].astype(np.float64), to_root).astype(np.float32))
+            offsets.append(apply_linear(values[moved], to_root))
             points.append(indices[moved] + m["first"])
     rig["blend_shape_offsets"] = [np.ascontiguousarray(np.concatenate(parts[n][0])) for n in names]
     rig["blend_shape_point_indices"] = [np.ascontiguousarray(np.concatenate(parts[n][1]).astype(np.int32)) for n in names]

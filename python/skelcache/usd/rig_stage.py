@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._atomic import replacing, save_layer
-from .asset import MESHES_REL, apply, relative_transform, unique_child_name
+from .asset import MESHES_REL, apply, apply_linear, relative_transform, unique_child_name
 from .errors import UsdInputError
 from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
 
@@ -109,6 +109,9 @@ class _BoundMesh:
 
     def __init__(self, path: str, first: int, count: int, geom_bind: np.ndarray):
         self.path, self.first, self.count, self.geom_bind = path, first, count, geom_bind
+        # The detail blend shapes on this mesh (_author_blend_shapes): names and prim paths.
+        self.shape_names: list[str] = []
+        self.shape_targets: list = []
 
     @property
     def points(self) -> slice:
@@ -352,13 +355,11 @@ def _author_blend_shapes(stage, rig, bindings, anim, times) -> int:
         for i, (m, _, _) in enumerate(bindings):
             body = layer.GetPrimAtPath(m.path)
             to_local = np.linalg.inv(m.geom_bind[:3, :3])
-            identity = np.array_equal(to_local, np.eye(3))
-            m.shape_names, m.shape_targets = [], []
             for name, (points, offset) in zip(names, shapes):
                 mine = (points >= m.first) & (points < m.first + m.count)
                 if not mine.any() and (len(points) or i > 0):
                     continue
-                local_offsets = offset[mine] if identity else np.einsum("ij,jk->ik", offset[mine].astype(np.float64), to_local).astype(np.float32)
+                local_offsets = apply_linear(offset[mine], to_local)
                 shape = Sdf.PrimSpec(body, name, Sdf.SpecifierDef, "BlendShape")
                 authored += _author_offsets(shape, points[mine] - m.first, local_offsets, m.count)
                 m.shape_names.append(name)
