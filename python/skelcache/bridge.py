@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._terminal import shown
+
 
 @contextmanager
 def pxr_diagnostics():
@@ -30,7 +32,7 @@ def pxr_diagnostics():
     yield
     messages = list(dict.fromkeys(d.commentary.strip() for d in delegate.TakeUncoalescedDiagnostics() if d.commentary.strip()))
     for message in messages[:5]:
-        print(f"skelcache: warning: pxr: {message}", file=sys.stderr)
+        print(f"skelcache: warning: pxr: {shown(message)}", file=sys.stderr)
     if len(messages) > 5:
         print(f"skelcache: warning: pxr: and {len(messages) - 5} more", file=sys.stderr)
     sys.stderr.flush()
@@ -118,6 +120,6 @@ class Bridge:
         if as_json:
             print(json.dumps(report.as_dict(), indent=2))
         else:
-            print(format_report(report))
+            print("\n".join(shown(line) for line in format_report(report).splitlines()))
         sys.stdout.flush()
         return report.exit_code

@@ -26,8 +26,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print("skelcache: interrupted", file=sys.stderr)
         return 130
     except Exception as e:  # never a traceback: one line naming what is wrong
+        from ._terminal import shown
+
         text = str(e).strip().splitlines()
-        print(f"skelcache: error: {text[0] if text else type(e).__name__}", file=sys.stderr)
+        print(f"skelcache: error: {shown(text[0]) if text else type(e).__name__}", file=sys.stderr)
         return 1
 
 

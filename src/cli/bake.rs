@@ -1,6 +1,7 @@
 //! `skelcache bake`: the command line of `flow::bake::bake_file`.
 
 use std::path::PathBuf;
+use crate::cli::terminal::println_shown;
 
 use clap::Args;
 
@@ -54,16 +55,16 @@ pub fn run(args: &BakeArgs) -> Result<i32> {
     }
     let warnings = [low_confidence_warning(&report.low_confidence), weights_outside_warning(&report.weights_outside)].into_iter().flatten();
     for warning in report.warnings.iter().cloned().chain(warnings) {
-        eprintln!("skelcache: warning: {warning}");
+        crate::cli::terminal::warning(warning);
     }
     let detail = match &report.model {
         Some(m) => format!("detail predicted by the {m} model"),
         None if args.no_detail => "skinning only".to_string(),
         None => "skinning and the stage's own blend-shape weights".to_string(),
     };
-    println!("{} -> {}: {} frames, {} vertices, {detail} ({:.2} s)", report.stage, report.output, report.frames, report.vertices, report.seconds);
+    println_shown!("{} -> {}: {} frames, {} vertices, {detail} ({:.2} s)", report.stage, report.output, report.frames, report.vertices, report.seconds);
     if let Some(r) = &report.report {
-        println!("  {}", crate::cli::report::describe(r));
+        println_shown!("  {}", crate::cli::report::describe(r));
     }
     Ok(0)
 }

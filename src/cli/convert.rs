@@ -1,6 +1,7 @@
 //! `skelcache convert`: the command line of `flow::convert::convert_file`.
 
 use std::path::PathBuf;
+use crate::cli::terminal::println_shown;
 
 use clap::Args;
 
@@ -41,15 +42,15 @@ pub fn run(args: &ConvertArgs) -> Result<i32> {
         return print_json(&report).map(|_| 0);
     }
     for w in &report.warnings {
-        eprintln!("skelcache: warning: {w}");
+        crate::cli::terminal::warning(w);
     }
-    println!("{} -> {}", report.input, report.output);
-    println!("  rig       {} bones, depth {}, {} frames, {} vertices", report.bones, report.depth, report.frames, report.vertices);
+    println_shown!("{} -> {}", report.input, report.output);
+    println_shown!("  rig       {} bones, depth {}, {} frames, {} vertices", report.bones, report.depth, report.frames, report.vertices);
     crate::cli::print_bone_search(&report.bone_search);
-    println!("  detail    {} model, {} blend shapes", report.model, report.blend_shapes);
+    println_shown!("  detail    {} model, {} blend shapes", report.model, report.blend_shapes);
     let b = &report.stage_bytes;
     let mb = |n: u64| n as f64 / 1e6;
-    println!(
+    println_shown!(
         "  size      {:.2} MB, {:.1}% of the cache as float32 ({:.2} MB): skeleton and animation {:.2}, mesh and weights {:.2}, blend shapes {:.2}, model {:.2} MB",
         mb(b.stage),
         100.0 * report.size_ratio,
@@ -59,11 +60,11 @@ pub fn run(args: &ConvertArgs) -> Result<i32> {
         mb(b.blend_shapes),
         mb(b.model)
     );
-    println!("  coarse    rmse {:.4}%  max {:.4}% of the diagonal", report.coarse.rmse_pct, report.coarse.max_pct);
-    println!("  hybrid    rmse {:.4}%  max {:.4}%", report.hybrid.rmse_pct, report.hybrid.max_pct);
-    println!("  time      {:.2} s", report.seconds);
+    println_shown!("  coarse    rmse {:.4}%  max {:.4}% of the diagonal", report.coarse.rmse_pct, report.coarse.max_pct);
+    println_shown!("  hybrid    rmse {:.4}%  max {:.4}%", report.hybrid.rmse_pct, report.hybrid.max_pct);
+    println_shown!("  time      {:.2} s", report.seconds);
     if let Some(r) = &report.report {
-        println!("  {}", crate::cli::report::describe(r));
+        println_shown!("  {}", crate::cli::report::describe(r));
     }
     Ok(0)
 }

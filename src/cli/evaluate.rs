@@ -1,6 +1,7 @@
 //! `skelcache evaluate`: the command line of `flow::evaluate`.
 
 use std::path::PathBuf;
+use crate::cli::terminal::println_shown;
 
 use clap::Args;
 
@@ -41,23 +42,23 @@ pub fn run(args: &EvaluateArgs) -> Result<i32> {
         return print_json(&evaluation).map(|_| 0);
     }
     for w in &evaluation.warnings {
-        eprintln!("skelcache: warning: {w}");
+        crate::cli::terminal::warning(w);
     }
     let e = &evaluation;
-    println!("{}: {} frames, {} vertices, {} mode", e.input, e.frames, e.vertices, e.mode);
-    println!("  rig       {} bones, depth {}, {} root(s), {} influences", e.bones, e.depth, e.roots, e.influences);
+    println_shown!("{}: {} frames, {} vertices, {} mode", e.input, e.frames, e.vertices, e.mode);
+    println_shown!("  rig       {} bones, depth {}, {} root(s), {} influences", e.bones, e.depth, e.roots, e.influences);
     crate::cli::print_bone_search(&e.bone_search);
     let which = if e.test_frames == 0 { "all frames".to_string() } else { format!("{} test frames", e.test_frames) };
-    println!("  coarse    rmse {:.4}%  max {:.4}% of the diagonal ({which})", e.coarse.rmse_pct, e.coarse.max_pct);
-    println!("  hybrid    rmse {:.4}%  max {:.4}% ({} detail model)", e.hybrid.rmse_pct, e.hybrid.max_pct, e.model);
+    println_shown!("  coarse    rmse {:.4}%  max {:.4}% of the diagonal ({which})", e.coarse.rmse_pct, e.coarse.max_pct);
+    println_shown!("  hybrid    rmse {:.4}%  max {:.4}% ({} detail model)", e.hybrid.rmse_pct, e.hybrid.max_pct, e.model);
     let c = &e.confidence;
-    println!("  confidence mean {:.2}, lowest {:.2}, {} frame(s) below {LOW_CONFIDENCE}", c.mean, c.min, c.low_frames);
+    println_shown!("  confidence mean {:.2}, lowest {:.2}, {} frame(s) below {LOW_CONFIDENCE}", c.mean, c.min, c.low_frames);
     if e.test_frames > 0 {
-        println!("  train     rmse {:.4}%  max {:.4}%", e.train.rmse_pct, e.train.max_pct);
+        println_shown!("  train     rmse {:.4}%  max {:.4}%", e.train.rmse_pct, e.train.max_pct);
     }
     for (name, r) in &e.regions {
-        println!("  {name:<9} rmse {:.4}%  max {:.4}% ({} vertices)", r.rmse_pct, r.max_pct, r.vertices);
+        println_shown!("  {name:<9} rmse {:.4}%  max {:.4}% ({} vertices)", r.rmse_pct, r.max_pct, r.vertices);
     }
-    println!("  time      {:.2} s rig, {:.2} s detail", e.seconds, e.detail_seconds);
+    println_shown!("  time      {:.2} s rig, {:.2} s detail", e.seconds, e.detail_seconds);
     Ok(0)
 }

@@ -4,6 +4,7 @@
 //! runs it on import: Blender's Python has no pxr, and its USD importer skips the model prim.
 
 use std::path::PathBuf;
+use crate::cli::terminal::println_shown;
 
 use clap::Args;
 
@@ -33,7 +34,7 @@ pub fn run(args: &ExportModelArgs) -> Result<i32> {
         return print_json(&report).map(|_| 0);
     }
     let count = |key: &str| report[key].as_array().map_or(0, |a| a.len());
-    println!(
+    println_shown!(
         "{} -> {}: the {} detail model of {} joints and {} blend shapes",
         args.stage.display(),
         args.output.display(),

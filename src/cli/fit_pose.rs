@@ -1,6 +1,7 @@
 //! `skelcache fit-pose`: the command line of `flow::fit_pose::fit_pose_file`.
 
 use std::path::PathBuf;
+use crate::cli::terminal::println_shown;
 
 use clap::Args;
 
@@ -27,7 +28,7 @@ pub fn run(args: &FitPoseArgs) -> Result<i32> {
     if args.json {
         return print_json(&report).map(|_| 0);
     }
-    println!(
+    println_shown!(
         "{} + {} -> {}: {} frames, skinning rmse {:.4}% max {:.4}% ({:.2} s)",
         report.rig, report.input, report.output, report.frames, report.coarse_rmse_pct, report.coarse_max_pct, report.seconds
     );

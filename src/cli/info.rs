@@ -1,6 +1,7 @@
 //! `skelcache info`: what a point cache holds.
 
 use clap::Args;
+use crate::cli::terminal::println_shown;
 use serde::Serialize;
 
 use crate::cli::{print_json, InputArgs};
@@ -111,10 +112,10 @@ pub fn run(args: &InfoArgs) -> Result<i32> {
     if args.json {
         print_json(&info)?;
     } else {
-        println!("{}: {}", info.path, info.format);
+        println_shown!("{}: {}", info.path, info.format);
         match (info.own_sample_times, info.frames_per_second.filter(|&f| f != info.fps)) {
-            (false, None) => println!("  frames    {} at {} fps (start {})", info.frames, info.fps, info.start_frame),
-            (own, playback) => println!(
+            (false, None) => println_shown!("  frames    {} at {} fps (start {})", info.frames, info.fps, info.start_frame),
+            (own, playback) => println_shown!(
                 "  samples   {} at time codes {} to {}{} ({} time codes per second{})",
                 info.frames,
                 info.time_codes.0,
@@ -125,23 +126,23 @@ pub fn run(args: &InfoArgs) -> Result<i32> {
             ),
         }
         if info.meshes.len() > 1 {
-            println!("  meshes    {} ({})", info.meshes.len(), info.meshes.join(", "));
+            println_shown!("  meshes    {} ({})", info.meshes.len(), info.meshes.join(", "));
         }
         for warning in &info.warnings {
-            eprintln!("skelcache: warning: {warning}");
+            crate::cli::terminal::warning(warning);
         }
-        println!("  vertices  {}", info.vertices);
-        println!("  faces     {}", info.faces);
-        println!("  bbox      {:?} .. {:?} (diagonal {:.4})", info.bbox.min, info.bbox.max, info.bbox.diagonal);
+        println_shown!("  vertices  {}", info.vertices);
+        println_shown!("  faces     {}", info.faces);
+        println_shown!("  bbox      {:?} .. {:?} (diagonal {:.4})", info.bbox.min, info.bbox.max, info.bbox.diagonal);
         if info.bbox.sampled {
-            println!("            over {} evenly spaced of the {} frames (--all-frames reads every one)", info.bbox.frames, info.frames);
+            println_shown!("            over {} evenly spaced of the {} frames (--all-frames reads every one)", info.bbox.frames, info.frames);
         }
         if let Some(clips) = &info.clips {
             let names: Vec<String> = clips.iter().map(|c| format!("{} ({:.2} s)", c.name, c.duration)).collect();
-            println!("  clips     {}", names.join(", "));
+            println_shown!("  clips     {}", names.join(", "));
         }
         if let Some(joints) = &info.joints {
-            println!("  joints    {} ({})", joints.len(), joints.join(", "));
+            println_shown!("  joints    {} ({})", joints.len(), joints.join(", "));
         }
     }
     Ok(0)

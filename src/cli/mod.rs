@@ -13,6 +13,7 @@ mod report;
 mod resolve;
 pub mod signals;
 mod synth;
+mod terminal;
 mod validate;
 
 use std::ffi::OsString;
@@ -21,6 +22,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 use crate::error::{Error, Result};
+use terminal::println_shown;
 use crate::flow::bake::StageFrames;
 use crate::flow::InputSpec;
 use crate::formats::ReadOptions;
@@ -133,7 +135,7 @@ where
     match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("skelcache: error: {e}");
+            terminal::error(&e);
             1
         }
     }
@@ -182,5 +184,5 @@ pub(crate) fn print_bone_search(search: &[crate::rig::BoneCountFit]) {
         return;
     }
     let fits: Vec<String> = search.iter().map(|f| format!("{} ({:.3}%{})", f.bones, f.rmse_pct, if f.within { "" } else { ", over" })).collect();
-    println!("  bones     fits tried: {}", fits.join(", "));
+    println_shown!("  bones     fits tried: {}", fits.join(", "));
 }

@@ -1,6 +1,7 @@
 //! `skelcache report`: the command line of `flow::report::report_file`.
 
 use std::path::PathBuf;
+use crate::cli::terminal::println_shown;
 
 use clap::Args;
 
@@ -68,9 +69,9 @@ pub fn run(args: &ReportArgs) -> Result<i32> {
     if args.json {
         return print_json(&report).map(|_| 0);
     }
-    println!("{}", describe(&report));
+    println_shown!("{}", describe(&report));
     for png in &report.png {
-        println!("  {png}");
+        println_shown!("  {png}");
     }
     Ok(0)
 }

@@ -1,6 +1,7 @@
 //! `skelcache resolve`: the command line of `flow::resolve::resolve_file`.
 
 use std::path::PathBuf;
+use crate::cli::terminal::println_shown;
 
 use clap::Args;
 
@@ -27,8 +28,8 @@ pub fn run(args: &ResolveArgs) -> Result<i32> {
         return print_json(&report).map(|_| 0);
     }
     for warning in [low_confidence_warning(&report.low_confidence), weights_outside_warning(&report.weights_outside)].into_iter().flatten() {
-        eprintln!("skelcache: warning: {warning}");
+        crate::cli::terminal::warning(warning);
     }
-    println!("{} -> {}: blend-shape weights of {} frames from the {} model", report.stage, report.output, report.frames, report.model);
+    println_shown!("{} -> {}: blend-shape weights of {} frames from the {} model", report.stage, report.output, report.frames, report.model);
     Ok(0)
 }

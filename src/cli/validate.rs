@@ -20,7 +20,7 @@ pub fn run(args: &ValidateArgs) -> Result<i32> {
     match bridge::get("validate") {
         Ok(bridge) => bridge.validate(&args.stage, args.json),
         Err(e) => {
-            eprintln!("skelcache: error: {}: {e}", args.stage.display());
+            crate::cli::terminal::error(format_args!("{}: {e}", args.stage.display()));
             Ok(2)
         }
     }

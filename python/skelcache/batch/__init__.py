@@ -27,6 +27,7 @@ from typing import Any, Optional
 from .. import _native
 from .._atomic import replacing
 from .index import write_index
+from .._terminal import shown
 from .manifest import Manifest, ManifestError, Shot, load
 from .shot import finished, fingerprint, report_path, run_shot, write_result
 
@@ -228,6 +229,10 @@ def export_openjd(manifest: str | Path, out: str | Path) -> Path:
     m = load(manifest)
     out = Path(out)
     command = _skelcache_command()
+    if "{{" in str(m.path) or "}}" in str(m.path):
+        # OpenJD reads "{{" in a job's name and a parameter's default as a format string and has
+        # no escape for it: the template would fail `openjd check`.
+        raise ManifestError(f"{m.path}: an Open Job Description template cannot name a manifest whose path holds '{{{{' or '}}}}'; rename it")
     # OpenJD joins a PATH parameter's default to the template's folder and refuses one outside
     # it: a manifest elsewhere is given at submission (`-p Manifest=...`).
     relative = os.path.relpath(m.path, out.resolve().parent)
@@ -256,6 +261,11 @@ def export_cuecmd(manifest: str | Path, out: str | Path) -> Path:
     """The command file OpenCue's cuecmd runs: one shot's command per line, each a frame."""
     m = load(manifest)
     command = _skelcache_command()
+    for text in (*command, str(m.path)):
+        # shlex quotes every shell character but a line break: cuecmd runs the file line by line,
+        # so a newline would start a command of its own.
+        if any(ord(c) < 32 or ord(c) == 127 for c in text):
+            raise ManifestError(f"{text!r}: a cuecmd command file holds one command per line, and this path holds a control character (a line break or another); rename it")
     lines = [shlex.join([*command, "--quiet", "batch", "run", str(m.path), "--task", str(shot.index)]) for shot in m.shots]
     out = Path(out)
     with replacing(out) as tmp:
@@ -272,7 +282,7 @@ def format_summary(summary: dict[str, Any]) -> str:
                     + (f"  {len(warnings)} warning(s)" if warnings else ""))
         rows += [f"    warning: {w}" for w in warnings]
     head = f"{summary['manifest']}: {summary['ok']} ok, {summary['skipped']} skipped, {summary['failed']} failed, {summary['crashed']} crashed in {summary['seconds']:.1f} s (logs: {summary['logs']})"
-    return "\n".join([head, *rows])
+    return "\n".join(shown(row) for row in [head, *rows])
 
 
 def main(request: dict[str, Any]) -> int:
@@ -280,7 +290,7 @@ def main(request: dict[str, Any]) -> int:
     if request["command"] == "export":
         for key, export in (("openjd", export_openjd), ("cuecmd", export_cuecmd)):
             if request.get(key):
-                print(f"{request['manifest']} -> {export(request['manifest'], request[key])}", file=sys.stderr)
+                print(shown(f"{request['manifest']} -> {export(request['manifest'], request[key])}"), file=sys.stderr)
         return 0
     if request.get("task") is not None:
         if request.get("engine") != "local":
@@ -289,7 +299,7 @@ def main(request: dict[str, Any]) -> int:
         if request.get("json"):
             print(json.dumps(result, indent=2))
         elif result["status"] == "failed":
-            print(f"skelcache: error: shot {result['shot']}: {result['error']}", file=sys.stderr)
+            print(shown(f"skelcache: error: shot {result['shot']}: {result['error']}"), file=sys.stderr)
         return 0 if result["status"] in ("ok", "skipped") else 1
     summary = run(request["manifest"], jobs=request.get("jobs"), force=bool(request.get("force")), engine=request.get("engine", "local"),
                   address=request.get("address"), logs=request.get("logs"), quiet=bool(request.get("quiet")))
