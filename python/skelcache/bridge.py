@@ -30,12 +30,21 @@ def pxr_diagnostics():
         return
     delegate = UsdUtils.CoalescingDiagnosticDelegate()
     yield
-    messages = list(dict.fromkeys(d.commentary.strip() for d in delegate.TakeUncoalescedDiagnostics() if d.commentary.strip()))
+    messages = list(dict.fromkeys(m for m in map(_commentary, delegate.TakeUncoalescedDiagnostics()) if m))
     for message in messages[:5]:
         print(f"skelcache: warning: pxr: {shown(message)}", file=sys.stderr)
     if len(messages) > 5:
         print(f"skelcache: warning: pxr: and {len(messages) - 5} more", file=sys.stderr)
     sys.stderr.flush()
+
+
+def _commentary(diagnostic) -> str:
+    """A diagnostic's text; pxr can cut a multi-byte character in two when it quotes one (an
+    ill-formed path's "at character 1"), and such text cannot be decoded."""
+    try:
+        return diagnostic.commentary.strip()
+    except UnicodeDecodeError:
+        return "a message that quotes bytes that are not UTF-8"
 
 
 def _collecting_pxr_diagnostics(method):

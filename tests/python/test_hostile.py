@@ -63,3 +63,92 @@ def test_names_from_a_file_reach_the_terminal_escaped(tmp_path):
 def test_the_python_console_script_escapes_its_own_errors(skelcache_cli, tmp_path):
     result = run(skelcache_cli, "batch", "run", str(tmp_path / "no\x1b]0;title\x07such.toml"))
     assert result.returncode != 0 and "\x1b" not in result.stderr and "\\u{1b}" in result.stderr, result.stderr
+
+
+def edited_rig(small_rig: Path, out: Path, edit) -> Path:
+    """A copy of the small rig with `edit(stage)` applied, as a hand edit would leave it."""
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(small_rig))
+    edit(stage)
+    stage.GetRootLayer().Export(str(out))
+    return out
+
+
+def rename_root_joint(stage, name: str, *, keep_model: bool) -> None:
+    from pxr import Vt
+
+    for prim in stage.Traverse():
+        for attr_name in ("joints", "skelcache:joints"):
+            attr = prim.GetAttribute(attr_name)
+            if attr and attr.Get() is not None:
+                joints = [str(j) for j in attr.Get()]
+                attr.Set(Vt.TokenArray([name + j[len(joints[0]):] if j.startswith(joints[0]) else j for j in joints]))
+    if not keep_model:  # a plain UsdSkel rig, as another tool writes one
+        stage.RemovePrim("/Character/DetailModel")
+        for prim in stage.Traverse():
+            for rel in prim.GetRelationships():
+                if rel.GetName().startswith("skelcache:detailModel"):
+                    prim.RemoveProperty(rel.GetName())
+
+
+def refused(command: list[str], stage: Path, output: Path, *words: str) -> None:
+    result = run(command, "bake", str(stage), "-o", str(output))
+    assert result.returncode == 1, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("skelcache: error: ") and all(w in line for w in words), line
+    assert not output.exists()
+
+
+def test_a_joint_token_that_is_not_a_prim_path_is_named_by_validate_and_bake(skelcache_cli, small_rig, tmp_path):
+    for name in ("🦴", "<!--<script>", "hip bone"):
+        stage = edited_rig(small_rig, tmp_path / "plain.usda", lambda s: rename_root_joint(s, name, keep_model=False))
+        checked = run(skelcache_cli, "validate", str(stage))
+        assert checked.returncode == 1 and "[joint-path]" in checked.stdout and repr(name) in checked.stdout, checked.stdout
+        refused(skelcache_cli, stage, tmp_path / "baked.pc2", "/Character/Skeleton", repr(name))
+        for command in ("resolve", "report"):
+            result = run(skelcache_cli, command, str(stage), "-o", str(tmp_path / ("out.usda" if command == "resolve" else "out.html")))
+            assert result.returncode == 1 and "internal error" not in result.stderr and repr(name) in result.stderr, result.stderr
+
+
+def test_a_renamed_joint_is_named_against_the_model(skelcache_cli, small_rig, tmp_path):
+    stage = edited_rig(small_rig, tmp_path / "renamed.usda", lambda s: rename_root_joint(s, "hips", keep_model=True))
+    refused(skelcache_cli, stage, tmp_path / "baked.pc2", "joint 0 is 'pelvis' in the model and 'hips' in the Skeleton")
+
+
+def test_a_second_skel_root_is_refused_and_a_layer_that_deactivates_it_bakes_the_first(skelcache_cli, small_rig, tmp_path):
+    from pxr import Gf, Sdf, Usd, UsdGeom
+
+    stage = Usd.Stage.CreateNew(str(tmp_path / "two.usda"))
+    for name, x in (("HeroA", 0.0), ("HeroB", 5.0)):
+        prim = stage.DefinePrim(f"/{name}")
+        prim.GetReferences().AddReference(str(small_rig))
+        UsdGeom.Xformable(prim).AddTranslateOp().Set(Gf.Vec3d(x, 0, 0))
+    stage.GetRootLayer().Save()
+    checked = run(skelcache_cli, "validate", str(tmp_path / "two.usda"))
+    assert checked.returncode == 1 and "[skel-roots]" in checked.stdout, checked.stdout
+    refused(skelcache_cli, tmp_path / "two.usda", tmp_path / "baked.pc2", "/HeroA", "/HeroB", "one rig per stage")
+    only_a = Sdf.Layer.CreateNew(str(tmp_path / "only_a.usda"))
+    only_a.subLayerPaths.append("two.usda")
+    Sdf.CreatePrimInLayer(only_a, "/HeroB").active = False
+    only_a.Save()
+    done = run(skelcache_cli, "bake", str(tmp_path / "only_a.usda"), "-o", str(tmp_path / "a.pc2"), "--json")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["vertices"] == 530
+
+
+def test_validate_refuses_a_token_the_schema_does_not_allow(skelcache_cli, small_rig, tmp_path):
+    from pxr import Usd, UsdValidation
+
+    import skelcache.usd
+
+    skelcache.usd.register()
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    for name in ("skelcache:rotationFeature", "skelcache:residualSpace"):
+        stage = edited_rig(small_rig, tmp_path / "token.usda", lambda s: s.GetPrimAtPath("/Character/DetailModel").GetAttribute(name).Set("sideways"))
+        checked = run(skelcache_cli, "validate", str(stage))
+        assert checked.returncode == 1 and "[allowed-tokens]" in checked.stdout and name in checked.stdout, checked.stdout
+        # pxr's registry runs skelcache's validators too: they say the same.
+        errors = UsdValidation.ValidationContext(validators).Validate(Usd.Stage.Open(str(stage)))
+        assert any("sideways" in e.GetMessage() for e in errors), [e.GetMessage() for e in errors]
+        refused(skelcache_cli, stage, tmp_path / "baked.pc2", name)

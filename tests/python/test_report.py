@@ -234,3 +234,50 @@ def test_the_python_api_writes_the_same_report_and_raises_on_bad_input(shot, tmp
     with pytest.raises(skelcache.SkelcacheError, match="40 frames"):
         skelcache.report(shot["rig"], tmp_path / "bad.html", input=shot["dir"] / "edit_baked.pc2", topology=SMALL / "character.obj")
     assert not (tmp_path / "bad.html").exists()
+
+
+def wait_for_player(browser) -> bool:
+    for _ in range(200):
+        if browser.evaluate("!!(window.skelcachePlayer && window.skelcachePlayer.ready)"):
+            return True
+        browser.call("Runtime.evaluate", expression="new Promise(r => setTimeout(r, 50))", awaitPromise=True)
+    return False
+
+
+def test_a_stage_path_that_opens_a_comment_in_a_script_keeps_the_page_whole(shot, skelcache_cli, tmp_path):
+    # "<!--<script>" inside a <script> element puts the HTML parser in its escaped states, where the
+    # element no longer ends at "</script>": the page's own JSON would swallow the player.
+    hostile = tmp_path / "<!--<script>"
+    hostile.mkdir()
+    stage = hostile / "rig.usda"
+    stage.write_bytes(shot["rig"].read_bytes())
+    out = tmp_path / "report.html"
+    done = run(skelcache_cli, "report", str(stage), "-o", str(out), "--player-vertices", str(PLAYER_VERTICES))
+    assert done.returncode == 0, done.stderr
+    browser = chromium.Chromium(width=800, height=600)
+    try:
+        browser.open(out.as_uri())
+        assert wait_for_player(browser)
+        assert browser.evaluate("JSON.parse(document.getElementById('skelcache-report').textContent).stage") == str(stage)
+        assert browser.console_errors() == []
+    finally:
+        browser.close()
+
+
+def test_the_batch_index_links_only_to_relative_paths(tmp_path):
+    from skelcache.batch.index import write_index
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    report = logs / "javascript:alert(document.domain).html"
+    report.write_text("<p id='landed'>report</p>")
+    summary = {"manifest": str(tmp_path / "m.toml"), "ok": 1, "skipped": 0, "failed": 0, "crashed": 0, "seconds": 1.0,
+               "shots": [{"shot": "a", "status": "ok", "report": str(report), "coarse_rmse_pct": 0.1, "hybrid_rmse_pct": 0.01}]}
+    write_index(logs / "index.html", summary)
+    browser = chromium.Chromium(width=800, height=600)
+    try:
+        browser.open((logs / "index.html").as_uri())
+        assert browser.evaluate("document.querySelector('#shots a').protocol") == "file:"
+        assert browser.evaluate("decodeURIComponent(document.querySelector('#shots a').href)") == "file://" + str(report)
+    finally:
+        browser.close()

@@ -7,6 +7,7 @@ import html
 import os
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 from .._atomic import replacing
 
@@ -17,13 +18,21 @@ def _order(shot: dict[str, Any]) -> tuple[int, float]:
     return (1, -float(shot["hybrid_rmse_pct"]))
 
 
+def relative_link(target: str | Path, folder: Path) -> str:
+    """An href from `folder` to `target` that a browser can only read as a relative path: each
+    segment percent-encoded (a ':' would make `javascript:...` a scheme) and a leading './'."""
+    parts = os.path.relpath(target, folder).split(os.sep)
+    href = "/".join(quote(part, safe="") for part in parts)
+    return href if parts[0] == ".." else "./" + href
+
+
 def write_index(path: Path, summary: dict[str, Any]) -> Path:
     rows = []
     for shot in sorted(summary["shots"], key=_order):
         name = html.escape(shot["shot"])
         report = shot.get("report")
         if report and Path(report).exists():
-            name = f'<a href="{html.escape(os.path.relpath(report, path.parent))}">{name}</a>'
+            name = f'<a href="{html.escape(relative_link(report, path.parent))}">{name}</a>'
         if "hybrid_rmse_pct" in shot:
             figures = (
                 f'<td class="n">{shot["coarse_rmse_pct"]:.4f} %</td><td class="n">{shot["hybrid_rmse_pct"]:.4f} %</td>'

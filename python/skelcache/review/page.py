@@ -200,7 +200,9 @@ def _player(doc: dict) -> str:
 
 
 def render(doc: dict, svgs: dict[str, str], blobs: dict[str, bytes], bundle: str) -> str:
-    data = json.dumps(doc).replace("</", "<\\/")
+    # Inside <script> the HTML parser ends the element at "</script" and switches states at
+    # "<!--": no '<' may reach it. Every '<' is inside a JSON string, where \u003c means the same.
+    data = json.dumps(doc).replace("<", "\\u003c")
     player_blobs = "".join(
         f'<script type="application/octet-stream" id="blob:{_e(name)}">{base64.b64encode(data_).decode()}</script>\n'
         for name, data_ in blobs.items()

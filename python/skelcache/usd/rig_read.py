@@ -15,7 +15,7 @@ from .errors import UsdInputError
 from .plugin import DETAIL_MODEL_LINK, DETAIL_MODEL_TYPE
 from .point_cache import _open_stage
 from .rig_stage import read_detail_model
-from .validate import blend_shape_targets, detail_model_problems, mesh_problems, skeleton_problems
+from .validate import blend_shape_targets, detail_model_problems, joint_path_problems, mesh_problems, skel_root_problems, skeleton_problems
 
 if TYPE_CHECKING:
     from . import RigDict
@@ -103,6 +103,7 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     roots = [UsdSkel.Root(p) for p in Usd.PrimRange(stage.GetPseudoRoot()) if p.IsA(UsdSkel.Root)]
     if not roots:
         raise UsdInputError(f"{path}: no SkelRoot: this is not a rig stage (run skelcache convert first)")
+    _refuse_errors(path, skel_root_problems(stage))
     root = roots[0]
     cache.Populate(root, Usd.PrimDefaultPredicate)
     bindings = [b for b in cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate) if b.GetSkinningTargets()]
@@ -110,6 +111,7 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
         raise UsdInputError(f"{path}: {root.GetPath()} binds no skinned Mesh to a Skeleton")
     binding = bindings[0]
     skeleton = binding.GetSkeleton()
+    _refuse_errors(path, joint_path_problems(skeleton.GetPrim()))
     skel_query = cache.GetSkelQuery(skeleton)
     if not skel_query:
         raise UsdInputError(f"{path}: {skeleton.GetPath()} is not a valid Skeleton")

@@ -75,7 +75,7 @@ def validate_stage(path: str | Path) -> Report:
         return Report(str(path), [Problem("/", "unreadable", f"{path}: {message}", "check that the file is a USD layer")], readable=False)
     if stage is None:
         return Report(str(path), [Problem("/", "unreadable", f"{path}: pxr cannot open it", "check that the file is a USD layer")], readable=False)
-    problems = _usd_validation(stage)
+    problems = _usd_validation(stage) + skel_root_problems(stage)
     for prim in Usd.PrimRange(stage.GetPseudoRoot()):
         for check in PRIM_CHECKS.values():
             problems += check(prim)
@@ -122,6 +122,33 @@ def _sample_coverage(stage, attr, prim_path, problems) -> None:
                                 "author samples over the whole range or set the stage's start and end time codes to the sampled range"))
 
 
+def joint_path_problems(skeleton_prim) -> list:
+    """UsdSkel reads a joint's place in the hierarchy from its token as a relative prim path
+    ("hips/spine"): a token that is not one (a space, '<', an emoji: pxr's path grammar is ASCII
+    and XID identifiers) loses its parent, and pxr's warning is all that would say so."""
+    from pxr import Sdf, UsdSkel
+
+    joints = [str(j) for j in UsdSkel.Skeleton(skeleton_prim).GetJointsAttr().Get() or []]
+    bad = [j for j in joints if not (Sdf.Path.IsValidPathString(j) and Sdf.Path(j).IsPrimPath() and not Sdf.Path(j).IsAbsolutePath())]
+    if not bad:
+        return []
+    return [Problem(str(skeleton_prim.GetPath()), "joint-path",
+                    f"{len(bad)} joint token(s) are not relative prim paths, which UsdSkel reads the hierarchy from (first: {bad[0]!r})",
+                    "rename the joint to a USD identifier in the Skeleton, its SkelAnimation and the detail model")]
+
+
+def skel_root_problems(stage) -> list:
+    """skelcache bakes one rig per stage: a second SkelRoot binding meshes (the rig referenced
+    twice) would be left out of every bake."""
+    from pxr import Usd, UsdSkel
+
+    roots = [str(p.GetPath()) for p in Usd.PrimRange(stage.GetPseudoRoot()) if p.IsA(UsdSkel.Root)]
+    if len(roots) < 2:
+        return []
+    return [Problem(roots[1], "skel-roots", f"the stage has {len(roots)} SkelRoots ({', '.join(roots)}); skelcache bakes one rig per stage",
+                    f"bake each from a layer that deactivates the others (over \"{roots[1].rsplit('/', 1)[-1]}\" (active = false))")]
+
+
 def skeleton_problems(prim, with_detail: bool = True) -> list:
     """A Skeleton's bind and rest transforms, and its SkelAnimation (skel:animationSource), its
     blend-shape weights unless not `with_detail`."""
@@ -131,7 +158,7 @@ def skeleton_problems(prim, with_detail: bool = True) -> list:
         return []
     stage, skeleton = prim.GetStage(), UsdSkel.Skeleton(prim)
     path = str(skeleton.GetPath())
-    problems = []
+    problems = joint_path_problems(prim)
     joints = list(skeleton.GetJointsAttr().Get() or [])
     bind = skeleton.GetBindTransformsAttr().Get()
     if not bind:
@@ -396,6 +423,21 @@ def detail_model_problems(prim, model: dict | None = None) -> list:
                                 f"format version {model['format_version']}: the model of an older skelcache (its basis stored beside the blend shapes, weights unbounded), which this one does not read",
                                 "re-run skelcache convert"))
     problems += _payload_problems(path, model, points, shapes, joints)
+    return problems + _token_problems(prim)
+
+
+def _token_problems(prim) -> list:
+    """Each token attribute against the allowedTokens its schema declares (schemas/schema.usda):
+    the vocabulary a bake accepts, read where it is defined."""
+    definition = prim.GetPrimDefinition()
+    problems = []
+    for name in definition.GetPropertyNames():
+        allowed = [str(t) for t in definition.GetPropertyMetadata(name, "allowedTokens") or []]
+        attr = prim.GetAttribute(name)
+        value = attr.Get() if allowed and attr and attr.HasAuthoredValue() else None
+        if value is not None and str(value) not in allowed:
+            problems.append(Problem(str(prim.GetPath()), "allowed-tokens", f"{name} is {str(value)!r}, which is none of {', '.join(allowed)}",
+                                    "author one of the schema's tokens (re-run skelcache convert for the model's own)"))
     return problems
 
 
@@ -414,8 +456,13 @@ def _payload_problems(path: str, model: dict, points, shapes, joints) -> list:
         differences.append(f"trained on {layout['vertex_count']} points, the mesh has {len(points)}")
     if shapes is not None and layout["basis_in_blend_shapes"] and layout["shape_count"] != len(shapes):
         differences.append(f"its basis is {layout['shape_count']} blend shapes, the mesh has {len(shapes)}")
-    if joints is not None and layout["joint_names"] != [j.rsplit("/", 1)[-1] for j in joints]:
-        differences.append(f"trained on {len(layout['joint_names'])} joints unlike the Skeleton's {len(joints)}")
+    leaves = None if joints is None else [j.rsplit("/", 1)[-1] for j in joints]
+    if leaves is not None and layout["joint_names"] != leaves:
+        if len(layout["joint_names"]) != len(leaves):
+            differences.append(f"trained on {len(layout['joint_names'])} joints, the Skeleton has {len(leaves)}")
+        else:
+            j = next(j for j, (a, b) in enumerate(zip(layout["joint_names"], leaves)) if a != b)
+            differences.append(f"joint {j} is {layout['joint_names'][j]!r} in the model and {leaves[j]!r} in the Skeleton")
     for attribute, key, value in (("history", "history", model["history"]), ("modelType", "model_type", model["model_type"])):
         if layout[key] != value:
             differences.append(f"skelcache:{attribute} is {value!r}, the payload's model has {layout[key]!r}")
