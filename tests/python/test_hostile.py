@@ -152,3 +152,32 @@ def test_validate_refuses_a_token_the_schema_does_not_allow(skelcache_cli, small
         errors = UsdValidation.ValidationContext(validators).Validate(Usd.Stage.Open(str(stage)))
         assert any("sideways" in e.GetMessage() for e in errors), [e.GetMessage() for e in errors]
         refused(skelcache_cli, stage, tmp_path / "baked.pc2", name)
+
+
+def test_an_edit_layer_past_the_rigs_range_bakes_with_predicted_detail(skelcache_cli, small_rig, tmp_path):
+    # What the Blender add-on writes: translations, rotations and scales over a longer range; the
+    # rig's stored blendShapeWeights end where the conversion did, and the model predicts the rest.
+    from pxr import Sdf, Usd, UsdSkel
+
+    rig = Usd.Stage.Open(str(small_rig))
+    anim = UsdSkel.Animation(rig.GetPrimAtPath("/Character/Skeleton/Anim"))
+    assert anim.GetBlendShapeWeightsAttr().GetTimeSamples()
+    times = anim.GetRotationsAttr().GetTimeSamples()
+    last = int(times[-1]) + 20
+    layer = Sdf.Layer.CreateNew(str(tmp_path / "extend.usda"))
+    layer.subLayerPaths.append(str(small_rig))
+    layer.timeCodesPerSecond = rig.GetTimeCodesPerSecond()
+    layer.startTimeCode, layer.endTimeCode = 0, last
+    stage = Usd.Stage.Open(layer)
+    edit = stage.OverridePrim(anim.GetPath())
+    for name in ("translations", "rotations", "scales"):
+        source = anim.GetPrim().GetAttribute(name)
+        target = edit.CreateAttribute(name, source.GetTypeName())
+        for t in range(last + 1):
+            target.Set(source.Get(times[t % len(times)]), t)
+    layer.Save()
+    checked = run(skelcache_cli, "validate", str(tmp_path / "extend.usda"))
+    assert "error: /Character/Skeleton/Anim" not in checked.stdout and "blendShapeWeights is sampled" in checked.stdout, checked.stdout
+    done = run(skelcache_cli, "bake", str(tmp_path / "extend.usda"), "-o", str(tmp_path / "extend.pc2"), "--json")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["frames"] == last + 1

@@ -164,7 +164,7 @@ def test_usd_validation_with_skelcache_validators_reports_the_error(usd_validati
 
 
 def test_the_clean_rig_passes_every_caller(stages, usd_validation, tmp_path):
-    assert usd_validation["loaded"] == [f"{PLUGIN}:{name}" for name in ("DetailModelChecker", "FiniteValuesChecker", "MeshChecker", "SkeletonChecker")]
+    assert usd_validation["loaded"] == [f"{PLUGIN}:{name}" for name in ("DetailModelChecker", "FiniteValuesChecker", "MeshChecker", "SkelRootChecker", "SkeletonChecker")]
     assert usd_validation["stages"]["clean"] == []
     result = run(console_script(), "validate", str(stages["clean"]))
     assert result.returncode == 0 and result.stdout.strip().endswith("(0 errors, 0 warnings)"), result.stdout

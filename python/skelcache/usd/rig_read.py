@@ -103,7 +103,7 @@ def read_rig_stage(path: str | Path, frames: tuple[float, float] | None = None, 
     roots = [UsdSkel.Root(p) for p in Usd.PrimRange(stage.GetPseudoRoot()) if p.IsA(UsdSkel.Root)]
     if not roots:
         raise UsdInputError(f"{path}: no SkelRoot: this is not a rig stage (run skelcache convert first)")
-    _refuse_errors(path, skel_root_problems(stage))
+    _refuse_errors(path, skel_root_problems(roots[1].GetPrim()) if len(roots) > 1 else [])
     root = roots[0]
     cache.Populate(root, Usd.PrimDefaultPredicate)
     bindings = [b for b in cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate) if b.GetSkinningTargets()]

@@ -75,7 +75,7 @@ def validate_stage(path: str | Path) -> Report:
         return Report(str(path), [Problem("/", "unreadable", f"{path}: {message}", "check that the file is a USD layer")], readable=False)
     if stage is None:
         return Report(str(path), [Problem("/", "unreadable", f"{path}: pxr cannot open it", "check that the file is a USD layer")], readable=False)
-    problems = _usd_validation(stage) + skel_root_problems(stage)
+    problems = _usd_validation(stage)
     for prim in Usd.PrimRange(stage.GetPseudoRoot()):
         for check in PRIM_CHECKS.values():
             problems += check(prim)
@@ -112,14 +112,33 @@ def _skeleton_of(prim):
     return None
 
 
-def _sample_coverage(stage, attr, prim_path, problems) -> None:
+def _sample_coverage(stage, attr, prim_path, problems, predicted: bool = False) -> None:
+    """`attr`'s samples against the stage's range. `predicted`: the bake predicts the values (the
+    detail model's blend-shape weights), so a range the samples do not cover only changes what a
+    DCC shows there."""
     samples = attr.GetTimeSamples()
     if not samples:
         return
     start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     if stage.HasAuthoredTimeCodeRange() and (samples[0] > start + 1e-6 or samples[-1] < end - 1e-6):
+        if predicted:
+            problems.append(Problem(prim_path, "time-range", f"{attr.GetName()} is sampled from {samples[0]} to {samples[-1]} but the stage runs from {start} to {end}: "
+                                    "a DCC holds the last weights outside them, a bake predicts them", "skelcache resolve writes them over the whole range", "warning"))
+            return
         problems.append(Problem(prim_path, "time-range", f"{attr.GetName()} is sampled from {samples[0]} to {samples[-1]} but the stage runs from {start} to {end}",
                                 "author samples over the whole range or set the stage's start and end time codes to the sampled range"))
+
+
+def _predicted_by_model(skeleton_prim) -> bool:
+    """Whether a detail model of the stage predicts the blend-shape weights of this Skeleton."""
+    from pxr import Usd
+
+    stage, path = skeleton_prim.GetStage(), skeleton_prim.GetPath()
+    for prim in Usd.PrimRange(stage.GetPseudoRoot()):
+        rel = prim.GetRelationship("skelcache:skeleton") if prim.GetTypeName() == DETAIL_MODEL_TYPE else None
+        if rel and path in rel.GetTargets():
+            return True
+    return False
 
 
 def joint_path_problems(skeleton_prim) -> list:
@@ -137,16 +156,18 @@ def joint_path_problems(skeleton_prim) -> list:
                     "rename the joint to a USD identifier in the Skeleton, its SkelAnimation and the detail model")]
 
 
-def skel_root_problems(stage) -> list:
-    """skelcache bakes one rig per stage: a second SkelRoot binding meshes (the rig referenced
-    twice) would be left out of every bake."""
+def skel_root_problems(prim) -> list:
+    """skelcache bakes one rig per stage: a SkelRoot after the first (the rig referenced twice)
+    would be left out of every bake."""
     from pxr import Usd, UsdSkel
 
-    roots = [str(p.GetPath()) for p in Usd.PrimRange(stage.GetPseudoRoot()) if p.IsA(UsdSkel.Root)]
-    if len(roots) < 2:
+    if not prim.IsA(UsdSkel.Root):
         return []
-    return [Problem(roots[1], "skel-roots", f"the stage has {len(roots)} SkelRoots ({', '.join(roots)}); skelcache bakes one rig per stage",
-                    f"bake each from a layer that deactivates the others (over \"{roots[1].rsplit('/', 1)[-1]}\" (active = false))")]
+    roots = [str(p.GetPath()) for p in Usd.PrimRange(prim.GetStage().GetPseudoRoot()) if p.IsA(UsdSkel.Root)]
+    if roots.index(str(prim.GetPath())) == 0:
+        return []
+    return [Problem(str(prim.GetPath()), "skel-roots", f"the stage has {len(roots)} SkelRoots ({', '.join(roots)}); skelcache bakes one rig per stage",
+                    f"bake each from a layer that deactivates the others (over \"{prim.GetName()}\" (active = false))")]
 
 
 def skeleton_problems(prim, with_detail: bool = True) -> list:
@@ -178,11 +199,12 @@ def skeleton_problems(prim, with_detail: bool = True) -> list:
     if rel and rel.GetTargets():
         anim_prim = stage.GetPrimAtPath(rel.GetTargets()[0])
         if anim_prim and anim_prim.IsA(UsdSkel.Animation):
-            problems += _animation_problems(stage, UsdSkel.Animation(anim_prim), joints, with_detail)
+            predicted = with_detail and _predicted_by_model(prim)
+            problems += _animation_problems(stage, UsdSkel.Animation(anim_prim), joints, with_detail, predicted)
     return problems
 
 
-def _animation_problems(stage, anim, skeleton_joints, with_detail: bool) -> list:
+def _animation_problems(stage, anim, skeleton_joints, with_detail: bool, predicted: bool) -> list:
     path = str(anim.GetPath())
     problems = []
     joints = list(anim.GetJointsAttr().Get() or [])
@@ -206,7 +228,7 @@ def _animation_problems(stage, anim, skeleton_joints, with_detail: bool) -> list
     if with_detail:
         weights_attr = anim.GetBlendShapeWeightsAttr()
         problems += _blend_shape_weight_problems(weights_attr, anim.GetBlendShapesAttr().Get(), path)
-        _sample_coverage(stage, weights_attr, path, problems)
+        _sample_coverage(stage, weights_attr, path, problems, predicted)
     return problems
 
 
@@ -501,6 +523,7 @@ def finite_value_problems(prim) -> list:
 # (schemas/plugInfo.json declares them, with the prim types each applies to). Each returns no
 # problem for a prim it does not apply to, so `validate_stage` runs all of them on every prim.
 PRIM_CHECKS = {
+    "SkelRootChecker": skel_root_problems,
     "SkeletonChecker": skeleton_problems,
     "MeshChecker": mesh_problems,
     "DetailModelChecker": detail_model_problems,
