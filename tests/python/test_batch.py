@@ -146,6 +146,14 @@ def test_a_bad_manifest_is_refused_before_anything_runs(skelcache_cli, tmp_path)
         'shot = [{ name = "a", input = "x.pc2", convert = { bones = "many" } }]': ["shot 'a'", "convert.bones"],
         'shot = [{ name = "a", input = "x.pc2", rig = "{nope}.usda" }]': ["shot 'a'", "rig", "nope"],
         'defaults = { outputdir = "x" }\nshot = [{ name = "a", input = "x.pc2" }]': ["outputdir"],
+        # Templates are names only: no attribute, index, conversion or format spec of str.format.
+        'shot = [{ name = "a", input = "x.pc2", output_dir = "{shot.__class__}" }]': ["shot 'a'", "output_dir", "unknown template {shot.__class__}"],
+        'shot = [{ name = "a", input = "x.pc2", rig = "{shot:>99999999999}.usda" }]': ["shot 'a'", "rig", "unknown template {shot:>99999999999}"],
+        'shot = [{ name = "a", input = "x.pc2", rig = "{shot!r}.usda" }]': ["shot 'a'", "unknown template {shot!r}"],
+        'shot = [{ name = "a", input = "x.pc2", rig = "{shot.usda" }]': ["shot 'a'", "rig", "brace"],
+        'shot = [{ name = "a", input = "x.pc2", bake = { frames = [5, 2] } }]': ["shot 'a'", "bake.frames", "[5, 2]"],
+        'shot = [{ name = "a", input = "x.pc2", bake = { frames = [0, nan] } }]': ["shot 'a'", "bake.frames", "finite"],
+        "shot = " + "[" * 100_000 + "]" * 100_000: ["nest too deeply"],
     }
     (tmp_path / "x.pc2").write_bytes(b"")
     for text, words in cases.items():
@@ -156,6 +164,29 @@ def test_a_bad_manifest_is_refused_before_anything_runs(skelcache_cli, tmp_path)
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and all(w in lines[0] for w in words), (text, lines)
         assert not (tmp_path / "out").exists() and not (tmp_path / "logs").exists()
+
+
+def test_a_manifest_with_a_byte_order_mark_reads_as_without(skelcache_cli, tmp_path):
+    (tmp_path / "x.pc2").write_bytes(b"")
+    for name, text in (("m.toml", 'shot = [{ name = "a", input = "x.pc2" }]'), ("m.json", '{"shot": [{"name": "a", "input": "x.pc2"}]}')):
+        (tmp_path / name).write_text("\ufeff" + text, encoding="utf-8")
+        done = run(skelcache_cli, "batch", "export", str(tmp_path / name), "--cuecmd", str(tmp_path / f"{name}.cuecmd"))
+        assert done.returncode == 0, done.stderr
+        assert "--task 0" in (tmp_path / f"{name}.cuecmd").read_text()
+
+
+def test_a_task_checks_its_shot_and_names_another_shots_error(tmp_path):
+    from skelcache.batch import ManifestError, load
+
+    (tmp_path / "x.pc2").write_bytes(b"")
+    good = [f'{{ name = "s{i}", input = "x.pc2" }}' for i in range(3)]
+    (tmp_path / "m.toml").write_text(f"shot = [{', '.join(good)}]\n")
+    assert load(tmp_path / "m.toml", 1) == load(tmp_path / "m.toml")
+    # Another shot whose field has the wrong type: the task's load still names it.
+    broken = good[:2] + ['{ name = "s2", input = 7 }']
+    (tmp_path / "m.toml").write_text(f"shot = [{', '.join(broken)}]\n")
+    with pytest.raises(ManifestError, match="shot 's2': input"):
+        load(tmp_path / "m.toml", 0)
 
 
 def test_a_killed_batch_leaves_nothing_partial_and_the_next_run_completes(skelcache_cli, shots, tmp_path):
@@ -387,3 +418,17 @@ input = "asset.usda"
     assert not any("hero.usdc" in w for w in shot["warnings"])
     text = run(skelcache_cli, "batch", "run", str(manifest), "--force")
     assert text.returncode == 0 and "warning: " in text.stderr and "Shirt.normals is not carried" in text.stderr, text.stderr
+
+
+def test_manifest_paths_resolve_links_as_pathlib_does(tmp_path, monkeypatch):
+    from skelcache.batch.manifest import _PathResolver
+
+    (tmp_path / "real" / "sub").mkdir(parents=True)
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    (tmp_path / "real" / "far").symlink_to(tmp_path / "elsewhere")
+    (tmp_path / "real" / "file_link").symlink_to(tmp_path / "real" / "sub")
+    monkeypatch.chdir(tmp_path)
+    resolve = _PathResolver()
+    for path in ("link/sub/x", "link/far/../x", "link/./sub//y", "link/file_link", str(tmp_path / "link"), "missing/a/b", "/"):
+        assert resolve(path) == Path(path).resolve(), path

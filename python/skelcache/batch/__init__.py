@@ -47,7 +47,7 @@ def shot_command(manifest: Manifest, index: int, force: bool, logs: Path) -> lis
 
 def run_task(manifest: str | Path | Manifest, task: int, *, force: bool = False, logs: Optional[str | Path] = None) -> dict[str, Any]:
     """Runs shot `task` in this process; returns (and records in the log folder) its result."""
-    m = manifest if isinstance(manifest, Manifest) else load(manifest)
+    m = manifest if isinstance(manifest, Manifest) else load(manifest, task)
     if not 0 <= task < len(m.shots):
         raise ManifestError(f"{m.path}: --task {task}: the manifest has shots 0 to {len(m.shots) - 1}")
     shot = m.shots[task]

@@ -8,8 +8,10 @@ from __future__ import annotations
 import fnmatch
 import glob
 import json
+import math
 import os
 import stat
+import string
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,12 +93,17 @@ def _read(path: Path) -> dict[str, Any]:
         text = path.read_bytes()
     except OSError as e:
         raise ManifestError(f"{path}: cannot read the manifest: {e.strerror}") from None
+    kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
     try:
-        if path.suffix.lower() == ".json":
-            return json.loads(text)
-        return tomllib.loads(text.decode("utf-8"))
+        # utf-8-sig: an editor's byte-order mark is not part of the text (json.loads skips it too).
+        data = json.loads(text) if kind == "JSON" else tomllib.loads(text.decode("utf-8-sig"))
     except (ValueError, UnicodeDecodeError) as e:  # tomllib.TOMLDecodeError and json errors are ValueErrors
-        raise ManifestError(f"{path}: not a valid {'JSON' if path.suffix.lower() == '.json' else 'TOML'} manifest: {e}") from None
+        raise ManifestError(f"{path}: not a valid {kind} manifest: {e}") from None
+    except RecursionError:
+        raise ManifestError(f"{path}: not a valid {kind} manifest: its arrays or tables nest too deeply") from None
+    if not isinstance(data, dict):
+        raise ManifestError(f"{path}: the manifest is a {type(data).__name__}, not a table of shots")
+    return data
 
 
 def _where(data: dict[str, Any], location: list) -> str:
@@ -116,7 +123,10 @@ def _check_schema(path: Path, data: dict[str, Any]) -> None:
     except ImportError:
         raise ManifestError("batch manifests are checked against their JSON Schema with jsonschema: pip install jsonschema") from None
     schema = json.loads(schema_path().read_text())
-    errors = list(jsonschema.Draft202012Validator(schema).iter_errors(data))
+    try:
+        errors = list(jsonschema.Draft202012Validator(schema).iter_errors(data))
+    except RecursionError:
+        raise ManifestError(f"{path}: a value nests too deeply") from None
     if errors:
         # The deepest error names the field (a shot's "unevaluated properties" error only follows from it).
         first = max(errors, key=lambda e: len(e.absolute_path))
@@ -132,20 +142,78 @@ def _merged(defaults: dict[str, Any], shot: dict[str, Any]) -> dict[str, Any]:
 
 
 def _fill(text: str, values: dict[str, str], where: str) -> str:
+    """`text` with each {name} replaced: names only, never str.format's attributes, indices,
+    conversions or format specs ({shot.__class__}, {shot:>99999999999})."""
+    out = []
     try:
-        return text.format(**values)
-    except (KeyError, IndexError, ValueError) as e:
-        raise ManifestError(f"{where}: {text!r}: unknown template {e} (use {{shot}}, {{output_dir}}, {{manifest_dir}})") from None
+        parts = list(string.Formatter().parse(text))
+    except ValueError as e:
+        raise ManifestError(f"{where}: {text!r}: {e} (write a brace as {{{{ or }}}})") from None
+    for literal, name, spec, conversion in parts:
+        out.append(literal)
+        if name is None:
+            continue
+        if name not in values or spec or conversion:
+            raise ManifestError(f"{where}: {text!r}: unknown template {{{name}{'!' + conversion if conversion else ''}{':' + spec if spec else ''}}} "
+                                "(use {shot}, {output_dir}, {manifest_dir})")
+        out.append(values[name])
+    return "".join(out)
 
 
-def load(path: str | Path) -> Manifest:
-    """Loads and checks a manifest; every error names the shot and the field."""
+class _PathResolver:
+    """Absolute paths with their links resolved, as Path.resolve gives them, each folder's real
+    path found once for every file in it (a manifest of ten thousand shots names four paths each)."""
+
+    def __init__(self) -> None:
+        self.folders: dict[str, str] = {}
+
+    def __call__(self, path: str) -> Path:
+        # Not abspath: it folds "link/.." before the link is followed.
+        return Path(self._real(path if os.path.isabs(path) else os.path.join(os.getcwd(), path)))
+
+    def _real(self, path: str) -> str:
+        folder, name = os.path.split(path)
+        if not name:  # the root
+            return path
+        if name in (".", ".."):
+            return os.path.realpath(path)
+        if folder not in self.folders:
+            self.folders[folder] = self._real(folder)
+        full = os.path.join(self.folders[folder], name)
+        return os.path.realpath(full) if os.path.islink(full) else full
+
+
+def _frames(value: Any, where: str) -> tuple[float, float]:
+    first, last = value
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in (first, last)) or first > last:
+        raise ManifestError(f"{where}: bake.frames: {list(value)!r} is not a range FIRST <= LAST of finite time codes")
+    return (first, last)
+
+
+def load(path: str | Path, task: int | None = None) -> Manifest:
+    """Loads and checks a manifest; every error names the shot and the field. With `task`, for a
+    farm's task of one shot, only that shot and the defaults are checked against the schema (at
+    ten thousand shots the whole check costs seconds per task); every shot is still resolved, and
+    the outputs checked against every input."""
     path = Path(path).resolve()
     data = _read(path)
-    _check_schema(path, data)
+    shots_data = data.get("shot")
+    one = isinstance(shots_data, list) and task is not None and 0 <= task < len(shots_data)
+    _check_schema(path, {**data, "shot": [shots_data[task]]} if one else data)
+    try:
+        return _resolve(path, data)
+    except (KeyError, TypeError, AttributeError, ValueError) as e:
+        if not one:
+            raise
+        _check_schema(path, data)  # another shot is malformed: say where
+        raise ManifestError(f"{path}: {e}") from None
+
+
+def _resolve(path: Path, data: dict[str, Any]) -> Manifest:
     base = path.parent
     seen: set[str] = set()
     shots = []
+    real = _PathResolver()
     for index, raw in enumerate(data["shot"]):
         name = raw["name"]
         where = f"{path}: shot {name!r}"
@@ -156,7 +224,7 @@ def load(path: str | Path) -> Manifest:
         values = {"shot": name, "manifest_dir": str(base)}
 
         def resolve(text: str, field_name: str) -> Path:
-            return (base / _fill(text, values, f"{where}: {field_name}")).resolve()
+            return real(os.path.join(base, _fill(text, values, f"{where}: {field_name}")))
 
         values["output_dir"] = str(resolve(s.get("output_dir", "{manifest_dir}/out/{shot}"), "output_dir"))
         rig = resolve(s.get("rig", "{output_dir}/{shot}_rig.usdc"), "rig")
@@ -175,7 +243,7 @@ def load(path: str | Path) -> Manifest:
         stage = resolve(bake["edit"], "bake.edit") if "edit" in bake else None
         options = {k: v for k, v in bake.items() if k in ("no_detail", "confidence_primvar")}
         if "frames" in bake:
-            options["frames"] = tuple(bake["frames"])
+            options["frames"] = _frames(bake["frames"], where)
         shots.append(Shot(index, name, source, rig, Path(values["output_dir"]), read, dict(s.get("convert", {})),
                           outputs, stage, options, bool(s.get("validate", True))))
     every = [(o, shot.name) for shot in shots for _, o in shot.written()]
