@@ -156,8 +156,8 @@ pub fn joint_features(rig: &Rig, frames: &[usize], spec: &FeatureSpec) -> Result
         return Err(Error::usage("feature history must be at least 1 frame"));
     }
     let joints = feature_joints(&rig.skeleton);
-    if joints.is_empty() {
-        return Err(Error::invalid("detail features", "the skeleton has no joint below a root, so there is no joint motion to learn from"));
+    if feature_dimension(&rig.skeleton, spec) == 0 {
+        return Err(Error::invalid("detail features", "the skeleton has no joint below a root and the roots' motion is not a feature: there is no motion to learn from"));
     }
     let count = rig.frame_count();
     let mut out = Vec::with_capacity(frames.len() * feature_dimension(&rig.skeleton, spec));

@@ -5,7 +5,7 @@
 use faer::Mat;
 use rayon::prelude::*;
 
-use crate::detail::features::{feature_dimension, joint_features, FeatureNormalisation, FeatureSpec};
+use crate::detail::features::{feature_dimension, feature_joints, joint_features, FeatureNormalisation, FeatureSpec};
 use crate::detail::gp::GpRegression;
 use crate::detail::gp_likelihood::GramTargets;
 use crate::detail::linear::Ridge;
@@ -415,6 +415,16 @@ fn validate_candidates(grams: &RegionGrams, raw: &[f64], p: usize, frames: &[usi
     Ok(out)
 }
 
+/// The features a model of `skeleton` learns from: `asked`, or, when no joint lies below a root
+/// (a rigid or static cache fits one bone), the roots' motion, the only motion there is.
+pub fn features_of(skeleton: &crate::model::Skeleton, asked: FeatureSpec) -> FeatureSpec {
+    if feature_joints(skeleton).is_empty() {
+        FeatureSpec { root_motion: true, history: asked.history.max(2), ..asked }
+    } else {
+        asked
+    }
+}
+
 /// Fits a detail model to the residuals of `animation` against `rig` on the `frames` listed.
 pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], options: &DetailOptions) -> Result<DetailModel> {
     check_rig(rig, Some(animation))?;
@@ -428,8 +438,9 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         ));
     }
     let y = phase("residuals", || residual_matrix(animation, rig, frames, options.space))?;
-    let p = feature_dimension(&rig.skeleton, &options.features);
-    let raw = phase("features", || joint_features(rig, frames, &options.features))?;
+    let features = features_of(&rig.skeleton, options.features);
+    let p = feature_dimension(&rig.skeleton, &features);
+    let raw = phase("features", || joint_features(rig, frames, &features))?;
     let candidates: &[ModelKind] = match &options.model {
         ModelChoice::Auto => &ModelKind::ALL,
         ModelChoice::Fixed(kind) => std::slice::from_ref(kind),
@@ -498,7 +509,7 @@ pub fn fit_detail_model(animation: &MeshAnimation, rig: &Rig, frames: &[usize], 
         joint_names: rig.skeleton.joint_names.clone(),
         space: options.space,
         basis,
-        features: options.features,
+        features,
         normalisation,
         regressor,
         training_frames: frames.to_vec(),

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::detail::io::{self as model_io, BasisStorage};
-use crate::detail::{fit_detail_model, DetailModel, DetailOptions, ResidualSpace};
+use crate::detail::{fit_detail_model, DetailModel, DetailOptions, ModelKind, ResidualSpace};
 use crate::error::{Error, Result};
 use crate::flow::bake::{bake_stage, StageFrames};
 use crate::flow::joints::{translation_use, JointTranslation};
@@ -76,6 +76,10 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
     if options.detail.space != ResidualSpace::Rest {
         return Err(Error::usage("a rig stage stores the detail as rest-space blend shapes: convert needs --space rest"));
     }
+    // Before the fit: a missing mesh is the first thing to say, not the last.
+    let topology = anim.topology.clone().ok_or_else(|| {
+        Error::usage(format!("{}: the point cache has no faces; give --topology MESH.obj so the rig has a mesh", anim.name))
+    })?;
     let source = skeleton_source(given, options.keep_weights, anim)?;
     let fit = fit_rig(anim, None, &options.fit, source)?;
     let mut rig: Rig = fit.rig;
@@ -113,9 +117,6 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         training_range: (anim.time_code(0), anim.time_code(anim.frame_count() - 1)),
         training_rmse_pct: hybrid.rmse_pct,
     };
-    let topology = anim.topology.clone().ok_or_else(|| {
-        Error::usage(format!("{}: the point cache has no faces; give --topology MESH.obj so the rig has a mesh", anim.name))
-    })?;
     let stage = RigStage {
         rig,
         topology,
@@ -137,6 +138,12 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         warnings.push(format!(
             "{}: the samples are unevenly spaced (sub-frame samples): the detail model looks back {} samples, not a fixed time, so a bake at other sample times predicts from differently spaced history",
             anim.name, model.features.history - 1
+        ));
+    }
+    if model.features != options.detail.features && model.kind() != ModelKind::None {
+        warnings.push(format!(
+            "{}: the rig has one bone (no joint below a root): the detail model learns from the root's motion over {} frames (--root-motion true)",
+            anim.name, model.features.history
         ));
     }
     warnings.extend(fit.warnings);

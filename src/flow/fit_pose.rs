@@ -44,6 +44,7 @@ pub fn fit_pose_file(request: &FitPoseRequest) -> Result<FitPoseReport> {
     let start = Instant::now();
     let mut stage = bridge.read_rig_stage(&request.rig, None, BlendShapeData::Read)?;
     let anim = formats::read(&request.input.path, &request.input.read)?;
+    anim.check_extent()?;
     if anim.vertex_count != stage.rig.rest_positions.len() {
         return Err(Error::invalid(
             request.input.path.display().to_string(),

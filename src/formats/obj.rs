@@ -169,7 +169,7 @@ fn is_obj(path: &Path) -> bool {
 }
 
 /// The files of a sequence with their frame numbers, in frame order.
-fn sequence_files(path: &Path) -> Result<Vec<(u64, PathBuf)>> {
+fn sequence_files(path: &Path) -> Result<Vec<(i64, PathBuf)>> {
     let text = path.to_string_lossy().into_owned();
     let mut files: Vec<PathBuf> = Vec::new();
     if text.contains('*') || text.contains('?') {
@@ -241,13 +241,17 @@ fn sequence_files(path: &Path) -> Result<Vec<(u64, PathBuf)>> {
     Ok(numbered)
 }
 
-/// The last run of digits in the file's stem: `walk_v2_0010.obj` is frame 10.
-fn frame_number(path: &Path) -> Option<u64> {
+/// The last run of digits in the file's stem: `walk_v2_0010.obj` is frame 10. A '-' right before
+/// the digits is a minus sign at the stem's start or after a separator (`f_-001.obj` is frame -1,
+/// as Houdini names frames before 0) and a separator after a name (`walk-0010.obj` is frame 10).
+fn frame_number(path: &Path) -> Option<i64> {
     let stem = path.file_stem()?.to_string_lossy();
     let bytes = stem.as_bytes();
     let end = bytes.iter().rposition(|b| b.is_ascii_digit())? + 1;
     let start = bytes[..end].iter().rposition(|b| !b.is_ascii_digit()).map_or(0, |i| i + 1);
-    stem[start..end].parse().ok()
+    let value: i64 = stem[start..end].parse().ok()?;
+    let signed = start >= 1 && bytes[start - 1] == b'-' && (start == 1 || matches!(bytes[start - 2], b'_' | b'.' | b'-'));
+    Some(if signed { -value } else { value })
 }
 
 fn sequence_name(path: &Path, first: &Path) -> String {

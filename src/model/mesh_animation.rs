@@ -153,7 +153,7 @@ impl MeshAnimation {
         (0..3).map(|k| ((hi[k] - lo[k]) as f64).powi(2)).sum::<f64>().sqrt()
     }
 
-    /// The input checks every reader runs: at least two frames, a vertex on every frame, no NaN
+    /// The checks every reader and writer runs: a frame at least, a vertex on every frame, no NaN
     /// or infinity (reported by frame and vertex), and a topology that fits the vertex count.
     pub fn check(&self) -> Result<()> {
         if self.vertex_count == 0 {
@@ -162,12 +162,8 @@ impl MeshAnimation {
         if self.positions.len() % self.vertex_count != 0 {
             return Err(Error::invalid(&self.name, "positions are not a whole number of frames"));
         }
-        let frames = self.frame_count();
-        if frames < 2 {
-            return Err(Error::invalid(
-                &self.name,
-                format!("the animation has {frames} frame(s); at least 2 are needed"),
-            ));
+        if self.frame_count() == 0 {
+            return Err(Error::invalid(&self.name, "the animation has no frames"));
         }
         if let Some(i) = self.positions.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
             let (f, v) = (i / self.vertex_count, i % self.vertex_count);
@@ -182,10 +178,27 @@ impl MeshAnimation {
         if let Some(topology) = &self.topology {
             topology.check(self.vertex_count, &self.name)?;
         }
-        if let Some(times) = &self.sample_times {
-            check_sample_times(times, frames, &self.name)?;
+        match &self.sample_times {
+            Some(times) => check_sample_times(times, self.frame_count(), &self.name)?,
+            // Time codes start, start + 1, ...: a double tells whole numbers apart up to 2^53.
+            None if !(self.start_frame.abs() + self.frame_count() as f64 <= 2f64.powi(53)) => {
+                return Err(Error::invalid(
+                    &self.name,
+                    format!("start frame {}: time codes this large cannot tell its {} frames apart", self.start_frame, self.frame_count()),
+                ));
+            }
+            None => {}
         }
         Ok(())
+    }
+
+    /// Refuses an animation whose first frame has no extent (every point at one place): every
+    /// error figure is a fraction of that frame's diagonal.
+    pub fn check_extent(&self) -> Result<()> {
+        if self.diagonal() > 0.0 {
+            return Ok(());
+        }
+        Err(Error::invalid(&self.name, "degenerate mesh: frame 0's points all lie at one place: its bounding box, the scale of every error figure, has no size"))
     }
 }
 

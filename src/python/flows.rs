@@ -25,6 +25,18 @@ use crate::flow::InputSpec;
 use crate::formats::ReadOptions;
 use crate::model::SkinningMethod;
 
+/// What a keyword option of Rust type `T` takes, in Python's words.
+fn python_type_name<T>() -> &'static str {
+    match std::any::type_name::<T>().rsplit("::").next().unwrap_or("") {
+        "usize" | "u64" | "u32" | "u16" | "u8" | "i64" | "i32" => "an int",
+        "f64" | "f32" => "a number (float or int)",
+        "bool" => "a bool",
+        "String" => "a str",
+        "PathBuf" => "a path (str or os.PathLike)",
+        _ => "a value of the right type",
+    }
+}
+
 /// Keyword options taken one by one; whatever is left at the end is refused by name.
 struct Options<'py> {
     left: Bound<'py, PyDict>,
@@ -45,7 +57,8 @@ impl<'py> Options<'py> {
                     return Ok(None);
                 }
                 value.extract::<T>().map(Some).map_err(|_| {
-                    SkelcacheError::new_err(format!("{}: {key}={} is not a {}", self.function, value, std::any::type_name::<T>().rsplit("::").next().unwrap_or("value")))
+                    let repr = value.repr().map_or_else(|_| value.to_string(), |r| r.to_string());
+                    SkelcacheError::new_err(format!("{}: {key}={repr} is not {}", self.function, python_type_name::<T>()))
                 })
             }
         }

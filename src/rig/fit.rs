@@ -177,6 +177,10 @@ struct FitInputs<'a> {
 impl<'a> FitInputs<'a> {
     fn new(anim: &'a MeshAnimation, frames: &[usize], options: &'a FitOptions, source: SkeletonSource, warnings: &mut Vec<String>) -> Result<Self> {
         anim.check()?;
+        if anim.frame_count() < 2 {
+            return Err(Error::invalid(&anim.name, format!("the animation has {} frame: a rig is learned from the motion of 2 or more", anim.frame_count())));
+        }
+        anim.check_extent()?;
         check_frames(frames, anim.frame_count(), &anim.name)?;
         if options.influences == 0 {
             return Err(Error::usage("influences must be at least 1"));
@@ -194,10 +198,8 @@ impl<'a> FitInputs<'a> {
             refuse("translation_tolerance", tolerance, false)?;
         }
         refuse("translation_floor", options.translation_floor_pct, false)?;
+        refuse("smoothness", options.smoothness, false)?;
         let diagonal = anim.diagonal();
-        if !(diagonal > 0.0) {
-            return Err(Error::invalid(&anim.name, "degenerate mesh: frame 0's bounding box has zero size (every vertex at one point)"));
-        }
         let rest_given = match source {
             SkeletonSource::Auto => None,
             SkeletonSource::Skeleton { skeleton, rest } | SkeletonSource::SkeletonAndWeights { skeleton, rest, .. } => {

@@ -328,8 +328,12 @@ fn pc2_bad_inputs_name_the_file_and_offset() {
     trailing.extend([0u8; 5]);
     assert_has(&read_bytes(d, "tail.pc2", &trailing), &["tail.pc2", "5 bytes after", "at byte 104"]);
 
-    let one = pc2_bytes(2, 0.0, 1.0, 1, &ramp(6));
-    assert_has(&read_bytes(d, "one.pc2", &one), &["one.pc2", "1 frame(s); at least 2"]);
+    // One frame is a pose: a file that reads (a bake of one frame writes one), not a motion to fit.
+    fs::write(d.join("one.pc2"), pc2_bytes(2, 0.0, 1.0, 1, &ramp(6))).unwrap();
+    let one = formats::read(&d.join("one.pc2"), &ReadOptions::default()).unwrap();
+    assert_eq!(one.frame_count(), 1);
+    let fit = skelcache::rig::fit_rig(&one, None, &Default::default(), skelcache::rig::SkeletonSource::Auto);
+    assert_has(&fit.err().expect("a one-frame fit is refused").to_string(), &["one", "1 frame", "2 or more"]);
 
     let mut nan = ramp(18);
     nan[(2 + 1) * 3 + 1] = f32::NAN; // frame 1, vertex 1, y
@@ -372,7 +376,8 @@ fn mdd_bad_inputs_name_the_file_and_offset() {
     assert_has(&read_bytes(d, "nan.mdd", &mdd_bytes(3, 2, &times, &nan)), &["nan.mdd", "frame 2, vertex 1", "non-finite"]);
 
     // A rest frame plus one counted frame is still a single frame.
-    assert_has(&read_bytes(d, "single.mdd", &mdd_bytes(1, 2, &[0.0], &ramp(12))), &["single.mdd", "at least 2"]);
+    fs::write(d.join("single.mdd"), mdd_bytes(1, 2, &[0.0], &ramp(6))).unwrap();
+    assert_eq!(formats::read(&d.join("single.mdd"), &ReadOptions::default()).unwrap().frame_count(), 1);
 }
 
 #[test]
@@ -412,7 +417,21 @@ fn obj_bad_inputs_name_the_file_and_line() {
     assert_has(&seq("word", &["v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 two 3\n", tri]), &["f_0.obj", "\"two\" is not an integer"]);
     assert_has(&seq("count", &[tri, tri, "v 0 0 0\nv 1 0 0\n"]), &["f_2.obj", "has 2 vertices", "f_0.obj", "has 3"]);
     assert_has(&seq("inf", &[tri, "v 0 0 0\nv 1 0 0\nv 0 inf 0\n"]), &["inf", "frame 1, vertex 2", "non-finite"]);
-    assert_has(&seq("single", &[tri]), &["single", "1 frame(s); at least 2"]);
+    let single = dir.path().join("single");
+    fs::create_dir(&single).unwrap();
+    fs::write(single.join("f_0.obj"), tri).unwrap();
+    assert_eq!(formats::read(&single, &ReadOptions::default()).unwrap().frame_count(), 1);
+    // Frames before 0 (Houdini's f_-001.obj) come first; a '-' after a name is a separator.
+    for (name, files, start) in [("negative", ["f_-002.obj", "f_-001.obj", "f_000.obj", "f_001.obj"], -2.0), ("dashed", ["walk-0008.obj", "walk-0009.obj", "walk-0010.obj", "walk-0011.obj"], 8.0)] {
+        let folder = dir.path().join(name);
+        fs::create_dir(&folder).unwrap();
+        for (i, file) in files.iter().enumerate() {
+            fs::write(folder.join(file), format!("v {i} 0 0\nv 1 {i} 0\nv 0 1 {i}\nf 1 2 3\n")).unwrap();
+        }
+        let anim = formats::read(&folder, &ReadOptions::default()).unwrap();
+        assert_eq!(anim.start_frame, start, "{name}");
+        assert!((0..4).all(|f| anim.frame(f)[0][0] == f as f32), "{name}: the frames in time order");
+    }
     assert_has(&seq("empty", &[]), &["empty", "holds no .obj files"]);
 
     let dup = dir.path().join("dup");

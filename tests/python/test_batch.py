@@ -432,3 +432,49 @@ def test_manifest_paths_resolve_links_as_pathlib_does(tmp_path, monkeypatch):
     resolve = _PathResolver()
     for path in ("link/sub/x", "link/far/../x", "link/./sub//y", "link/file_link", str(tmp_path / "link"), "missing/a/b", "/"):
         assert resolve(path) == Path(path).resolve(), path
+
+
+def test_a_shot_process_killed_outright_leaves_no_temporary(tmp_path):
+    from skelcache.batch import run_in_process
+
+    output = tmp_path / "shot.pc2"
+    kept = tmp_path / ".shot.pc2.tmp-1"  # another process's, whose pid is a prefix of none
+    kept.write_bytes(b"")
+    script = ("import os, signal, sys; folder = sys.argv[1]; pid = os.getpid()\n"
+              "for name in (f'.shot.pc2.tmp-{pid}', f'.shot.tmp-{pid}.usdc', f'.shot.tmp-{pid}.usdc.XXXXXX'):\n"
+              "    open(os.path.join(folder, name), 'w').close()\n"
+              "os.mkdir(os.path.join(folder, f'.shot.pc2.tmp-{pid}.d'))\n"
+              "os.kill(pid, signal.SIGKILL)\n")
+    code = run_in_process([sys.executable, "-c", script, str(tmp_path)], tmp_path / "shot.log", track=False,
+                          outputs=[output, tmp_path / "shot.usdc"])
+    assert code == -signal.SIGKILL
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".shot.pc2.tmp-1", "shot.log"]
+
+
+def test_the_ray_engine_keeps_the_report_of_a_task_that_finishes_at_once(skelcache_cli, tmp_path, monkeypatch):
+    # A stand-in for Ray that runs each task the moment it is submitted: the fastest a skipped
+    # shot can finish. Its report must survive the engine's removal of the old ones.
+    import types
+
+    import skelcache.batch as batch
+
+    assert run(skelcache_cli, "--quiet", "synth", "--small", "--out", str(tmp_path / "synth")).returncode == 0
+    manifest = tmp_path / "m.toml"
+    manifest.write_text('shot = [{ name = "a", input = "synth/character.pc2", topology = "synth/character.obj", convert = { bones = 4, model = "none" } }]\n')
+    assert batch.run(manifest)["ok"] == 1
+    done = {}
+
+    def remote(**_):
+        def wrap(function):
+            def submit(*args):
+                ref = object()
+                done[ref] = function(*args)
+                return ref
+            return types.SimpleNamespace(remote=submit)
+        return wrap
+
+    fake = types.SimpleNamespace(init=lambda **_: None, shutdown=lambda: None, remote=remote,
+                                 wait=lambda refs, num_returns: (refs[:1], refs[1:]), get=lambda ref: done[ref])
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    summary = batch.run(manifest, engine="ray")
+    assert [s["status"] for s in summary["shots"]] == ["skipped"], summary["shots"]

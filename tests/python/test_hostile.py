@@ -5,11 +5,16 @@ from __future__ import annotations
 
 import json
 import shlex
+import struct
 import subprocess
-import sys
 from pathlib import Path
 
-from conftest import DATA, run, rust_binary
+import numpy as np
+import pytest
+
+from conftest import DATA, ROOT, run, rust_binary
+
+SMALL = ROOT / "fixtures" / "synth_small"
 
 
 def small_manifest(folder: Path, name: str = "m.toml") -> Path:
@@ -181,3 +186,130 @@ def test_an_edit_layer_past_the_rigs_range_bakes_with_predicted_detail(skelcache
     done = run(skelcache_cli, "bake", str(tmp_path / "extend.usda"), "-o", str(tmp_path / "extend.pc2"), "--json")
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["frames"] == last + 1
+
+
+def test_a_rotation_that_is_not_a_unit_quaternion_is_refused(skelcache_cli, small_rig, tmp_path):
+    from pxr import Gf, UsdSkel
+
+    for length in (0.0, 1.37):
+        def scale_one(stage, length=length):
+            rotations = UsdSkel.Animation(stage.GetPrimAtPath("/Character/Skeleton/Anim")).GetRotationsAttr()
+            t = rotations.GetTimeSamples()[5]
+            value = list(rotations.Get(t))
+            value[3] = Gf.Quatf(value[3].GetReal() * length, value[3].GetImaginary() * length)
+            rotations.Set(value, t)
+
+        stage = edited_rig(small_rig, tmp_path / "quat.usda", scale_one)
+        checked = run(skelcache_cli, "validate", str(stage))
+        assert checked.returncode == 1 and "[rotation-not-unit]" in checked.stdout and f"length {length:.4g}" in checked.stdout, checked.stdout
+        refused(skelcache_cli, stage, tmp_path / "baked.pc2", "rotations at time 5", "not unit quaternions")
+
+
+def write_pc2(path: Path, frames: np.ndarray, start: float = 0.0) -> None:
+    header = b"POINTCACHE2\0" + struct.pack("<iiffi", 1, frames.shape[1], start, 1.0, frames.shape[0])
+    path.write_bytes(header + np.ascontiguousarray(frames, dtype="<f4").tobytes())
+
+
+def read_pc2(path: Path) -> np.ndarray:
+    data = path.read_bytes()
+    points, samples = struct.unpack("<i", data[16:20])[0], struct.unpack("<i", data[28:32])[0]
+    return np.frombuffer(data, "<f4", offset=32).reshape(samples, points, 3)
+
+
+def small_frames() -> np.ndarray:
+    import skelcache
+
+    return skelcache.read(SMALL / "character.pc2")["positions"]
+
+
+@pytest.mark.parametrize("motion", ["static", "rigid"])
+def test_a_static_or_rigid_cache_converts_to_one_bone_and_bakes_back(skelcache_cli, tmp_path, motion):
+    rest = small_frames()[0].astype(np.float64)
+    frames = []
+    for f in range(24):
+        angle = 0.0 if motion == "static" else 0.05 * f
+        c, s = np.cos(angle), np.sin(angle)
+        rotation = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+        frames.append(rest @ rotation.T + (0.0 if motion == "static" else np.array([0.02 * f, 0.0, 0.01 * f])))
+    frames = np.asarray(frames, dtype=np.float32)
+    write_pc2(tmp_path / "cache.pc2", frames)
+    for model in ("none", "auto"):
+        rig = tmp_path / f"{model}.usda"
+        done = run(skelcache_cli, "convert", str(tmp_path / "cache.pc2"), "--topology", str(SMALL / "character.obj"), "--model", model, "-o", str(rig), "--json")
+        assert done.returncode == 0, done.stderr
+        report = json.loads(done.stdout)
+        assert report["bones"] == 1 and report["coarse"]["rmse_pct"] < 1e-3, report
+        # A model learned from the root's motion says so (what it learns here is float noise).
+        assert any("root's motion" in w for w in report["warnings"]) == (report["model"] != "none"), report
+        baked = tmp_path / f"{model}.pc2"
+        assert run(skelcache_cli, "bake", str(rig), "-o", str(baked)).returncode == 0
+        diagonal = np.linalg.norm(frames[0].max(0) - frames[0].min(0))
+        assert np.abs(read_pc2(baked) - frames).max() < 1e-4 * diagonal
+
+
+def test_a_cache_without_faces_is_told_to_give_them_first(skelcache_cli, tmp_path):
+    write_pc2(tmp_path / "still.pc2", np.repeat(small_frames()[:1], 5, axis=0))
+    result = run(skelcache_cli, "convert", str(tmp_path / "still.pc2"), "-o", str(tmp_path / "rig.usda"))
+    assert result.returncode == 1 and "--topology" in result.stderr and "still" in result.stderr, result.stderr
+
+
+def test_time_codes_that_cannot_tell_frames_apart_are_refused(skelcache_cli, tmp_path):
+    write_pc2(tmp_path / "far.pc2", small_frames(), start=1e30)
+    result = run(skelcache_cli, "info", str(tmp_path / "far.pc2"))
+    assert result.returncode == 1 and "far.pc2" in result.stderr and "cannot tell its 40 frames apart" in result.stderr, result.stderr
+
+
+def test_a_performance_of_one_point_is_refused_by_fit_pose(skelcache_cli, small_rig, tmp_path):
+    write_pc2(tmp_path / "zero.pc2", np.zeros_like(small_frames()))
+    result = run(skelcache_cli, "fit-pose", str(small_rig), str(tmp_path / "zero.pc2"), "-o", str(tmp_path / "anim.usda"))
+    assert result.returncode == 1 and "zero" in result.stderr and "one place" in result.stderr, result.stderr
+    assert not (tmp_path / "anim.usda").exists()
+
+
+def test_a_bake_of_one_frame_is_a_pose(skelcache_cli, small_rig, tmp_path):
+    done = run(skelcache_cli, "bake", str(small_rig), "-o", str(tmp_path / "pose.pc2"), "--frames", "7:7", "--json")
+    assert done.returncode == 0, done.stderr
+    whole = tmp_path / "all.pc2"
+    assert run(skelcache_cli, "bake", str(small_rig), "-o", str(whole)).returncode == 0
+    np.testing.assert_allclose(read_pc2(tmp_path / "pose.pc2")[0], read_pc2(whole)[7], atol=1e-6)
+
+
+def test_python_options_of_the_wrong_type_are_named_in_pythons_words(tmp_path):
+    import skelcache
+
+    with pytest.raises(skelcache.SkelcacheError, match=r"bones='6' is not an int"):
+        skelcache.evaluate(SMALL / "character.pc2", topology=SMALL / "character.obj", bones="6")
+    with pytest.raises(skelcache.SkelcacheError, match="smoothness"):
+        skelcache.evaluate(SMALL / "character.pc2", topology=SMALL / "character.obj", model="none", smoothness=float("nan"))
+
+
+def test_export_model_writes_its_file_only_when_the_whole_export_succeeds(small_rig, tmp_path, monkeypatch):
+    from skelcache.usd import model_export, point_cache
+
+    def broken(path):
+        raise point_cache.UsdInputError(f"{path}: the stage changed under the export")
+
+    monkeypatch.setattr(point_cache, "_open_stage", broken)
+    with pytest.raises(point_cache.UsdInputError, match="changed under"):
+        model_export.export_model(small_rig, tmp_path / "model.bin")
+    assert not (tmp_path / "model.bin").exists()
+    monkeypatch.undo()
+    report = model_export.export_model(small_rig, tmp_path / "model.bin")
+    assert (tmp_path / "model.bin").stat().st_size > 0 and report["output"] == str(tmp_path / "model.bin")
+
+
+def test_the_blender_edit_layer_names_a_stage_whose_path_holds_at_signs(tmp_path):
+    # The add-on's modules outside Blender: its package's __init__ imports bpy, layer.py does not.
+    import importlib
+    import sys
+    import types
+
+    from pxr import Sdf
+
+    package = types.ModuleType("skelcache_blender")
+    package.__path__ = [str(ROOT / "dcc" / "blender" / "skelcache_blender")]
+    sys.modules.setdefault("skelcache_blender", package)
+    layer = importlib.import_module("skelcache_blender.layer")
+    for path in ("./rig.usda", "./shots/a@b/rig.usda", "./x@@@y@/r@.usda", "./rig@"):
+        (tmp_path / "edit.usda").write_text(f"#usda 1.0\n(\n    subLayers = [{layer.usda_asset_path(path)}]\n)\n")
+        assert list(Sdf.Layer.OpenAsAnonymous(str(tmp_path / "edit.usda")).subLayerPaths) == [path]

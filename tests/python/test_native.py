@@ -72,7 +72,7 @@ def test_write_refuses_bad_arrays_and_writes_nothing(tmp_path):
     positions, counts, indices = wavy_grid()
     cases = [
         (positions[:, :, :2], r"shape \(frames, vertices, 3\)"),
-        (positions[:1], r"1 frame\(s\); at least 2"),
+        (positions[:0], r"no (frames|vertices)"),
     ]
     with_nan = positions.copy()
     with_nan[3, 7, 1] = np.nan

@@ -94,6 +94,15 @@ def edit_frames(armature, scene) -> tuple[list[int], float]:
     return list(range(start, end + 1)), scene.render.fps / scene.render.fps_base
 
 
+
+def usda_asset_path(path: str) -> str:
+    """`path` as a usda asset path: @path@, or @@@path@@@ when it holds an '@' (inside which only
+    "@@@" needs escaping, as \\@@@)."""
+    if "@" not in path:
+        return f"@{path}@"
+    return "@@@" + path.replace("@@@", "\\@@@") + "@@@"
+
+
 def layer_text(armature, scene, layer_path: Path, progress=None) -> str:
     from .live import rig_link
 
@@ -127,7 +136,7 @@ def layer_text(armature, scene, layer_path: Path, progress=None) -> str:
         f"    framesPerSecond = {fps:.17g}",
         f'    upAxis = "{info["up_axis"]}"',
         f"    metersPerUnit = {float(info['meters_per_unit']):.17g}",
-        f"    subLayers = [@{sublayer}@]",
+        f"    subLayers = [{usda_asset_path(sublayer)}]",
         ")",
         "",
     ]

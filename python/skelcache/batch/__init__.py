@@ -16,13 +16,14 @@ from __future__ import annotations
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 from .. import _native
 from .._atomic import replacing
@@ -78,17 +79,42 @@ def _die_with_parent() -> None:
         pass
 
 
-def run_in_process(command: list[str], log: Path, track: bool = True) -> int:
+def run_in_process(command: list[str], log: Path, track: bool = True, outputs: Sequence[str | Path] = ()) -> int:
+    """Runs a shot's process, its output into `log`; returns its exit code. A process killed
+    outright (SIGKILL, the OOM killer) removes nothing: the temporaries it left beside `outputs`
+    are removed here."""
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "wb") as out:
         process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
         if track:
             _native.track_child(process.pid)
         try:
-            return process.wait()
+            code = process.wait()
         finally:
             if track:
                 _native.untrack_child(process.pid)
+    if code < 0:
+        remove_temporaries(outputs, process.pid)
+    return code
+
+
+def remove_temporaries(outputs: Sequence[str | Path], pid: int) -> None:
+    """The temporaries process `pid` writes beside each of `outputs`: `.NAME.tmp-PID` (the Rust
+    writers), `.STEM.tmp-PID.EXT` (the Python ones) and what pxr saves through beside those."""
+    for output in map(Path, outputs):
+        prefixes = (f".{output.name}.tmp-{pid}", f".{output.stem}.tmp-{pid}")
+        try:
+            entries = list(os.scandir(output.parent))
+        except OSError:
+            continue
+        for entry in entries:
+            # A prefix then a digit is another process's (pid 12 is not pid 123).
+            if any(entry.name.startswith(p) and not entry.name[len(p):len(p) + 1].isdigit() for p in prefixes):
+                shutil.rmtree(entry.path, ignore_errors=True) if entry.is_dir(follow_symlinks=False) else Path(entry.path).unlink(missing_ok=True)
+
+
+def _written(shot: Shot) -> list[str]:
+    return [str(file) for _, file in shot.written()]
 
 
 def _collect(shot: Shot, logs: Path, code: int, seconds: float) -> dict[str, Any]:
@@ -133,7 +159,7 @@ def _local(manifest: Manifest, jobs: int, force: bool, logs: Path, progress: _Pr
     def one(shot: Shot) -> dict[str, Any]:
         report_path(logs, shot).unlink(missing_ok=True)
         start = time.monotonic()
-        code = run_in_process(shot_command(manifest, shot.index, force, logs), logs / f"{shot.name}.log")
+        code = run_in_process(shot_command(manifest, shot.index, force, logs), logs / f"{shot.name}.log", outputs=_written(shot))
         result = _collect(shot, logs, code, time.monotonic() - start)
         progress.step()
         return result
@@ -156,9 +182,10 @@ def _ray(manifest: Manifest, force: bool, logs: Path, address: Optional[str], pr
     try:
         # A lost worker (killed, its node gone) is retried by Ray; a shot's own failure is a result.
         remote = ray.remote(max_retries=3, num_cpus=1)(_ray_shot)
-        pending = {remote.remote(shot_command(manifest, shot.index, force, logs), str(logs), shot.name): shot for shot in manifest.shots}
+        # The old reports go before any task starts: a fast task's new report must not be deleted.
         for shot in manifest.shots:
             report_path(logs, shot).unlink(missing_ok=True)
+        pending = {remote.remote(shot_command(manifest, shot.index, force, logs), str(logs), shot.name, _written(shot)): shot for shot in manifest.shots}
         results: dict[str, dict[str, Any]] = {}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
@@ -178,10 +205,10 @@ def _ray(manifest: Manifest, force: bool, logs: Path, address: Optional[str], pr
         os.close(stdout)
 
 
-def _ray_shot(command: list[str], logs: str, name: str) -> tuple[int, float]:
+def _ray_shot(command: list[str], logs: str, name: str, outputs: list[str]) -> tuple[int, float]:
     """A Ray task: the shot's process, run where Ray put the task (the files are shared)."""
     start = time.monotonic()
-    code = run_in_process(command, Path(logs) / f"{name}.log", track=False)
+    code = run_in_process(command, Path(logs) / f"{name}.log", track=False, outputs=outputs)
     return code, time.monotonic() - start
 
 

@@ -6,6 +6,7 @@ once per import; everything per frame then happens in Blender through
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -28,14 +29,12 @@ def export_model(path: str | Path, out: str | Path) -> dict:
     model = rig["detail_model"]
     if not model or not model["payload"]:
         raise UsdInputError(f"{path}: {rig['mesh_path']} has no detail model (convert the point cache with skelcache convert)")
-    with replacing(out) as tmp:
-        tmp.write_bytes(bytes(model["payload"]))
     from .point_cache import _open_stage
 
     stage = _open_stage(path)
     source = UsdSkel.BindingAPI(stage.GetPrimAtPath(rig["skeleton_path"])).GetAnimationSourceRel().GetTargets()
     times = rig["times"]
-    return {
+    report = {
         "stage": str(path),
         "output": str(out),
         "model_type": model["model_type"],
@@ -56,3 +55,12 @@ def export_model(path: str | Path, out: str | Path) -> dict:
         "up_axis": rig["up_axis"],
         "meters_per_unit": rig["meters_per_unit"],
     }
+    # Written last: nothing that can still fail comes after the file (the report goes to the
+    # command line as JSON, which has no NaN).
+    try:
+        json.dumps(report, allow_nan=False)
+    except ValueError:
+        raise UsdInputError(f"{path}: the stage's timing or bind transforms hold NaN or infinity; skelcache validate names them") from None
+    with replacing(out) as tmp:
+        tmp.write_bytes(bytes(model["payload"]))
+    return report

@@ -217,12 +217,16 @@ def _animation_problems(stage, anim, skeleton_joints, with_detail: bool, predict
         if missing:
             problems.append(Problem(path, "animation-joints", f"{len(missing)} Skeleton joints are not animated (first: {missing[0]}); they keep their rest transforms",
                                     "animate every joint, or accept the rest pose for these", "warning"))
-    for attr in (anim.GetTranslationsAttr(), anim.GetRotationsAttr(), anim.GetScalesAttr()):
+    rotations = anim.GetRotationsAttr()
+    for attr in (anim.GetTranslationsAttr(), rotations, anim.GetScalesAttr()):
         for t in attr.GetTimeSamples() or []:
             value = attr.Get(t)
             if value is not None and len(value) != len(joints):
                 problems.append(Problem(path, "animation-array-size", f"{attr.GetName()} at time {t} has {len(value)} entries for {len(joints)} joints",
                                         "author one entry per joint"))
+                break
+            if attr is rotations and value is not None and (problem := _rotation_problem(value, joints, t, path)):
+                problems.append(problem)
                 break
         _sample_coverage(stage, attr, path, problems)
     if with_detail:
@@ -230,6 +234,23 @@ def _animation_problems(stage, anim, skeleton_joints, with_detail: bool, predict
         problems += _blend_shape_weight_problems(weights_attr, anim.GetBlendShapesAttr().Get(), path)
         _sample_coverage(stage, weights_attr, path, problems, predicted)
     return problems
+
+
+# A float quaternion's length is 1 to about 1e-7; a DCC's rounding stays far inside this.
+UNIT_QUATERNION_TOLERANCE = 1e-3
+
+
+def _rotation_problem(value, joints, t, path):
+    """A rotation that is not a unit quaternion: UsdSkel turns it into a matrix as it is, which
+    scales the joint by its squared length (a zero one collapses it)."""
+    lengths = np.linalg.norm(np.asarray(value, dtype=np.float64).reshape(-1, 4), axis=1)
+    off = np.flatnonzero(~(np.abs(lengths - 1.0) <= UNIT_QUATERNION_TOLERANCE))
+    if not len(off):
+        return None
+    j = int(off[0])
+    name = joints[j] if j < len(joints) else f"joint {j}"
+    return Problem(path, "rotation-not-unit", f"rotations at time {t}: {len(off)} are not unit quaternions (first: {name}, length {lengths[j]:.4g}), "
+                   "which UsdSkel applies as a scale of the squared length", "normalise the quaternions")
 
 
 def _blend_shape_weight_problems(weights_attr, shapes, path) -> list:
