@@ -126,8 +126,11 @@ def _read_usd(path: str, options: dict[str, Any]) -> dict[str, Any]:
     try:
         from .usd import read_point_cache
     except ImportError as e:
-        if (e.name or "").startswith("pxr"):
-            raise SkelcacheError(f"{path}: reading USD needs usd-core (pip install usd-core): {e}") from None
+        from ._extras import missing
+
+        error = missing(f"reading {path}", e)
+        if error is not None:
+            raise error from None
         raise SkelcacheError(f"{path}: this installation of skelcache has no USD reader ({e})") from None
     from .bridge import pxr_diagnostics
 

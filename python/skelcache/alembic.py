@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ._atomic import replacing
+from ._extras import explaining
 from ._native import SkelcacheError
 
 __all__ = ["read_alembic", "reader", "reverse_faces", "list_polymeshes"]
@@ -32,13 +33,19 @@ _HDF5_MAGIC = b"\x89HDF"
 
 
 def _modules():
-    try:
-        from alembic3d import Abc, AbcGeom
-    except ImportError as e:  # an optional dependency: say how to get it
-        raise SkelcacheError(
-            f"reading Alembic needs the alembic3d package (pip install alembic3d): {e}"
-        ) from None
+    """alembic3d's modules. It is an extra: the entry points below (explaining) turn its absence
+    into one line naming the extra and the file."""
+    from alembic3d import Abc, AbcGeom
+
     return Abc, AbcGeom
+
+
+def _reading(path, *_args, **_kwargs) -> str:
+    return f"reading {os.fspath(path)}"
+
+
+def _writing(path, *_args, **_kwargs) -> str:
+    return f"writing {os.fspath(path)}"
 
 
 def reverse_faces(face_vertex_counts: np.ndarray, face_vertex_indices: np.ndarray) -> np.ndarray:
@@ -89,6 +96,7 @@ def _polymeshes(archive) -> list[Any]:
     return found
 
 
+@explaining(_reading)
 def list_polymeshes(path: str | os.PathLike[str]) -> list[tuple[str, int]]:
     """(full name, number of point samples) of every PolyMesh in the archive."""
     path = os.fspath(path)
@@ -103,6 +111,7 @@ def list_polymeshes(path: str | os.PathLike[str]) -> list[tuple[str, int]]:
         raise SkelcacheError(f"{path}: corrupt Alembic archive: {e}") from None
 
 
+@explaining(_reading)
 def read_alembic(path: str | os.PathLike[str], prim: str | None = None) -> dict[str, Any]:
     """Reads an Ogawa .abc as the dict ``skelcache.read`` returns: the archive as USD scene
     description (alembic_scene), read as a USD asset is (usd.point_cache.read_stage): every
@@ -145,6 +154,7 @@ def reader(path: str, options: dict[str, Any]) -> dict[str, Any]:
     return read_alembic(path, prim=options.get("prim"))
 
 
+@explaining(_writing)
 def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> None:
     """Writes a point cache (the dict ``read`` returns) as an Ogawa .abc, through a temporary file
     renamed at the end: with a source asset (a bake of a converted asset), the asset's hierarchy
@@ -167,7 +177,7 @@ def write_alembic(path: str | os.PathLike[str], animation: dict[str, Any]) -> No
     positions = np.asarray(animation["positions"], dtype=np.float32)
     if positions.ndim != 3 or positions.shape[2] != 3 or len(positions) == 0:
         raise SkelcacheError(f"{path}: positions must have shape (frames, vertices, 3)")
-    _modules()  # alembic3d installed, or a clear error
+    _modules()  # alembic3d installed (else the extra's one line) before anything is written
     if animation.get("source") and animation.get("pieces"):
         layer = baked_asset_layer(animation, positions)
     else:

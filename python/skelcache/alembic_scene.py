@@ -23,7 +23,8 @@ import os
 import numpy as np
 
 from ._native import SkelcacheError
-from .alembic import _modules, _open, reverse_faces
+from ._extras import explaining
+from .alembic import _modules, _open, _reading, reverse_faces
 
 _SCOPES = {"kVertexScope": "vertex", "kVaryingScope": "varying", "kFacevaryingScope": "faceVarying", "kUniformScope": "uniform", "kConstantScope": "constant"}
 
@@ -65,6 +66,7 @@ def _cached_layer(path: str, mtime: float):
     return _translate(path)
 
 
+@explaining(_reading)
 def archive_layer(path: str | os.PathLike[str]):
     """The archive at `path` as an anonymous USD layer and the warnings of what it does not carry;
     translated once per file version in a process (the reader and the rig writer both ask)."""

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._extras import explained
+
 
 @contextmanager
 def pxr_diagnostics():
@@ -36,35 +38,54 @@ def pxr_diagnostics():
     sys.stderr.flush()
 
 
-def _collecting_pxr_diagnostics(method):
-    @functools.wraps(method)
-    def wrapped(*args, **kwargs):
-        with pxr_diagnostics():
-            return method(*args, **kwargs)
+def _bridged(describe):
+    """A Bridge method: pxr's warnings collected (pxr_diagnostics), and a missing optional package
+    said as one line naming its extra (`describe(*args)` is what the call was doing: "writing
+    rig.usdc")."""
 
-    return wrapped
+    def decorate(method):
+        @functools.wraps(method)
+        def wrapped(self, *args, **kwargs):
+            with explained(describe(*args)), pxr_diagnostics():
+                return method(self, *args, **kwargs)
+
+        return wrapped
+
+    return decorate
+
+
+def _reading(path, *_):
+    return f"reading {path}"
+
+
+def _writing(path, *_):
+    return f"writing {path}"
+
+
+def _writing_second(_first, path, *_):
+    return f"writing {path}"
 
 
 class Bridge:
-    @_collecting_pxr_diagnostics
+    @_bridged(_writing)
     def write_rig_stage(self, path: str, rig: dict) -> dict:
         from .usd.rig_stage import write_rig_stage_parts
 
         return write_rig_stage_parts(path, rig)
 
-    @_collecting_pxr_diagnostics
+    @_bridged(_reading)
     def read_rig_stage(self, path: str, frames, blend_shapes: str = "always") -> dict:
         from .usd.rig_read import read_rig_stage
 
         return read_rig_stage(path, tuple(frames) if frames is not None else None, blend_shapes)
 
-    @_collecting_pxr_diagnostics
+    @_bridged(_reading)
     def composed_files(self, path: str) -> list:
         from .usd.layers import composed_files
 
         return composed_files(path)
 
-    @_collecting_pxr_diagnostics
+    @_bridged(_writing)
     def write_point_cache(self, path: str, animation: dict, confidence, over: bool = False) -> None:
         suffix = Path(path).suffix.lower()
         conf = None if confidence is None else np.asarray(confidence, dtype=np.float64)
@@ -77,18 +98,19 @@ class Bridge:
 
             write_point_cache_stage(path, animation, confidence=conf, over=over)
 
-    @_collecting_pxr_diagnostics
+    @_bridged(_writing_second)
     def write_shape_weights_layer(self, rig: str, out: str, times, weights) -> None:
         from .usd.layers import write_shape_weights_layer
 
         write_shape_weights_layer(rig, out, list(times), np.asarray(weights, dtype=np.float32))
 
-    @_collecting_pxr_diagnostics
+    @_bridged(_writing_second)
     def write_animation_layer(self, rig: str, out: str, stage: dict) -> None:
         from .usd.layers import write_animation_layer
 
         write_animation_layer(rig, out, stage)
 
+    @_bridged(lambda *_: "running a batch")
     def batch(self, request_json: str) -> int:
         from .batch import main
 
@@ -98,19 +120,19 @@ class Bridge:
         sys.stderr.flush()
         return code
 
-    @_collecting_pxr_diagnostics
+    @_bridged(_writing_second)
     def export_model(self, path: str, out: str) -> str:
         from .usd.model_export import export_model
 
         return json.dumps(export_model(path, out))
 
-    @_collecting_pxr_diagnostics
+    @_bridged(lambda output, *_: f"writing the report {output}")
     def write_report(self, output: str, png_dir, stage: str, document_json: str, blobs: dict) -> list:
         from .review import write_report
 
         return write_report(output, png_dir, stage, document_json, blobs)
 
-    @_collecting_pxr_diagnostics
+    @_bridged(lambda path, *_: f"validating {path}")
     def validate(self, path: str, as_json: bool) -> int:
         from .usd.validate import format_report, validate_stage
 

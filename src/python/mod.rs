@@ -332,10 +332,21 @@ fn exception_message(py: Python<'_>, err: &PyErr, path: &Path) -> String {
     text.lines().next().unwrap_or_default().to_string()
 }
 
+/// skelcache._extras.MissingExtra (an optional package is not installed) as its own line, which
+/// names the file and the extra already ("reading shot.abc needs the 'alembic' extra: ...").
+fn missing_extra(py: Python<'_>, err: &PyErr) -> Option<Error> {
+    let value = err.value(py);
+    let is_missing = value.get_type().name().is_ok_and(|n| n.to_string() == "MissingExtra");
+    is_missing.then(|| Error::usage(value.str().map(|s| s.to_string()).unwrap_or_default().lines().next().unwrap_or_default()))
+}
+
 /// The error a Python exception raised by the bridge (skelcache's own Python side) on `path`
 /// stands for: bad input when it says so (SkelcacheError and its UsdInputError, pxr's
 /// Tf.ErrorException, an OSError), naming the file; any other exception is a fault of skelcache.
 fn python_error(py: Python<'_>, err: &PyErr, path: &Path) -> Error {
+    if let Some(missing) = missing_extra(py, err) {
+        return missing;
+    }
     let message = exception_message(py, err, path);
     let value = err.value(py);
     let type_name = value.get_type().name().map(|n| n.to_string()).unwrap_or_default();
@@ -447,7 +458,7 @@ fn register_reader(format_name: &str, reader: Bound<'_, PyAny>) -> PyResult<()> 
         Arc::new(move |path: &Path, options: &ReadOptions| {
             Python::attach(|py| {
                 // A registered reader says what is wrong with the file by whatever it raises.
-                let as_input = |e: PyErr| Error::format(path, None, exception_message(py, &e, path));
+                let as_input = |e: PyErr| missing_extra(py, &e).unwrap_or_else(|| Error::format(path, None, exception_message(py, &e, path)));
                 let options = options_dict(py, options).map_err(as_input)?;
                 let value = reader.bind(py).call1((path.display().to_string(), options)).map_err(as_input)?;
                 animation_from_dict(&value, path)

@@ -26,6 +26,7 @@ from typing import Any, Optional
 
 from .. import _native
 from .._atomic import replacing
+from .._extras import require
 from .index import write_index
 from .manifest import Manifest, ManifestError, Shot, load
 from .shot import finished, fingerprint, report_path, run_shot, write_result
@@ -142,10 +143,7 @@ def _local(manifest: Manifest, jobs: int, force: bool, logs: Path, progress: _Pr
 
 
 def _ray(manifest: Manifest, force: bool, logs: Path, address: Optional[str], progress: _Progress) -> list[dict[str, Any]]:
-    try:
-        import ray
-    except ImportError:
-        raise ManifestError("--engine ray needs the ray package (pip install ray)") from None
+    ray = require("ray", "--engine ray")
     # Ray's driver prints cluster events (a worker died, ...) on stdout, which holds the summary
     # under --json: they go to stderr while Ray runs.
     sys.stdout.flush()

@@ -1,4 +1,4 @@
-"""A batch manifest (schemas/batch-manifest.schema.json): shots with their input, the steps to
+"""A batch manifest (batch-manifest.schema.json beside this file): shots with their input, the steps to
 run and their outputs, defaults shared by every shot. Loaded, checked against the schema and
 resolved into `Shot`s before anything runs, so a bad manifest is refused naming the shot and the
 field."""
@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
+from .._extras import require
 from .._native import SkelcacheError
 
 # Read options of the input, passed to convert as they are.
@@ -80,10 +81,8 @@ class Manifest:
 
 
 def schema_path() -> Path:
-    from ..usd.plugin import schemas_dir
-
-    folder = schemas_dir() or Path(__file__).resolve().parents[3] / "schemas"
-    return folder / "batch-manifest.schema.json"
+    """The manifest's JSON Schema, shipped beside this module."""
+    return Path(__file__).resolve().with_name("batch-manifest.schema.json")
 
 
 def _read(path: Path) -> dict[str, Any]:
@@ -111,10 +110,7 @@ def _where(data: dict[str, Any], location: list) -> str:
 
 
 def _check_schema(path: Path, data: dict[str, Any]) -> None:
-    try:
-        import jsonschema
-    except ImportError:
-        raise ManifestError("batch manifests are checked against their JSON Schema with jsonschema: pip install jsonschema") from None
+    jsonschema = require("jsonschema", f"checking the batch manifest {path}")
     schema = json.loads(schema_path().read_text())
     errors = list(jsonschema.Draft202012Validator(schema).iter_errors(data))
     if errors:
