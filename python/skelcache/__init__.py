@@ -12,7 +12,8 @@ Every error of skelcache (bad input, bad request) raises ``skelcache.SkelcacheEr
 
 Formats read here and not in Rust register themselves with the native module on import, so that
 ``read`` and the ``skelcache`` console script see them too: Alembic (.abc) through alembic3d, USD
-(.usd, .usda, .usdc, .usdz) through pxr (skelcache.usd).
+(.usd, .usda, .usdc, .usdz) through pxr (skelcache.usd). Importing the package registers the
+detail-model schema and the validators with pxr (skelcache.usd.plugin).
 """
 
 from __future__ import annotations
@@ -150,6 +151,10 @@ def _register_readers() -> None:
 
 
 _register_readers()
+
+# The detail-model schema and the validators (skelcache.usd.plugin), registered with pxr before a
+# stage is opened: a later registration silently does nothing.
+from . import usd as _usd  # noqa: E402,F401
 
 
 def read(

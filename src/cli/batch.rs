@@ -1,4 +1,4 @@
-//! `skelcache batch`: whole shot lists from a manifest (schemas/batch-manifest.schema.json), run
+//! `skelcache batch`: whole shot lists from a manifest (python/skelcache/batch/batch-manifest.schema.json), run
 //! here N shots at a time, one shot per farm task, or on a Ray cluster; exported as an Open Job
 //! Description template or an OpenCue cuecmd file. The batch runs in the Python package
 //! (skelcache.batch: Ray and OpenJD are Python), each shot in a process of its own.

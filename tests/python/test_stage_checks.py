@@ -124,7 +124,7 @@ def usd_validation(stages):
         "                            'prims': [str(s.GetPrim().GetPath()) for s in e.GetSites()], 'message': e.GetMessage()} for e in errors]\n"
         "print(json.dumps(out))\n"
     )
-    env = dict(os.environ, PXR_PLUGINPATH_NAME=str(ROOT / "schemas"))
+    env = dict(os.environ, PXR_PLUGINPATH_NAME=os.pathsep.join(str(ROOT / "python/skelcache/usd/plugins" / p) for p in ("schema", "validators")))
     paths = json.dumps({name: str(path) for name, path in stages.items()})
     result = subprocess.run([sys.executable, "-c", script, paths], capture_output=True, text=True, env=env, timeout=300)
     assert result.returncode == 0, result.stderr

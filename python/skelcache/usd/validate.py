@@ -451,7 +451,7 @@ def finite_value_problems(prim) -> list:
 
 
 # skelcache's checks, each under the name skelcache.usd.validators registers it with UsdValidation
-# (schemas/plugInfo.json declares them, with the prim types each applies to). Each returns no
+# (usd/plugins/validators/plugInfo.json declares them, with the prim types each applies to). Each returns no
 # problem for a prim it does not apply to, so `validate_stage` runs all of them on every prim.
 PRIM_CHECKS = {
     "SkeletonChecker": skeleton_problems,

@@ -1,13 +1,14 @@
 """skelcache's stage checks as UsdValidation validators, for pipelines that run UsdValidation on
-every stage: the Python plugin `skelcache.usd.validators` that schemas/plugInfo.json declares.
+every stage: the Python plugin `skelcache.usd.validators` that plugins/validators/plugInfo.json
+declares (apart from the schema's plugin: plugin.py says why).
 
 pxr imports this module when a validator of the plugin is first asked for
 (`UsdValidation.ValidationRegistry().GetOrLoadAllValidators()`, `GetOrLoadValidatorByName`), once
-schemas/ is a plugin path: `PXR_PLUGINPATH_NAME=<project>/schemas`, or
-`Plug.Registry().RegisterPlugins("<project>/schemas")` (what `import skelcache.usd` does) before
-the registry is first used; skelcache must be importable by that Python. Each validator runs one of
-`validate.PRIM_CHECKS`, the checks of `skelcache validate` and of the rig-stage reader, and reports
-each problem as a ValidationError named by its check, on its prim, with its fix in the message.
+that folder is a plugin path (`import skelcache` registers it; a pipeline whose Python can import
+skelcache may also put it on PXR_PLUGINPATH_NAME) before the registry is first used. Each
+validator runs one of `validate.PRIM_CHECKS`, the checks of `skelcache validate` and of the
+rig-stage reader, and reports each problem as a ValidationError named by its check, on its prim,
+with its fix in the message.
 """
 
 from __future__ import annotations
