@@ -6,9 +6,11 @@
 //! `detail` (the fine part: residuals, blend-shape basis, regressors, model files) -> `flow`
 //! (convert, evaluate, bake, resolve, fit-pose: typed requests to typed reports) -> `cli` (the
 //! command line, one thin file per subcommand) and `python` (the pyo3 bindings, behind the
-//! `python` feature). `synth` writes the built-in benchmark character; `progress` draws bars.
+//! `python` feature). `synth` writes the built-in benchmark character; `progress` draws bars; `cpu` chooses our own
+//! kernels at run time.
 
 pub mod cli;
+pub mod cpu;
 pub mod detail;
 pub mod error;
 pub mod flow;
