@@ -30,9 +30,7 @@ pub(super) fn load_document(path: &Path, bytes: &[u8]) -> Result<(gltf::Document
                 .take()
                 .ok_or_else(|| Error::format(path, None, format!("buffer {i} refers to the binary chunk, which the file does not have")))?,
             gltf::buffer::Source::Uri(uri) if uri.starts_with("data:") => {
-                let data = gltf::buffer::Data::from_source(buffer.source(), None)
-                    .map_err(|e| Error::format(path, None, format!("buffer {i}: its data URI does not decode: {e}")))?;
-                data.0
+                data_uri_bytes(uri).map_err(|e| Error::format(path, None, format!("buffer {i}: its data URI does not decode: {e}")))?
             }
             gltf::buffer::Source::Uri(uri) => {
                 let file = file_inside(path, uri).map_err(|why| Error::format(path, None, format!("buffer {i}: {why}")))?;
@@ -51,6 +49,17 @@ pub(super) fn load_document(path: &Path, bytes: &[u8]) -> Result<(gltf::Document
         buffers.push(data);
     }
     Ok((document, buffers))
+}
+
+/// The bytes of a data URI, `data:[<mime type>];base64,<data>`: glTF embeds buffers and images
+/// base64-encoded only.
+pub(super) fn data_uri_bytes(uri: &str) -> std::result::Result<Vec<u8>, String> {
+    let rest = uri.strip_prefix("data:").ok_or("not a data URI")?;
+    let (header, data) = rest.split_once(',').ok_or("no ',' before its data")?;
+    if !header.ends_with(";base64") {
+        return Err(format!("'{header}' is not base64-encoded"));
+    }
+    base64::decode(data.trim()).map_err(|e| e.to_string())
 }
 
 /// Checks the GLB header and chunk table against the file size, naming the offset of what is cut.
@@ -200,4 +209,18 @@ pub(super) fn expect_accessor(
 
 pub(super) fn missing(path: &Path, what: String) -> Error {
     Error::format(path, None, format!("{what}: the data cannot be read"))
+}
+
+#[cfg(test)]
+mod data_uri_tests {
+    use super::data_uri_bytes;
+
+    #[test]
+    fn a_base64_data_uri_decodes_and_anything_else_is_named() {
+        assert_eq!(data_uri_bytes("data:application/octet-stream;base64,AAEC/w==").unwrap(), vec![0, 1, 2, 255]);
+        assert_eq!(data_uri_bytes("data:;base64,").unwrap(), Vec::<u8>::new());
+        assert!(data_uri_bytes("data:text/plain,hello").unwrap_err().contains("not base64"));
+        assert!(data_uri_bytes("data:application/octet-stream;base64").unwrap_err().contains("','"));
+        assert!(data_uri_bytes("data:application/octet-stream;base64,@@@").is_err());
+    }
 }

@@ -49,10 +49,9 @@ fn image(path: &Path, image: &gltf::Image, buffers: &[Vec<u8>]) -> Result<Textur
             (mime_type.to_string(), bytes.to_vec())
         }
         gltf::image::Source::Uri { uri, mime_type } if uri.starts_with("data:") => {
-            let data = gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), None)
-                .map_err(|e| Error::format(path, None, format!("image {i}: its data URI does not decode: {e}")))?;
+            let data = super::container::data_uri_bytes(uri).map_err(|e| Error::format(path, None, format!("image {i}: its data URI does not decode: {e}")))?;
             let mime = mime_type.map(str::to_string).or_else(|| uri.strip_prefix("data:").and_then(|r| r.split(';').next()).map(str::to_string));
-            (mime.unwrap_or_default(), data.0)
+            (mime.unwrap_or_default(), data)
         }
         gltf::image::Source::Uri { uri, mime_type } => {
             let file = file_inside(path, uri).map_err(|why| Error::format(path, None, format!("image {i}: {why}")))?;
