@@ -1,20 +1,37 @@
-//! Progress for long work: a bar with ETA on a terminal, nothing under --quiet, --json or a pipe.
+//! Progress for long work, one task per phase the user sees (read, rig fit, detail training,
+//! prediction, write), in its real units (frames, iterations): on a terminal a bar redrawn at least
+//! every 250 ms with the ETA where the length is known; otherwise one line per task when it ends,
+//! for farm and CI logs; nothing under --quiet or --json.
+//!
+//! A task is started by the flow that knows the phase; the loops inside it (the optimiser's
+//! iterations, the fit's alternations, frames in chunks) report through `advance` and `note`
+//! without knowing which task, if any, is showing, so the library functions keep their signatures
+//! and cost nothing under the Python API (quiet by default).
 
 use std::io::IsTerminal;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
 static QUIET: AtomicBool = AtomicBool::new(false);
 
-/// Silences every progress bar of this process (set by --quiet and --json).
+/// The tasks running, innermost last: `advance` and `note` go to the innermost.
+static TASKS: Mutex<Vec<Arc<TaskState>>> = Mutex::new(Vec::new());
+
+/// Silences every progress bar and line of this process (set by --quiet and --json).
 pub fn set_quiet(quiet: bool) {
     QUIET.store(quiet, Ordering::Relaxed);
 }
 
+fn quiet() -> bool {
+    QUIET.load(Ordering::Relaxed)
+}
+
 /// A progress bar over `len` steps, hidden when quiet or when stderr is not a terminal.
 pub fn bar(len: u64, label: &str) -> ProgressBar {
-    if QUIET.load(Ordering::Relaxed) || !std::io::stderr().is_terminal() {
+    if quiet() || !std::io::stderr().is_terminal() {
         return ProgressBar::hidden();
     }
     let bar = ProgressBar::new(len);
@@ -25,6 +42,153 @@ pub fn bar(len: u64, label: &str) -> ProgressBar {
     );
     bar.set_prefix(label.to_string());
     bar
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Shown {
+    /// A bar on the terminal.
+    Bar,
+    /// One line on stderr when the task ends.
+    Line,
+    Quiet,
+}
+
+struct TaskState {
+    name: &'static str,
+    unit: &'static str,
+    bar: ProgressBar,
+    shown: Shown,
+    started: Instant,
+}
+
+/// One phase of a command's work as the user sees it. Finish it with `finish` when the phase
+/// succeeded: a task dropped unfinished (an error) leaves no line, so a failing command's stderr
+/// is its error.
+pub struct Task {
+    state: Arc<TaskState>,
+}
+
+/// Starts the task `name` of `len` units (None: not known ahead, no ETA), counted in `unit`
+/// ("frames", "iterations"; "" for a phase without a unit of its own).
+pub fn task(name: &'static str, len: Option<u64>, unit: &'static str) -> Task {
+    let shown = if quiet() {
+        Shown::Quiet
+    } else if std::io::stderr().is_terminal() {
+        Shown::Bar
+    } else {
+        Shown::Line
+    };
+    let bar = match (shown, len) {
+        (Shown::Bar, Some(len)) => ProgressBar::new(len).with_style(style(
+            "{prefix:>18} [{bar:30}] {pos}/{len} {unit}{msg} {elapsed_precise} eta {eta}",
+            unit,
+        )),
+        (Shown::Bar, None) => ProgressBar::new_spinner().with_style(style("{prefix:>18} {spinner} {pos} {unit}{msg} {elapsed_precise}", unit)),
+        // Hidden bars still count, for the line at the end.
+        (_, len) => {
+            let bar = ProgressBar::hidden();
+            if let Some(len) = len {
+                bar.set_length(len);
+            }
+            bar
+        }
+    };
+    bar.set_prefix(name);
+    if shown == Shown::Bar {
+        // Redrawn even while a long step of the work does not move the count (elapsed, ETA).
+        bar.enable_steady_tick(Duration::from_millis(250));
+    }
+    let state = Arc::new(TaskState { name, unit, bar, shown, started: Instant::now() });
+    lock_tasks().push(state.clone());
+    Task { state }
+}
+
+fn style(template: &str, unit: &str) -> ProgressStyle {
+    let template = template.replace("{unit}", if unit.is_empty() { "" } else { unit });
+    ProgressStyle::with_template(&template).unwrap_or_else(|_| ProgressStyle::default_bar()).progress_chars("=> ")
+}
+
+fn lock_tasks() -> std::sync::MutexGuard<'static, Vec<Arc<TaskState>>> {
+    // A panic while the lock was held leaves the list usable: it is only progress.
+    TASKS.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+impl Task {
+    pub fn inc(&self, n: u64) {
+        self.state.bar.inc(n);
+    }
+
+    /// The length once it is known (a fit that learns how many iterations it will run).
+    pub fn set_length(&self, len: u64) {
+        self.state.bar.set_length(len);
+    }
+
+    /// Counts the whole length as done (work that ran as one batch).
+    pub fn complete(&self) {
+        if let Some(len) = self.state.bar.length() {
+            self.state.bar.set_position(len);
+        }
+    }
+
+    pub fn position(&self) -> u64 {
+        self.state.bar.position()
+    }
+
+    /// Ends the phase: the bar is cleared; without a terminal, its one line is printed
+    /// ("skelcache: rig fit: 12 iterations in 3.4 s").
+    pub fn finish(self) {
+        let state = &self.state;
+        if state.shown == Shown::Line {
+            eprintln!("skelcache: {}", describe(state.name, state.bar.position(), state.bar.length(), state.unit, state.started.elapsed()));
+        }
+    }
+}
+
+impl Drop for Task {
+    fn drop(&mut self) {
+        self.state.bar.finish_and_clear();
+        let mut tasks = lock_tasks();
+        if let Some(at) = tasks.iter().rposition(|t| Arc::ptr_eq(t, &self.state)) {
+            tasks.remove(at);
+        }
+    }
+}
+
+/// A finished task's line: its name, the units done (of how many, when short of the length) and
+/// its time.
+fn describe(name: &str, done: u64, len: Option<u64>, unit: &str, elapsed: Duration) -> String {
+    let count = match (unit.is_empty(), len) {
+        (true, _) => String::new(),
+        (false, Some(len)) if len != done => format!("{done}/{len} {unit} "),
+        (false, _) => format!("{done} {unit} "),
+    };
+    format!("{name}: {count}in {:.2} s", elapsed.as_secs_f64())
+}
+
+/// Adds `n` units to the innermost running task when it counts in `unit` (nothing otherwise, or
+/// when none runs): what the loops inside a phase call, from any thread. The unit keeps a shared
+/// loop (an optimiser inside a prediction, skinning inside a fit) from counting in another task.
+pub fn advance(unit: &str, n: u64) {
+    if let Some(task) = lock_tasks().last().filter(|t| t.unit == unit) {
+        task.bar.inc(n);
+    }
+}
+
+/// Runs `work` as the task `name` (`task`), finished with its line when `work` returns Ok.
+pub fn try_task<T, E>(name: &'static str, len: Option<u64>, unit: &'static str, work: impl FnOnce(&Task) -> Result<T, E>) -> Result<T, E> {
+    let task = task(name, len, unit);
+    let out = work(&task)?;
+    task.finish();
+    Ok(out)
+}
+
+/// Says what the innermost running task is doing now (the fit's sub-step), after its count.
+pub fn note(text: &'static str) {
+    if let Some(task) = lock_tasks().last() {
+        if task.shown == Shown::Bar {
+            task.bar.set_message(format!(" ({text})"));
+        }
+    }
 }
 
 /// The wall time of one named phase of a flow (`--json`'s `phases`).
@@ -87,6 +251,16 @@ pub fn timed<T>(work: impl FnOnce() -> T) -> (T, Vec<Phase>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_finished_task_is_described_by_its_units_and_time() {
+        let second = Duration::from_millis(1500);
+        assert_eq!(describe("rig fit", 12, None, "iterations", second), "rig fit: 12 iterations in 1.50 s");
+        assert_eq!(describe("measure", 175, Some(175), "frames", second), "measure: 175 frames in 1.50 s");
+        // A stop short of the length (the optimiser converged) says so.
+        assert_eq!(describe("detail training", 40, Some(100), "iterations", second), "detail training: 40/100 iterations in 1.50 s");
+        assert_eq!(describe("write", 0, None, "", second), "write: in 1.50 s");
+    }
 
     #[test]
     fn phases_add_up_by_name_and_other_takes_the_rest() {

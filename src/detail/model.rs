@@ -167,7 +167,14 @@ impl Regressor {
                 let v = gp.relative_variance(g.variance);
                 (g.mean, v)
             }).collect(),
-            _ => features.par_chunks_exact(p).map(|z| self.predict(z)).collect(),
+            _ => features
+                .par_chunks_exact(p)
+                .map(|z| {
+                    let prediction = self.predict(z);
+                    crate::progress::advance("frames", 1);
+                    prediction
+                })
+                .collect(),
         }
     }
 

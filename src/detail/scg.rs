@@ -53,6 +53,7 @@ where
     let mut iterations = 0;
     for _ in 0..options.iterations {
         iterations += 1;
+        crate::progress::advance("iterations", 1);
         if success {
             mu = dot(&d, &grad_new);
             if mu >= 0.0 {

@@ -15,7 +15,7 @@ use crate::flow::convert::detail_shape_weights;
 use crate::math::skinning::{skin_all_with_offsets, ResidualSpace};
 use crate::formats::{self, bridge};
 use crate::model::{BlendShape, BlendShapeData, MeshAnimation, RigStage};
-use crate::progress::{phase, timed, Phase};
+use crate::progress::{phase, timed, try_task, Phase};
 
 /// Frames whose confidence is below this are reported: the motion has left what the model saw.
 pub const LOW_CONFIDENCE: f64 = 0.5;
@@ -88,7 +88,11 @@ pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_deta
     let (offsets, weights, confidence) = match model {
         Some(model) => {
             let frames: Vec<usize> = (stage.history_frames..stage.frame_count()).collect();
-            let prediction = phase("detail prediction", || model.predict(&stage.rig, &frames))?;
+            let prediction = try_task("detail prediction", Some(frames.len() as u64), "frames", |task| {
+                let predicted = phase("detail prediction", || model.predict(&stage.rig, &frames));
+                task.complete();
+                predicted
+            })?;
             (Some(prediction.offsets), Some(detail_shape_weights(&prediction.weights)), Some(prediction.confidence))
         }
         None => (None, None, None),
@@ -111,7 +115,9 @@ pub fn bake(stage: RigStage, path: &Path, model: Option<&DetailModel>, with_deta
         }
         _ => (None, None),
     };
+    let skinning = crate::progress::task("skinning", Some(frames as u64), "frames");
     let positions = phase("skinning", || skin_all_with_offsets(&stage.rig, offsets, ResidualSpace::Rest));
+    skinning.finish();
     let mut animation = MeshAnimation::from_flat(stage.name.clone(), Some(stage.topology.clone()), positions, vertices, stage.fps, stage.start_frame)?;
     animation.up_axis = stage.up_axis;
     animation.meters_per_unit = stage.meters_per_unit;
@@ -239,8 +245,12 @@ pub struct BakeReport {
 /// detail its stored model predicts (`with_detail`), or skinning only.
 pub fn bake_stage(input: &StageFrames, shapes: BlendShapeData, with_detail: bool) -> Result<Baked> {
     let path = input.stage.as_path();
-    let stage = phase("read", || bridge::get("bake")?.read_rig_stage(path, input.frames, shapes))?;
-    let model = if with_detail { phase("model", || stored_model(&stage, path))? } else { None };
+    let stage = try_task("read", None, "frames", |task| -> Result<_> {
+        let stage = phase("read", || bridge::get("bake")?.read_rig_stage(path, input.frames, shapes))?;
+        task.inc(stage.frame_count() as u64);
+        Ok(stage)
+    })?;
+    let model = if with_detail { try_task("model", None, "", |_| phase("model", || stored_model(&stage, path)))? } else { None };
     bake(stage, path, model.as_ref(), with_detail)
 }
 
@@ -273,7 +283,7 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
     let (baked, phases) = timed(|| -> Result<Baked> {
         let baked = bake_stage(&request.input, shapes, !request.no_detail)?;
         let confidence = baked.confidence.as_deref();
-        phase("write", || {
+        try_task("write", None, "", |_| phase("write", || {
             if request.glb_rig {
                 formats::glb_write::write_rig(&baked.stage, baked.shape_weights.as_deref(), &request.output)
             } else if request.confidence_primvar || request.over {
@@ -281,7 +291,7 @@ pub fn bake_file(request: &BakeRequest) -> Result<BakeReport> {
             } else {
                 formats::write(&baked.animation, &request.output)
             }
-        })?;
+        }))?;
         Ok(baked)
     });
     let baked = baked?;

@@ -22,7 +22,7 @@ use crate::math::skinning::skin_with_offsets;
 use crate::math::metrics::{compare_in_chunks, ErrorReport};
 use crate::model::rig_stage::usd_joint_names;
 use crate::model::{BlendShapeData, DetailLayer, MeshAnimation, Rig, RigStage};
-use crate::progress::{phase, timed, Phase};
+use crate::progress::{phase, timed, try_task, Phase};
 use crate::rig::{fit_rig, BoneCountFit, FitOptions, SkeletonSource};
 
 /// Chunks of frames in which `convert` makes the detail offsets to measure the hybrid error: a
@@ -77,26 +77,36 @@ pub fn convert(anim: &MeshAnimation, given: Option<&GivenSkeleton>, options: &Co
         return Err(Error::usage("a rig stage stores the detail as rest-space blend shapes: convert needs --space rest"));
     }
     let source = skeleton_source(given, options.keep_weights, anim)?;
-    let fit = fit_rig(anim, None, &options.fit, source)?;
+    let fit = crate::progress::try_task("rig fit", None, "iterations", |_| fit_rig(anim, None, &options.fit, source))?;
     let mut rig: Rig = fit.rig;
     // The stage spells joints as USD identifiers; the model must know them by the same names.
     rig.skeleton.joint_names = usd_joint_names(&rig.skeleton.joint_names);
     let frames: Vec<usize> = (0..anim.frame_count()).collect();
-    let model = fit_detail_model(anim, &rig, &frames, &options.detail)?;
-    let (weights, _) = phase("detail prediction", || model.predict_rig_weights(&rig, &frames))?;
+    let model = try_task("detail training", None, "iterations", |_| fit_detail_model(anim, &rig, &frames, &options.detail))?;
+    let (weights, _) = try_task("detail prediction", Some(frames.len() as u64), "frames", |task| {
+        let predicted = phase("detail prediction", || model.predict_rig_weights(&rig, &frames));
+        task.complete();
+        predicted
+    })?;
     // The offsets a chunk of frames at a time: all of them at once would hold the cache again.
     let (coarse, hybrid) = phase("measure", || {
         let skinned = |range: std::ops::Range<usize>, offsets: Option<&[[f32; 3]]>| -> Vec<Vec<[f32; 3]>> {
             let v = anim.vertex_count;
-            range.clone().into_par_iter().map(|i| skin_with_offsets(&rig, frames[i], offsets.map(|o| &o[(i - range.start) * v..(i - range.start + 1) * v]), ResidualSpace::Rest)).collect()
+            let meshes = range.clone().into_par_iter().map(|i| skin_with_offsets(&rig, frames[i], offsets.map(|o| &o[(i - range.start) * v..(i - range.start + 1) * v]), ResidualSpace::Rest)).collect();
+            crate::progress::advance("frames", range.len() as u64);
+            meshes
         };
         let chunk = frames.len().div_ceil(MEASURE_CHUNKS).max(16);
-        let coarse = compare_in_chunks(anim, &frames, chunk, |range| skinned(range, None));
-        let hybrid = compare_in_chunks(anim, &frames, chunk, |range| {
-            let offsets = model.offsets_of(&weights[range.clone()]);
-            skinned(range, Some(&offsets))
-        });
-        (coarse, hybrid)
+        let measure = |name, offsets: bool| {
+            let task = crate::progress::task(name, Some(frames.len() as u64), "frames");
+            let report = compare_in_chunks(anim, &frames, chunk, |range| match offsets {
+                false => skinned(range, None),
+                true => skinned(range.clone(), Some(&model.offsets_of(&weights[range]))),
+            });
+            task.finish();
+            report
+        };
+        (measure("measure rig", false), measure("measure rig+detail", true))
     });
     let (shape_offsets, shape_weights) = (model.basis.shapes(), detail_shape_weights(&weights));
     let detail = DetailLayer {
@@ -224,17 +234,17 @@ pub fn convert_file(request: &ConvertRequest) -> Result<ConvertReport> {
     let bridge = bridge::get("convert")?;
     let started = Instant::now();
     let (converted, phases) = timed(|| -> Result<_> {
-        let anim = phase("read", || formats::read(&request.input.path, &request.input.read))?;
-        let given = phase("read", || request.skeleton.as_deref().map(read_given_skeleton).transpose())?;
-        let bar = crate::progress::bar(2, "convert");
+        let (anim, given) = try_task("read", None, "frames", |task| -> Result<_> {
+            let anim = phase("read", || formats::read(&request.input.path, &request.input.read))?;
+            task.inc(anim.frame_count() as u64);
+            Ok((anim, phase("read", || request.skeleton.as_deref().map(read_given_skeleton).transpose())?))
+        })?;
         let mut conversion = convert(&anim, given.as_ref(), &request.options)?;
         // glTF states each mesh's UVs and material; the rig stage carries them.
         if formats::Format::of_path(&request.input.path)? == formats::Format::Gltf {
             conversion.stage.render = Some(phase("read", || formats::gltf::read_render(&request.input.path))?);
         }
-        bar.inc(1);
-        let stage_bytes = phase("write", || bridge.write_rig_stage(&conversion.stage, &request.output))?;
-        bar.finish_and_clear();
+        let stage_bytes = try_task("write", None, "", |_| phase("write", || bridge.write_rig_stage(&conversion.stage, &request.output)))?;
         Ok((anim, conversion, stage_bytes))
     });
     let (anim, conversion, stage_bytes) = converted?;

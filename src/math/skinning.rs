@@ -203,7 +203,10 @@ pub fn skin_with_offsets(rig: &Rig, f: usize, offsets: Option<&[[f32; 3]]>, spac
 pub fn skin_all_with_offsets(rig: &Rig, offsets: Option<Vec<[f32; 3]>>, space: ResidualSpace) -> Vec<[f32; 3]> {
     let v = rig.rest_positions.len();
     let mut points = offsets.unwrap_or_else(|| vec![[0.0; 3]; v * rig.frame_count()]);
-    points.par_chunks_mut(v.max(1)).enumerate().for_each(|(f, frame)| skin_offsets_in_place(rig, f, frame, space));
+    points.par_chunks_mut(v.max(1)).enumerate().for_each(|(f, frame)| {
+        skin_offsets_in_place(rig, f, frame, space);
+        crate::progress::advance("frames", 1);
+    });
     points
 }
 

@@ -112,6 +112,7 @@ pub struct BoneCountFit {
 pub fn fit_rig(anim: &MeshAnimation, frames: Option<&[usize]>, options: &FitOptions, source: SkeletonSource) -> Result<RigFit> {
     let frames: Vec<usize> = frames.map_or_else(|| (0..anim.frame_count()).collect(), |f| f.to_vec());
     let mut warnings = Vec::new();
+    crate::progress::note("inputs");
     let fit = phase("rig inputs", || FitInputs::new(anim, &frames, options, source, &mut warnings))?;
     let found = match source {
         SkeletonSource::Auto => fit.auto_skeleton(&mut warnings),
@@ -301,6 +302,7 @@ impl<'a> FitInputs<'a> {
             let bones = pivots.parents.len();
             let mut solve = pivots.clone();
             let (floor, frames) = (options.translation_floor_pct / 100.0 * self.diagonal, samples.frames.len());
+            crate::progress::note("translation");
             let constrained = |motions: &[Matrix3x4<f64>]| phase("translation", || translation::vertex_errors(samples, &weights, motions, bones));
             let mut constrained_errors = constrained(&motions);
             // Free bones' errors are only needed where the lengths do not already suffice.
@@ -495,6 +497,7 @@ fn auto_skeleton(
         target_rms,
         passes: 2,
     };
+    crate::progress::note("segmentation");
     let (seg, motions) = phase("segmentation", || {
         let seg = cluster::segment(&sub, neighbours, &cluster_options);
         let motions = cluster::fit_cluster_motions(samples, &seg.labels, seg.cluster_count);
@@ -660,8 +663,11 @@ fn alternate(
     for _ in 0..iterations.max(1) {
         let own = weights::bones_of(&previous);
         let candidates = weights::candidate_bones(&own, &rings, tree);
+        crate::progress::note("weights");
         let w = phase("weights", || weights::solve_weights(samples, &motions, bones, &candidates, neighbours, Some(&previous), weight_options));
+        crate::progress::note("pose");
         let (m, energy) = phase("pose", || PoseSolver::new(&samples.rest, &w, pivots).solve_frames(&samples.frames, &motions));
+        crate::progress::advance("iterations", 1);
         let better = best.as_ref().is_none_or(|b| energy < b.0 * (1.0 - 1e-6));
         motions = m.clone();
         previous = w.clone();
