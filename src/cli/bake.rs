@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+use crate::cli::options::OUTPUT;
 use crate::cli::{print_json, StageFramesArgs};
 use crate::error::Result;
 use crate::flow::bake::{bake_file, low_confidence_warning, weights_outside_warning, BakeRequest};
@@ -14,27 +15,27 @@ pub struct BakeArgs {
     pub input: StageFramesArgs,
     /// Point cache to write: .usd/.usda/.usdc, .abc, .pc2, .mdd, .glb, .exr (vertex animation
     /// textures), or a folder for an OBJ sequence.
-    #[arg(short, long)]
+    #[arg(help_heading = OUTPUT, short, long)]
     pub output: PathBuf,
     /// Skinning only: leave the learned detail out.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub no_detail: bool,
     /// USD output: write the per-frame confidence as the primvar skelcache:confidence.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub confidence_primvar: bool,
     /// .glb output: write the rig itself (joints, skin, the detail as morph targets driven by the
     /// predicted weights) instead of one morph target per baked frame.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub glb_rig: bool,
     /// USD output of a converted USD asset: write only the baked points and extents, at the
     /// original asset's prim paths, as an override layer to compose over the asset.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub over: bool,
     /// Also write the review report (as `skelcache report` does) to this HTML file.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub report: Option<PathBuf>,
     /// Print JSON on stdout instead of text.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub json: bool,
 }
 

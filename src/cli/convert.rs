@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::cli::options::{DetailArgs, FitArgs};
+use crate::cli::options::{DetailArgs, FitArgs, OUTPUT};
 use crate::cli::{print_json, InputArgs};
 use crate::error::Result;
 use crate::flow::convert::{convert_file, ConvertRequest};
@@ -13,18 +13,18 @@ use crate::flow::convert::{convert_file, ConvertRequest};
 pub struct ConvertArgs {
     #[command(flatten)]
     pub input: InputArgs,
-    /// The rig stage to write (.usda or .usdc).
-    #[arg(short, long)]
-    pub output: PathBuf,
     #[command(flatten)]
     pub fit: FitArgs,
     #[command(flatten)]
     pub detail: DetailArgs,
+    /// The rig stage to write (.usda or .usdc).
+    #[arg(help_heading = OUTPUT, short, long)]
+    pub output: PathBuf,
     /// Also write the review report (as `skelcache report` does) to this HTML file.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub report: Option<PathBuf>,
     /// Print JSON on stdout instead of text.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub json: bool,
 }
 

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::cli::options::{DetailArgs, FitArgs};
+use crate::cli::options::{DetailArgs, FitArgs, OUTPUT};
 use crate::cli::{print_json, InputArgs};
 use crate::error::Result;
 use crate::flow::bake::LOW_CONFIDENCE;
@@ -24,7 +24,7 @@ pub struct EvaluateArgs {
     #[arg(long)]
     pub regions: Option<PathBuf>,
     /// Print JSON on stdout instead of text.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub json: bool,
 }
 

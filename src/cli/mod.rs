@@ -29,7 +29,7 @@ use crate::formats::ReadOptions;
 #[command(name = "skelcache", version, about = "Point-cached mesh animation to an editable UsdSkel rig with learned detail, and back")]
 pub struct Cli {
     /// No progress bars or chatter on stderr.
-    #[arg(long, global = true)]
+    #[arg(long, global = true, help_heading = options::OUTPUT)]
     quiet: bool,
     #[command(subcommand)]
     command: Command,
@@ -63,6 +63,7 @@ enum Command {
 
 /// How an input point cache is read; shared by every subcommand that takes one.
 #[derive(Args, Debug, Clone, Default)]
+#[command(next_help_heading = options::INPUT)]
 pub struct InputArgs {
     /// Point cache: OBJ sequence (folder or glob), .pc2, .mdd, .gltf/.glb, .abc, .usd/.usda/.usdc/.usdz.
     pub input: PathBuf,

@@ -11,7 +11,17 @@ use crate::flow::convert::ConvertOptions;
 use crate::model::SkinningMethod;
 use crate::rig::FitOptions;
 
+// `--help`'s groups, in this order: what most conversions set (input, rig, detail, output), each
+// of the fit's and the detail model's internals (advanced) after its group; the defaults serve them.
+pub(crate) const INPUT: &str = "Input";
+pub(crate) const RIG: &str = "Rig";
+pub(crate) const DETAIL: &str = "Detail";
+pub(crate) const OUTPUT: &str = "Output";
+pub(crate) const RIG_ADVANCED: &str = "Advanced: rig fit";
+pub(crate) const DETAIL_ADVANCED: &str = "Advanced: detail model";
+
 #[derive(Args, Debug, Clone)]
+#[command(next_help_heading = RIG)]
 pub struct FitArgs {
     /// Bones to find in auto mode (the maximum with --target-error).
     #[arg(long, default_value_t = FitOptions::default().bones)]
@@ -30,25 +40,26 @@ pub struct FitArgs {
     #[arg(long)]
     pub keep_weights: bool,
     /// Alternations of weights and motion.
-    #[arg(long, default_value_t = FitOptions::default().iterations)]
+    #[arg(help_heading = RIG_ADVANCED, long, default_value_t = FitOptions::default().iterations)]
     pub iterations: usize,
     /// Pull of each vertex's weights towards its neighbours' (0: none, as for a given skeleton
     /// whose painted weights need not be smooth).
-    #[arg(long, default_value_t = FitOptions::default().smoothness, value_parser = non_negative)]
+    #[arg(help_heading = RIG_ADVANCED, long, default_value_t = FitOptions::default().smoothness, value_parser = non_negative)]
     pub smoothness: f64,
-    #[arg(long, default_value_t = FitOptions::default().seed)]
+    /// Seed of the fit's random choices (the same seed, the same rig).
+    #[arg(help_heading = RIG_ADVANCED, long, default_value_t = FitOptions::default().seed)]
     pub seed: u64,
     /// Dual-quaternion skinning instead of linear blend skinning.
     #[arg(long)]
     pub dual_quaternion: bool,
     /// Auto mode: joints translate per frame where constant bone lengths leave more than this
     /// fraction of free bones' squared error on top of it (0: wherever they gain).
-    #[arg(long, default_value_t = crate::rig::fit::DEFAULT_TRANSLATION_TOLERANCE, value_parser = non_negative)]
+    #[arg(help_heading = RIG_ADVANCED, long, default_value_t = crate::rig::fit::DEFAULT_TRANSLATION_TOLERANCE, value_parser = non_negative)]
     pub translation_tolerance: f64,
     /// Auto mode: no joint translates while constant bone lengths leave at most this RMS error (%
     /// of the bounding-box diagonal; 0: the tolerance alone decides). The default is half a pixel
     /// of a 4K frame the character fills.
-    #[arg(long, default_value_t = crate::rig::fit::DEFAULT_TRANSLATION_FLOOR_PCT, value_parser = non_negative)]
+    #[arg(help_heading = RIG_ADVANCED, long, default_value_t = crate::rig::fit::DEFAULT_TRANSLATION_FLOOR_PCT, value_parser = non_negative)]
     pub translation_floor: f64,
     /// Auto mode: every bone keeps its length in every frame (no translating joints).
     #[arg(long)]
@@ -191,28 +202,29 @@ impl SpaceArg {
 }
 
 #[derive(Args, Debug, Clone)]
+#[command(next_help_heading = DETAIL)]
 pub struct DetailArgs {
     /// Detail model learning the residual from the joint motion.
     #[arg(long, value_enum, default_value_t = ModelArg::Auto)]
     pub model: ModelArg,
     /// Joint-rotation features.
-    #[arg(long, value_enum, default_value_t = RotationArg::Exp)]
+    #[arg(help_heading = DETAIL_ADVANCED, long, value_enum, default_value_t = RotationArg::Exp)]
     pub rotation: RotationArg,
     /// Space of the residual offsets (rest: through each vertex's blended transform; world: after
     /// skinning; dif: differential coordinates of the mesh's faces in each vertex's rest frame).
     /// convert takes rest only.
-    #[arg(long, value_enum, default_value_t = SpaceArg::Rest)]
+    #[arg(help_heading = DETAIL_ADVANCED, long, value_enum, default_value_t = SpaceArg::Rest)]
     pub space: SpaceArg,
     /// Frames of joint rotations per feature vector (2 = frames t and t-1).
-    #[arg(long, default_value_t = FeatureSpec::default().history, value_parser = positive_count)]
+    #[arg(help_heading = DETAIL_ADVANCED, long, default_value_t = FeatureSpec::default().history, value_parser = positive_count)]
     pub history: usize,
     /// How the look-back frames enter the features: as they are, or as backward differences of
     /// the rotations (velocity, acceleration, ...), each normalised on its own.
-    #[arg(long, value_enum, default_value_t = HistoryArg::of(FeatureSpec::default().encoding))]
+    #[arg(help_heading = DETAIL_ADVANCED, long, value_enum, default_value_t = HistoryArg::of(FeatureSpec::default().encoding))]
     pub history_encoding: HistoryArg,
     /// Add each root's velocity, angular velocity and (history >= 3) acceleration in its own
     /// frame to the features (true/false).
-    #[arg(long, default_value_t = FeatureSpec::default().root_motion, action = clap::ArgAction::Set)]
+    #[arg(help_heading = DETAIL_ADVANCED, long, default_value_t = FeatureSpec::default().root_motion, action = clap::ArgAction::Set)]
     pub root_motion: bool,
     /// Basis size: "predicted" (the fewest components whose error on held-out training frames is
     /// within 0.25 % of the best on every validation split; one basis per joint region), a fraction
@@ -221,7 +233,7 @@ pub struct DetailArgs {
     pub basis: BasisSize,
     /// Latent dimension of the sgplvm model: the paper's 4 by default; on the synthetic character
     /// 12-16 predict held-out frames best (docs/ablation.md).
-    #[arg(long, default_value_t = SgplvmOptions::default().latent_dimension, value_parser = positive_count)]
+    #[arg(help_heading = DETAIL_ADVANCED, long, default_value_t = SgplvmOptions::default().latent_dimension, value_parser = positive_count)]
     pub latent_dimension: usize,
     /// Learn the detail on a control mesh of this share of the vertices (0 < x <= 1; the paper
     /// used about 0.05) and interpolate the other vertices from it (RBF, per joint region).
@@ -233,7 +245,7 @@ pub struct DetailArgs {
     pub detail_frames: usize,
     /// The gp model with one length-scale per feature (relevance determination: joints that do
     /// not move the residual drop out of the distance) instead of one shared by every feature.
-    #[arg(long)]
+    #[arg(help_heading = DETAIL_ADVANCED, long)]
     pub gp_relevance: bool,
 }
 
