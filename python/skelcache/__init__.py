@@ -123,20 +123,15 @@ class GltfAnimation(Animation):
 
 def _read_usd(path: str, options: dict[str, Any]) -> dict[str, Any]:
     """The reader registered for format "usd": the pxr reader of skelcache.usd, imported when
-    first needed (it registers the detail-model schema before any stage is opened)."""
-    try:
+    first needed. Without pxr (an install with --no-deps), one line says so."""
+    from ._extras import explained
+
+    with explained(f"reading {path}"):
+        from .bridge import pxr_diagnostics
         from .usd import read_point_cache
-    except ImportError as e:
-        from ._extras import missing
 
-        error = missing(f"reading {path}", e)
-        if error is not None:
-            raise error from None
-        raise SkelcacheError(f"{path}: this installation of skelcache has no USD reader ({e})") from None
-    from .bridge import pxr_diagnostics
-
-    with pxr_diagnostics():
-        return read_point_cache(path, prim=options.get("prim"))
+        with pxr_diagnostics():
+            return read_point_cache(path, prim=options.get("prim"))
 
 
 def _register_readers() -> None:
