@@ -3,6 +3,7 @@
 #   make demo    set everything up from scratch, then run the main job on the built-in character
 #   make test    set everything up, then run every test (Rust, Python, and Blender importing rigs)
 #   make fuzz    fuzz the Rust readers for longer than make test does (FUZZ_SECONDS, FUZZ_SEED)
+#   make wheel   the wheel a pipeline or a farm image installs (target/wheels/)
 #
 # Setup is a project-local Python environment (.venv, from PyPI: requirements.txt) and the Python
 # package with its native module built into .venv (maturin develop --release): the console script
@@ -20,7 +21,7 @@ BIN := $(TARGET_DIR)/release/skelcache
 SKELCACHE := $(VENV)/bin/skelcache
 DEMO := out/demo
 
-.PHONY: setup venv dev-venv bench-venv blender-venv blender-extension build binary player chromium demo test fuzz bench clean-venv
+.PHONY: setup venv dev-venv bench-venv blender-venv blender-extension wheel build binary player chromium qemu demo test fuzz bench clean-venv
 
 setup: venv build player
 
@@ -36,6 +37,11 @@ $(PLAYER_BUNDLE): web/package.json web/package-lock.json web/src/player.js
 chromium:
 	@command -v chromium >/dev/null 2>&1 || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium fonts-dejavu-core; }
 
+# qemu's user-mode x86-64 emulator (Debian's qemu-user): the test that the build runs on a CPU
+# without AVX2 runs the binary on an emulated older CPU.
+qemu:
+	@command -v qemu-x86_64 >/dev/null 2>&1 || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends qemu-user; }
+
 # The environment is rebuilt when the requirements change.
 venv: $(VENV)/.requirements-installed
 dev-venv: $(VENV)/.dev-requirements-installed
@@ -50,14 +56,24 @@ $(BLENDER_VENV)/.requirements-installed: requirements-blender.txt
 	$(BLENDER_VENV)/bin/python -m pip install --quiet -r requirements-blender.txt
 	touch $@
 
-# The Blender add-on (dcc/blender) as an extension zip, the skelcache wheel (maturin build: abi3,
-# Blender's Python 3.11) bundled: install it with Preferences > Get Extensions > Install from Disk.
+# The wheel a pipeline or a farm image installs (pip install target/wheels/skelcache-*.whl):
+# manylinux, abi3 (CPython 3.11 and later, Blender's too), the baseline x86-64 target with our own
+# hot kernels chosen at run time (src/cpu.rs), the schema and the validators inside. Built with the
+# same profile and features as `make build`, so after it the wheel is a relink.
+WHEEL_DIR := $(TARGET_DIR)/wheels
+
+wheel: venv player
+	rm -rf $(WHEEL_DIR) && mkdir -p $(WHEEL_DIR)
+	VIRTUAL_ENV=$(VENV_ABS) $(VENV)/bin/maturin build --release --quiet -i $(PY) -o $(WHEEL_DIR)
+	@ls $(WHEEL_DIR)/skelcache-*.whl
+
+# The Blender add-on (dcc/blender) as an extension zip, the wheel above bundled: install it with
+# Preferences > Get Extensions > Install from Disk.
 BLENDER_EXTENSION := $(TARGET_DIR)/blender/skelcache-blender.zip
 
-blender-extension: venv
+blender-extension: wheel
 	rm -rf $(TARGET_DIR)/blender && mkdir -p $(TARGET_DIR)/blender
-	VIRTUAL_ENV=$(VENV_ABS) $(VENV)/bin/maturin build --release --quiet -i $(PY) -o $(TARGET_DIR)/blender
-	$(PY) dcc/blender/build_extension.py $(TARGET_DIR)/blender/skelcache-*.whl -o $(BLENDER_EXTENSION)
+	$(PY) dcc/blender/build_extension.py $(WHEEL_DIR)/skelcache-*.whl -o $(BLENDER_EXTENSION)
 
 $(VENV)/.requirements-installed: requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -96,10 +112,11 @@ demo: setup
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
 # `cargo test` builds the binary the Python tests run beside the console script.
-test: setup dev-venv blender-venv blender-extension chromium
+test: setup dev-venv blender-venv blender-extension chromium qemu
 	cargo test --release
 	SKELCACHE_BIN=$(abspath $(BIN)) SKELCACHE_BLENDER_PYTHON=$(abspath $(BLENDER_VENV))/bin/python \
 	  SKELCACHE_BLENDER_EXTENSION=$(abspath $(BLENDER_EXTENSION)) \
+	  SKELCACHE_WHEEL=$$(ls $(abspath $(WHEEL_DIR))/skelcache-*.whl) \
 	  $(PY) -m pytest tests/python -q; status=$$?; \
 	  if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; status=0; fi; \
 	  exit $$status
