@@ -76,10 +76,15 @@ fn glb_morph_animation_replays_every_frame() {
     let anim = wavy_grid(10, 6);
     let out = dir.path().join("bake.glb");
     formats::write(&anim, &out).unwrap();
-    let (document, buffers, _) = gltf::import(&out).expect("the gltf crate reads what we wrote");
+    // The gltf crate's own validating parser (without its import feature, which skelcache does
+    // not build): the GLB's binary chunk is its one buffer.
+    let glb = gltf::Gltf::from_slice(&std::fs::read(&out).unwrap()).expect("the gltf crate reads what we wrote");
+    let buffers = vec![glb.blob.clone().expect("the GLB has a binary chunk")];
+    let document = &glb.document;
+    assert_eq!(document.buffers().count(), 1);
     let mesh = document.meshes().next().unwrap();
     let primitive = mesh.primitives().next().unwrap();
-    let reader = primitive.reader(|b| Some(&buffers[b.index()]));
+    let reader = primitive.reader(|b| Some(buffers[b.index()].as_slice()));
     let base: Vec<[f32; 3]> = reader.read_positions().unwrap().collect();
     let targets: Vec<Vec<[f32; 3]>> = reader.read_morph_targets().map(|(p, _, _)| p.unwrap().collect()).collect();
     assert_eq!(targets.len(), 6);
@@ -95,7 +100,7 @@ fn glb_morph_animation_replays_every_frame() {
     assert_eq!(triangles.len(), 9 * 9 * 2 * 3);
     let animation = document.animations().next().unwrap();
     let channel = animation.channels().next().unwrap();
-    let channel_reader = channel.reader(|b| Some(&buffers[b.index()]));
+    let channel_reader = channel.reader(|b| Some(buffers[b.index()].as_slice()));
     let times: Vec<f32> = channel_reader.read_inputs().unwrap().collect();
     assert!((times[5] - 5.0 / 24.0).abs() < 1e-6);
     match channel_reader.read_outputs().unwrap() {
