@@ -124,7 +124,8 @@ def test_the_installed_package_registers_its_schema_and_validators(installed, co
     site = Path(out["schema_dir"])
     assert site.is_relative_to(installed.parents[1]) and (site / "plugInfo.json").is_file(), site
     assert out["known"] == [True], out
-    assert len(out["validators"]) == 4 and all(v.startswith("skelcache.usd.validators:") for v in out["validators"]), out
+    declared = json.loads((ROOT / "python/skelcache/usd/plugins/validators/plugInfo.json").read_text())["Plugins"][0]["Info"]["Validators"]
+    assert out["validators"] == sorted(f"skelcache.usd.validators:{name}" for name in declared if name != "keywords"), out
     validated = _run([installed.with_name("skelcache"), "validate", converted["rig2"]])
     assert validated.returncode == 0, validated.stdout + validated.stderr
 
