@@ -12,7 +12,8 @@ Every error of skelcache (bad input, bad request) raises ``skelcache.SkelcacheEr
 
 Formats read here and not in Rust register themselves with the native module on import, so that
 ``read`` and the ``skelcache`` console script see them too: Alembic (.abc) through alembic3d, USD
-(.usd, .usda, .usdc, .usdz) through pxr (skelcache.usd).
+(.usd, .usda, .usdc, .usdz) through pxr (skelcache.usd). Importing the package registers the
+detail-model schema and the validators with pxr (skelcache.usd.plugin).
 """
 
 from __future__ import annotations
@@ -122,17 +123,15 @@ class GltfAnimation(Animation):
 
 def _read_usd(path: str, options: dict[str, Any]) -> dict[str, Any]:
     """The reader registered for format "usd": the pxr reader of skelcache.usd, imported when
-    first needed (it registers the detail-model schema before any stage is opened)."""
-    try:
-        from .usd import read_point_cache
-    except ImportError as e:
-        if (e.name or "").startswith("pxr"):
-            raise SkelcacheError(f"{path}: reading USD needs usd-core (pip install usd-core): {e}") from None
-        raise SkelcacheError(f"{path}: this installation of skelcache has no USD reader ({e})") from None
-    from .bridge import pxr_diagnostics
+    first needed. Without pxr (an install with --no-deps), one line says so."""
+    from ._extras import explained
 
-    with pxr_diagnostics():
-        return read_point_cache(path, prim=options.get("prim"))
+    with explained(f"reading {path}"):
+        from .bridge import pxr_diagnostics
+        from .usd import read_point_cache
+
+        with pxr_diagnostics():
+            return read_point_cache(path, prim=options.get("prim"))
 
 
 def _register_readers() -> None:
@@ -147,6 +146,10 @@ def _register_readers() -> None:
 
 
 _register_readers()
+
+# The detail-model schema and the validators (skelcache.usd.plugin), registered with pxr before a
+# stage is opened: a later registration silently does nothing.
+from . import usd as _usd  # noqa: E402,F401
 
 
 def read(

@@ -5,7 +5,7 @@ use crate::cli::terminal::println_shown;
 
 use clap::Args;
 
-use crate::cli::options::{DetailArgs, FitArgs};
+use crate::cli::options::{DetailArgs, FitArgs, OUTPUT};
 use crate::cli::{print_json, InputArgs};
 use crate::error::Result;
 use crate::flow::bake::LOW_CONFIDENCE;
@@ -25,7 +25,7 @@ pub struct EvaluateArgs {
     #[arg(long)]
     pub regions: Option<PathBuf>,
     /// Print JSON on stdout instead of text.
-    #[arg(long)]
+    #[arg(help_heading = OUTPUT, long)]
     pub json: bool,
 }
 

@@ -470,7 +470,7 @@ def detail_model_problems(prim, model: dict | None = None) -> list:
 
 
 def _token_problems(prim) -> list:
-    """Each token attribute against the allowedTokens its schema declares (schemas/schema.usda):
+    """Each token attribute against the allowedTokens its schema declares (usd/plugins/schema/schema.usda):
     the vocabulary a bake accepts, read where it is defined."""
     definition = prim.GetPrimDefinition()
     problems = []
@@ -541,7 +541,7 @@ def finite_value_problems(prim) -> list:
 
 
 # skelcache's checks, each under the name skelcache.usd.validators registers it with UsdValidation
-# (schemas/plugInfo.json declares them, with the prim types each applies to). Each returns no
+# (usd/plugins/validators/plugInfo.json declares them, with the prim types each applies to). Each returns no
 # problem for a prim it does not apply to, so `validate_stage` runs all of them on every prim.
 PRIM_CHECKS = {
     "SkelRootChecker": skel_root_problems,
