@@ -143,23 +143,20 @@ pub fn solve_weights(
     };
     // Sum_f |sum_i w_i M_fi x - y_f|^2 expands into x^T (sum_f M_fi^T M_fl) x, the same for every
     // vertex, and (sum_f M_fi^T y_f) . x: the bone pairs' 4x4 moments are summed over the frames
-    // once, so a vertex costs one pass over its frames per candidate rather than per pair.
-    let moments: Vec<Matrix4<f64>> = (0..bone_count * bone_count)
-        .into_par_iter()
-        .map(|pair| {
-            let (i, l) = (pair / bone_count, pair % bone_count);
-            (0..frames).map(|f| motions[f * bone_count + i].transpose() * motions[f * bone_count + l]).sum()
-        })
-        .collect();
-    let moment = |i: u32, l: u32| &moments[i as usize * bone_count + l as usize];
-    // `pulled` holds sum_f M_fj^T y_f for every bone j (4 rows each): b_j is its dot with x.
-    let solve_vertex = |v: usize, pulled: ColRef<f64>| -> Vec<(u32, f32)> {
+    // once, so a vertex costs one pass over its frames per candidate rather than per pair. Only
+    // the pairs some vertex's candidates make are summed (all B^2 of them took B^2 F time and
+    // 128 B^2 bytes: 2 GB at 4,000 bones); every bone's own moment ranks the distant candidates.
+    let moment_of = |i: usize, l: usize| -> Matrix4<f64> { (0..frames).map(|f| motions[f * bone_count + i].transpose() * motions[f * bone_count + l]).sum() };
+    let own_moments: Vec<Matrix4<f64>> = (0..bone_count).into_par_iter().map(|j| moment_of(j, j)).collect();
+    // A vertex's candidates and their b_j = (sum_f M_fj^T y_f) . x, from `pulled` (that sum for
+    // every bone j, 4 rows each).
+    let choose_candidates = |v: usize, pulled: ColRef<f64>| -> (Vec<u32>, Vec<f64>) {
         let x = samples.rest[v];
         let xh = Vector4::new(x.x, x.y, x.z, 1.0);
         let b_of = |j: u32| (0..4).map(|r| pulled[4 * j as usize + r] * xh[r]).sum::<f64>();
         // A single bone's least-squares error over every frame, less the vertex's own
         // sum_f |y_f|^2 (the same for every bone): what candidates are ranked by.
-        let single_fit = |j: u32| xh.dot(&(moment(j, j) * xh)) - 2.0 * b_of(j);
+        let single_fit = |j: u32| xh.dot(&(own_moments[j as usize] * xh)) - 2.0 * b_of(j);
         let mut cands: Vec<u32> = candidates[v].iter().copied().filter(|&j| (j as usize) < bone_count).collect();
         if cands.is_empty() {
             cands.push(0);
@@ -177,9 +174,46 @@ pub fn solve_weights(
             cands = fit[..options.max_candidates.max(k)].iter().map(|p| p.1).collect();
             cands.sort_unstable();
         }
+        let b = cands.iter().map(|&j| b_of(j)).collect();
+        (cands, b)
+    };
+    // The pulled vectors need each vertex's frames: for a chunk of vertices and every bone they
+    // are one matrix product, the motions stacked (4B x 3F) times the chunk's positions (3F x
+    // chunk), rather than a loop over the frames per candidate.
+    let stacked = Mat::<f64>::from_fn(4 * bone_count, 3 * frames, |row, col| motions[(col / 3) * bone_count + row / 4][(col % 3, row % 4)]);
+    let vertex_count = samples.vertex_count();
+    // A chunk's pulled vectors are 32 B bytes a vertex: fewer vertices a chunk for many bones
+    // keep them within 1 MB a thread (8 MB at 1,000 bones, 80 MB at 10,000, otherwise).
+    let chunk_size = ((1usize << 15) / bone_count.max(1)).clamp(8, VERTEX_CHUNK);
+    let chosen: Vec<(Vec<u32>, Vec<f64>)> = (0..vertex_count.div_ceil(chunk_size))
+        .into_par_iter()
+        .flat_map_iter(|chunk| {
+            let vertices = chunk * chunk_size..((chunk + 1) * chunk_size).min(vertex_count);
+            let positions = chunk_positions(&samples.frames, vertices.clone());
+            let mut pulled = Mat::<f64>::zeros(4 * bone_count, vertices.len());
+            matmul(pulled.as_mut(), Accum::Replace, stacked.as_ref(), positions.transpose(), 1.0, Par::Seq);
+            vertices.clone().map(|v| choose_candidates(v, pulled.col(v - vertices.start))).collect::<Vec<_>>()
+        })
+        .collect();
+    drop(stacked);
+    let mut used_pairs: Vec<(u32, u32)> =
+        chosen.iter().flat_map(|(cands, _)| cands.iter().enumerate().flat_map(|(i, &a)| cands[i + 1..].iter().map(move |&b| (a, b)))).collect();
+    used_pairs.sort_unstable();
+    used_pairs.dedup();
+    let pair_moments: Vec<Matrix4<f64>> = used_pairs.par_iter().map(|&(i, l)| moment_of(i as usize, l as usize)).collect();
+    let moment = |i: u32, l: u32| -> &Matrix4<f64> {
+        if i == l {
+            &own_moments[i as usize]
+        } else {
+            &pair_moments[used_pairs.binary_search(&(i, l)).expect("a pair of one vertex's candidates")]
+        }
+    };
+    let solve_vertex = |v: usize, cands: &[u32], b: &[f64]| -> Vec<(u32, f32)> {
+        let x = samples.rest[v];
+        let xh = Vector4::new(x.x, x.y, x.z, 1.0);
         let c = cands.len();
         let mut a = DMatrix::<f64>::zeros(c, c);
-        let mut b = DVector::<f64>::from_iterator(c, cands.iter().map(|&j| b_of(j)));
+        let mut b = DVector::<f64>::from_column_slice(b);
         for i in 0..c {
             for l in i..c {
                 a[(i, l)] = xh.dot(&(moment(cands[i], cands[l]) * xh));
@@ -192,7 +226,7 @@ pub fn solve_weights(
             a[(i, i)] += ridge;
         }
         let mut prior = vec![0.0; c];
-        if lambda > 0.0 && dense_previous(v, &mut prior, &cands) {
+        if lambda > 0.0 && dense_previous(v, &mut prior, cands) {
             for i in 0..c {
                 a[(i, i)] += lambda;
                 b[i] += lambda * prior[i];
@@ -203,21 +237,7 @@ pub fn solve_weights(
         out.sort_by(|p, q| q.1.total_cmp(&p.1).then(p.0.cmp(&q.0)));
         out
     };
-    // The pulled vectors need each vertex's frames: for a chunk of vertices and every bone they
-    // are one matrix product, the motions stacked (4B x 3F) times the chunk's positions (3F x
-    // chunk), rather than a loop over the frames per candidate.
-    let stacked = Mat::<f64>::from_fn(4 * bone_count, 3 * frames, |row, col| motions[(col / 3) * bone_count + row / 4][(col % 3, row % 4)]);
-    let vertex_count = samples.vertex_count();
-    let per_vertex: Vec<Vec<(u32, f32)>> = (0..vertex_count.div_ceil(VERTEX_CHUNK))
-        .into_par_iter()
-        .flat_map_iter(|chunk| {
-            let vertices = chunk * VERTEX_CHUNK..((chunk + 1) * VERTEX_CHUNK).min(vertex_count);
-            let positions = chunk_positions(&samples.frames, vertices.clone());
-            let mut pulled = Mat::<f64>::zeros(4 * bone_count, vertices.len());
-            matmul(pulled.as_mut(), Accum::Replace, stacked.as_ref(), positions.transpose(), 1.0, Par::Seq);
-            vertices.clone().map(|v| solve_vertex(v, pulled.col(v - vertices.start))).collect::<Vec<_>>()
-        })
-        .collect();
+    let per_vertex: Vec<Vec<(u32, f32)>> = chosen.par_iter().enumerate().map(|(v, (cands, b))| solve_vertex(v, cands, b)).collect();
     pack(&per_vertex, k)
 }
 
