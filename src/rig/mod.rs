@@ -3,7 +3,7 @@
 //!
 //! One file per concept: `rigid` (weighted Kabsch), `mesh_graph` (vertex neighbours), `cluster`
 //! (motion segmentation), `weights` (sparse convex skin weights), `hierarchy` (bone tree and joint
-//! pivots), `pose` (skeleton-constrained motion per frame), `translation` (joints whose length may vary) and `fit` (the modes that tie them together).
+//! pivots), `pose` (skeleton-constrained motion per frame; `sparse_block` eliminates its normal equations), `translation` (joints whose length may vary) and `fit` (the modes that tie them together).
 
 pub mod cluster;
 pub mod fit;
@@ -11,6 +11,7 @@ pub mod hierarchy;
 pub mod mesh_graph;
 pub mod pose;
 pub mod rigid;
+pub mod sparse_block;
 pub mod translation;
 pub mod weights;
 
