@@ -58,6 +58,14 @@ pub struct GivenSkeleton {
 /// Reads a skeleton from a glTF skin (.gltf, .glb), a BVH file, or a rig JSON (the synthetic
 /// character's truth.json).
 pub fn read_given_skeleton(path: &Path) -> Result<GivenSkeleton> {
+    let given = read_skeleton_file(path)?;
+    // Whatever the format: a skeleton beyond the joint count or depth the fit and the stage can
+    // hold is refused before any of it is solved for.
+    given.skeleton.check_size(&path.display().to_string())?;
+    Ok(given)
+}
+
+fn read_skeleton_file(path: &Path) -> Result<GivenSkeleton> {
     let ext = crate::formats::extension(path);
     match ext.as_str() {
         "bvh" => Ok(GivenSkeleton { skeleton: formats::bvh::read_skeleton(path)?, rig: None }),

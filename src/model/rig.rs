@@ -7,6 +7,17 @@ use crate::error::{Error, Result};
 
 pub type Transform = Matrix4<f64>;
 
+/// Most joints a given skeleton may have: five times the largest production rigs (film characters
+/// with their faces, 1,000-2,000 joints). The fit's time and memory are linear in the joints, but
+/// the rig's joint motion alone is 128 bytes a joint a frame: 0.5 GB at this many joints and 400
+/// frames, before the stage's copy of it.
+pub const MAX_JOINTS: usize = 10_000;
+
+/// Most joints on one root-to-leaf chain of a given skeleton. UsdSkel names every joint by its
+/// path from the root, so a chain of depth d spells d^2 / 2 names: 500,000 at this depth, 5
+/// billion for a BVH of 100,000 nested joints. Ropes and tails of a few hundred segments fit.
+pub const MAX_JOINT_DEPTH: usize = 1_000;
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Skeleton {
     pub joint_names: Vec<String>,
@@ -33,6 +44,23 @@ impl Skeleton {
             depth[j] = self.parents[j].map_or(1, |p| depth[p] + 1);
         }
         depth
+    }
+
+    /// The ordering invariant (`check`), then the joint count and depth within `MAX_JOINTS` and
+    /// `MAX_JOINT_DEPTH`; `source` (the file it came from) names it in the error.
+    pub fn check_size(&self, source: &str) -> Result<()> {
+        self.check().map_err(|e| Error::invalid(source, e.to_string()))?;
+        let (joints, depth) = (self.joint_count(), self.depth());
+        if joints > MAX_JOINTS {
+            return Err(Error::invalid(source, format!("the skeleton has {joints} joints; at most {MAX_JOINTS} are supported")));
+        }
+        if depth > MAX_JOINT_DEPTH {
+            return Err(Error::invalid(
+                source,
+                format!("the skeleton nests {depth} joints deep ({joints} joints); at most {MAX_JOINT_DEPTH} levels are supported"),
+            ));
+        }
+        Ok(())
     }
 
     /// Checks the ordering invariant (parents before children) and the sizes.

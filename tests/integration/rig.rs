@@ -668,3 +668,45 @@ fn dual_quaternion_weight_refit_recovers_the_weights_of_a_dual_quaternion_cache(
         assert!((sum - 1.0).abs() < 1e-5 && refit.of_vertex(v).all(|(_, w)| w >= 0.0), "vertex {v}");
     }
 }
+
+/// A BVH whose joints hang as `chains` chains of `length` joints under one root.
+fn bvh_chains(chains: usize, length: usize) -> String {
+    let mut text = String::from("HIERARCHY\nROOT root\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n");
+    for c in 0..chains {
+        for j in 0..length {
+            text.push_str(&format!("JOINT c{c}_{j}\n{{\nOFFSET 0.1 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n"));
+        }
+        text.push_str(&"}\n".repeat(length));
+    }
+    text + "}\nMOTION\nFrames: 0\nFrame Time: 0.0333333\n"
+}
+
+/// A given skeleton beyond the joint count or the depth the fit and the stage are sized for is
+/// refused by name, in one line, before anything is solved: a BVH of 100,000 nested joints used
+/// to abort in a 1.28 TB allocation (issue 33).
+#[test]
+fn a_skeleton_too_large_or_too_deep_is_refused_naming_the_file_and_the_count() {
+    use skelcache::flow::read_given_skeleton;
+    use skelcache::model::rig::{MAX_JOINTS, MAX_JOINT_DEPTH};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cases = [
+        ("nested.bvh", bvh_chains(1, 99_999), "100000 joints".to_string()),
+        ("wide.bvh", bvh_chains(MAX_JOINTS, 1), format!("{} joints; at most {MAX_JOINTS}", MAX_JOINTS + 1)),
+        ("deep.bvh", bvh_chains(1, MAX_JOINT_DEPTH), format!("{} joints deep", MAX_JOINT_DEPTH + 1)),
+    ];
+    for (name, text, expected) in cases {
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).expect("write");
+        let err = match read_given_skeleton(&path) {
+            Ok(_) => panic!("{name}: accepted"),
+            Err(e) => e.to_string(),
+        };
+        assert!(err.starts_with(&format!("{}: ", path.display())) && err.contains(&expected), "{name}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+    }
+    // At the limits: read.
+    let path = dir.path().join("largest.bvh");
+    std::fs::write(&path, bvh_chains(MAX_JOINTS / MAX_JOINT_DEPTH, MAX_JOINT_DEPTH - 1)).expect("write");
+    let given = read_given_skeleton(&path).expect("within both limits");
+    assert_eq!(given.skeleton.depth(), MAX_JOINT_DEPTH);
+}
