@@ -316,5 +316,65 @@ pub fn parse_motion(text: &str, path: &Path) -> Result<BvhMotion> {
             values.push(value);
         }
     }
+    // Values past the announced frames: a header edited or written wrong, or files joined. Which
+    // count is right cannot be told from the file, and a clip cut at the header's count would be
+    // converted without a word (issue 33), so the file is refused with both counts.
+    if let Some((at, _)) = words.next() {
+        let extra = 1 + words.count();
+        let whole = if extra % count == 0 { format!("{} more frames", extra / count) } else { format!("{:.1} more frames", extra as f64 / count as f64) };
+        return Err(Error::format(
+            path,
+            Some(at as u64),
+            format!("the header says Frames: {frames} but the MOTION section holds {extra} more values ({whole} of {count} values); correct the header's count"),
+        ));
+    }
     Ok(BvhMotion { skeleton: hierarchy.skeleton, offsets: hierarchy.offsets, end_sites: hierarchy.end_sites, channels, frame_time, values })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A BVH of `joints` joints each nested in the previous one, with `frames` frames of zeros
+    /// after a header announcing `announced`.
+    pub(crate) fn nested(joints: usize, announced: usize, frames: usize) -> String {
+        let mut text = String::from("HIERARCHY\nROOT j0\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n");
+        for j in 1..joints {
+            text.push_str(&format!("JOINT j{j}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n"));
+        }
+        text.push_str("End Site\n{\nOFFSET 0 1 0\n}\n");
+        text.push_str(&"}\n".repeat(joints));
+        text.push_str(&format!("MOTION\nFrames: {announced}\nFrame Time: 0.0333333\n"));
+        let frame = vec!["0"; 6 + 3 * (joints - 1)].join(" ");
+        for _ in 0..frames {
+            text.push_str(&frame);
+            text.push('\n');
+        }
+        text
+    }
+
+    /// A header that announces fewer frames than the file holds: the clip is not cut short at the
+    /// header's count without a word; the error names the file and both counts.
+    #[test]
+    fn a_header_announcing_fewer_frames_than_held_is_refused_with_both_counts() {
+        let path = Path::new("short_header.bvh");
+        let text = nested(3, 2, 5);
+        let err = parse_motion(&text, path).expect_err("three frames past the header's count").to_string();
+        assert!(err.starts_with("short_header.bvh: ") && err.contains("Frames: 2") && err.contains("3 more frames"), "{err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert_eq!(parse_motion(&nested(3, 5, 5), path).expect("the counts agree").frame_count(), 5);
+        // Values past the last frame that are not a whole frame are refused too.
+        let ragged = nested(3, 5, 5) + "1 2\n";
+        assert!(parse_motion(&ragged, path).expect_err("two values more").to_string().contains("2 more values"));
+    }
+
+    /// 100,000 joints nested one in the other: the hierarchy is read with a stack of its own, not
+    /// by recursion (no stack overflow); refusing so large a skeleton is the caller's
+    /// (`Skeleton::check_size`).
+    #[test]
+    fn a_hundred_thousand_nested_joints_parse_without_recursion() {
+        let text = nested(100_000, 1, 1);
+        let skeleton = parse_skeleton(&text, Path::new("deep.bvh")).expect("parses");
+        assert_eq!((skeleton.joint_count(), skeleton.depth()), (100_000, 100_000));
+    }
 }
