@@ -114,7 +114,7 @@ fuzz:
 # example to BENCHES, a script under bench/ (run with the .venv's Python) to PY_BENCHES.
 # docs/BENCHMARKS.md holds the commands and the figures of a run.
 BENCHES := bench_io bench_dif
-PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/blender_live.py bench/convert_speed.py bench/detail_vs_gpy.py bench/report_size.py bench/rig_vs_dembones.py bench/stage_size.py
+PY_BENCHES := bench/ablation.py bench/bake_vs_pxr.py bench/batch_throughput.py bench/blender_live.py bench/convert_speed.py bench/detail_vs_gpy.py bench/given_skeleton.py bench/report_size.py bench/rig_vs_dembones.py bench/stage_size.py
 
 bench: setup bench-venv binary blender-venv blender-extension
 	@for b in $(BENCHES); do cargo run --release --quiet --example $$b || exit $$?; done
