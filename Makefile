@@ -110,16 +110,14 @@ demo: setup
 	@echo "  edit_baked.usdc (the edit baked with its detail), unedited_baked.pc2 (the rig baked as converted),"
 	@echo "  report.html (the review report: open it in a browser)"
 
-# pytest exits 5 when it collects no test: that is not a failure of the suite.
+# pytest's own exit code: 5, no test collected, fails CI as a failing test does.
 # `cargo test` builds the binary the Python tests run beside the console script.
 test: setup dev-venv blender-venv blender-extension chromium qemu
 	cargo test --release
 	SKELCACHE_BIN=$(abspath $(BIN)) SKELCACHE_BLENDER_PYTHON=$(abspath $(BLENDER_VENV))/bin/python \
 	  SKELCACHE_BLENDER_EXTENSION=$(abspath $(BLENDER_EXTENSION)) \
 	  SKELCACHE_WHEEL=$$(ls $(abspath $(WHEEL_DIR))/skelcache-*.whl) \
-	  $(PY) -m pytest tests/python -q; status=$$?; \
-	  if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; status=0; fi; \
-	  exit $$status
+	  $(PY) -m pytest tests/python -q
 
 # The readers fuzzed for longer than `make test` does (tests/fuzz_readers.rs): FUZZ_SECONDS (600)
 # or FUZZ_INPUTS inputs from FUZZ_SEED (random, printed); FUZZ_READERS=gltf,bvh keeps some readers,
