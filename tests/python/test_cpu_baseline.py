@@ -33,7 +33,8 @@ def test_the_binary_runs_on_a_cpu_without_avx_and_agrees_with_this_one():
     fast = evaluate([])
     assert old["bones"] == here["bones"] == fast["bones"]
     # Other kernels (faer's SSE against AVX2, ours baseline against AVX2 + FMA) round
-    # differently; the fit and the trained model are the same to well within their error.
+    # differently; the fit and the trained model are the same to well within their error (the
+    # GP's hyperparameter search carries a rounding difference further: 3 % of 0.01 % measured).
     for run in (old, fast):
-        for part in ("coarse", "hybrid"):
-            assert run[part]["rmse_pct"] == pytest.approx(here[part]["rmse_pct"], rel=0.02), (part, run[part], here[part])
+        for part, rel in (("coarse", 0.02), ("hybrid", 0.06)):
+            assert run[part]["rmse_pct"] == pytest.approx(here[part]["rmse_pct"], rel=rel), (part, run[part], here[part])

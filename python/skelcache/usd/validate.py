@@ -244,7 +244,8 @@ def _rotation_problem(value, joints, t, path):
     """A rotation that is not a unit quaternion: UsdSkel turns it into a matrix as it is, which
     scales the joint by its squared length (a zero one collapses it)."""
     lengths = np.linalg.norm(np.asarray(value, dtype=np.float64).reshape(-1, 4), axis=1)
-    off = np.flatnonzero(~(np.abs(lengths - 1.0) <= UNIT_QUATERNION_TOLERANCE))
+    # NaN and infinity are the finite-value check's to name.
+    off = np.flatnonzero(np.isfinite(lengths) & (np.abs(lengths - 1.0) > UNIT_QUATERNION_TOLERANCE))
     if not len(off):
         return None
     j = int(off[0])
