@@ -21,12 +21,16 @@ pub fn read_sequence(path: &Path) -> Result<MeshAnimation> {
     let first = parse_obj(&files[0].1, true)?;
     let vertex_count = first.positions.len();
     // Later frames are independent files: parse them in parallel, report the first failure in frame order.
-    let rest: Vec<Result<Vec<[f32; 3]>>> =
-        files[1..].par_iter().map(|(_, file)| parse_obj(file, false).map(|mesh| mesh.positions)).collect();
+    let rest: Vec<Result<ParsedObj>> = files[1..].par_iter().map(|(_, file)| parse_obj(file, false)).collect();
     let mut positions = Vec::with_capacity(vertex_count * files.len());
     positions.extend_from_slice(&first.positions);
+    let mut changed_faces = None;
     for ((_, file), frame) in files[1..].iter().zip(rest) {
         let frame = frame?;
+        if changed_faces.is_none() && frame.face_hash != first.face_hash && parse_obj(file, true)?.topology != first.topology {
+            changed_faces = Some(file.clone());
+        }
+        let frame = frame.positions;
         if frame.len() != vertex_count {
             return Err(Error::format(
                 file,
@@ -40,8 +44,13 @@ pub fn read_sequence(path: &Path) -> Result<MeshAnimation> {
         }
         positions.extend_from_slice(&frame);
     }
+    let warnings = changed_faces
+        .map(|file| format!("{}: its faces differ from the first frame's ({}): the sequence is read with the first frame's faces (a topology that changes over time is not carried)", file.display(), files[0].1.display()))
+        .into_iter()
+        .collect();
     let anim = MeshAnimation {
         topology: first.topology,
+        warnings,
         positions,
         vertex_count,
         fps: DEFAULT_FPS,
@@ -265,6 +274,8 @@ fn sequence_name(path: &Path, first: &Path) -> String {
 struct ParsedObj {
     positions: Vec<[f32; 3]>,
     topology: Option<Topology>,
+    /// A hash of the f lines' bytes, in order (`hash_line`).
+    face_hash: u64,
 }
 
 /// Parses `v` lines (x y z; a w or vertex colours after them are ignored) and, when `faces`, `f`
@@ -278,6 +289,7 @@ fn parse_obj(path: &Path, faces: bool) -> Result<ParsedObj> {
     // Line of each face, to name it if it refers to a vertex defined nowhere in the file.
     let mut face_lines: Vec<(usize, u64)> = Vec::new();
     let mut offset = 0u64;
+    let mut face_hash = 0u64;
     for (number, raw) in bytes.split(|&b| b == b'\n').enumerate() {
         let line_start = offset;
         offset += raw.len() as u64 + 1;
@@ -298,7 +310,11 @@ fn parse_obj(path: &Path, faces: bool) -> Result<ParsedObj> {
                 }
                 positions.push(p);
             }
-            b'f' if faces => {
+            // A frame read for its points only still says whether its faces are the first
+            // frame's: the f lines' bytes are hashed, and parsed only if the hash differs.
+            b'f' if !faces => face_hash = hash_line(face_hash, line),
+            b'f' => {
+                face_hash = hash_line(face_hash, line);
                 let before = indices.len();
                 for token in line[2..].split(|b| b.is_ascii_whitespace()).filter(|t| !t.is_empty()) {
                     let vertex = token.split(|&b| b == b'/').next().unwrap_or(token);
@@ -351,7 +367,20 @@ fn parse_obj(path: &Path, faces: bool) -> Result<ParsedObj> {
         }
         Some(Topology { face_vertex_counts: counts, face_vertex_indices: indices })
     };
-    Ok(ParsedObj { positions, topology })
+    Ok(ParsedObj { positions, topology, face_hash })
+}
+
+/// `hash` extended by one line, eight bytes per multiply: cheap beside parsing the vertices.
+fn hash_line(hash: u64, line: &[u8]) -> u64 {
+    const K: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut chunks = line.chunks_exact(8);
+    let mut h = (hash ^ line.len() as u64).wrapping_mul(K);
+    for chunk in &mut chunks {
+        h = (h ^ u64::from_le_bytes(chunk.try_into().expect("8 bytes"))).wrapping_mul(K).rotate_left(29);
+    }
+    let mut tail = [0u8; 8];
+    tail[..chunks.remainder().len()].copy_from_slice(chunks.remainder());
+    (h ^ u64::from_le_bytes(tail)).wrapping_mul(K)
 }
 
 fn trim(line: &[u8]) -> &[u8] {

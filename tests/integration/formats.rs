@@ -421,6 +421,16 @@ fn obj_bad_inputs_name_the_file_and_line() {
     fs::create_dir(&single).unwrap();
     fs::write(single.join("f_0.obj"), tri).unwrap();
     assert_eq!(formats::read(&single, &ReadOptions::default()).unwrap().frame_count(), 1);
+    // Faces that change over the sequence are said (the first frame's are read); the same faces
+    // written another way are not a change.
+    for (name, later, changed) in [("retopo", "f 1 3 2\n", true), ("respelled", "f 1/1 2/2 3/3\n", false)] {
+        let folder = dir.path().join(name);
+        fs::create_dir(&folder).unwrap();
+        fs::write(folder.join("f_0.obj"), tri).unwrap();
+        fs::write(folder.join("f_1.obj"), format!("v 0 0 0\nv 1 0 0\nv 0 1 0\n{later}")).unwrap();
+        let anim = formats::read(&folder, &ReadOptions::default()).unwrap();
+        assert_eq!(anim.warnings.iter().any(|w| w.contains("f_1.obj") && w.contains("faces differ")), changed, "{name}: {:?}", anim.warnings);
+    }
     // Frames before 0 (Houdini's f_-001.obj) come first; a '-' after a name is a separator.
     for (name, files, start) in [("negative", ["f_-002.obj", "f_-001.obj", "f_000.obj", "f_001.obj"], -2.0), ("dashed", ["walk-0008.obj", "walk-0009.obj", "walk-0010.obj", "walk-0011.obj"], 8.0)] {
         let folder = dir.path().join(name);
