@@ -273,6 +273,26 @@ mod tests {
         Matrix3::from_fn(|r, c| (((seed * 31 + r * 7 + c * 3) % 17) as f64 - 8.0) * 0.1)
     }
 
+    /// A positive definite system on `pattern` (`n` nodes, coupled along `edges`) and the same
+    /// matrix dense: off-diagonal blocks matrix(first_edge_seed + e), diagonal ones `shift` I plus
+    /// a Gram block from matrix(diagonal_seed + i).
+    fn random_system(pattern: &BlockPattern, n: usize, edges: &[(usize, usize)], first_edge_seed: usize, shift: f64, diagonal_seed: usize) -> (BlockSystem, DMatrix<f64>) {
+        let mut system = pattern.zeros();
+        let mut dense = DMatrix::<f64>::zeros(3 * n, 3 * n);
+        for (e, &(i, k)) in edges.iter().enumerate() {
+            let m = matrix(first_edge_seed + e);
+            system.add(pattern, i, k, &m);
+            dense.view_mut((3 * i, 3 * k), (3, 3)).copy_from(&m);
+            dense.view_mut((3 * k, 3 * i), (3, 3)).copy_from(&m.transpose());
+        }
+        for i in 0..n {
+            let d = Matrix3::identity() * shift + matrix(diagonal_seed + i) * matrix(diagonal_seed + i).transpose();
+            system.add(pattern, i, i, &d);
+            dense.view_mut((3 * i, 3 * i), (3, 3)).copy_from(&d);
+        }
+        (system, dense)
+    }
+
     /// A random-looking positive definite system over 7 nodes with every kind of coupling, solved
     /// by the block elimination and densely.
     #[test]
@@ -280,19 +300,7 @@ mod tests {
         let n = 7;
         let edges = vec![(0, 3), (1, 3), (2, 6), (4, 5), (0, 6), (3, 5)];
         let pattern = BlockPattern::new(vec![Step::Pivot; n], edges.clone());
-        let mut system = pattern.zeros();
-        let mut dense = DMatrix::<f64>::zeros(3 * n, 3 * n);
-        for (e, &(i, k)) in edges.iter().enumerate() {
-            let m = matrix(e);
-            system.add(&pattern, i, k, &m);
-            dense.view_mut((3 * i, 3 * k), (3, 3)).copy_from(&m);
-            dense.view_mut((3 * k, 3 * i), (3, 3)).copy_from(&m.transpose());
-        }
-        for i in 0..n {
-            let d = Matrix3::identity() * 6.0 + matrix(40 + i) * matrix(40 + i).transpose();
-            system.add(&pattern, i, i, &d);
-            dense.view_mut((3 * i, 3 * i), (3, 3)).copy_from(&d);
-        }
+        let (system, dense) = random_system(&pattern, n, &edges, 0, 6.0, 40);
         let rhs: Vec<Vector3<f64>> = (0..n).map(|i| Vector3::new(i as f64, 1.0 - i as f64, 0.5)).collect();
         let want = dense.cholesky().expect("positive definite").solve(&DVector::from_iterator(3 * n, rhs.iter().flat_map(|v| v.iter().copied())));
         let factor = system.factorize(&pattern, &[]).expect("positive definite");
@@ -311,19 +319,7 @@ mod tests {
         let edges = vec![(0, 1), (0, 3), (1, 2), (2, 3), (0, 2)];
         let steps = vec![Step::Substitute(1, 2), Step::Pivot, Step::Pivot, Step::Pivot];
         let pattern = BlockPattern::new(steps, edges.clone());
-        let mut system = pattern.zeros();
-        let mut dense = DMatrix::<f64>::zeros(3 * n, 3 * n);
-        for (e, &(i, k)) in edges.iter().enumerate() {
-            let m = matrix(e + 3);
-            system.add(&pattern, i, k, &m);
-            dense.view_mut((3 * i, 3 * k), (3, 3)).copy_from(&m);
-            dense.view_mut((3 * k, 3 * i), (3, 3)).copy_from(&m.transpose());
-        }
-        for i in 0..n {
-            let d = Matrix3::identity() * 5.0 + matrix(20 + i) * matrix(20 + i).transpose();
-            system.add(&pattern, i, i, &d);
-            dense.view_mut((3 * i, 3 * i), (3, 3)).copy_from(&d);
-        }
+        let (system, dense) = random_system(&pattern, n, &edges, 3, 5.0, 20);
         let d = matrix(99);
         let mut t = DMatrix::<f64>::zeros(3 * n, 3 * (n - 1));
         t.view_mut((0, 0), (3, 3)).copy_from(&Matrix3::identity());
